@@ -1,0 +1,199 @@
+"""The grid world's rules as plain array functions: geometry, the move/collision rule, rewards.
+
+This module is the single source of truth for how robots move (SPEC section 1). The PettingZoo
+environment, the fast training engine and the tests all call these very functions; the ones
+decorated with ``numba.njit`` can be called from Python and from other compiled code alike.
+
+Cells are flat indices ``row * width + col``. Shapes are given once in each docstring.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+import numba
+import numpy as np
+
+
+class Action(IntEnum):
+    """The five actions of every robot (SPEC section 1)."""
+
+    N = 0
+    S = 1
+    W = 2
+    E = 3
+    STAY = 4
+
+
+N_ACTIONS = len(Action)
+
+# (row, col) change of each action, indexed by Action.
+ACTION_DELTAS = np.array([[-1, 0], [1, 0], [0, -1], [0, 1], [0, 0]], dtype=np.int64)
+
+#: Ways a learner may look at a cell's surroundings (SPEC section 3.2).
+CONNECTIVITIES = (4, 8)
+
+_NEIGHBOUR_OFFSETS = {
+    4: ((-1, 0), (1, 0), (0, -1), (0, 1)),
+    8: ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)),
+}
+
+
+def action_targets(height: int, width: int) -> np.ndarray:
+    """The cell each action aims at, from every cell: ``(height * width, 5)`` int64.
+
+    A move off the grid is clamped to the cell itself; obstacles and robots are ignored. This is
+    the geometry a learner may know (SPEC section 3.7), not where the robot ends up.
+    """
+    rows, cols = np.divmod(np.arange(height * width, dtype=np.int64), width)
+    target_rows = np.clip(rows[:, None] + ACTION_DELTAS[None, :, 0], 0, height - 1)
+    target_cols = np.clip(cols[:, None] + ACTION_DELTAS[None, :, 1], 0, width - 1)
+    return target_rows * width + target_cols
+
+
+def neighbours(height: int, width: int, connectivity: int = 4) -> np.ndarray:
+    """Every cell's grid neighbours within bounds: ``(height * width, connectivity)`` int64.
+
+    Rows are padded with -1 where a neighbour would lie off the grid (edges and corners).
+    """
+    if connectivity not in _NEIGHBOUR_OFFSETS:
+        raise ValueError(
+            f"connectivity={connectivity!r} is not supported; use one of {CONNECTIVITIES}"
+        )
+    offsets = _NEIGHBOUR_OFFSETS[connectivity]
+    table = np.full((height * width, len(offsets)), -1, dtype=np.int64)
+    for cell in range(height * width):
+        row, col = divmod(cell, width)
+        k = 0
+        for d_row, d_col in offsets:
+            r, c = row + d_row, col + d_col
+            if 0 <= r < height and 0 <= c < width:
+                table[cell, k] = r * width + c
+                k += 1
+    return table
+
+
+@numba.njit(cache=True)
+def resolve_moves(cells, actions, live, obstacle, goal):
+    """Apply one simultaneous step of every live robot (SPEC section 1, rules 1-5).
+
+    Parameters
+    ----------
+    cells : (n_robots,) int64
+        Each robot's cell before the step (ignored for robots that are not live).
+    actions : (n_robots,) int64
+        Each robot's action (ignored for robots that are not live).
+    live : (n_robots,) bool
+        Robots still on the grid; finished robots hold no tile.
+    obstacle, goal : (height, width) bool
+        The map.
+
+    Returns
+    -------
+    new_cells : (n_robots,) int64
+        Each robot's cell after the step (a robot that reached the goal is on the goal cell and
+        leaves the grid afterwards; the caller marks it not live).
+    bumped : (n_robots,) bool
+        The robot tried to move and was blocked (edge, obstacle, or another robot).
+    reached : (n_robots,) bool
+        The robot entered a goal cell this step.
+    """
+    n = cells.shape[0]
+    new_cells = np.empty(n, dtype=np.int64)
+    bumped = np.empty(n, dtype=np.bool_)
+    reached = np.empty(n, dtype=np.bool_)
+    resolve_moves_into(
+        cells, actions, live, obstacle, goal, new_cells, bumped, reached,
+        np.empty(n, dtype=np.int64), np.empty((2, n), dtype=np.bool_),
+    )
+    return new_cells, bumped, reached
+
+
+@numba.njit(cache=True)
+def resolve_moves_into(
+    cells, actions, live, obstacle, goal, new_cells, bumped, reached, target, flags
+):
+    """:func:`resolve_moves` writing into given arrays, for loops that must not allocate.
+
+    ``new_cells, bumped, reached, target``: (n_robots,) outputs and scratch; ``flags``:
+    (2, n_robots) bool scratch.
+    """
+    height, width = obstacle.shape
+    n = cells.shape[0]
+    moving = flags[0]
+    blocked = flags[1]
+    for i in range(n):
+        new_cells[i] = cells[i]
+        target[i] = cells[i]
+        bumped[i] = False
+        reached[i] = False
+        moving[i] = False
+        blocked[i] = False
+
+    # Rule 1: off the grid or into an obstacle is blocked.
+    for i in range(n):
+        if not live[i] or actions[i] == 4:
+            continue
+        row = cells[i] // width + ACTION_DELTAS[actions[i], 0]
+        col = cells[i] % width + ACTION_DELTAS[actions[i], 1]
+        if row < 0 or row >= height or col < 0 or col >= width or obstacle[row, col]:
+            bumped[i] = True
+        else:
+            target[i] = row * width + col
+            moving[i] = True
+
+    # Rules 2 and 3: several robots proposing one cell, and swaps, are all blocked.
+    for i in range(n):
+        if not moving[i]:
+            continue
+        for j in range(n):
+            if j == i or not moving[j]:
+                continue
+            if target[j] == target[i] or (target[i] == cells[j] and target[j] == cells[i]):
+                blocked[i] = True
+                break
+    for i in range(n):
+        if blocked[i]:
+            moving[i] = False
+            bumped[i] = True
+
+    # Rule 4: a target held by a robot that ends the step in place is blocked; repeat.
+    changed = True
+    while changed:
+        changed = False
+        for i in range(n):
+            if not moving[i]:
+                continue
+            for j in range(n):
+                if j != i and live[j] and not moving[j] and cells[j] == target[i]:
+                    moving[i] = False
+                    bumped[i] = True
+                    changed = True
+                    break
+
+    # Rule 5: movers arrive; a robot on a goal cell has reached it.
+    for i in range(n):
+        if moving[i]:
+            new_cells[i] = target[i]
+            if goal[target[i] // width, target[i] % width]:
+                reached[i] = True
+
+
+@numba.njit(cache=True)
+def step_reward(bumped, reached, move_reward, goal_reward, bump_reward):
+    """Paper eq. 19 for one robot: goal if it reached the goal, bump if blocked, move otherwise."""
+    if reached:
+        return goal_reward
+    if bumped:
+        return bump_reward
+    return move_reward
+
+
+@numba.njit(cache=True)
+def step_rewards(bumped, reached, move_reward, goal_reward, bump_reward):
+    """:func:`step_reward` of every robot: ``(n_robots,)`` float64."""
+    n = bumped.shape[0]
+    rewards = np.empty(n, dtype=np.float64)
+    for i in range(n):
+        rewards[i] = step_reward(bumped[i], reached[i], move_reward, goal_reward, bump_reward)
+    return rewards

@@ -1,0 +1,75 @@
+"""The hooks through which a recorder (such as the rerun dashboard in ``viz``) observes training.
+
+``train(config, recorder=...)`` calls these hooks; the learning code never imports a recorder's
+library. A recorder is any object with the methods of :class:`Recorder`; ``recorder=None`` costs
+nothing (the training loop checks once per call site).
+
+Order of calls for one run::
+
+    on_run_start(info)
+    for every episode k = 1..K:
+        on_episode_start(k, cells)            # cells of every robot at reset
+        on_step(step, cells)                  # after every env step, step = global step count
+        on_episode_end(k, learners, rows)     # after the learners' end-of-episode updates (OSE)
+    on_run_end(completed)                     # always, also when training raised or was interrupted
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from ose_marl.learners import Learner
+
+#: Cell classes of :attr:`RunInfo.grid`.
+FREE, OBSTACLE, GOAL = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What a recorder learns about a run before its first episode."""
+
+    run_name: str
+    """`<map>__<algorithm>__p<start>__seed<seed>`, also the stem of the run's output files."""
+    config: dict[str, Any]
+    """The resolved training configuration as plain JSON-able data (``TrainConfig.to_dict()``)."""
+    agents: tuple[str, ...]
+    """``robot_0`` .. ``robot_{n-1}``."""
+    grid: np.ndarray = field(repr=False)
+    """``(height, width)`` int8 cell classes: FREE, OBSTACLE, GOAL (robots' starts are FREE)."""
+    start_cells: dict[str, int] = field(default_factory=dict)
+    """Each robot's start cell (flat index ``row * width + col``)."""
+    map_text: str = ""
+    """The map in its text format (SPEC section 1), robots at their starts."""
+
+    @property
+    def height(self) -> int:
+        return int(self.grid.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.grid.shape[1])
+
+
+class Recorder(Protocol):
+    """The hook interface ``train`` calls. Every method must be cheap; buffer per episode."""
+
+    def on_run_start(self, info: RunInfo) -> None: ...
+
+    def on_episode_start(self, episode: int, cells: dict[str, int]) -> None: ...
+
+    def on_step(self, step: int, cells: dict[str, int]) -> None:
+        """After one env step: ``cells`` of the robots that were live during it (a robot that
+        reached the goal this step is reported on the goal cell, then no more)."""
+
+    def on_episode_end(
+        self, episode: int, learners: dict[str, Learner], rows: list[dict[str, Any]]
+    ) -> None:
+        """``rows``: this episode's result rows, one per robot, the same dicts as the result
+        table's rows (columns of ``ose_marl.training.EPISODE_COLUMNS``)."""
+
+    def on_run_end(self, completed: bool) -> None:
+        """Always called last; ``completed`` is False when training raised or was interrupted."""

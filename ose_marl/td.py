@@ -1,0 +1,145 @@
+"""Tabular TD(lambda) kernels: epsilon-greedy selection and the SARSA(lambda) / Watkins Q(lambda) step.
+
+These compiled functions are the learning rule. :class:`ose_marl.learners.Learner` calls them one
+step at a time through the PettingZoo loop; the fast engine calls the very same functions inside
+its compiled loop, so both paths compute bit-identical tables.
+
+Shapes: ``q, e: (n_states, n_actions)``; ``allowed: (n_states, n_actions)`` bool;
+``trace: (n_states * n_actions,)`` int64 flat indices of the pairs with a live trace, of which the
+first ``trace_len[0]`` are in use, ``in_trace`` marks them (flat, bool). Keeping that list makes
+the update of every pair with a non-zero trace (paper eq. 11) exact and cheap.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ose_marl.rng import next_double
+
+#: Algorithm codes used inside compiled code.
+SARSA, WATKINS = 0, 1
+
+
+@numba.njit(cache=True)
+def select_action(q_row, allowed_row, epsilon, state):
+    """epsilon-greedy over the allowed actions (paper eq. 8, SPEC 2).
+
+    Draws exactly two numbers from ``state``: the explore coin, then the pick (uniform among the
+    allowed actions when exploring, uniform among the tied greedy ones otherwise).
+    """
+    coin = next_double(state)
+    pick = next_double(state)
+    n_actions = q_row.shape[0]
+    if coin < epsilon:
+        n_allowed = 0
+        for a in range(n_actions):
+            if allowed_row[a]:
+                n_allowed += 1
+        choice = int(pick * n_allowed)
+        for a in range(n_actions):
+            if allowed_row[a]:
+                if choice == 0:
+                    return a
+                choice -= 1
+    best = -np.inf
+    n_best = 0
+    for a in range(n_actions):
+        if allowed_row[a]:
+            if q_row[a] > best:
+                best = q_row[a]
+                n_best = 1
+            elif q_row[a] == best:
+                n_best += 1
+    choice = int(pick * n_best)
+    for a in range(n_actions):
+        if allowed_row[a] and q_row[a] == best:
+            if choice == 0:
+                return a
+            choice -= 1
+    return n_actions - 1  # unreachable: STAY is always allowed (SPEC 3.4)
+
+
+@numba.njit(cache=True)
+def greedy_value(q_row, allowed_row):
+    """max over the allowed actions of ``q_row``."""
+    best = -np.inf
+    for a in range(q_row.shape[0]):
+        if allowed_row[a] and q_row[a] > best:
+            best = q_row[a]
+    return best
+
+
+@numba.njit(cache=True)
+def clear_traces(e, trace, trace_len, in_trace):
+    """Set every trace to zero (episode start, Watkins' cut)."""
+    flat = e.reshape(-1)
+    for k in range(trace_len[0]):
+        index = trace[k]
+        flat[index] = 0.0
+        in_trace[index] = False
+    trace_len[0] = 0
+
+
+@numba.njit(cache=True)
+def td_update(
+    q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, next_action, terminal,
+    allowed, algorithm, alpha, gamma, lam, replacing,
+):
+    """One TD(lambda) update for the transition (s, a, r, s', a') and the trace decay after it.
+
+    SARSA(lambda): delta = r + gamma Q(s', a') - Q(s, a) (paper eq. 9).
+    Watkins Q(lambda): delta = r + gamma max_b Q(s', b) - Q(s, a) (eq. 10), max over the allowed
+    actions; traces are cut when a' is exploratory, Q(s', a') < max (a tie is greedy, SPEC 2).
+    Terminal transitions do not bootstrap (Q(s', .) = 0).
+    """
+    n_actions = q.shape[1]
+    exploratory = False
+    if terminal:
+        target = reward
+    elif algorithm == WATKINS:
+        best_next = greedy_value(q[next_cell], allowed[next_cell])
+        target = reward + gamma * best_next
+        # Judged before the update, as a' was chosen (paper Fig. 2: a* before the sweep).
+        exploratory = q[next_cell, next_action] < best_next
+    else:
+        target = reward + gamma * q[next_cell, next_action]
+    delta = target - q[cell, action]
+
+    flat_q = q.reshape(-1)
+    flat_e = e.reshape(-1)
+    index = cell * n_actions + action
+    if not in_trace[index]:
+        in_trace[index] = True
+        trace[trace_len[0]] = index
+        trace_len[0] += 1
+    if replacing:
+        flat_e[index] = 1.0
+    else:
+        flat_e[index] += 1.0
+
+    step = alpha * delta
+    for k in range(trace_len[0]):
+        i = trace[k]
+        flat_q[i] += step * flat_e[i]
+
+    decay = gamma * lam
+    if terminal or exploratory or decay == 0.0:
+        clear_traces(e, trace, trace_len, in_trace)
+    else:
+        for k in range(trace_len[0]):
+            flat_e[trace[k]] *= decay
+
+
+@numba.njit(cache=True)
+def td_step(
+    q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, allowed, epsilon, state,
+    algorithm, alpha, gamma, lam, replacing,
+):
+    """A non-terminal step: choose a' in s' (epsilon-greedy), update, return a'."""
+    next_action = select_action(q[next_cell], allowed[next_cell], epsilon, state)
+    td_update(
+        q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, next_action, False,
+        allowed, algorithm, alpha, gamma, lam, replacing,
+    )
+    return next_action
