@@ -1,0 +1,81 @@
+"""Atomic file writes: a reader sees either the old file or the complete new one, never a part.
+
+Every writer goes through :func:`_atomic_target`: the data is written to a temporary file in the
+destination's own folder (so the final ``os.replace`` is a rename on one file system), flushed and
+fsynced, then renamed over the destination; the folder is fsynced too so the rename survives a
+crash. On any error the temporary file is removed and the destination is left untouched.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+from collections.abc import Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import polars as pl
+
+
+def write_atomic_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically and return the path.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = tempfile.mkdtemp()
+    >>> write_atomic_bytes(Path(folder) / "a.bin", b"abc").read_bytes()
+    b'abc'
+    """
+    with _atomic_target(path) as temporary:
+        with open(temporary, "wb") as file:
+            file.write(data)
+            file.flush()
+            os.fsync(file.fileno())
+    return Path(path)
+
+
+def write_atomic_text(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> Path:
+    """Write ``text`` to ``path`` atomically (``\\n`` line ends on every platform)."""
+    return write_atomic_bytes(path, text.encode(encoding))
+
+
+def write_parquet_atomic(df: pl.DataFrame, path: str | os.PathLike[str]) -> Path:
+    """Write ``df`` as Parquet to ``path`` atomically and return the path."""
+    with _atomic_target(path) as temporary:
+        df.write_parquet(temporary)
+        with open(temporary, "rb+") as file:
+            os.fsync(file.fileno())
+    return Path(path)
+
+
+@contextlib.contextmanager
+def _atomic_target(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a new temporary path beside ``path``; rename it over ``path`` if the body succeeds."""
+    destination = Path(path)
+    folder = destination.parent
+    if not folder.is_dir():
+        raise FileNotFoundError(f"cannot write {destination}: folder {folder} does not exist")
+    # A unique name created by os.open (not mkstemp) so the file gets the usual umask permissions.
+    temporary = folder / f".{destination.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    os.close(os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+    try:
+        yield temporary
+        os.replace(temporary, destination)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+    _fsync_folder(folder)
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (POSIX; folders cannot be opened this way on Windows)."""
+    if os.name != "posix":
+        return
+    descriptor = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(descriptor)
+    finally:
+        os.close(descriptor)

@@ -1,0 +1,297 @@
+"""The Table 1 metrics (SPEC section 4) on hand-made curves and frames with known answers."""
+
+from __future__ import annotations
+
+import doctest
+import math
+
+import polars as pl
+import pytest
+
+import ose_marl.io
+import ose_marl.metrics
+from ose_marl.metrics import (
+    EPISODE_COLUMNS,
+    SUMMARY_COLUMNS,
+    acceleration_factor,
+    convergence_episode,
+    convergence_value,
+    learning_curve,
+    performance_index,
+    sr_per_pi_x100,
+    success_rate,
+    successful_runs,
+    summarize,
+)
+from synthetic_episodes import config_frame, curve_frame
+
+FINAL = 8  # episodes per run in the protocol fixture
+
+
+def curve(values: list[float]) -> pl.DataFrame:
+    return pl.DataFrame({"episode": list(range(1, len(values) + 1)), "mean_steps": values})
+
+
+@pytest.fixture
+def protocol_episodes() -> pl.DataFrame:
+    """Five configurations, 2 runs x 8 episodes x 3 robots, deliberately out of Table 1 order.
+
+    With last=3 (so y_c is the mean of episodes 6-8) and the default tolerances (band 1 step):
+
+    - Q(lambda):        20 16 12 9 7 5 5 5  y_c 5, converges at 6, PI 15+11+7+4+2 = 39
+    - OSE p=3:          20 12 6 5 5 5 5 5   y_c 5, converges at 3 (|6-5| = 1 is inside), PI 23,
+                        acceleration 6/3 = 2; eliminated at the end: run 0 (2, 4, 0), run 1
+                        (1, 1, 4), mean 12/6 = 2
+    - OSE p=11:         same curve as the baseline, acceleration 1
+    - SARSA(lambda):    20 10 6 6 6 6 6 6   y_c 6, converges at 3, PI 14+4 = 18
+    - OSE-SARSA p=5:    20 6 6 6 6 6 6 6    y_c 6, converges at 2, PI 14, acceleration 1.5; in
+                        run 1 robot_2 misses the goal in the final episode, so Sr = 1 of 2
+    """
+    slow = [20, 16, 12, 9, 7, 5, 5, 5]
+    final_eliminated = [[2, 4, 0], [1, 1, 4]]
+    eliminated = [
+        [[0, 0, 0]] * (FINAL - 1) + [final_eliminated[run]] for run in range(2)
+    ]
+    fast_q = config_frame(
+        "OSE-Q(lambda) p=3",
+        "q_lambda",
+        3,
+        [[[value] * 3 for value in [20, 12, 6, 5, 5, 5, 5, 5]] for _ in range(2)],
+        eliminated=eliminated,
+    )
+    sarsa_variant = curve_frame(
+        "OSE-SARSA(lambda) p=5", "sarsa_lambda", 5, [20, 6, 6, 6, 6, 6, 6, 6]
+    ).with_columns(
+        reached_goal=~(
+            (pl.col("run") == 1) & (pl.col("episode") == FINAL) & (pl.col("robot") == "robot_2")
+        )
+    )
+    return pl.concat(
+        [
+            sarsa_variant,
+            curve_frame("OSE-Q(lambda) p=11", "q_lambda", 11, slow),
+            curve_frame("SARSA(lambda)", "sarsa_lambda", None, [20, 10, 6, 6, 6, 6, 6, 6]),
+            fast_q,
+            curve_frame("Q(lambda)", "q_lambda", None, slow),
+        ]
+    )
+
+
+def test_docstring_examples_hold() -> None:
+    for module in (ose_marl.metrics, ose_marl.io):
+        result = doctest.testmod(module, raise_on_error=False)
+        assert result.failed == 0, module.__name__
+        assert result.attempted > 0, module.__name__
+
+
+def test_learning_curve_averages_runs_and_robots_and_spreads_over_run_means() -> None:
+    # Episode 1: run 0 robots (10, 20) -> run mean 15, run 1 (30, 40) -> 35; y_1 = 25.
+    # std over run means (ddof 1) = sqrt(10^2 + 10^2) = 14.142; quartiles 15 + 20/4, 15 + 3*20/4.
+    frame = config_frame(
+        "Q(lambda)", "q_lambda", None, [[[10, 20], [4, 4]], [[30, 40], [6, 6]]]
+    )
+    result = learning_curve(frame)
+    assert result.columns == [
+        "episode", "mean_steps", "std_steps", "q25_steps", "q75_steps", "runs"
+    ]
+    assert result["episode"].to_list() == [1, 2]
+    assert result["mean_steps"].to_list() == [25.0, 5.0]
+    assert result["std_steps"].to_list() == pytest.approx([math.sqrt(200), math.sqrt(2)])
+    assert result["q25_steps"].to_list() == [20.0, 4.5]
+    assert result["q75_steps"].to_list() == [30.0, 5.5]
+    assert result["runs"].to_list() == [2, 2]
+
+
+def test_learning_curve_spread_is_null_with_a_single_run() -> None:
+    result = learning_curve(config_frame("Q(lambda)", "q_lambda", None, [[[10, 20]]]))
+    assert result["std_steps"].to_list() == [None]
+    assert result["q25_steps"].to_list() == [15.0]
+
+
+def test_learning_curve_refuses_several_configurations(protocol_episodes: pl.DataFrame) -> None:
+    with pytest.raises(ValueError, match="one configuration.*'Q\\(lambda\\)'"):
+        learning_curve(protocol_episodes)
+
+
+def test_decreasing_curve_converges_where_it_enters_the_band() -> None:
+    # y = 10 8 6 5 5 5 5 5 5 5 5 5 (K = 12). y_c = mean(6, 5 x 9) = 5.1; band = max(0.255, 1) = 1.
+    # |6 - 5.1| = 0.9 is inside, |8 - 5.1| = 2.9 is not: convergence episode 3.
+    # PI = 4.9 + 2.9 + 0.9 + 9 * (-0.1) = 7.8.
+    values = [10.0, 8.0, 6.0] + [5.0] * 9
+    assert convergence_value(curve(values)) == pytest.approx(5.1)
+    assert convergence_episode(curve(values)) == 3
+    assert performance_index(curve(values)) == pytest.approx(7.8)
+
+
+def test_value_exactly_on_the_absolute_boundary_counts_as_settled() -> None:
+    # last 2: y_c = 2, band = max(0.1, 1) = 1 and |3 - 2| = 1 exactly.
+    assert convergence_episode(curve([5.0, 3.0, 2.0, 2.0]), last=2) == 2
+    assert convergence_episode(curve([5.0, 3.0001, 2.0, 2.0]), last=2) == 3
+
+
+def test_value_exactly_on_the_relative_boundary_counts_as_settled() -> None:
+    # last 2: y_c = 100, band = max(0.05 * 100, 1) = 5 and |105 - 100| = 5 exactly.
+    assert convergence_episode(curve([200.0, 105.0, 100.0, 100.0]), last=2) == 2
+    assert convergence_episode(curve([200.0, 105.5, 100.0, 100.0]), last=2) == 3
+
+
+def test_tolerances_are_parameters() -> None:
+    values = [10.0, 8.0, 6.0] + [5.0] * 9  # y_c = 5.1
+    assert convergence_episode(curve(values), abs_tol=3.0) == 2
+    assert convergence_episode(curve(values), rel_tol=0.0, abs_tol=0.5) == 4
+
+
+def test_curve_that_never_settles_gets_one_past_the_last_episode() -> None:
+    # last 2: y_c = 5.5, band 1; the final y = 1 is 4.5 away, so no episode qualifies: K + 1.
+    assert convergence_episode(curve([10.0, 10.0, 10.0, 1.0]), last=2) == 5
+
+
+def test_flat_curve_converges_at_once_with_zero_performance_index() -> None:
+    flat = curve([7.0] * 12)
+    assert convergence_episode(flat) == 1
+    assert performance_index(flat) == 0.0
+    assert sr_per_pi_x100(400, performance_index(flat)) is None
+
+
+def test_curve_shorter_than_the_window_uses_all_episodes() -> None:
+    assert convergence_value(curve([6.0, 4.0])) == 5.0
+
+
+def test_curve_order_does_not_matter() -> None:
+    shuffled = pl.DataFrame({"episode": [3, 1, 2], "mean_steps": [5.0, 9.0, 5.0]})
+    assert convergence_episode(shuffled, last=2) == 2
+    assert performance_index(shuffled, last=2) == 4.0
+
+
+def test_bad_window_and_tolerances_are_refused() -> None:
+    with pytest.raises(ValueError, match="last must be >= 1"):
+        convergence_value(curve([1.0]), last=0)
+    with pytest.raises(ValueError, match="rel_tol=-0.1"):
+        convergence_episode(curve([1.0]), rel_tol=-0.1)
+
+
+def test_acceleration_is_baseline_over_variant() -> None:
+    assert acceleration_factor(60, 41) == pytest.approx(1.4634, abs=1e-4)
+    assert acceleration_factor(60, 60) == 1.0
+    assert acceleration_factor(40, 80) == 0.5
+    with pytest.raises(ValueError, match="variant_episode must be an episode number >= 1, got 0"):
+        acceleration_factor(60, 0)
+
+
+def test_a_run_counts_only_if_every_robot_reaches_the_goal_in_the_final_episode() -> None:
+    goal = [[True, True]] * 3
+    frame = config_frame(
+        "Q(lambda)",
+        "q_lambda",
+        None,
+        [[[5, 5]] * 3] * 3,
+        reached_goal=[
+            goal,
+            # run 1: robot_1 succeeds in episodes 1 and 2 but fails in the final one.
+            [[True, True], [True, True], [True, False]],
+            # run 2: robot_0 fails in episode 2 only; the final episode is what counts.
+            [[True, True], [False, True], [True, True]],
+        ],
+    )
+    assert successful_runs(frame) == 2
+    assert success_rate(frame) == pytest.approx(2 / 3)
+
+
+def test_runs_of_different_lengths_are_refused() -> None:
+    frame = config_frame("Q(lambda)", "q_lambda", None, [[[5], [5], [5]], [[5], [5]]])
+    message = "1 run\\(s\\) end before episode 3 \\(run 1 ends at episode 2\\)"
+    with pytest.raises(ValueError, match=message):
+        successful_runs(frame)
+
+
+def test_sr_per_pi_reproduces_the_papers_example() -> None:
+    assert round(sr_per_pi_x100(400, 2852), 2) == 14.03  # 400 / 2852 x 100 = 14.025...
+    assert sr_per_pi_x100(336, 2673.2) == pytest.approx(12.57, abs=0.005)
+
+
+def test_sr_per_pi_is_undefined_when_the_performance_index_is_not_positive() -> None:
+    assert sr_per_pi_x100(400, 0.0) is None
+    assert sr_per_pi_x100(400, -12.5) is None
+
+
+def test_summary_rows_follow_table_1_order(protocol_episodes: pl.DataFrame) -> None:
+    summary = summarize(protocol_episodes, last=3)
+    assert summary.schema == pl.Schema(SUMMARY_COLUMNS)
+    assert summary["config"].to_list() == [
+        "Q(lambda)",
+        "OSE-Q(lambda) p=3",
+        "OSE-Q(lambda) p=11",
+        "SARSA(lambda)",
+        "OSE-SARSA(lambda) p=5",
+    ]
+    assert summary["elimination_start"].to_list() == [None, 3, 11, None, 5]
+
+
+def test_summary_values_match_the_hand_computed_table(protocol_episodes: pl.DataFrame) -> None:
+    summary = summarize(protocol_episodes, last=3)
+    rows = {row["config"]: row for row in summary.iter_rows(named=True)}
+    expected = {
+        # config: (convergence episode, acceleration, PI, Sr, final-episode eliminated per robot)
+        "Q(lambda)": (6, 1.0, 39.0, 2, 0.0),
+        "OSE-Q(lambda) p=3": (3, 2.0, 23.0, 2, 2.0),
+        "OSE-Q(lambda) p=11": (6, 1.0, 39.0, 2, 0.0),
+        "SARSA(lambda)": (3, 1.0, 18.0, 2, 0.0),
+        "OSE-SARSA(lambda) p=5": (2, 1.5, 14.0, 1, 0.0),
+    }
+    for config, (episode, acceleration, performance, successful, eliminated) in expected.items():
+        row = rows[config]
+        assert row["runs"] == 2, config
+        assert row["convergence_episode"] == episode, config
+        assert row["acceleration"] == pytest.approx(acceleration), config
+        assert row["performance_index"] == pytest.approx(performance), config
+        assert row["successful_runs"] == successful, config
+        assert row["success_rate"] == successful / 2, config
+        assert row["sr_per_pi_x100"] == pytest.approx(successful / performance * 100), config
+        assert row["eliminated_per_robot"] == eliminated, config
+    assert rows["Q(lambda)"]["convergence_value"] == 5.0
+    assert rows["Q(lambda)"]["final_steps"] == 5.0
+    assert rows["SARSA(lambda)"]["final_steps"] == 6.0
+
+
+def test_summary_without_a_baseline_leaves_acceleration_null(
+    protocol_episodes: pl.DataFrame,
+) -> None:
+    without_sarsa_baseline = protocol_episodes.filter(pl.col("config") != "SARSA(lambda)")
+    summary = summarize(without_sarsa_baseline, last=3)
+    rows = {row["config"]: row for row in summary.iter_rows(named=True)}
+    assert rows["OSE-SARSA(lambda) p=5"]["acceleration"] is None
+    assert rows["OSE-Q(lambda) p=3"]["acceleration"] == 2.0
+
+
+def test_summary_of_a_flat_configuration_has_null_sr_per_pi() -> None:
+    summary = summarize(curve_frame("Q(lambda)", "q_lambda", None, [5] * 12))
+    assert summary["performance_index"].to_list() == [0.0]
+    assert summary["sr_per_pi_x100"].to_list() == [None]
+
+
+def test_summary_refuses_a_frame_missing_columns(protocol_episodes: pl.DataFrame) -> None:
+    with pytest.raises(ValueError, match="missing column\\(s\\) 'reached_goal', 'eliminated'"):
+        summarize(protocol_episodes.drop("eliminated", "reached_goal"))
+
+
+def test_summary_refuses_a_configuration_with_two_algorithms(
+    protocol_episodes: pl.DataFrame,
+) -> None:
+    mixed = protocol_episodes.with_columns(
+        algorithm=pl.when(pl.col("run") == 1).then(pl.lit("sarsa_lambda")).otherwise("algorithm")
+    )
+    with pytest.raises(ValueError, match="configuration 'OSE-Q\\(lambda\\) p=11' mixes"):
+        summarize(mixed)
+
+
+def test_summary_refuses_two_baselines_of_one_algorithm(protocol_episodes: pl.DataFrame) -> None:
+    second = curve_frame("Q(lambda) again", "q_lambda", None, [9] * FINAL)
+    with pytest.raises(ValueError, match="'q_lambda' has several baselines"):
+        summarize(pl.concat([protocol_episodes, second]), last=3)
+
+
+def test_episode_schema_is_the_documented_one() -> None:
+    assert list(EPISODE_COLUMNS) == [
+        "config", "algorithm", "elimination_start", "run", "seed", "episode", "robot", "steps",
+        "return", "reached_goal", "bumps", "epsilon", "threshold", "eliminated", "insignificant",
+    ]

@@ -1,0 +1,156 @@
+"""table1.md and figure6.png: the paper's numbers beside ours, the four learning-curve panels."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import matplotlib.image
+import numpy as np
+import polars as pl
+import pytest
+
+from ose_marl.metrics import summarize
+from ose_marl.report import PAPER_TABLE1, plot_figure6, table1_markdown
+from synthetic_episodes import curve_frame
+
+EPISODES = 30
+
+
+@pytest.fixture
+def table1_episodes() -> pl.DataFrame:
+    """Both algorithms' baselines and OSE variants for every paper p, plus p=2 (not in the
+    paper), 2 runs x 30 episodes x 3 robots; larger p settles sooner; OSE-Q p=1 never settles."""
+    frames = []
+    algorithms = (("q_lambda", "Q(lambda)", 20), ("sarsa_lambda", "SARSA(lambda)", 22))
+    for algorithm, name, floor in algorithms:
+        frames.append(curve_frame(name, algorithm, None, _falling(floor, settle_at=9)))
+        for start in (1, 2, 3, 5, 7, 9, 11):
+            values = _falling(floor, settle_at=max(2, 9 - start // 2))
+            if algorithm == "q_lambda" and start == 1:
+                values[-1] = floor + 30
+            frames.append(curve_frame(f"OSE-{name} p={start}", algorithm, start, values))
+    return pl.concat(frames)
+
+
+def _falling(floor: int, *, settle_at: int) -> list[int]:
+    """Steps falling by 10 per episode until ``settle_at``, then flat at ``floor``."""
+    return [floor + 10 * max(settle_at - episode, 0) for episode in range(1, EPISODES + 1)]
+
+
+def table_rows(markdown: str) -> list[list[str]]:
+    lines = [line for line in markdown.splitlines() if line.startswith("| ")]
+    return [[cell.strip() for cell in line.strip("|").split(" | ")] for line in lines]
+
+
+def test_table_states_tolerances_and_run_counts_above_the_table(
+    table1_episodes: pl.DataFrame,
+) -> None:
+    markdown = table1_markdown(
+        summarize(table1_episodes), rel_tol=0.05, abs_tol=1.0, runs=2, episodes=EPISODES
+    )
+    first_line, blank, header = markdown.splitlines()[:3]
+    assert "max(0.05 y_c, 1)" in first_line
+    assert "last 10 episodes" in first_line
+    assert f"Ours: 2 runs x {EPISODES} episodes" in first_line
+    assert "paper: 400 runs x 100 episodes" in first_line
+    assert blank == ""
+    assert header.startswith("| Configuration | Sr | Sr paper | Sp | Sp paper |")
+
+
+def test_table_puts_the_papers_numbers_beside_ours(table1_episodes: pl.DataFrame) -> None:
+    summary = summarize(table1_episodes)
+    markdown = table1_markdown(summary, rel_tol=0.05, abs_tol=1.0, runs=2, episodes=EPISODES)
+    rows = table_rows(markdown)
+    header, alignment, body = rows[0], rows[1], rows[2:]
+    assert len(header) == 14
+    assert alignment == ["---"] + ["---:"] * 13
+    assert [row[0] for row in body] == summary["config"].to_list()
+    assert all(len(row) == len(header) for row in body)
+    by_config = {row[0]: dict(zip(header, row, strict=True)) for row in body}
+
+    baseline = by_config["Q(lambda)"]
+    ours = summary.row(0, named=True)
+    assert baseline["Sr"] == "2" and baseline["Sr paper"] == "400"
+    assert baseline["Sp"] == "100.0%" and baseline["Sp paper"] == "100.0%"
+    assert baseline["Conv. episode"] == str(ours["convergence_episode"]) == "9"
+    assert baseline["Conv. episode paper"] == "60"
+    assert baseline["Acceleration"] == "1.00" and baseline["Acceleration paper"] == "1.00"
+    assert baseline["PI"] == f"{ours['performance_index']:.1f}" and baseline["PI paper"] == "2852.0"
+    assert baseline["Sr/PI x 100"] == f"{ours['sr_per_pi_x100']:.2f}"
+    assert baseline["Sr/PI x 100 paper"] == "14.03"
+    assert baseline["Eliminated per robot"] == "0.0"
+
+    variant = by_config["OSE-SARSA(lambda) p=5"]
+    assert variant["Sr paper"] == "391" and variant["Sp paper"] == "97.8%"
+    assert variant["Conv. episode"] == "7" and variant["Acceleration"] == f"{9 / 7:.2f}"
+    assert variant["PI paper"] == "2543.1" and variant["Sr/PI x 100 paper"] == "15.37"
+
+
+def test_table_marks_what_is_undefined(table1_episodes: pl.DataFrame) -> None:
+    summary = summarize(table1_episodes.filter(pl.col("config") != "SARSA(lambda)"))
+    markdown = table1_markdown(summary, rel_tol=0.05, abs_tol=1.0, runs=2, episodes=EPISODES)
+    rows = table_rows(markdown)
+    by_config = {row[0]: dict(zip(rows[0], row, strict=True)) for row in rows[2:]}
+    assert by_config["OSE-Q(lambda) p=1"]["Conv. episode"] == f"> {EPISODES}"  # never settled
+    assert by_config["OSE-Q(lambda) p=2"]["Sr paper"] == "—"  # not in the paper
+    assert by_config["OSE-SARSA(lambda) p=5"]["Acceleration"] == "—"  # no SARSA baseline here
+    assert by_config["OSE-SARSA(lambda) p=5"]["Acceleration paper"] == "1.46"
+
+
+def test_paper_table_has_fourteen_rows_with_consistent_ratios() -> None:
+    assert len(PAPER_TABLE1) == 14
+    for key, row in PAPER_TABLE1.items():
+        ratio = row.successful_runs / row.performance_index * 100
+        assert row.sr_per_pi_x100 == pytest.approx(ratio, abs=0.006), key
+        baseline = PAPER_TABLE1[(key[0], None)]
+        assert row.acceleration == pytest.approx(
+            baseline.convergence_episode / row.convergence_episode, abs=0.006
+        ), key
+
+
+def png_size(data: bytes) -> tuple[int, int]:
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    assert data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_figure6_is_a_png_of_the_expected_size_with_content(
+    table1_episodes: pl.DataFrame, tmp_path: Path
+) -> None:
+    path = plot_figure6(table1_episodes, tmp_path / "figure6.png")
+    assert path == tmp_path / "figure6.png"
+    assert png_size(path.read_bytes()) == (1800, 1200)
+    pixels = matplotlib.image.imread(path)
+    assert pixels.shape[:2] == (1200, 1800)
+    assert pixels.std() > 0.05
+    rgba = (pixels * 255).astype(np.uint32)  # (height, width, 4)
+    colours = np.unique(rgba @ np.array([1 << 24, 1 << 16, 1 << 8, 1], dtype=np.uint32))
+    assert len(colours) > 20
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["figure6.png"]  # no temp file left
+
+
+def test_figure6_is_byte_identical_for_the_same_input(
+    table1_episodes: pl.DataFrame, tmp_path: Path
+) -> None:
+    first = plot_figure6(table1_episodes, tmp_path / "a.png").read_bytes()
+    second = plot_figure6(table1_episodes, tmp_path / "b.png").read_bytes()
+    assert first == second
+    assert b"Matplotlib" not in first
+
+
+def test_figure6_draws_panels_with_missing_configurations(
+    table1_episodes: pl.DataFrame, tmp_path: Path
+) -> None:
+    only_q_early = table1_episodes.filter(
+        (pl.col("algorithm") == "q_lambda") & (pl.col("elimination_start").fill_null(0) <= 3)
+    )
+    path = plot_figure6(only_q_early, tmp_path / "figure6.png", dpi=50)
+    assert png_size(path.read_bytes()) == (600, 400)
+
+
+def test_figure6_replaces_an_existing_file(table1_episodes: pl.DataFrame, tmp_path: Path) -> None:
+    path = tmp_path / "figure6.png"
+    path.write_bytes(b"old")
+    plot_figure6(table1_episodes, path, dpi=50)
+    assert png_size(path.read_bytes()) == (600, 400)
