@@ -109,7 +109,7 @@ def resolve_moves(cells, actions, live, obstacle, goal):
     return new_cells, bumped, reached
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def resolve_moves_into(
     cells, actions, live, obstacle, goal, new_cells, bumped, reached, target, flags
 ):
@@ -179,7 +179,7 @@ def resolve_moves_into(
                 reached[i] = True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def step_reward(bumped, reached, move_reward, goal_reward, bump_reward):
     """Paper eq. 19 for one robot: goal if it reached the goal, bump if blocked, move otherwise."""
     if reached:

@@ -1,0 +1,41 @@
+"""The multi-robot grid world of the OSE-ARL paper as PettingZoo environments.
+
+Importing this package registers the environment with PettingZoo's registry::
+
+    import envs
+    import pettingzoo
+
+    par_env = pettingzoo.make("parallel", "ose/GridNavigation-v0", map="paper")
+    aec_env = pettingzoo.make("aec", "ose/GridNavigation-v0", max_cycles=100)
+"""
+
+from __future__ import annotations
+
+import pettingzoo
+
+from envs import grid_navigation_v0
+from envs.core import ACTION_DELTAS, N_ACTIONS, Action, action_targets, neighbours
+from envs.maps import MAPS, GridMap, generate_random_map, load_map, parse_map
+
+ENV_ID = "ose/GridNavigation-v0"
+
+__all__ = [
+    "ACTION_DELTAS",
+    "ENV_ID",
+    "MAPS",
+    "N_ACTIONS",
+    "Action",
+    "GridMap",
+    "action_targets",
+    "generate_random_map",
+    "grid_navigation_v0",
+    "load_map",
+    "neighbours",
+    "parse_map",
+]
+
+# pettingzoo.register warns when an id is registered twice (e.g. after importlib.reload).
+if ENV_ID not in pettingzoo.parallel_registry:
+    pettingzoo.register("parallel", ENV_ID, "envs.grid_navigation_v0:parallel_env")
+if ENV_ID not in pettingzoo.aec_registry:
+    pettingzoo.register("aec", ENV_ID, "envs.grid_navigation_v0:env")
