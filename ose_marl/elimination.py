@@ -19,7 +19,7 @@ from ose_marl.config import EliminationConfig
 STAY = 4
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def is_local_minimum(values, neighbours, cell):
     """V(s) < V(n) for every grid neighbour n: strict (SPEC 3.2), eliminated ones included (3.5)."""
     for k in range(neighbours.shape[1]):
@@ -31,7 +31,7 @@ def is_local_minimum(values, neighbours, cell):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def forbid_entering(allowed, action_targets, cell):
     """Remove every action that aims at ``cell``; STAY stays allowed (SPEC 3.4)."""
     for s in range(action_targets.shape[0]):
@@ -40,7 +40,7 @@ def forbid_entering(allowed, action_targets, cell):
                 allowed[s, a] = False
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def eliminate_step(
     q, insignificance, eliminated, protected, allowed, neighbours, action_targets, threshold, mu
 ):

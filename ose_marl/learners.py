@@ -64,9 +64,9 @@ class Learner:
         self.episode = 0
         self.epsilon = config.epsilon0
         self._e = np.zeros((n_states, n_actions))
-        self._trace = np.zeros(n_states * n_actions, dtype=np.int64)
+        self._trace = np.zeros((n_states * n_actions, 2), dtype=np.int64)
         self._trace_len = np.zeros(1, dtype=np.int64)
-        self._in_trace = np.zeros(n_states * n_actions, dtype=np.bool_)
+        self._in_trace = np.zeros((n_states, n_actions), dtype=np.bool_)
         self._params = (
             ALGORITHM_CODES[config.algorithm],
             float(config.alpha),

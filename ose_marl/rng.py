@@ -32,7 +32,7 @@ def _rotl(x, k):
     return (x << k) | (x >> (_U64 - k))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def next_double(state):
     """Advance ``state`` (xoshiro256**, in place) and return a float64 in [0, 1)."""
     result = _rotl(state[1] * _FIVE, _SEVEN) * _NINE

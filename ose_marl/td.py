@@ -4,10 +4,10 @@ These compiled functions are the learning rule. :class:`ose_marl.learners.Learne
 step at a time through the PettingZoo loop; the fast engine calls the very same functions inside
 its compiled loop, so both paths compute bit-identical tables.
 
-Shapes: ``q, e: (n_states, n_actions)``; ``allowed: (n_states, n_actions)`` bool;
-``trace: (n_states * n_actions,)`` int64 flat indices of the pairs with a live trace, of which the
-first ``trace_len[0]`` are in use, ``in_trace`` marks them (flat, bool). Keeping that list makes
-the update of every pair with a non-zero trace (paper eq. 11) exact and cheap.
+Shapes: ``q, e: (n_states, n_actions)``; ``allowed, in_trace: (n_states, n_actions)`` bool;
+``trace: (n_states * n_actions, 2)`` int64 (state, action) pairs with a live trace, of which the
+first ``trace_len[0]`` are in use and marked in ``in_trace``. Keeping that list makes the update
+of every pair with a non-zero trace (paper eq. 11) exact and cheap.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from ose_marl.rng import next_double
 SARSA, WATKINS = 0, 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def select_action(q_row, allowed_row, epsilon, state):
     """epsilon-greedy over the allowed actions (paper eq. 8, SPEC 2).
 
@@ -60,7 +60,7 @@ def select_action(q_row, allowed_row, epsilon, state):
     return n_actions - 1  # unreachable: STAY is always allowed (SPEC 3.4)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def greedy_value(q_row, allowed_row):
     """max over the allowed actions of ``q_row``."""
     best = -np.inf
@@ -70,18 +70,17 @@ def greedy_value(q_row, allowed_row):
     return best
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def clear_traces(e, trace, trace_len, in_trace):
     """Set every trace to zero (episode start, Watkins' cut)."""
-    flat = e.reshape(-1)
     for k in range(trace_len[0]):
-        index = trace[k]
-        flat[index] = 0.0
-        in_trace[index] = False
+        s, a = trace[k, 0], trace[k, 1]
+        e[s, a] = 0.0
+        in_trace[s, a] = False
     trace_len[0] = 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def td_update(
     q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, next_action, terminal,
     allowed, algorithm, alpha, gamma, lam, replacing,
@@ -93,7 +92,6 @@ def td_update(
     actions; traces are cut when a' is exploratory, Q(s', a') < max (a tie is greedy, SPEC 2).
     Terminal transitions do not bootstrap (Q(s', .) = 0).
     """
-    n_actions = q.shape[1]
     exploratory = False
     if terminal:
         target = reward
@@ -106,32 +104,31 @@ def td_update(
         target = reward + gamma * q[next_cell, next_action]
     delta = target - q[cell, action]
 
-    flat_q = q.reshape(-1)
-    flat_e = e.reshape(-1)
-    index = cell * n_actions + action
-    if not in_trace[index]:
-        in_trace[index] = True
-        trace[trace_len[0]] = index
+    if not in_trace[cell, action]:
+        in_trace[cell, action] = True
+        trace[trace_len[0], 0] = cell
+        trace[trace_len[0], 1] = action
         trace_len[0] += 1
     if replacing:
-        flat_e[index] = 1.0
+        e[cell, action] = 1.0
     else:
-        flat_e[index] += 1.0
+        e[cell, action] += 1.0
 
     step = alpha * delta
-    for k in range(trace_len[0]):
-        i = trace[k]
-        flat_q[i] += step * flat_e[i]
-
     decay = gamma * lam
     if terminal or exploratory or decay == 0.0:
+        for k in range(trace_len[0]):
+            s, a = trace[k, 0], trace[k, 1]
+            q[s, a] += step * e[s, a]
         clear_traces(e, trace, trace_len, in_trace)
     else:
         for k in range(trace_len[0]):
-            flat_e[trace[k]] *= decay
+            s, a = trace[k, 0], trace[k, 1]
+            q[s, a] += step * e[s, a]
+            e[s, a] *= decay
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def td_step(
     q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, allowed, epsilon, state,
     algorithm, alpha, gamma, lam, replacing,

@@ -91,9 +91,9 @@ def test_terminal_state_is_protected_only_on_termination():
 def _trace_arrays(n_states, n_actions):
     return (
         np.zeros((n_states, n_actions)),
-        np.zeros(n_states * n_actions, dtype=np.int64),
+        np.zeros((n_states * n_actions, 2), dtype=np.int64),
         np.zeros(1, dtype=np.int64),
-        np.zeros(n_states * n_actions, dtype=np.bool_),
+        np.zeros((n_states, n_actions), dtype=np.bool_),
     )
 
 
