@@ -1,0 +1,53 @@
+"""The fast engine is the PettingZoo training loop, run for run (issue 5's equivalence check)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
+from ose_marl.engine import run_batch
+from ose_marl.training import train
+
+SEEDS = (0, 1, 7)
+
+
+def configs():
+    for map_name in ("paper", "rooms"):
+        for algorithm in ("q_lambda", "sarsa_lambda"):
+            for elimination in (
+                EliminationConfig(enabled=False),
+                # Aggressive elimination so that states really are eliminated in 25 episodes.
+                EliminationConfig(start=2, initial_threshold=2.0, h=0.5),
+            ):
+                yield pytest.param(
+                    TrainConfig(
+                        learner=LearnerConfig(algorithm=algorithm),
+                        elimination=elimination,
+                        episodes=25,
+                        map=map_name,
+                        max_cycles=200,
+                    ),
+                    id=f"{map_name}-{algorithm}-{'ose' if elimination.enabled else 'base'}",
+                )
+
+
+@pytest.mark.parametrize("config", list(configs()))
+def test_fast_engine_equals_the_pettingzoo_loop(config):
+    batch = run_batch(config, SEEDS)
+    frame = batch.episodes_frame()
+    for run, seed in enumerate(SEEDS):
+        reference = train(config.with_seed(seed))
+        ours = frame.filter(run=run).drop("run", "seed")
+        assert ours.equals(reference.episodes), f"seed {seed}: per-episode tables differ"
+        for i, learner in enumerate(reference.learners.values()):
+            np.testing.assert_allclose(batch.q[run, i], learner.q, rtol=0, atol=1e-9)
+            np.testing.assert_array_equal(batch.eliminated_mask[run, i], learner.eliminated)
+
+
+def test_equivalence_covers_elimination_and_failures():
+    # Guard against a vacuous equivalence test: the OSE configurations above do eliminate.
+    config = next(p.values[0] for p in configs() if p.values[0].elimination.enabled)
+    batch = run_batch(config, SEEDS)
+    assert batch.eliminated[:, -1].sum() > 0
+    assert batch.reached[:, 0].any()
