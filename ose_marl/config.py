@@ -48,7 +48,7 @@ class LearnerConfig:
     epsilon0: float = _help("exploration rate of episode 1, in [0, 1]", default=0.5)
     epsilon_schedule: str = _help(
         "epsilon decay over episodes k: inverse (eps0/k), exponential (eps0*decay^(k-1)), constant",
-        default="exponential",
+        default="inverse",
     )
     epsilon_decay: float = _help("per-episode factor of the exponential schedule, in (0, 1]", default=0.95)
     traces: str = _help("accumulating (e += 1) or replacing (e = 1) eligibility traces", default="accumulating")
@@ -75,13 +75,17 @@ class LearnerConfig:
 
 @dataclass(frozen=True)
 class EliminationConfig:
-    """Online State Elimination (SPEC section 3)."""
+    """Online State Elimination (SPEC section 3).
+
+    The paper gives no mu, I0, h: the defaults (and the inverse epsilon schedule) come from the
+    calibration sweep in docs/reproduction.md (SPEC 3.8). Only I0 / mu matters, so mu stays 1.
+    """
 
     enabled: bool = _help("eliminate insignificant states (OSE); off gives the baseline", default=True)
     start: int = _help("elimination start p: first episode after which states may be eliminated", default=5)
     mu: float = _help("insignificance step mu added while a state stays a local minimum, > 0", default=1.0)
-    initial_threshold: float = _help("I0 of the threshold I(k) = I0 exp(h / k), > 0", default=3.0)
-    h: float = _help("h of the threshold I(k) = I0 exp(h / k), >= 0", default=1.0)
+    initial_threshold: float = _help("I0 of the threshold I(k) = I0 exp(h / k), > 0", default=32.0)
+    h: float = _help("h of the threshold I(k) = I0 exp(h / k), >= 0", default=0.0)
     connectivity: int = _help("grid neighbourhood of the local-minimum test: 4 or 8", default=4)
 
     def __post_init__(self) -> None:

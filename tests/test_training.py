@@ -50,7 +50,7 @@ def test_result_table_has_one_row_per_episode_and_robot():
         else:
             expected = -1.0 * moves - 2.0 * bumps
         assert row["return"] == pytest.approx(expected)
-        assert row["epsilon"] == pytest.approx(0.5 * 0.95 ** (row["episode"] - 1))
+        assert row["epsilon"] == pytest.approx(0.5 / row["episode"])  # the inverse schedule
 
 
 class PathWatcher:
