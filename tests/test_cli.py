@@ -1,0 +1,343 @@
+"""The ose-marl command line: help, train, experiment, table1, maps, and every user mistake."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import fields
+from pathlib import Path
+
+import polars as pl
+import pytest
+
+from ose_marl.cli import main
+from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
+from ose_marl.report import PAPER_TABLE1
+from ose_marl.training import train
+
+TINY = ["--episodes", "3", "--map", "corridor"]
+TINY_CONFIG = TrainConfig(episodes=3, map="corridor")
+RUN_NAME = "corridor__q_lambda__p5__seed0"
+
+
+def run(argv, capsys):
+    """``main(argv)`` in this process: (exit status, stdout, stderr)."""
+    try:
+        status = main([str(arg) for arg in argv])
+    except SystemExit as exit_:  # argparse: --help, --version and its own usage errors
+        status = exit_.code
+    captured = capsys.readouterr()
+    return status, captured.out, captured.err
+
+
+def flat(text: str) -> str:
+    return " ".join(text.split())
+
+
+def config_helps(*, per_config: bool):
+    skipped = {"algorithm", "enabled", "start"}
+    for cls in (LearnerConfig, EliminationConfig, TrainConfig):
+        for item in fields(cls):
+            if "help" in item.metadata and (per_config or item.name not in skipped):
+                yield item.metadata["help"]
+
+
+# -- help and version -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("command", ["train", "experiment", "table1"])
+def test_help_lists_every_config_flag_with_its_field_doc(command, capsys):
+    status, out, _ = run([command, "--help"], capsys)
+    assert status == 0
+    text = flat(out)
+    for help_text in config_helps(per_config=command == "train"):
+        assert flat(help_text) in text
+    for flag in ("--alpha", "--lam", "--lambda", "--epsilon-schedule", "--mu", "--initial-threshold",
+                 "--connectivity", "--max-cycles", "--rewards", "--config", "--out"):  # fmt: skip
+        assert flag in out
+    assert ("--algorithm " in out) == (command == "train")
+    assert "(default: 0.3)" in text  # alpha's default comes from TrainConfig()
+
+
+@pytest.mark.parametrize(
+    ("command", "flags"),
+    [
+        ("train", ["--no-elimination", "--elimination-start", "--no-record", "--no-record-steps", "--force"]),
+        ("experiment", ["--runs", "--algorithms", "--elimination-starts", "--workers", "--engine", "--resume"]),
+        ("table1", ["--runs", "--rel-tol", "--abs-tol", "--workers", "--engine", "--resume", "--force"]),
+        ("maps", ["NAME"]),
+        ("inspect", ["FILE.rrd"]),
+        ("view", ["--web", "--port"]),
+    ],
+)
+def test_help_of_every_command(command, flags, capsys):
+    status, out, _ = run([command, "--help"], capsys)
+    assert status == 0
+    for flag in flags:
+        assert flag in out
+
+
+def test_version(capsys):
+    status, out, _ = run(["--version"], capsys)
+    assert status == 0
+    assert out.strip() == "ose-marl 0.1.0"
+
+
+# -- train ------------------------------------------------------------------------------------
+
+
+def test_train_writes_the_table_the_config_and_the_recording(tmp_path, capsys):
+    status, out, err = run(["train", *TINY, "--out", tmp_path], capsys)
+    assert status == 0, err
+    table, document, recording = (tmp_path / f"{RUN_NAME}{suffix}" for suffix in (".parquet", ".json", ".rrd"))
+    assert pl.read_parquet(table).equals(train(TINY_CONFIG).episodes)
+    data = json.loads(document.read_text())
+    assert TrainConfig.from_dict(data["config"]) == TINY_CONFIG
+    assert data["seed"] == 0 and data["run_name"] == RUN_NAME
+    assert set(data["versions"]) >= {"python", "numpy", "numba", "polars", "pettingzoo", "gymnasium", "rerun-sdk"}
+    assert recording.stat().st_size > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in (table, document, recording))
+    # The summary: one row per robot, the paths, and how to open the recording.
+    assert f"{RUN_NAME}: OSE-Q(lambda) p=5 on map corridor, 2 robots, 3 episodes, seed 0" in out
+    frame = train(TINY_CONFIG).episodes
+    for robot in ("robot_0", "robot_1"):
+        rows = frame.filter(robot=robot)
+        line = next(line for line in out.splitlines() if line.startswith(robot))
+        assert line.split() == [
+            robot, f"{rows['steps'].mean():.1f}", "yes" if rows["reached_goal"][-1] else "no", str(rows["eliminated"][-1]),
+        ]  # fmt: skip
+    assert str(table) in out and str(document) in out
+    assert f"ose-marl view {recording}" in out
+
+    status, out, _ = run(["inspect", recording], capsys)
+    assert status == 0
+    assert f"run {RUN_NAME}: 3 of 3 episodes finished, run completed" in out
+
+
+def test_train_refuses_to_overwrite_without_force(tmp_path, capsys):
+    argv = ["train", *TINY, "--out", tmp_path, "--no-record"]
+    assert run(argv, capsys)[0] == 0
+    before = (tmp_path / f"{RUN_NAME}.parquet").stat().st_mtime_ns
+    status, out, err = run(argv, capsys)
+    assert status == 2 and out == ""
+    assert err.startswith(f"ose-marl: error: {tmp_path / RUN_NAME}.parquet, ")
+    assert "already exist; pass --force" in err and err.count("\n") == 1
+    assert (tmp_path / f"{RUN_NAME}.parquet").stat().st_mtime_ns == before
+    assert run([*argv, "--force"], capsys)[0] == 0
+
+
+def test_no_record_with_force_removes_the_stale_recording(tmp_path, capsys):
+    assert run(["train", *TINY, "--out", tmp_path, "--no-record-steps"], capsys)[0] == 0
+    assert run(["train", *TINY, "--out", tmp_path, "--no-record", "--force"], capsys)[0] == 0
+    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".json", ".parquet"]
+
+
+def test_interrupted_train_leaves_no_files(tmp_path, capsys, monkeypatch):
+    from ose_marl import cli
+
+    def stop_after_two(self, episode, learners, rows):
+        self.inner.on_episode_end(episode, learners, rows)
+        if episode == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli.EpisodeProgress, "on_episode_end", stop_after_two)
+    status, out, err = run(["train", *TINY, "--out", tmp_path], capsys)
+    assert (status, out) == (130, "")
+    assert err == "ose-marl: interrupted: training stopped, nothing written\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_config_file_is_loaded_and_explicit_flags_override_it(tmp_path, capsys):
+    toml = tmp_path / "run.toml"
+    toml.write_text('episodes = 4\nmap = "corridor"\nrewards = [-1, 5, -3]\n[learner]\nalpha = 0.2\nlam = 0.0\n'
+                    "[elimination]\nenabled = false\n")  # fmt: skip
+    argv = ["train", "--config", toml, "--episodes", "2", "--lambda", "0.7", "--no-record", "--out", tmp_path]
+    assert run(argv, capsys)[0] == 0
+    data = json.loads((tmp_path / "corridor__q_lambda__pnone__seed0.json").read_text())
+    expected = TrainConfig(
+        learner=LearnerConfig(alpha=0.2, lam=0.7),
+        elimination=EliminationConfig(enabled=False),
+        episodes=2,
+        map="corridor",
+        rewards=(-1, 5, -3),
+    )
+    assert TrainConfig.from_dict(data["config"]) == expected
+    # A run's own .json is a valid --config: the same run again.
+    again = tmp_path / "again"
+    json_config = tmp_path / "corridor__q_lambda__pnone__seed0.json"
+    assert run(["train", "--config", json_config, "--no-record", "--out", again], capsys)[0] == 0
+    assert pl.read_parquet(again / json_config.with_suffix(".parquet").name).equals(
+        pl.read_parquet(json_config.with_suffix(".parquet"))
+    )
+
+
+def test_every_config_flag_reaches_the_config(tmp_path, capsys):
+    argv = [
+        "train", "--no-record", "--out", tmp_path, "--algorithm", "sarsa_lambda", "--alpha", "0.4",
+        "--gamma", "0.9", "--lam", "0.3", "--epsilon0", "0.2", "--epsilon-schedule", "inverse",
+        "--epsilon-decay", "0.8", "--traces", "replacing", "--elimination-start", "2", "--mu", "0.5",
+        "--initial-threshold", "2.5", "--h", "0.5", "--connectivity", "8", "--episodes", "2",
+        "--seed", "4", "--map", "corridor", "--max-cycles", "50", "--rewards=-2,8,-4",
+    ]  # fmt: skip
+    assert run(argv, capsys)[0] == 0
+    data = json.loads((tmp_path / "corridor__sarsa_lambda__p2__seed4.json").read_text())
+    assert TrainConfig.from_dict(data["config"]) == TrainConfig(
+        learner=LearnerConfig("sarsa_lambda", 0.4, 0.9, 0.3, 0.2, "inverse", 0.8, "replacing"),
+        elimination=EliminationConfig(True, 2, 0.5, 2.5, 0.5, 8),
+        episodes=2, seed=4, map="corridor", max_cycles=50, rewards=(-2, 8, -4),
+    )  # fmt: skip
+
+
+# -- user mistakes ----------------------------------------------------------------------------
+
+
+@pytest.fixture
+def files(tmp_path):
+    (tmp_path / "bad_map.txt").write_text("0.x\n..G\n")
+    (tmp_path / "unknown.toml").write_text("episodes = 3\ncolour = 'red'\n")
+    (tmp_path / "a_file").write_text("not a folder")
+    (tmp_path / "not.rrd").write_bytes(b"hello")
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")
+    return tmp_path
+
+
+BAD_INPUTS = {
+    "alpha": (["train", "--alpha", "1.5"], "learner.alpha=1.5 is out of range: must be in (0, 1]"),
+    "algorithm": (["train", "--algorithm", "dqn"], "learner.algorithm='dqn' is out of range: must be one of q_lambda, sarsa_lambda"),
+    "connectivity": (["train", "--connectivity", "6"], "elimination.connectivity=6 is out of range: must be 4 or 8"),
+    "not a number": (["train", "--gamma", "high"], "argument --gamma: invalid float value: 'high'"),
+    "unknown flag": (["train", "--speed", "3"], "unrecognized arguments: --speed 3"),
+    "map file": (["train", "--map", "{tmp}/bad_map.txt"], "bad_map.txt: map line 1, column 3: unknown character 'x' (expected one of . # G 0-9)"),
+    "map name": (["train", "--map", "atlantis"], "unknown map 'atlantis' (built-in maps: paper, corridor, rooms"),
+    "missing config": (["train", "--config", "{tmp}/missing.toml"], "config file {tmp}/missing.toml does not exist"),
+    "unknown key": (["train", "--config", "{tmp}/unknown.toml"], "unknown setting(s) colour (known:"),
+    "rewards": (["train", "--rewards", "1,2"], "argument --rewards: '1,2' is not three numbers MOVE,GOAL,BUMP"),
+    "rewards text": (["train", "--rewards=a,b,c"], "'a,b,c' is not three numbers"),
+    "train out under a file": (["train", "--out", "{tmp}/a_file/runs"], "cannot create output folder {tmp}/a_file/runs: Not a directory"),
+    "experiment out under a file": (["experiment", "--runs", "1", "--episodes", "1", "--out", "{tmp}/a_file/exp"], "cannot create output folder {tmp}/a_file/exp: Not a directory"),
+    "experiment out is a file": (["experiment", "--out", "{tmp}/a_file"], "output folder {tmp}/a_file is a file"),
+    "non-empty out": (["experiment", "--runs", "1", "--out", "{tmp}/busy"], "output folder {tmp}/busy is not empty; pass --resume to continue the experiment in it, --force to start over"),
+    "resume and force": (["table1", "--resume", "--force"], "argument --force: not allowed with argument --resume"),
+    "starts": (["experiment", "--elimination-starts", "none,soon"], "'soon' is neither 'none' (the baseline) nor an episode number"),
+    "start 0": (["experiment", "--elimination-starts", "0", "--out", "{tmp}/x"], "elimination.start=0 is out of range: must be an integer >= 1"),
+    "algorithms": (["experiment", "--algorithms", "q_lambda,ppo", "--out", "{tmp}/x"], "learner.algorithm='ppo'"),
+    "runs": (["table1", "--runs", "0"], "argument --runs: '0' is not an integer >= 1"),
+    "engine": (["experiment", "--engine", "gpu"], "argument --engine: invalid choice: 'gpu'"),
+    "maps": (["maps", "atlantis"], "unknown map 'atlantis'"),
+    "recording": (["inspect", "{tmp}/not.rrd"], "not.rrd"),
+    "view missing": (["view", "{tmp}/missing.rrd"], "missing.rrd: no such recording"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_INPUTS))
+def test_user_mistakes_print_one_line_and_exit_2(case, files, capsys):
+    argv, message = BAD_INPUTS[case]
+    status, out, err = run([arg.format(tmp=files) for arg in argv], capsys)
+    assert status == 2
+    assert err.startswith("ose-marl: error: ")
+    assert message.format(tmp=files) in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert out == ""
+
+
+def test_console_script_exits_2_without_a_traceback(tmp_path):
+    script = Path(sys.executable).with_name("ose-marl")
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "ose_marl"]
+    result = subprocess.run(
+        [*command, "train", "--alpha", "1.5", "--out", str(tmp_path)], capture_output=True, text=True, check=False
+    )
+    assert result.returncode == 2
+    assert result.stderr == "ose-marl: error: learner.alpha=1.5 is out of range: must be in (0, 1]\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_python_dash_m_runs_the_cli(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "ose_marl", "maps", "corridor"], capture_output=True, text=True, check=False
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == "0......#\n.#####.G\n1......#\n"
+
+
+# -- experiment, table1, maps -----------------------------------------------------------------
+
+
+def test_experiment_writes_both_tables_and_prints_the_summary(tmp_path, capsys):
+    out = tmp_path / "exp"
+    argv = ["experiment", "--runs", "3", "--episodes", "5", "--elimination-starts", "none,3", "--workers", "1",
+            "--out", out]  # fmt: skip
+    status, stdout, err = run(argv, capsys)
+    assert status == 0, err
+    episodes = pl.read_parquet(out / "episodes.parquet")
+    summary = pl.read_parquet(out / "summary.parquet")
+    labels = ["Q(lambda)", "OSE-Q(lambda) p=3", "SARSA(lambda)", "OSE-SARSA(lambda) p=3"]
+    assert summary["config"].to_list() == labels
+    assert summary["runs"].to_list() == [3] * 4
+    assert episodes.group_by("config", maintain_order=True).len().rows() == [(label, 3 * 5 * 3) for label in labels]
+    header = stdout.splitlines()[0].split()
+    assert header[:4] == ["config", "Sr", "Sp", "conv."]
+    for row in summary.iter_rows(named=True):
+        line = next(line for line in stdout.splitlines() if line.startswith(row["config"] + "  "))
+        assert f"{row['successful_runs']}/3" in line
+    assert f"written to {out}/" in stdout
+
+    # The reference engine writes the same table.
+    status, _, err = run([*argv[:-1], tmp_path / "again", "--engine", "pettingzoo"], capsys)
+    assert status == 0
+    again = pl.read_parquet(tmp_path / "again" / "episodes.parquet")
+    assert again.equals(episodes)
+
+
+def test_interrupt_prints_how_to_resume(tmp_path, capsys, monkeypatch):
+    from ose_marl import experiment
+
+    def interrupt(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(experiment, "run_chunk", interrupt)
+    status, _, err = run(["experiment", "--runs", "1", "--episodes", "2", "--workers", "1", "--out", tmp_path], capsys)
+    assert status == 130
+    assert err == (
+        f"ose-marl: interrupted: 0 of 14 configurations finished and saved in {tmp_path}; "
+        "run the same command again with --resume to finish the rest\n"
+    )
+
+
+def test_table1_smoke_writes_the_five_files(tmp_path, capsys):
+    out = tmp_path / "t1"
+    status, stdout, err = run(["table1", "--runs", "2", "--episodes", "12", "--workers", "1", "--out", out], capsys)
+    assert status == 0, err
+    for name in ("episodes.parquet", "summary.parquet", "table1.md", "figure6.png", "config.json"):
+        assert (out / name).stat().st_size > 0
+    markdown = (out / "table1.md").read_text()
+    rows = [line for line in markdown.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    assert len(rows) == 14
+    for paper in PAPER_TABLE1.values():
+        assert f"| {paper.performance_index:.1f} |" in markdown
+    assert rows[0].startswith("| Q(lambda) | ") and rows[7].startswith("| SARSA(lambda) | ")
+    assert markdown in stdout
+    document = json.loads((out / "config.json").read_text())
+    assert len(document["configurations"]) == 14
+    assert (document["runs"], document["episodes"], document["seed"]) == (2, 12, 0)
+    assert (document["rel_tol"], document["abs_tol"]) == (0.05, 1.0)
+    configs = [TrainConfig.from_dict(item["config"]) for item in document["configurations"]]
+    assert [c.label for c in configs] == pl.read_parquet(out / "summary.parquet")["config"].to_list()
+    assert set(document["versions"]) >= {"python", "numpy", "numba", "polars", "pettingzoo", "gymnasium", "rerun-sdk"}
+    assert pl.read_parquet(out / "episodes.parquet").height == 14 * 2 * 12 * 3
+
+
+def test_maps_lists_the_built_in_maps_and_prints_one(tmp_path, capsys):
+    status, out, _ = run(["maps"], capsys)
+    assert status == 0
+    lines = out.splitlines()
+    assert lines[2].split() == ["paper", "10", "x", "10", "3"]
+    assert lines[3].split() == ["corridor", "3", "x", "8", "2"]
+    assert lines[4].split() == ["rooms", "12", "x", "12", "4"]
+    status, out, _ = run(["maps", "paper"], capsys)
+    assert status == 0
+    assert out.splitlines()[4] == "...#G#...."
+    path = tmp_path / "mine.txt"
+    path.write_text(out)
+    assert run(["maps", path], capsys)[1] == out

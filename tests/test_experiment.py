@@ -1,0 +1,163 @@
+"""run_experiment: seeds, tables, determinism across workers and engines, output folder, resume."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import polars as pl
+import pytest
+
+from ose_marl import experiment
+from ose_marl.config import EliminationConfig, TrainConfig
+from ose_marl.experiment import ExperimentInterrupted, config_slug, run_experiment
+from ose_marl.metrics import EPISODE_COLUMNS, SUMMARY_COLUMNS
+from ose_marl.training import train
+
+BASE = TrainConfig(episodes=5, seed=10)
+OSE_3 = replace(BASE, elimination=EliminationConfig(start=3))
+BASELINE = replace(BASE, elimination=EliminationConfig(enabled=False))
+CONFIGS = [BASELINE, OSE_3]
+RUNS = 3
+ROBOTS = 3  # the paper map
+
+
+def quiet(configs=CONFIGS, runs=RUNS, **options):
+    return run_experiment(configs, runs, workers=options.pop("workers", 1), progress=False, **options)
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """The uninterrupted in-memory experiment every other variant must reproduce."""
+    return quiet()
+
+
+def test_run_i_uses_seed_plus_i_and_equals_train(reference):
+    frame = reference.episodes.filter(config=OSE_3.label)
+    assert frame["seed"].unique().sort().to_list() == [10, 11, 12]
+    run_2 = frame.filter(run=2).drop("config", "algorithm", "elimination_start", "run", "seed")
+    assert run_2.equals(train(OSE_3.with_seed(12)).episodes)
+
+
+def test_tables_have_the_documented_columns_and_sizes(reference):
+    episodes, summary = reference.episodes, reference.summary
+    assert dict(episodes.schema) == EPISODE_COLUMNS
+    assert dict(summary.schema) == SUMMARY_COLUMNS
+    assert episodes.group_by("config").len().sort("config").rows() == [
+        (OSE_3.label, RUNS * 5 * ROBOTS),
+        (BASELINE.label, RUNS * 5 * ROBOTS),
+    ]
+    assert summary["config"].to_list() == ["Q(lambda)", "OSE-Q(lambda) p=3"]
+    assert summary["runs"].to_list() == [RUNS, RUNS]
+    assert summary["elimination_start"].to_list() == [None, 3]
+    # Rows in configuration order, then run, episode, robot.
+    assert episodes["config"].unique(maintain_order=True).to_list() == [BASELINE.label, OSE_3.label]
+    assert episodes.filter(config=BASELINE.label).select("run", "episode", "robot").rows()[:4] == [
+        (0, 1, "robot_0"), (0, 1, "robot_1"), (0, 1, "robot_2"), (0, 2, "robot_0"),
+    ]  # fmt: skip
+    assert reference.out is None
+
+
+def test_two_workers_give_the_same_tables_as_one(reference):
+    parallel = quiet(workers=2)
+    assert parallel.episodes.equals(reference.episodes)
+    assert parallel.summary.equals(reference.summary)
+
+
+def test_pettingzoo_engine_gives_the_same_tables_as_the_fast_one(reference):
+    slow = quiet(runs=2, engine="pettingzoo")
+    fast = reference.episodes.filter(pl.col("run") < 2)
+    assert slow.episodes.equals(fast)
+
+
+def test_output_folder_holds_every_table(tmp_path, reference):
+    out = tmp_path / "exp"
+    result = quiet(out=out)
+    assert result.out == out
+    assert pl.read_parquet(out / "episodes.parquet").equals(reference.episodes)
+    assert pl.read_parquet(out / "summary.parquet").equals(reference.summary)
+    for config in CONFIGS:
+        stored = pl.read_parquet(out / "configs" / f"{config_slug(config)}.parquet")
+        assert stored.equals(reference.episodes.filter(config=config.label))
+    settings = json.loads((out / "experiment.json").read_text())
+    assert settings["runs"] == RUNS and settings["engine"] == "fast"
+    assert [TrainConfig.from_dict(c) for c in settings["configs"]] == CONFIGS
+    assert set(settings["versions"]) >= {"python", "numpy", "numba", "polars", "rerun-sdk"}
+    assert not list(out.rglob("*.tmp"))
+
+
+def test_slugs_name_the_algorithm_and_start():
+    assert [config_slug(c) for c in CONFIGS] == ["q-lambda", "ose-q-lambda-p3"]
+
+
+def test_non_empty_folder_is_refused_without_resume_or_force(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match="is not empty; pass --resume .* --force"):
+        quiet(out=tmp_path)
+    with pytest.raises(ValueError, match="holds no experiment.json"):
+        quiet(out=tmp_path, resume=True)
+
+
+def test_force_starts_over_and_keeps_foreign_files(tmp_path, reference):
+    quiet(configs=[replace(OSE_3, elimination=EliminationConfig(start=7))], out=tmp_path)
+    (tmp_path / "notes.txt").write_text("mine")
+    quiet(out=tmp_path, force=True)
+    assert sorted(p.name for p in (tmp_path / "configs").iterdir()) == [
+        "ose-q-lambda-p3.parquet", "q-lambda.parquet",
+    ]  # fmt: skip
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+    assert pl.read_parquet(tmp_path / "episodes.parquet").equals(reference.episodes)
+
+
+def test_resume_refuses_a_different_experiment(tmp_path):
+    quiet(out=tmp_path)
+    with pytest.raises(ValueError, match=r"different experiment \(runs per configuration: 3 there, 4 now\)"):
+        quiet(runs=4, out=tmp_path, resume=True)
+    with pytest.raises(ValueError, match="different experiment .configurations"):
+        quiet(configs=[OSE_3], out=tmp_path, resume=True)
+
+
+def test_interrupted_experiment_keeps_finished_configs_and_resumes(tmp_path, monkeypatch, reference):
+    calls = []
+    real = experiment.run_chunk
+
+    def interrupted_on_second(config, first_run, n_runs, engine):
+        if config.label == OSE_3.label:
+            raise KeyboardInterrupt
+        calls.append(config.label)
+        return real(config, first_run, n_runs, engine)
+
+    monkeypatch.setattr(experiment, "run_chunk", interrupted_on_second)
+    with pytest.raises(ExperimentInterrupted) as caught:
+        quiet(out=tmp_path)
+    message = str(caught.value)
+    assert message.startswith(f"interrupted: 1 of 2 configurations finished and saved in {tmp_path}")
+    assert "--resume" in message
+    assert [p.name for p in (tmp_path / "configs").iterdir()] == ["q-lambda.parquet"]
+    assert not (tmp_path / "episodes.parquet").exists()
+    assert not list(tmp_path.rglob("*.tmp"))
+
+    calls.clear()
+    monkeypatch.setattr(experiment, "run_chunk", lambda *args: calls.append(args[0].label) or real(*args))
+    resumed = quiet(out=tmp_path, resume=True)
+    assert set(calls) == {OSE_3.label}  # the saved configuration is read back, not run again
+    assert resumed.episodes.equals(reference.episodes)
+    assert resumed.summary.equals(reference.summary)
+    assert pl.read_parquet(tmp_path / "episodes.parquet").equals(reference.episodes)
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        ({"configs": []}, "no configurations"),
+        ({"runs": 0}, r"runs=0 is out of range: must be an integer >= 1"),
+        ({"workers": 0}, r"workers=0 is out of range"),
+        ({"engine": "gpu"}, r"engine='gpu' is unknown: must be one of fast, pettingzoo"),
+        ({"resume": True, "force": True}, "exclude each other"),
+        ({"configs": [OSE_3, OSE_3]}, r"distinct labels .*repeated: OSE-Q\(lambda\) p=3"),
+        ({"configs": [replace(OSE_3, map="0x.G")]}, "unknown map"),
+    ],
+)
+def test_bad_arguments_are_refused_before_running(arguments, message):
+    with pytest.raises(ValueError, match=message):
+        quiet(**arguments)
