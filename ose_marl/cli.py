@@ -28,9 +28,12 @@ from envs.maps import MAPS, load_map
 from ose_marl.config import ALGORITHMS, EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.experiment import (
     ENGINES,
+    PAPER_STARTS,
     config_slug,
     package_versions,
+    paper_protocol,
     run_experiment,
+    variant,
 )
 from ose_marl.io import write_atomic_text, write_parquet_atomic
 from ose_marl.training import train
@@ -39,8 +42,6 @@ PROG = "ose-marl"
 #: Exit status of a user mistake (argparse's own) and of Ctrl-C (128 + SIGINT).
 USAGE_ERROR, INTERRUPTED = 2, 130
 
-#: The paper's elimination starts p (SPEC section 4); None is the baseline without elimination.
-PAPER_STARTS: tuple[int | None, ...] = (None, 1, 3, 5, 7, 9, 11)
 #: What ``table1`` writes beside run_experiment's files.
 TABLE1_FILES = ("table1.md", "figure6.png", "config.json")
 #: Episodes at the end of a run the train summary averages over (as y_c does, SPEC section 4).
@@ -171,16 +172,6 @@ def build_config(args: argparse.Namespace) -> TrainConfig:
         elimination=replace(base.elimination, **given["elimination"]),
         **given["training"],
     )
-
-
-def variant(base: TrainConfig, algorithm: str, start: int | None) -> TrainConfig:
-    """``base`` with one algorithm and one elimination start (None: the baseline, no OSE)."""
-    elimination = (
-        replace(base.elimination, enabled=False)
-        if start is None
-        else replace(base.elimination, enabled=True, start=start)
-    )
-    return replace(base, learner=replace(base.learner, algorithm=algorithm), elimination=elimination)
 
 
 # -- small helpers ----------------------------------------------------------------------------
@@ -428,7 +419,7 @@ def command_experiment(args: argparse.Namespace) -> int:
 def command_table1(args: argparse.Namespace) -> int:
     from ose_marl.report import plot_figure6, table1_markdown
 
-    configs = _experiment_configs(args, ALGORITHMS, PAPER_STARTS)
+    configs = paper_protocol(build_config(args))
     out = Path(args.out)
     if args.force and out.is_dir():  # our own files only; run_experiment removes its own
         for name in TABLE1_FILES:

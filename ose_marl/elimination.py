@@ -48,10 +48,14 @@ def eliminate_step(
 
     Every value is taken before any state of this sweep is eliminated.
     """
-    n_states = q.shape[0]
+    n_states, n_actions = q.shape
     values = np.empty(n_states)
     for s in range(n_states):
-        values[s] = q[s].max()
+        value = q[s, 0]
+        for a in range(1, n_actions):
+            if q[s, a] > value:
+                value = q[s, a]
+        values[s] = value
     newly = np.empty(n_states, dtype=np.int64)
     n_new = 0
     for s in range(n_states):

@@ -32,7 +32,7 @@ import signal
 import sys
 from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -41,7 +41,7 @@ import polars as pl
 from tqdm import tqdm
 
 from envs.maps import load_map
-from ose_marl.config import TrainConfig
+from ose_marl.config import ALGORITHMS, TrainConfig
 from ose_marl.engine import run_batch
 from ose_marl.io import write_atomic_text, write_parquet_atomic
 from ose_marl.metrics import EPISODE_COLUMNS, summarize
@@ -85,6 +85,26 @@ def package_versions() -> dict[str, str | None]:
         except metadata.PackageNotFoundError:
             versions[package] = None
     return versions
+
+
+#: The paper's elimination starts p (SPEC section 4); None is the baseline without elimination.
+PAPER_STARTS: tuple[int | None, ...] = (None, 1, 3, 5, 7, 9, 11)
+
+
+def variant(base: TrainConfig, algorithm: str, start: int | None) -> TrainConfig:
+    """``base`` with one algorithm and one elimination start (None: the baseline, no OSE)."""
+    elimination = (
+        replace(base.elimination, enabled=False)
+        if start is None
+        else replace(base.elimination, enabled=True, start=start)
+    )
+    return replace(base, learner=replace(base.learner, algorithm=algorithm), elimination=elimination)
+
+
+def paper_protocol(base: TrainConfig | None = None) -> list[TrainConfig]:
+    """The paper's 14 configurations: Q(lambda), then SARSA(lambda), each baseline then p = 1..11."""
+    base = TrainConfig() if base is None else base
+    return [variant(base, algorithm, start) for algorithm in ALGORITHMS for start in PAPER_STARTS]
 
 
 def config_slug(config: TrainConfig) -> str:
