@@ -14,23 +14,12 @@ first call of the numba rule compiles it, so a warm-up runs before timing. The b
 from __future__ import annotations
 
 import argparse
-import platform
 import time
-from pathlib import Path
 
 import numpy as np
+from machine import describe_machine
 
 from envs import grid_navigation_v0
-
-
-def cpu_model() -> str:
-    """The CPU's model name from /proc/cpuinfo, or the platform's guess elsewhere."""
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.exists():
-        for line in cpuinfo.read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or "unknown"
 
 
 def run(env: grid_navigation_v0.raw_env, joint_actions: list[dict[str, int]]) -> float:
@@ -70,10 +59,7 @@ def main() -> None:
         f"{args.steps / seconds:,.0f} parallel steps/s (best of {args.repeats} x "
         f"{args.steps:,} steps)"
     )
-    print(
-        f"machine: {cpu_model()}, {platform.machine()}, {platform.system()} "
-        f"{platform.release()}, Python {platform.python_version()}, numpy {np.__version__}"
-    )
+    print(f"machine: {describe_machine()}, numpy {np.__version__}")
 
 
 if __name__ == "__main__":

@@ -10,31 +10,18 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import tempfile
 import time
 from pathlib import Path
 
 import rerun as rr
+from machine import describe_machine
 
 from ose_marl.config import TrainConfig
 from ose_marl.training import train
 from viz import RunRecorder
 
 CONFIG = TrainConfig(episodes=100, map="paper")
-
-
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as info:
-            cpu = next(line.split(":", 1)[1].strip() for line in info if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return (
-        f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, "
-        f"Python {platform.python_version()}, rerun-sdk {rr.__version__}"
-    )
 
 
 def best_time(run, repeats: int) -> float:
@@ -57,7 +44,7 @@ def main() -> None:
         plain = best_time(lambda: train(CONFIG), args.repeats)
         recorded = best_time(lambda: train(CONFIG, recorder=RunRecorder(next(paths))), args.repeats)
         size = (Path(folder) / "run0.rrd").stat().st_size
-    print(f"machine: {machine()}")
+    print(f"machine: {describe_machine()}, rerun-sdk {rr.__version__}")
     print(f"run: {CONFIG.run_name}, {CONFIG.episodes} episodes, per-step positions recorded")
     print(f"training without recorder: {plain:.3f} s (best of {args.repeats})")
     print(f"training with recorder:    {recorded:.3f} s")

@@ -7,20 +7,20 @@ at least 98% of runs, take the one with the best Sr/PI x 100 of OSE-Q(lambda) p=
 mu is fixed at 1: a state is eliminated once it has been a minimum n episodes in a row with
 n * mu >= I0 exp(h / k), so only I0 / mu matters and sweeping mu too would repeat the grid.
 
-    python benchmarks/sweep_calibration.py [--runs 200] [--out docs/calibration.md]
+    python benchmarks/sweep_calibration.py [--runs 200] [--out docs/calibration-sweep.md] [--smoke]
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
-import platform
 import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import polars as pl
+from machine import describe_machine
 
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.engine import run_batch
@@ -48,13 +48,15 @@ def run(config: TrainConfig, runs: int) -> pl.DataFrame:
     )
 
 
-def sweep(runs: int) -> pl.DataFrame:
+def sweep(runs: int, *, smoke: bool = False) -> pl.DataFrame:
     rows = []
-    for name, (schedule, decay) in SCHEDULES.items():
+    schedules = dict(list(SCHEDULES.items())[:1]) if smoke else SCHEDULES
+    grid = list(itertools.product(CONNECTIVITIES, INITIAL_THRESHOLDS, HS))
+    for name, (schedule, decay) in schedules.items():
         learner = LearnerConfig(algorithm="q_lambda", epsilon_schedule=schedule, epsilon_decay=decay)
         baseline_config = TrainConfig(learner=learner, elimination=EliminationConfig(enabled=False))
         baseline = run(baseline_config, runs)
-        for connectivity, initial, h in itertools.product(CONNECTIVITIES, INITIAL_THRESHOLDS, HS):
+        for connectivity, initial, h in grid[:1] if smoke else grid:
             elimination = EliminationConfig(
                 start=START, mu=1.0, initial_threshold=initial, h=h, connectivity=connectivity
             )
@@ -92,12 +94,18 @@ def choose(table: pl.DataFrame) -> tuple[dict, bool]:
     return eligible.sort("Sr/PI x100", descending=True, nulls_last=True).row(0, named=True), True
 
 
+def _cell(value, decimals: int) -> str:
+    if value is None:
+        return "n/a"  # Sr/PI is undefined when PI <= 0
+    return f"{value:.{decimals}f}" if isinstance(value, float) else str(value)
+
+
 def markdown(table: pl.DataFrame, best: dict, met: bool, runs: int, seconds: float) -> str:
     header = list(table.columns)
     lines = [
         f"Sweep of OSE-Q(lambda) p={START} on the paper map, {runs} runs x 100 episodes per setting, "
         f"mu = 1, alpha 0.3, gamma 0.95, lambda 0.5, epsilon0 0.5; took {seconds:.0f} s on "
-        f"{platform.machine()} ({platform.python_implementation()} {platform.python_version()}).",
+        f"{describe_machine()}.",
         "",
         "| " + " | ".join(header) + " |",
         "|" + "---|" * len(header),
@@ -106,10 +114,7 @@ def markdown(table: pl.DataFrame, best: dict, met: bool, runs: int, seconds: flo
         cells = []
         for key in header:
             value = row[key]
-            if isinstance(value, float):
-                cells.append(f"{value:.3f}" if key == "Sp" else f"{value:.2f}")
-            else:
-                cells.append(str(value))
+            cells.append(_cell(value, 3 if key == "Sp" else 2))
         lines.append("| " + " | ".join(cells) + " |")
     rule = "best Sr/PI x 100 with Sp >= 98%" if met else (
         "no setting reached Sp >= 98%, so the highest Sp, then the best Sr/PI x 100"
@@ -118,7 +123,7 @@ def markdown(table: pl.DataFrame, best: dict, met: bool, runs: int, seconds: flo
         "",
         f"Chosen ({rule}): schedule {best['schedule']}, "
         f"{best['neighbours']} neighbours, I0 = {best['I0']}, "
-        f"h = {best['h']} (Sp {best['Sp']:.3f}, Sr/PI x 100 {best['Sr/PI x100']:.2f}).",
+        f"h = {best['h']} (Sp {best['Sp']:.3f}, Sr/PI x 100 {_cell(best['Sr/PI x100'], 2)}).",
     ]
     return "\n".join(lines) + "\n"
 
@@ -127,9 +132,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=200)
     parser.add_argument("--out", type=Path, default=None, help="write the table as markdown here")
+    parser.add_argument("--smoke", action="store_true", help="one setting only (CI)")
     args = parser.parse_args()
     started = time.perf_counter()
-    table = sweep(args.runs)
+    table = sweep(args.runs, smoke=args.smoke)
     best, met = choose(table)
     text = markdown(table, best, met, args.runs, time.perf_counter() - started)
     print(text)

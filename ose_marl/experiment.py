@@ -116,7 +116,8 @@ def run_chunk(config: TrainConfig, first_run: int, n_runs: int, engine: str) -> 
     """Runs ``first_run .. first_run + n_runs - 1`` of ``config``: columns ``run, seed`` + train's."""
     seeds = [config.seed + run for run in range(first_run, first_run + n_runs)]
     if engine == "fast":
-        frame = run_batch(config, seeds).episodes_frame()
+        # One thread per worker process: the processes are the parallelism here.
+        frame = run_batch(config, seeds, threads=1).episodes_frame()
         return frame.with_columns(pl.col("run") + first_run)
     frames = [
         train(config.with_seed(seed)).episodes.select(

@@ -302,14 +302,13 @@ def summarize(
         different episodes.
     """
     _check_tolerances(rel_tol=rel_tol, abs_tol=abs_tol)
-    require_columns(
-        episodes,
-        ("config", "algorithm", "elimination_start", *_CURVE_COLUMNS, "reached_goal", "eliminated"),
-        what="summarize",
-    )
+    needed = ("config", "algorithm", "elimination_start", *_CURVE_COLUMNS, "reached_goal", "eliminated")
+    require_columns(episodes, needed, what="summarize")
     rows = []
-    partitions = episodes.partition_by("config", as_dict=True)
-    for (config,), frame in sorted(partitions.items()):
+    # One configuration's needed columns at a time: Table 1's full table is ~200 MB.
+    columns = list(dict.fromkeys(needed))
+    for config in sorted(episodes["config"].unique().to_list()):
+        frame = episodes.filter(pl.col("config") == config).select(columns)
         algorithms = frame["algorithm"].unique().to_list()
         starts = frame["elimination_start"].unique().to_list()
         if len(algorithms) != 1 or len(starts) != 1:

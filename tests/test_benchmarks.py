@@ -1,0 +1,46 @@
+"""Smoke runs of the benchmark scripts, so that they keep working (their figures are in the docs)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+def run_script(name: str, *args: str, tmp_path: Path) -> str:
+    env = {**os.environ, "CI": "true", "XDG_CONFIG_HOME": str(tmp_path)}
+    completed = subprocess.run(
+        [sys.executable, str(BENCHMARKS / name), *args],
+        capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600, check=False,
+    )
+    assert completed.returncode == 0, completed.stderr
+    return completed.stdout
+
+
+def test_env_benchmark_prints_steps_per_second(tmp_path):
+    out = run_script("bench_env.py", "--steps", "2000", "--repeats", "1", tmp_path=tmp_path)
+    assert "parallel steps/s" in out and "machine:" in out
+
+
+@pytest.mark.slow
+def test_engine_benchmark_smoke(tmp_path):
+    out = run_script("bench_engine.py", "--smoke", tmp_path=tmp_path)
+    assert "(a) PettingZoo loop" in out and "the PettingZoo loop)" in out
+    assert "(c) Table 1 protocol, 14 configurations x 4 runs" in out
+    assert "peak memory" in out
+
+
+def test_recording_benchmark_smoke(tmp_path):
+    out = run_script("bench_recording.py", "--repeats", "1", tmp_path=tmp_path)
+    assert "recording size:" in out and "MB" in out
+
+
+def test_calibration_sweep_smoke(tmp_path):
+    out = run_script("sweep_calibration.py", "--smoke", "--runs", "3", tmp_path=tmp_path)
+    assert "| exponential 0.90 | 4 | 4.00 | 0.00 |" in out
+    assert "Chosen (" in out
