@@ -91,14 +91,23 @@ def test_inspect_prints_config_and_elimination_history(recording):
             assert "no state eliminated" in section
 
 
-@pytest.mark.parametrize("kind", ["missing", "empty", "garbage", "truncated"])
-def test_view_and_inspect_refuse_bad_files(bad_files, kind):
+@pytest.mark.parametrize(
+    ("kind", "reason"),
+    [
+        ("missing", "no such recording"),
+        ("empty", "the recording is empty"),
+        ("garbage", "not a rerun recording"),
+        ("truncated", "truncated"),
+    ],
+)
+def test_view_and_inspect_refuse_bad_files(bad_files, kind, reason):
     path = bad_files[kind]
     for call in (lambda: view_recordings([path]), lambda: inspect_recording(path)):
         with pytest.raises(RecordingError) as caught:
             call()
         message = str(caught.value)
-        assert str(path) in message and "\n" not in message and ";" in message
+        assert str(path) in message and reason in message
+        assert "\n" not in message and ";" in message  # one line: what, then the fix
 
 
 def test_view_checks_every_file_before_starting_anything(bad_files, recording, monkeypatch):

@@ -54,6 +54,10 @@ _IMAGE_LAYERS = {
 }
 
 
+#: Every .rrd file starts with these bytes (then a version digit).
+RRD_MAGIC = b"RRF"
+
+
 class RecordingError(ValueError):
     """A file that cannot be read as an ose-marl recording; the message says why and what to do."""
 
@@ -95,6 +99,9 @@ def open_reader(path: str | os.PathLike[str]) -> tuple[RrdReader, bool]:
         raise _fail(path, "not a file", "pass the path of an .rrd recording")
     if path.stat().st_size == 0:
         raise _fail(path, "the recording is empty (0 bytes)", "record the run again with `ose-marl train`")
+    with path.open("rb") as handle:
+        if not handle.read(len(RRD_MAGIC)).startswith(RRD_MAGIC):
+            raise _fail(path, "not a rerun recording (.rrd)", "pass a file written by `ose-marl train`")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RerunWarning)
         try:
