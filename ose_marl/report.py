@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import polars as pl
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
 
 from ose_marl.io import write_atomic_bytes
 from ose_marl.metrics import (
@@ -181,6 +182,10 @@ def table1_markdown(
     return "\n".join(lines)
 
 
+#: Labelled ticks of the log-scale steps axis.
+STEP_TICKS = (10, 20, 50, 100, 200, 500)
+
+
 def plot_figure6(
     episodes: pl.DataFrame,
     path: str | os.PathLike[str],
@@ -195,7 +200,8 @@ def plot_figure6(
     Four panels (rows: Q(lambda), SARSA(lambda); columns: OSE with p in {1, 3, 5}, p in
     {7, 9, 11}), each with the baseline and its OSE variants: the learning curve (mean steps over
     runs and robots), the interquartile range of the per-run means shaded, and the convergence
-    episode (with ``rel_tol, abs_tol, last``) as a dotted vertical line in the curve's colour. A
+    episode (with ``rel_tol, abs_tol, last``) as a dotted vertical line in the curve's colour, on a
+    logarithmic steps axis. A
     curve that never settled gets no line and says so in the legend. Configurations missing from
     ``episodes`` are left out; a panel with none says "no data". The size is 12 x 8 inches at
     ``dpi`` (1800 x 1200 pixels at 150). Returns the path written.
@@ -244,7 +250,12 @@ def _draw_panel(
     name = ALGORITHM_LABELS.get(algorithm, algorithm)
     axes.set_title(f"{name} vs OSE-{name}, p ∈ {{{', '.join(map(str, starts))}}}")
     axes.set_xlabel("episode")
-    axes.set_ylabel("steps per episode")
+    # Log scale: the curves fall from ~450 to ~14 steps, and the differences that matter (a few
+    # failing robots, late eliminations) live on the plateau a linear axis flattens.
+    axes.set_yscale("log")
+    axes.set_yticks(STEP_TICKS, [str(tick) for tick in STEP_TICKS])
+    axes.yaxis.set_minor_formatter(NullFormatter())
+    axes.set_ylabel("steps per episode (log scale)")
     curves = [(None, BASELINE_COLOUR)] + list(zip(starts, VARIANT_COLOURS, strict=False))
     drawn = 0
     for start, colour in curves:

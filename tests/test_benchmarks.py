@@ -44,3 +44,8 @@ def test_calibration_sweep_smoke(tmp_path):
     out = run_script("sweep_calibration.py", "--smoke", "--runs", "3", tmp_path=tmp_path)
     assert "| exponential 0.90 | 4 | 4.00 | 0.00 |" in out
     assert "Chosen (" in out
+
+
+def test_failure_analysis_smoke(tmp_path):
+    out = run_script("failure_analysis.py", "--runs", "3", tmp_path=tmp_path)
+    assert out.count("failing robots") == 6 and "of 9 robot-runs" in out
