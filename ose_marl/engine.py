@@ -34,7 +34,7 @@ from ose_marl.elimination import eliminate_step
 from ose_marl.learners import ALGORITHM_CODES
 from ose_marl.rng import robot_states
 from ose_marl.td import clear_traces, select_action, td_step, td_update
-from ose_marl.training import EPISODE_SCHEMA
+from ose_marl.tables import RUN_SCHEMA
 
 
 def kernel_fingerprint() -> str:
@@ -87,7 +87,7 @@ class BatchResult:
                 "insignificant": self.insignificant.ravel(),
             }
         )
-        return frame.cast({"run": pl.Int64, "seed": pl.Int64, **EPISODE_SCHEMA})
+        return frame.cast({"run": pl.Int64, "seed": pl.Int64, **RUN_SCHEMA})
 
 
 def _compile_run_batch(fingerprint: str):

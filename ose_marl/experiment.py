@@ -11,7 +11,7 @@ the same whatever ``workers`` is. With an output folder ``out``::
 
     out/experiment.json          what is being run: configurations, runs, engine, versions
     out/configs/<slug>.parquet   one configuration's rows, written as soon as it is complete
-    out/episodes.parquet         every configuration's rows (metrics.EPISODE_COLUMNS)
+    out/episodes.parquet         every configuration's rows (tables.EXPERIMENT_SCHEMA)
     out/summary.parquet          one row per configuration (metrics.SUMMARY_COLUMNS)
 
 Every file is written atomically. A folder that already holds files is refused unless ``resume``
@@ -44,7 +44,8 @@ from envs.maps import load_map
 from ose_marl.config import ALGORITHMS, TrainConfig
 from ose_marl.engine import run_batch
 from ose_marl.io import write_atomic_text, write_parquet_atomic
-from ose_marl.metrics import EPISODE_COLUMNS, summarize
+from ose_marl.metrics import summarize
+from ose_marl.tables import EXPERIMENT_SCHEMA
 from ose_marl.training import train
 
 ENGINES = ("fast", "pettingzoo")
@@ -412,7 +413,7 @@ def _config_frame(config: TrainConfig, chunks: list[pl.DataFrame]) -> pl.DataFra
         pl.lit(start, pl.Int64).alias("elimination_start"),
         pl.all(),
     )
-    return frame.sort("run", "episode", "robot").cast(EPISODE_COLUMNS).select(list(EPISODE_COLUMNS))
+    return frame.sort("run", "episode", "robot").cast(EXPERIMENT_SCHEMA).select(list(EXPERIMENT_SCHEMA))
 
 
 def _json(data: dict[str, Any]) -> str:

@@ -2,7 +2,7 @@
 
 Everything here is a small pure function over polars frames. The input is the long per-episode
 table ``episodes`` with one row per (config, run, episode, robot) and the columns of
-:data:`EPISODE_COLUMNS`; the functions that take ``episodes`` for *one* configuration refuse a frame
+:data:`ose_marl.tables.EXPERIMENT_SCHEMA`; the functions that take ``episodes`` for *one* configuration refuse a frame
 that mixes several.
 
 Symbols (SPEC section 4), for one configuration run R times for K episodes:
@@ -23,25 +23,6 @@ import math
 from collections.abc import Iterable
 
 import polars as pl
-
-#: The columns of the per-episode table and their types.
-EPISODE_COLUMNS: dict[str, pl.DataType] = {
-    "config": pl.String(),
-    "algorithm": pl.String(),
-    "elimination_start": pl.Int64(),
-    "run": pl.Int64(),
-    "seed": pl.Int64(),
-    "episode": pl.Int64(),
-    "robot": pl.String(),
-    "steps": pl.Int64(),
-    "return": pl.Float64(),
-    "reached_goal": pl.Boolean(),
-    "bumps": pl.Int64(),
-    "epsilon": pl.Float64(),
-    "threshold": pl.Float64(),
-    "eliminated": pl.Int64(),
-    "insignificant": pl.Int64(),
-}
 
 #: The columns of :func:`summarize`'s result, one row per configuration, and their types.
 SUMMARY_COLUMNS: dict[str, pl.DataType] = {
@@ -272,7 +253,7 @@ def summarize(
     ----------
     episodes
         The long per-episode table of any number of configurations (columns
-        :data:`EPISODE_COLUMNS` except ``seed, return, bumps, epsilon, threshold, insignificant``,
+        :data:`ose_marl.tables.EXPERIMENT_SCHEMA` except ``seed, return, bumps, epsilon, threshold, insignificant``,
         which are not needed). Each configuration has one ``algorithm`` and one
         ``elimination_start`` (null: the baseline without elimination).
     rel_tol, abs_tol, last

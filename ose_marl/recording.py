@@ -69,7 +69,7 @@ class Recorder(Protocol):
         self, episode: int, learners: dict[str, Learner], rows: list[dict[str, Any]]
     ) -> None:
         """``rows``: this episode's result rows, one per robot, the same dicts as the result
-        table's rows (columns of ``ose_marl.training.EPISODE_COLUMNS``)."""
+        table's rows (columns of ``ose_marl.tables.RUN_SCHEMA``)."""
 
     def on_run_end(self, completed: bool) -> None:
         """Always called last; ``completed`` is False when training raised or was interrupted."""

@@ -18,21 +18,8 @@ from ose_marl.config import TrainConfig
 from ose_marl.learners import Learner
 from ose_marl.recording import FREE, GOAL, OBSTACLE, Recorder, RunInfo
 from ose_marl.rng import robot_states
+from ose_marl.tables import RUN_SCHEMA
 
-#: Columns of the per-episode table, one row per (episode, robot), and their types.
-EPISODE_SCHEMA: dict[str, pl.DataType] = {
-    "episode": pl.Int64(),
-    "robot": pl.String(),
-    "steps": pl.Int64(),
-    "return": pl.Float64(),
-    "reached_goal": pl.Boolean(),
-    "bumps": pl.Int64(),
-    "epsilon": pl.Float64(),
-    "threshold": pl.Float64(),
-    "eliminated": pl.Int64(),
-    "insignificant": pl.Int64(),
-}
-EPISODE_COLUMNS = tuple(EPISODE_SCHEMA)
 
 
 @dataclass
@@ -140,4 +127,4 @@ def train(config: TrainConfig, recorder: Recorder | None = None) -> TrainResult:
         env.close()
         if recorder is not None:
             recorder.on_run_end(completed)
-    return TrainResult(config, learners, pl.DataFrame(rows, schema=EPISODE_SCHEMA))
+    return TrainResult(config, learners, pl.DataFrame(rows, schema=RUN_SCHEMA))

@@ -1,4 +1,4 @@
-"""Hand-made per-episode tables with the exact schema of ``ose_marl.metrics.EPISODE_COLUMNS``."""
+"""Hand-made per-episode tables with the exact schema of ``ose_marl.tables.EXPERIMENT_SCHEMA``."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import polars as pl
 
-from ose_marl.metrics import EPISODE_COLUMNS
+from ose_marl.tables import EXPERIMENT_SCHEMA
 
 
 def config_frame(
@@ -52,7 +52,7 @@ def config_frame(
                         "insignificant": 0,
                     }
                 )
-    return pl.DataFrame(rows, schema=EPISODE_COLUMNS)
+    return pl.DataFrame(rows, schema=EXPERIMENT_SCHEMA)
 
 
 def curve_frame(

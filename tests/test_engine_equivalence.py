@@ -51,3 +51,12 @@ def test_equivalence_covers_elimination_and_failures():
     batch = run_batch(config, SEEDS)
     assert batch.eliminated[:, -1].sum() > 0
     assert batch.reached[:, 0].any()
+
+
+def test_thread_count_does_not_change_results():
+    config = TrainConfig(elimination=EliminationConfig(start=2, initial_threshold=2.0, h=0.5), episodes=20)
+    one, two = run_batch(config, range(6), threads=1), run_batch(config, range(6), threads=2)
+    assert one.episodes_frame().equals(two.episodes_frame())
+    np.testing.assert_array_equal(one.q, two.q)
+    with pytest.raises(ValueError, match="threads=0 is out of range"):
+        run_batch(config, [0], threads=0)

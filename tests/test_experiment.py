@@ -11,7 +11,8 @@ import pytest
 from ose_marl import experiment
 from ose_marl.config import EliminationConfig, TrainConfig
 from ose_marl.experiment import ExperimentInterrupted, config_slug, run_experiment
-from ose_marl.metrics import EPISODE_COLUMNS, SUMMARY_COLUMNS
+from ose_marl.metrics import SUMMARY_COLUMNS
+from ose_marl.tables import EXPERIMENT_SCHEMA
 from ose_marl.training import train
 
 BASE = TrainConfig(episodes=5, seed=10)
@@ -41,7 +42,7 @@ def test_run_i_uses_seed_plus_i_and_equals_train(reference):
 
 def test_tables_have_the_documented_columns_and_sizes(reference):
     episodes, summary = reference.episodes, reference.summary
-    assert dict(episodes.schema) == EPISODE_COLUMNS
+    assert dict(episodes.schema) == EXPERIMENT_SCHEMA
     assert dict(summary.schema) == SUMMARY_COLUMNS
     assert episodes.group_by("config").len().sort("config").rows() == [
         (OSE_3.label, RUNS * 5 * ROBOTS),

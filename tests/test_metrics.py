@@ -11,7 +11,6 @@ import pytest
 import ose_marl.io
 import ose_marl.metrics
 from ose_marl.metrics import (
-    EPISODE_COLUMNS,
     SUMMARY_COLUMNS,
     acceleration_factor,
     convergence_episode,
@@ -23,6 +22,7 @@ from ose_marl.metrics import (
     successful_runs,
     summarize,
 )
+from ose_marl.tables import EXPERIMENT_SCHEMA
 from synthetic_episodes import config_frame, curve_frame
 
 FINAL = 8  # episodes per run in the protocol fixture
@@ -291,7 +291,7 @@ def test_summary_refuses_two_baselines_of_one_algorithm(protocol_episodes: pl.Da
 
 
 def test_episode_schema_is_the_documented_one() -> None:
-    assert list(EPISODE_COLUMNS) == [
+    assert list(EXPERIMENT_SCHEMA) == [
         "config", "algorithm", "elimination_start", "run", "seed", "episode", "robot", "steps",
         "return", "reached_goal", "bumps", "epsilon", "threshold", "eliminated", "insignificant",
     ]

@@ -11,7 +11,8 @@ import polars as pl
 import pytest
 
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
-from ose_marl.training import EPISODE_COLUMNS, train
+from ose_marl.tables import RUN_SCHEMA
+from ose_marl.training import train
 
 # Shortest paths on the paper map to the goal at (4, 4), entered from (7, 4) through (6, 4), (5, 4):
 # robot_0 (0, 0): 7 down, 4 right, 3 up = 14; robot_1 (0, 9): 7 + 5 + 3 = 15; robot_2 (9, 9):
@@ -37,7 +38,7 @@ def test_baselines_learn_near_shortest_paths(algorithm):
 def test_result_table_has_one_row_per_episode_and_robot():
     result = train(TrainConfig(episodes=6, seed=3))
     frame = result.episodes
-    assert frame.columns == list(EPISODE_COLUMNS)
+    assert frame.columns == list(RUN_SCHEMA)
     assert frame.height == 6 * 3
     assert frame.select("episode", "robot").unique().height == 18
     assert set(result.learners) == {"robot_0", "robot_1", "robot_2"}

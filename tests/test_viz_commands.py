@@ -22,15 +22,8 @@ REPO = Path(__file__).resolve().parents[1]
 SHORT = TrainConfig(episodes=10, elimination=EliminationConfig(start=2, initial_threshold=3.0, h=1.0))
 
 
-@pytest.fixture(autouse=True)
-def _no_rerun_home(monkeypatch: pytest.MonkeyPatch, tmp_path_factory: pytest.TempPathFactory) -> None:
-    monkeypatch.setenv("CI", "true")
-    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path_factory.mktemp("xdg")))
-
-
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory):
-    os.environ.setdefault("CI", "true")
     path = tmp_path_factory.mktemp("run") / "short.rrd"
     result = train(SHORT, recorder=RunRecorder(path))
     return path, result

@@ -42,16 +42,9 @@ RERUN = Path(sys.executable).parent / "rerun"
 SHORT = TrainConfig(episodes=12, elimination=EliminationConfig(start=2, initial_threshold=3.0, h=1.0))
 
 
-@pytest.fixture(autouse=True)
-def _no_rerun_home(monkeypatch: pytest.MonkeyPatch, tmp_path_factory: pytest.TempPathFactory) -> None:
-    monkeypatch.setenv("CI", "true")
-    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path_factory.mktemp("xdg")))
-
-
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory):
     """One short real run with elimination from episode 2, recorded."""
-    os.environ.setdefault("CI", "true")
     path = tmp_path_factory.mktemp("run") / "short.rrd"
     result = train(SHORT, recorder=RunRecorder(path))
     return path, result

@@ -21,6 +21,7 @@ import polars as pl
 from rerun.chunk import RrdReader
 from rerun.error_utils import RerunWarning
 
+from ose_marl.tables import RUN_SCHEMA
 from viz.recorder import (
     ELIMINATED,
     ELIMINATED_OBSTACLE,
@@ -32,19 +33,6 @@ from viz.recorder import (
     TIMELINE_EPISODE,
 )
 
-#: Columns of :func:`read_metrics` and their types: the training table's (``EPISODE_SCHEMA``).
-METRIC_SCHEMA: dict[str, pl.DataType] = {
-    "episode": pl.Int64(),
-    "robot": pl.String(),
-    "steps": pl.Int64(),
-    "return": pl.Float64(),
-    "reached_goal": pl.Boolean(),
-    "bumps": pl.Int64(),
-    "epsilon": pl.Float64(),
-    "threshold": pl.Float64(),
-    "eliminated": pl.Int64(),
-    "insignificant": pl.Int64(),
-}
 
 # Per-episode images of every robot: layer -> (archetype, numpy dtype of the pixels).
 _IMAGE_LAYERS = {
@@ -232,12 +220,12 @@ def _metrics_frame(
             for name in RUN_METRICS:
                 row[name] = scalars[f"metrics/{name}"].get(episode)
             rows.append(row)
-    frame = pl.DataFrame(rows, schema={name: pl.Float64() for name in METRIC_SCHEMA} | {"robot": pl.String()})
-    return frame.select(pl.col(name).cast(dtype) for name, dtype in METRIC_SCHEMA.items())
+    frame = pl.DataFrame(rows, schema={name: pl.Float64() for name in RUN_SCHEMA} | {"robot": pl.String()})
+    return frame.select(pl.col(name).cast(dtype) for name, dtype in RUN_SCHEMA.items())
 
 
 def read_metrics(path: str | os.PathLike[str]) -> pl.DataFrame:
-    """One row per finished (episode, robot): the columns of the training table (:data:`METRIC_SCHEMA`)."""
+    """One row per finished (episode, robot): the columns of the training table (:data:`RUN_SCHEMA`)."""
     return load_recording(path).metrics
 
 

@@ -1,0 +1,30 @@
+"""The columns of the result tables: one definition for training, the engine, experiments,
+metrics and the dashboard's readers."""
+
+from __future__ import annotations
+
+import polars as pl
+
+#: One run's per-episode table (``train(...).episodes``): one row per (episode, robot).
+RUN_SCHEMA: dict[str, pl.DataType] = {
+    "episode": pl.Int64(),
+    "robot": pl.String(),
+    "steps": pl.Int64(),
+    "return": pl.Float64(),
+    "reached_goal": pl.Boolean(),
+    "bumps": pl.Int64(),
+    "epsilon": pl.Float64(),
+    "threshold": pl.Float64(),  # I(k); null without elimination
+    "eliminated": pl.Int64(),  # states in the eliminated set after the episode
+    "insignificant": pl.Int64(),  # states with a non-zero insignificance counter
+}
+
+#: An experiment's long table (``episodes.parquet``): one row per (config, run, episode, robot).
+EXPERIMENT_SCHEMA: dict[str, pl.DataType] = {
+    "config": pl.String(),  # TrainConfig.label, e.g. "OSE-Q(lambda) p=5"
+    "algorithm": pl.String(),
+    "elimination_start": pl.Int64(),  # null for the baseline without elimination
+    "run": pl.Int64(),
+    "seed": pl.Int64(),  # the run's seed: config.seed + run
+    **RUN_SCHEMA,
+}
