@@ -13,3 +13,15 @@ def _rerun_writes_nothing_home(tmp_path_factory: pytest.TempPathFactory):
     patch.setenv("XDG_CONFIG_HOME", str(tmp_path_factory.mktemp("xdg")))
     yield
     patch.undo()
+
+
+@pytest.fixture(scope="session")
+def recorded(tmp_path_factory: pytest.TempPathFactory):
+    """``SHORT`` (tests/short_run.py) trained once and recorded: ``(path, TrainResult)``."""
+    from short_run import SHORT
+
+    from ose_marl.training import train
+    from viz import RunRecorder
+
+    path = tmp_path_factory.mktemp("run") / "short.rrd"
+    return path, train(SHORT, recorder=RunRecorder(path))

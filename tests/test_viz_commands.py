@@ -12,26 +12,18 @@ from pathlib import Path
 
 import pytest
 
-from ose_marl.config import EliminationConfig, TrainConfig
-from ose_marl.training import train
-from viz import RecordingError, RunRecorder
+from short_run import SHORT
+
+from viz import RecordingError
 from viz import commands
 from viz.commands import inspect_recording, view_recordings, web_viewer_url
 
 REPO = Path(__file__).resolve().parents[1]
-SHORT = TrainConfig(episodes=10, elimination=EliminationConfig(start=2, initial_threshold=3.0, h=1.0))
-
-
-@pytest.fixture(scope="module")
-def recording(tmp_path_factory: pytest.TempPathFactory):
-    path = tmp_path_factory.mktemp("run") / "short.rrd"
-    result = train(SHORT, recorder=RunRecorder(path))
-    return path, result
 
 
 @pytest.fixture
-def bad_files(tmp_path: Path, recording) -> dict[str, Path]:
-    good = recording[0].read_bytes()
+def bad_files(tmp_path: Path, recorded) -> dict[str, Path]:
+    good = recorded[0].read_bytes()
     files = {
         "missing": tmp_path / "missing.rrd",
         "empty": tmp_path / "empty.rrd",
@@ -66,10 +58,10 @@ def listening_addresses(port: int) -> set[str]:
     return found
 
 
-def test_inspect_prints_config_and_elimination_history(recording):
-    path, result = recording
+def test_inspect_prints_config_and_elimination_history(recorded):
+    path, result = recorded
     text = inspect_recording(path)
-    assert f"run {SHORT.run_name}: 10 of 10 episodes finished, run completed" in text
+    assert f"run {SHORT.run_name}: 12 of 12 episodes finished, run completed" in text
     assert "  elimination.start = 2" in text
     assert "  learner.algorithm = q_lambda" in text
     for robot, learner in result.learners.items():
@@ -103,19 +95,19 @@ def test_view_and_inspect_refuse_bad_files(bad_files, kind, reason):
         assert "\n" not in message and ";" in message  # one line: what, then the fix
 
 
-def test_view_checks_every_file_before_starting_anything(bad_files, recording, monkeypatch):
+def test_view_checks_every_file_before_starting_anything(bad_files, recorded, monkeypatch):
     monkeypatch.setattr(commands.subprocess, "run", lambda *a, **k: pytest.fail("viewer started"))
     with pytest.raises(RecordingError, match="garbage.rrd"):
-        view_recordings([recording[0], bad_files["garbage"]])
+        view_recordings([recorded[0], bad_files["garbage"]])
 
 
-def test_native_view_opens_the_files_in_the_venvs_rerun(recording, monkeypatch):
+def test_native_view_opens_the_files_in_the_venvs_rerun(recorded, monkeypatch):
     calls = []
     monkeypatch.setattr(
         commands.subprocess, "run", lambda command, **k: calls.append(command) or subprocess.CompletedProcess(command, 0)
     )
-    assert view_recordings([recording[0]]) == 0
-    assert calls == [[str(Path(sys.executable).parent / "rerun"), str(recording[0])]]
+    assert view_recordings([recorded[0]]) == 0
+    assert calls == [[str(Path(sys.executable).parent / "rerun"), str(recorded[0])]]
 
 
 def start_web_view(path: Path, port: int, grpc_port: int) -> subprocess.Popen:
@@ -136,9 +128,9 @@ def wait_for_url(server: subprocess.Popen) -> str:
     return line.split()[3]
 
 
-def test_web_view_listens_on_localhost_only_and_stops_on_sigint(recording):
+def test_web_view_listens_on_localhost_only_and_stops_on_sigint(recorded):
     port, grpc_port = free_port(), free_port()
-    server = start_web_view(recording[0], port, grpc_port)
+    server = start_web_view(recorded[0], port, grpc_port)
     try:
         url = wait_for_url(server)
         assert url == web_viewer_url(port, grpc_port)

@@ -15,8 +15,9 @@ import polars as pl
 import pytest
 from polars.testing import assert_frame_equal
 from rerun.chunk import RrdReader
+from short_run import SHORT
 
-from ose_marl.config import EliminationConfig, TrainConfig
+from ose_marl.config import TrainConfig
 from ose_marl.recording import FREE, GOAL, OBSTACLE, RunInfo
 from ose_marl.training import train
 from viz import (
@@ -39,15 +40,6 @@ from viz.recorder import (
 
 REPO = Path(__file__).resolve().parents[1]
 RERUN = Path(sys.executable).parent / "rerun"
-SHORT = TrainConfig(episodes=12, elimination=EliminationConfig(start=2, initial_threshold=3.0, h=1.0))
-
-
-@pytest.fixture(scope="module")
-def recorded(tmp_path_factory: pytest.TempPathFactory):
-    """One short real run with elimination from episode 2, recorded."""
-    path = tmp_path_factory.mktemp("run") / "short.rrd"
-    result = train(SHORT, recorder=RunRecorder(path))
-    return path, result
 
 
 def verify(path: Path) -> subprocess.CompletedProcess:
