@@ -70,14 +70,20 @@ def main() -> None:
     own, child = peak_memory_mb()
 
     print(f"machine: {describe_machine()}")
-    print(f"(a) PettingZoo loop, {runs_a} runs x {config.episodes} episodes: {steps_a:,} robot-steps "
-          f"in {time_a:.2f} s = {steps_a / time_a:,.0f} robot-steps/s")
-    print(f"(b) fast engine, same runs, 1 thread: {time_b:.3f} s = {steps_b / time_b:,.0f} "
-          f"robot-steps/s ({time_a / time_b:.1f}x the PettingZoo loop); all cores: {time_b_all:.3f} s "
-          f"= {steps_b / time_b_all:,.0f} robot-steps/s ({time_a / time_b_all:.1f}x)")
-    print(f"(c) Table 1 protocol, {len(configs)} configurations x {runs_c} runs, {args.workers} "
-          f"workers: {steps_c:,} robot-steps in {time_c:.1f} s wall = {steps_c / time_c:,.0f} "
-          "robot-steps/s")
+    print(
+        f"(a) PettingZoo loop, {runs_a} runs x {config.episodes} episodes: {steps_a:,} robot-steps "
+        f"in {time_a:.2f} s = {steps_a / time_a:,.0f} robot-steps/s"
+    )
+    print(
+        f"(b) fast engine, same runs, 1 thread: {time_b:.3f} s = {steps_b / time_b:,.0f} "
+        f"robot-steps/s ({time_a / time_b:.1f}x the PettingZoo loop); all cores: {time_b_all:.3f} s "
+        f"= {steps_b / time_b_all:,.0f} robot-steps/s ({time_a / time_b_all:.1f}x)"
+    )
+    print(
+        f"(c) Table 1 protocol, {len(configs)} configurations x {runs_c} runs, {args.workers} "
+        f"workers: {steps_c:,} robot-steps in {time_c:.1f} s wall = {steps_c / time_c:,.0f} "
+        "robot-steps/s"
+    )
     print(f"peak memory: {own:.0f} MB this process, {child:.0f} MB largest worker")
 
 

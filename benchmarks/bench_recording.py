@@ -35,7 +35,9 @@ def best_time(run, repeats: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3, help="runs of each variant; the best counts")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="runs of each variant; the best counts"
+    )
     args = parser.parse_args()
     os.environ.setdefault("CI", "true")  # rerun writes nothing to the home folder
     train(TrainConfig(episodes=2))  # compile the numba kernels outside the timings

@@ -46,7 +46,8 @@ def main() -> None:
     for algorithm in ("q_lambda", "sarsa_lambda"):
         for start in (1, 5, 11):
             config = TrainConfig(
-                learner=LearnerConfig(algorithm=algorithm), elimination=EliminationConfig(start=start)
+                learner=LearnerConfig(algorithm=algorithm),
+                elimination=EliminationConfig(start=start),
             )
             batch = run_batch(config, range(args.runs))
             failing = [
@@ -56,11 +57,16 @@ def main() -> None:
                 if not batch.reached[run, -1, robot]
             ]
             cut_off = sum(
-                not goal_reachable(int(world.starts[robot]), batch.eliminated_mask[run, robot], world, targets)
+                not goal_reachable(
+                    int(world.starts[robot]), batch.eliminated_mask[run, robot], world, targets
+                )
                 for run, robot in failing
             )
             starts_gone = int(
-                sum(batch.eliminated_mask[:, robot, world.starts[robot]].sum() for robot in range(world.n_robots))
+                sum(
+                    batch.eliminated_mask[:, robot, world.starts[robot]].sum()
+                    for robot in range(world.n_robots)
+                )
             )
             print(
                 f"{config.label:24s} failing robots {len(failing):3d}, cut off by their own eliminated "

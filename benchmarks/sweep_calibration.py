@@ -53,7 +53,9 @@ def sweep(runs: int, *, smoke: bool = False) -> pl.DataFrame:
     schedules = dict(list(SCHEDULES.items())[:1]) if smoke else SCHEDULES
     grid = list(itertools.product(CONNECTIVITIES, INITIAL_THRESHOLDS, HS))
     for name, (schedule, decay) in schedules.items():
-        learner = LearnerConfig(algorithm="q_lambda", epsilon_schedule=schedule, epsilon_decay=decay)
+        learner = LearnerConfig(
+            algorithm="q_lambda", epsilon_schedule=schedule, epsilon_decay=decay
+        )
         baseline_config = TrainConfig(learner=learner, elimination=EliminationConfig(enabled=False))
         baseline = run(baseline_config, runs)
         for connectivity, initial, h in grid[:1] if smoke else grid:
@@ -116,8 +118,10 @@ def markdown(table: pl.DataFrame, best: dict, met: bool, runs: int, seconds: flo
             value = row[key]
             cells.append(_cell(value, 3 if key == "Sp" else 2))
         lines.append("| " + " | ".join(cells) + " |")
-    rule = "best Sr/PI x 100 with Sp >= 98%" if met else (
-        "no setting reached Sp >= 98%, so the highest Sp, then the best Sr/PI x 100"
+    rule = (
+        "best Sr/PI x 100 with Sp >= 98%"
+        if met
+        else ("no setting reached Sp >= 98%, so the highest Sp, then the best Sr/PI x 100")
     )
     lines += [
         "",

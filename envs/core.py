@@ -26,6 +26,18 @@ class Action(IntEnum):
 
 
 N_ACTIONS = len(Action)
+#: STAY as a plain int, for compiled code: always allowed, never blocked (SPEC 1 and 3.4).
+STAY = int(Action.STAY)
+
+
+class Cell(IntEnum):
+    """What a cell of the world holds, as in ``state()`` and in recordings; robot i is ROBOT + i."""
+
+    FREE = 0
+    OBSTACLE = 1
+    GOAL = 2
+    ROBOT = 3
+
 
 # (row, col) change of each action, indexed by Action.
 ACTION_DELTAS = np.array([[-1, 0], [1, 0], [0, -1], [0, 1], [0, 0]], dtype=np.int64)
@@ -103,8 +115,16 @@ def resolve_moves(cells, actions, live, obstacle, goal):
     bumped = np.empty(n, dtype=np.bool_)
     reached = np.empty(n, dtype=np.bool_)
     resolve_moves_into(
-        cells, actions, live, obstacle, goal, new_cells, bumped, reached,
-        np.empty(n, dtype=np.int64), np.empty((2, n), dtype=np.bool_),
+        cells,
+        actions,
+        live,
+        obstacle,
+        goal,
+        new_cells,
+        bumped,
+        reached,
+        np.empty(n, dtype=np.int64),
+        np.empty((2, n), dtype=np.bool_),
     )
     return new_cells, bumped, reached
 
@@ -132,7 +152,7 @@ def resolve_moves_into(
 
     # Rule 1: off the grid or into an obstacle is blocked.
     for i in range(n):
-        if not live[i] or actions[i] == 4:
+        if not live[i] or actions[i] == STAY:
             continue
         row = cells[i] // width + ACTION_DELTAS[actions[i], 0]
         col = cells[i] % width + ACTION_DELTAS[actions[i], 1]

@@ -31,31 +31,20 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec, wrappers
 
-from envs.core import N_ACTIONS, Action, action_targets, neighbours, resolve_moves, step_rewards
+from envs.core import (
+    N_ACTIONS,
+    Action,
+    Cell,
+    action_targets,
+    neighbours,
+    resolve_moves,
+    step_rewards,
+)
 from envs.maps import GridMap, load_map
-
-#: Values of :meth:`raw_env.state`; robot i is ``ROBOT_STATE + i``.
-FREE_STATE, OBSTACLE_STATE, GOAL_STATE, ROBOT_STATE = 0, 1, 2, 3
+from envs.palette import FREE_COLOUR, GOAL_COLOUR, OBSTACLE_COLOUR, robot_colour
 
 #: Side of one grid cell in ``rgb_array`` frames, in pixels.
 CELL_PIXELS = 16
-
-FREE_COLOUR = (235, 235, 235)
-OBSTACLE_COLOUR = (60, 60, 60)
-GOAL_COLOUR = (40, 170, 60)
-#: robot_i's colour (matplotlib's tab10 without its green and grey, plus two of its own).
-ROBOT_COLOURS = (
-    (31, 119, 180),
-    (255, 127, 14),
-    (214, 39, 40),
-    (148, 103, 189),
-    (140, 86, 75),
-    (227, 119, 194),
-    (188, 189, 34),
-    (23, 190, 207),
-    (255, 215, 0),
-    (0, 0, 128),
-)
 
 metadata = {
     "name": "grid_navigation_v0",
@@ -164,7 +153,7 @@ class raw_env(ParallelEnv):
 
     def __init__(
         self,
-        map: str | GridMap = "paper",  # noqa: A002 - the PettingZoo-style kwarg name
+        map: str | GridMap = "paper",
         max_cycles: int = 500,
         rewards: tuple[float, float, float] = (-1.0, 10.0, -2.0),
         render_mode: str | None = None,
@@ -195,11 +184,9 @@ class raw_env(ParallelEnv):
         }
         self._action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
         self.state_space = spaces.Box(
-            low=0, high=ROBOT_STATE + n_robots - 1, shape=(height, width), dtype=np.int8
+            low=0, high=Cell.ROBOT + n_robots - 1, shape=(height, width), dtype=np.int8
         )
-        self._base_state = np.full((height, width), FREE_STATE, dtype=np.int8)
-        self._base_state[grid.obstacle] = OBSTACLE_STATE
-        self._base_state[grid.goal] = GOAL_STATE
+        self._base_state = grid.cell_grid()
         self._action_targets = action_targets(height, width)
         # Per-cell values handed out every step, built once so that a step allocates little.
         self._cell_obs = [np.int64(cell) for cell in range(height * width)]
@@ -340,7 +327,7 @@ class raw_env(ParallelEnv):
         grid = self._base_state.copy()
         flat = grid.reshape(-1)
         for i in np.flatnonzero(self._live).tolist():
-            flat[self._cells[i]] = ROBOT_STATE + i
+            flat[self._cells[i]] = Cell.ROBOT + i
         return grid
 
     # -- rendering ----------------------------------------------------------------------------
@@ -359,9 +346,8 @@ class raw_env(ParallelEnv):
         return self._rgb_frame()
 
     def _rgb_frame(self) -> np.ndarray:
-        palette = np.array(
-            (FREE_COLOUR, OBSTACLE_COLOUR, GOAL_COLOUR, *ROBOT_COLOURS), dtype=np.uint8
-        )
+        robots = [robot_colour(i) for i in range(self.grid_map.n_robots)]
+        palette = np.array((FREE_COLOUR, OBSTACLE_COLOUR, GOAL_COLOUR, *robots), dtype=np.uint8)
         frame = palette[self.state()]
         return np.repeat(np.repeat(frame, CELL_PIXELS, axis=0), CELL_PIXELS, axis=1)
 

@@ -28,12 +28,16 @@ Examples
 
 from __future__ import annotations
 
+import hashlib
 import os
+import re
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from envs.core import Cell
 
 FREE_CHAR, OBSTACLE_CHAR, GOAL_CHAR = ".", "#", "G"
 ROBOT_CHARS = "0123456789"
@@ -92,7 +96,8 @@ class GridMap:
     """
 
     name: str
-    """Built-in name, file stem, ``"custom"`` for map text, or the random map's recipe."""
+    """Built-in name, file name without ``.txt``, ``custom-<digest>`` for map text, or the
+    generated map's recipe. Names are for people and file names; :attr:`digest` is identity."""
     obstacle: np.ndarray
     """``(height, width)`` bool, True where a cell is an obstacle."""
     goal: np.ndarray
@@ -168,6 +173,27 @@ class GridMap:
     def n_robots(self) -> int:
         return int(self.starts.shape[0])
 
+    @property
+    def digest(self) -> str:
+        """The map's identity: a SHA-256 of its text (obstacles, goals, starts), hex.
+
+        Two maps with the same digest are the same world whatever they are called or where
+        they were loaded from; results files and the resume check compare digests.
+        """
+        return hashlib.sha256(self.to_text().encode("utf-8")).hexdigest()
+
+    @property
+    def slug(self) -> str:
+        """:attr:`name` made safe for a file name: ``[A-Za-z0-9_.-]``, never starting with a dot."""
+        return re.sub(r"[^A-Za-z0-9_.-]+", "-", self.name).lstrip(".-") or "map"
+
+    def cell_grid(self) -> np.ndarray:
+        """``(height, width)`` int8 :class:`envs.core.Cell` codes: FREE, OBSTACLE or GOAL."""
+        grid = np.full(self.obstacle.shape, Cell.FREE, dtype=np.int8)
+        grid[self.obstacle] = Cell.OBSTACLE
+        grid[self.goal] = Cell.GOAL
+        return grid
+
     def to_text(self, cells: np.ndarray | None = None) -> str:
         """The map in its text format, one line per row with a final newline.
 
@@ -223,8 +249,11 @@ def reachable_from_goal(obstacle: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return reachable
 
 
-def parse_map(text: str, name: str = "custom") -> GridMap:
+def parse_map(text: str, name: str | None = None) -> GridMap:
     """Parse map text (see the module docstring) into a validated :class:`GridMap`.
+
+    Without a ``name`` the map is called ``custom-<first 8 hex digits of its digest>``, so two
+    different inline maps never share a name.
 
     Raises
     ------
@@ -302,6 +331,9 @@ def parse_map(text: str, name: str = "custom") -> GridMap:
     starts = np.array(
         [row * width + col for _, (row, col) in sorted(robot_cells.items())], dtype=np.int64
     )
+    if name is None:
+        unnamed = GridMap(name="custom", obstacle=obstacle, goal=goal, starts=starts)
+        name = f"custom-{unnamed.digest[:8]}"
     return GridMap(name=name, obstacle=obstacle, goal=goal, starts=starts)
 
 
@@ -341,7 +373,7 @@ def _load_file(path: Path) -> GridMap:
     except FileNotFoundError:
         raise ValueError(f"map file {str(path)!r} does not exist (check the path)") from None
     try:
-        return parse_map(text, name=path.stem)
+        return parse_map(text, name=path.name.removesuffix(".txt"))
     except ValueError as error:
         raise ValueError(f"{path}: {error}") from None
 

@@ -63,7 +63,10 @@ FLAG_NAMES = {
 PER_CONFIG_FIELDS = {("learner", "algorithm"), ("elimination", "enabled"), ("elimination", "start")}
 #: How a value is written on the command line, when that is not obvious from the help.
 SYNTAX_NOTES = {
-    ("training", "rewards"): "; write them as --rewards=-1,10,-2 (with '=', as they start with '-')",
+    (
+        "training",
+        "rewards",
+    ): "; write them as --rewards=-1,10,-2 (with '=', as they start with '-')",
 }
 
 
@@ -248,7 +251,9 @@ def summary_table(summary: pl.DataFrame, *, episodes: int) -> str:
             row["config"],
             f"{row['successful_runs']}/{row['runs']}",
             f"{100 * row['success_rate']:.1f}%",
-            f"> {episodes}" if row["convergence_episode"] > episodes else str(row["convergence_episode"]),
+            f"> {episodes}"
+            if row["convergence_episode"] > episodes
+            else str(row["convergence_episode"]),
             _number(row["acceleration"], 2),
             _number(row["performance_index"], 1),
             _number(row["sr_per_pi_x100"], 2),
@@ -272,7 +277,9 @@ def _progress_bar(total: int, unit: str):
     from tqdm import tqdm
 
     # disable=None: no bar when stderr is not a terminal (logs, CI, tests).
-    return tqdm(total=total, unit=unit, desc=unit + "s", disable=None, file=sys.stderr, dynamic_ncols=True)
+    return tqdm(
+        total=total, unit=unit, desc=unit + "s", disable=None, file=sys.stderr, dynamic_ncols=True
+    )
 
 
 class EpisodeProgress:
@@ -317,7 +324,9 @@ def command_train(args: argparse.Namespace) -> int:
     if args.record:
         outputs["recording"] = recording
     # A stale recording counts too: it would sit beside tables it does not belong to.
-    existing = [str(path) for path in dict.fromkeys((*outputs.values(), recording)) if path.exists()]
+    existing = [
+        str(path) for path in dict.fromkeys((*outputs.values(), recording)) if path.exists()
+    ]
     if existing and not args.force:
         raise FileExistsError(
             f"{', '.join(existing)} already exist{'s' if len(existing) == 1 else ''}; pass --force "
@@ -352,7 +361,11 @@ def command_train(args: argparse.Namespace) -> int:
         partial.unlink(missing_ok=True)
     print(train_summary(config, world.n_robots, result.episodes))
     print()
-    described = {"table": "per-episode table", "config": "resolved config", "recording": "recording"}
+    described = {
+        "table": "per-episode table",
+        "config": "resolved config",
+        "recording": "recording",
+    }
     for name, path in outputs.items():
         print(f"wrote {described[name] + ':':<19} {path}")
     if args.record:
@@ -374,14 +387,24 @@ def train_summary(config: TrainConfig, n_robots: int, episodes: pl.DataFrame) ->
         .sort("robot")
     )
     rows = [
-        [row["robot"], f"{row['mean_steps']:.1f}", "yes" if row["reached"] else "no", str(row["eliminated"])]
+        [
+            row["robot"],
+            f"{row['mean_steps']:.1f}",
+            "yes" if row["reached"] else "no",
+            str(row["eliminated"]),
+        ]
         for row in per_robot.iter_rows(named=True)
     ]
     title = (
         f"{config.run_name}: {config.label} on map {config.map_name}, {n_robots} robots, "
         f"{final} episodes, seed {config.seed}"
     )
-    headers = ["robot", f"mean steps (last {last})", f"goal in episode {final}", "states eliminated"]
+    headers = [
+        "robot",
+        f"mean steps (last {last})",
+        f"goal in episode {final}",
+        "states eliminated",
+    ]
     return title + "\n\n" + _text_table(headers, rows)
 
 
@@ -441,8 +464,11 @@ def command_table1(args: argparse.Namespace) -> int:
         "last": LAST_EPISODES,
         "engine": args.engine,
         "configurations": [
-            {"label": config.label, "file": f"configs/{config_slug(config)}.parquet",
-             "config": config.to_dict()}
+            {
+                "label": config.label,
+                "file": f"configs/{config_slug(config)}.parquet",
+                "config": config.to_dict(),
+            }
             for config in configs
         ],  # fmt: skip
         "versions": package_versions(),
@@ -534,7 +560,9 @@ def build_parser() -> ArgumentParser:
                         help="do not write the .rrd recording")  # fmt: skip
     output.add_argument("--record-steps", action=argparse.BooleanOptionalAction, default=True,
                         help="record every robot's position at every step (default: on)")  # fmt: skip
-    output.add_argument("--force", action="store_true", help="overwrite this run's existing outputs")
+    output.add_argument(
+        "--force", action="store_true", help="overwrite this run's existing outputs"
+    )
     train.set_defaults(handler=command_train)
 
     experiment = commands.add_parser(
@@ -574,7 +602,9 @@ def build_parser() -> ArgumentParser:
 
     maps = commands.add_parser("maps", help="list the built-in maps, or print one",
                                description="List the built-in maps; with NAME print that map as text.")  # fmt: skip
-    maps.add_argument("name", nargs="?", metavar="NAME", help="a built-in map name or a map file path")
+    maps.add_argument(
+        "name", nargs="?", metavar="NAME", help="a built-in map name or a map file path"
+    )
     maps.set_defaults(handler=command_maps)
 
     inspect = commands.add_parser("inspect", help="summarize a .rrd recording",
@@ -587,7 +617,9 @@ def build_parser() -> ArgumentParser:
                                "serve the web viewer on 127.0.0.1 with --web.")  # fmt: skip
     view.add_argument("recordings", nargs="+", metavar="FILE.rrd")
     view.add_argument("--web", action="store_true", help="serve the web viewer instead")
-    view.add_argument("--port", type=_positive_int, default=9090, help="web viewer port (default: 9090)")
+    view.add_argument(
+        "--port", type=_positive_int, default=9090, help="web viewer port (default: 9090)"
+    )
     view.set_defaults(handler=command_view)
     return parser
 
@@ -604,9 +636,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.handler(args)
     except KeyboardInterrupt as interrupt:
-        print(f"{PROG}: {_one_line(interrupt) if str(interrupt) else 'interrupted'}", file=sys.stderr)
+        print(
+            f"{PROG}: {_one_line(interrupt) if str(interrupt) else 'interrupted'}", file=sys.stderr
+        )
         return INTERRUPTED
     except (ValueError, OSError) as error:  # user mistakes: bad values, files, folders
         print(f"{PROG}: error: {_one_line(error)}", file=sys.stderr)
         return USAGE_ERROR
-

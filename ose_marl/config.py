@@ -50,8 +50,12 @@ class LearnerConfig:
         "epsilon decay over episodes k: inverse (eps0/k), exponential (eps0*decay^(k-1)), constant",
         default="inverse",
     )
-    epsilon_decay: float = _help("per-episode factor of the exponential schedule, in (0, 1]", default=0.95)
-    traces: str = _help("accumulating (e += 1) or replacing (e = 1) eligibility traces", default="accumulating")
+    epsilon_decay: float = _help(
+        "per-episode factor of the exponential schedule, in (0, 1]", default=0.95
+    )
+    traces: str = _help(
+        "accumulating (e += 1) or replacing (e = 1) eligibility traces", default="accumulating"
+    )
 
     def __post_init__(self) -> None:
         owner = "learner"
@@ -81,9 +85,15 @@ class EliminationConfig:
     calibration sweep in docs/reproduction.md (SPEC 3.8). Only I0 / mu matters, so mu stays 1.
     """
 
-    enabled: bool = _help("eliminate insignificant states (OSE); off gives the baseline", default=True)
-    start: int = _help("elimination start p: first episode after which states may be eliminated", default=5)
-    mu: float = _help("insignificance step mu added while a state stays a local minimum, > 0", default=1.0)
+    enabled: bool = _help(
+        "eliminate insignificant states (OSE); off gives the baseline", default=True
+    )
+    start: int = _help(
+        "elimination start p: first episode after which states may be eliminated", default=5
+    )
+    mu: float = _help(
+        "insignificance step mu added while a state stays a local minimum, > 0", default=1.0
+    )
     initial_threshold: float = _help("I0 of the threshold I(k) = I0 exp(h / k), > 0", default=32.0)
     h: float = _help("h of the threshold I(k) = I0 exp(h / k), >= 0", default=0.0)
     connectivity: int = _help("grid neighbourhood of the local-minimum test: 4 or 8", default=4)
@@ -134,7 +144,11 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         owner = "training"
-        if not isinstance(self.episodes, int) or isinstance(self.episodes, bool) or self.episodes < 1:
+        if (
+            not isinstance(self.episodes, int)
+            or isinstance(self.episodes, bool)
+            or self.episodes < 1
+        ):
             _fail(owner, "episodes", self.episodes, "an integer >= 1")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             _fail(owner, "seed", self.seed, "an integer >= 0")
@@ -211,7 +225,9 @@ class TrainConfig:
         return cls.from_dict(data, source=f"config file {path}")
 
 
-def _reject_unknown(data: dict[str, Any], cls: type, source: str, exclude: tuple[str, ...] = ()) -> None:
+def _reject_unknown(
+    data: dict[str, Any], cls: type, source: str, exclude: tuple[str, ...] = ()
+) -> None:
     known = {f.name for f in fields(cls)} - set(exclude)
     unknown = sorted(set(data) - known)
     if unknown:

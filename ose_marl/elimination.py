@@ -103,8 +103,14 @@ class StateElimination:
             return 0
         return int(
             eliminate_step(
-                q, self.insignificance, self.eliminated, self.protected, self.allowed,
-                self.neighbours, self.action_targets, self.config.threshold(episode),
+                q,
+                self.insignificance,
+                self.eliminated,
+                self.protected,
+                self.allowed,
+                self.neighbours,
+                self.action_targets,
+                self.config.threshold(episode),
                 float(self.config.mu),
             )
         )

@@ -33,8 +33,8 @@ from ose_marl.config import TrainConfig
 from ose_marl.elimination import eliminate_step
 from ose_marl.learners import ALGORITHM_CODES
 from ose_marl.rng import robot_states
-from ose_marl.td import clear_traces, select_action, td_step, td_update
 from ose_marl.tables import RUN_SCHEMA
+from ose_marl.td import clear_traces, select_action, td_step, td_update
 
 
 def kernel_fingerprint() -> str:
@@ -99,8 +99,23 @@ def _compile_run_batch(fingerprint: str):
 
     @numba.njit(cache=True, error_model="numpy", parallel=True)
     def run_batch_kernel(
-        obstacle, goal, starts, action_targets, neighbours, rewards, max_cycles, epsilons, thresholds,
-        elimination_from, mu, algorithm, alpha, gamma, lam, replacing, rng_states,
+        obstacle,
+        goal,
+        starts,
+        action_targets,
+        neighbours,
+        rewards,
+        max_cycles,
+        epsilons,
+        thresholds,
+        elimination_from,
+        mu,
+        algorithm,
+        alpha,
+        gamma,
+        lam,
+        replacing,
+        rng_states,
     ):
         fingerprint  # in numba's cache key: a changed kernel source recompiles this
         n_runs, n_robots = rng_states.shape[0], rng_states.shape[1]
@@ -143,27 +158,54 @@ def _compile_run_batch(fingerprint: str):
                     cells[i] = starts[i]
                     live[i] = True
                     clear_traces(e[i], trace[i], trace_len[i], in_trace[i])
-                    actions[i] = select_action(q[i, cells[i]], allowed[i, cells[i]], epsilon, states[i])
+                    actions[i] = select_action(
+                        q[i, cells[i]], allowed[i, cells[i]], epsilon, states[i]
+                    )
                 t = 0
                 n_live = n_robots
                 while n_live > 0:
                     resolve_moves_into(
-                        cells, actions, live, obstacle, goal, new_cells, bumped, reached, target, flags
+                        cells,
+                        actions,
+                        live,
+                        obstacle,
+                        goal,
+                        new_cells,
+                        bumped,
+                        reached,
+                        target,
+                        flags,
                     )
                     t += 1
                     for i in range(n_robots):
                         if not live[i]:
                             continue
-                        reward = step_reward(bumped[i], reached[i], move_reward, goal_reward, bump_reward)
+                        reward = step_reward(
+                            bumped[i], reached[i], move_reward, goal_reward, bump_reward
+                        )
                         out_steps[run, k, i] += 1
                         out_returns[run, k, i] += reward
                         if bumped[i]:
                             out_bumps[run, k, i] += 1
                         if reached[i]:
                             td_update(
-                                q[i], e[i], trace[i], trace_len[i], in_trace[i], cells[i], actions[i],
-                                reward, new_cells[i], 0, True, allowed[i], algorithm, alpha,
-                                gamma, lam, replacing,
+                                q[i],
+                                e[i],
+                                trace[i],
+                                trace_len[i],
+                                in_trace[i],
+                                cells[i],
+                                actions[i],
+                                reward,
+                                new_cells[i],
+                                0,
+                                True,
+                                allowed[i],
+                                algorithm,
+                                alpha,
+                                gamma,
+                                lam,
+                                replacing,
                             )
                             protected[i, new_cells[i]] = True
                             out_reached[run, k, i] = True
@@ -171,9 +213,23 @@ def _compile_run_batch(fingerprint: str):
                             n_live -= 1
                         else:
                             actions[i] = td_step(
-                                q[i], e[i], trace[i], trace_len[i], in_trace[i], cells[i], actions[i],
-                                reward, new_cells[i], allowed[i], epsilon, states[i],
-                                algorithm, alpha, gamma, lam, replacing,
+                                q[i],
+                                e[i],
+                                trace[i],
+                                trace_len[i],
+                                in_trace[i],
+                                cells[i],
+                                actions[i],
+                                reward,
+                                new_cells[i],
+                                allowed[i],
+                                epsilon,
+                                states[i],
+                                algorithm,
+                                alpha,
+                                gamma,
+                                lam,
+                                replacing,
                             )
                             if t >= max_cycles:
                                 live[i] = False
@@ -182,21 +238,34 @@ def _compile_run_batch(fingerprint: str):
                 for i in range(n_robots):
                     if k + 1 >= elimination_from:
                         eliminate_step(
-                            q[i], insignificance[i], eliminated[i], protected[i], allowed[i],
-                            neighbours, action_targets, thresholds[k], mu,
+                            q[i],
+                            insignificance[i],
+                            eliminated[i],
+                            protected[i],
+                            allowed[i],
+                            neighbours,
+                            action_targets,
+                            thresholds[k],
+                            mu,
                         )
                     out_eliminated[run, k, i] = eliminated[i].sum()
                     out_insignificant[run, k, i] = np.count_nonzero(insignificance[i])
         return (
-            out_steps, out_returns, out_reached, out_bumps, out_eliminated, out_insignificant, out_q,
+            out_steps,
+            out_returns,
+            out_reached,
+            out_bumps,
+            out_eliminated,
+            out_insignificant,
+            out_q,
             out_mask,
         )
-
 
     return run_batch_kernel
 
 
 _run_batch = _compile_run_batch(kernel_fingerprint())
+
 
 def run_batch(config: TrainConfig, seeds, *, threads: int | None = None) -> BatchResult:
     """Run ``config`` once per seed (run i is exactly ``train(config.with_seed(seeds[i]))``).
@@ -212,12 +281,16 @@ def run_batch(config: TrainConfig, seeds, *, threads: int | None = None) -> Batc
     targets = make_action_targets(height, width)
     neighbours = make_neighbours(height, width, config.elimination.connectivity)
     n_robots = world.n_robots
-    rng_states = np.stack([robot_states(int(seed), n_robots) for seed in seeds]) if len(seeds) else (
-        np.zeros((0, n_robots, 4), dtype=np.uint64)
+    rng_states = (
+        np.stack([robot_states(int(seed), n_robots) for seed in seeds])
+        if len(seeds)
+        else (np.zeros((0, n_robots, 4), dtype=np.uint64))
     )
     episodes = np.arange(1, config.episodes + 1)
     epsilons = np.array([config.learner.epsilon(int(k)) for k in episodes], dtype=np.float64)
-    thresholds = np.array([config.elimination.threshold(int(k)) for k in episodes], dtype=np.float64)
+    thresholds = np.array(
+        [config.elimination.threshold(int(k)) for k in episodes], dtype=np.float64
+    )
     elimination = config.elimination
     # Sweeps run after episodes k >= p (SPEC 3.2); never when elimination is off.
     elimination_from = elimination.start if elimination.enabled else config.episodes + 1

@@ -51,7 +51,15 @@ from ose_marl.training import train
 ENGINES = ("fast", "pettingzoo")
 
 #: Packages whose versions are stored with every result.
-VERSIONED_PACKAGES = ("ose-marl", "numpy", "numba", "polars", "pettingzoo", "gymnasium", "rerun-sdk")
+VERSIONED_PACKAGES = (
+    "ose-marl",
+    "numpy",
+    "numba",
+    "polars",
+    "pettingzoo",
+    "gymnasium",
+    "rerun-sdk",
+)
 
 EXPERIMENT_FILE = "experiment.json"
 EPISODES_FILE = "episodes.parquet"
@@ -99,7 +107,9 @@ def variant(base: TrainConfig, algorithm: str, start: int | None) -> TrainConfig
         if start is None
         else replace(base.elimination, enabled=True, start=start)
     )
-    return replace(base, learner=replace(base.learner, algorithm=algorithm), elimination=elimination)
+    return replace(
+        base, learner=replace(base.learner, algorithm=algorithm), elimination=elimination
+    )
 
 
 def paper_protocol(base: TrainConfig | None = None) -> list[TrainConfig]:
@@ -122,7 +132,9 @@ def run_chunk(config: TrainConfig, first_run: int, n_runs: int, engine: str) -> 
         return frame.with_columns(pl.col("run") + first_run)
     frames = [
         train(config.with_seed(seed)).episodes.select(
-            pl.lit(first_run + i, pl.Int64).alias("run"), pl.lit(seed, pl.Int64).alias("seed"), pl.all()
+            pl.lit(first_run + i, pl.Int64).alias("run"),
+            pl.lit(seed, pl.Int64).alias("seed"),
+            pl.all(),
         )
         for i, seed in enumerate(seeds)
     ]
@@ -188,7 +200,9 @@ def run_experiment(
         "labels": [config.label for config in configs],
         "runs": runs,
     }
-    folder = None if out is None else _prepare_folder(Path(out), settings, resume=resume, force=force)
+    folder = (
+        None if out is None else _prepare_folder(Path(out), settings, resume=resume, force=force)
+    )
     if folder is not None:
         write_atomic_text(
             folder / EXPERIMENT_FILE,
@@ -217,7 +231,9 @@ def run_experiment(
     except KeyboardInterrupt:
         finished = f"interrupted: {len(done)} of {len(configs)} configurations finished"
         if folder is None:
-            raise ExperimentInterrupted(f"{finished}; nothing was saved (no output folder)") from None
+            raise ExperimentInterrupted(
+                f"{finished}; nothing was saved (no output folder)"
+            ) from None
         raise ExperimentInterrupted(
             f"{finished} and saved in {folder}; run the same command again with --resume to "
             "finish the rest"
@@ -231,7 +247,12 @@ def run_experiment(
 
 
 def _check_arguments(
-    configs: list[TrainConfig], runs: int, workers: int | None, engine: str, resume: bool, force: bool
+    configs: list[TrainConfig],
+    runs: int,
+    workers: int | None,
+    engine: str,
+    resume: bool,
+    force: bool,
 ) -> None:
     if not configs:
         raise ValueError("run_experiment: no configurations given")
@@ -345,7 +366,9 @@ def _plan_tasks(
         chunks_per_config = math.ceil(TASKS_PER_WORKER * workers / len(pending))
         chunk = min(MAX_FAST_CHUNK, math.ceil(runs / chunks_per_config))
     return [
-        (index, first, min(chunk, runs - first)) for index in pending for first in range(0, runs, chunk)
+        (index, first, min(chunk, runs - first))
+        for index in pending
+        for first in range(0, runs, chunk)
     ]
 
 
@@ -373,10 +396,13 @@ def _execute(configs, tasks, engine, workers, finish, bar) -> None:
     # spawn: a fresh interpreter per worker (forking a process that runs polars' and numba's
     # threads can deadlock); workers ignore Ctrl-C so that only this process handles it.
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(min(workers, len(tasks)), mp_context=context, initializer=_ignore_sigint)
+    pool = ProcessPoolExecutor(
+        min(workers, len(tasks)), mp_context=context, initializer=_ignore_sigint
+    )
     try:
         futures = {
-            pool.submit(run_chunk, configs[task[0]], task[1], task[2], engine): task for task in tasks
+            pool.submit(run_chunk, configs[task[0]], task[1], task[2], engine): task
+            for task in tasks
         }
         pending = set(futures)
         while pending:
@@ -413,7 +439,11 @@ def _config_frame(config: TrainConfig, chunks: list[pl.DataFrame]) -> pl.DataFra
         pl.lit(start, pl.Int64).alias("elimination_start"),
         pl.all(),
     )
-    return frame.sort("run", "episode", "robot").cast(EXPERIMENT_SCHEMA).select(list(EXPERIMENT_SCHEMA))
+    return (
+        frame.sort("run", "episode", "robot")
+        .cast(EXPERIMENT_SCHEMA)
+        .select(list(EXPERIMENT_SCHEMA))
+    )
 
 
 def _json(data: dict[str, Any]) -> str:

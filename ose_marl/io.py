@@ -29,11 +29,10 @@ def write_atomic_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     >>> write_atomic_bytes(Path(folder) / "a.bin", b"abc").read_bytes()
     b'abc'
     """
-    with _atomic_target(path) as temporary:
-        with open(temporary, "wb") as file:
-            file.write(data)
-            file.flush()
-            os.fsync(file.fileno())
+    with _atomic_target(path) as temporary, open(temporary, "wb") as file:
+        file.write(data)
+        file.flush()
+        os.fsync(file.fileno())
     return Path(path)
 
 

@@ -111,19 +111,33 @@ class Learner:
         clear_traces(self._e, self._trace, self._trace_len, self._in_trace)
         self._cell = int(obs)
         self._action = int(
-            select_action(self.q[self._cell], self.ose.allowed[self._cell], self.epsilon, self.rng_state)
+            select_action(
+                self.q[self._cell], self.ose.allowed[self._cell], self.epsilon, self.rng_state
+            )
         )
         return self._action
 
     def step(self, reward: float, obs: int) -> int:
         if self._cell < 0:
-            raise RuntimeError("Learner.step called outside an episode; call begin_episode(obs) first")
+            raise RuntimeError(
+                "Learner.step called outside an episode; call begin_episode(obs) first"
+            )
         next_cell = int(obs)
         self._action = int(
             td_step(
-                self.q, self._e, self._trace, self._trace_len, self._in_trace, self._cell,
-                self._action, float(reward), next_cell, self.ose.allowed, self.epsilon,
-                self.rng_state, *self._params,
+                self.q,
+                self._e,
+                self._trace,
+                self._trace_len,
+                self._in_trace,
+                self._cell,
+                self._action,
+                float(reward),
+                next_cell,
+                self.ose.allowed,
+                self.epsilon,
+                self.rng_state,
+                *self._params,
             )
         )
         self._cell = next_cell
@@ -140,8 +154,19 @@ class Learner:
         final_cell = int(obs)
         if terminated:
             td_update(
-                self.q, self._e, self._trace, self._trace_len, self._in_trace, self._cell,
-                self._action, float(reward), final_cell, 0, True, self.ose.allowed, *self._params,
+                self.q,
+                self._e,
+                self._trace,
+                self._trace_len,
+                self._in_trace,
+                self._cell,
+                self._action,
+                float(reward),
+                final_cell,
+                0,
+                True,
+                self.ose.allowed,
+                *self._params,
             )
             self.ose.protect(final_cell)
         else:

@@ -283,7 +283,14 @@ def summarize(
         different episodes.
     """
     _check_tolerances(rel_tol=rel_tol, abs_tol=abs_tol)
-    needed = ("config", "algorithm", "elimination_start", *_CURVE_COLUMNS, "reached_goal", "eliminated")
+    needed = (
+        "config",
+        "algorithm",
+        "elimination_start",
+        *_CURVE_COLUMNS,
+        "reached_goal",
+        "eliminated",
+    )
     require_columns(episodes, needed, what="summarize")
     rows = []
     # One configuration's needed columns at a time: Table 1's full table is ~200 MB.

@@ -24,9 +24,6 @@ import numpy as np
 if TYPE_CHECKING:
     from ose_marl.learners import Learner
 
-#: Cell classes of :attr:`RunInfo.grid`.
-FREE, OBSTACLE, GOAL = 0, 1, 2
-
 
 @dataclass(frozen=True)
 class RunInfo:
@@ -39,7 +36,7 @@ class RunInfo:
     agents: tuple[str, ...]
     """``robot_0`` .. ``robot_{n-1}``."""
     grid: np.ndarray = field(repr=False)
-    """``(height, width)`` int8 cell classes: FREE, OBSTACLE, GOAL (robots' starts are FREE)."""
+    """``(height, width)`` int8 :class:`envs.core.Cell` codes (robots' starts are FREE)."""
     start_cells: dict[str, int] = field(default_factory=dict)
     """Each robot's start cell (flat index ``row * width + col``)."""
     map_text: str = ""

@@ -174,8 +174,8 @@ def table1_markdown(
     lines += [
         "",
         f"Sr counts successful runs out of each side's own runs ({runs} ours, {PAPER_RUNS} the "
-        f"paper's); Sp compares across run counts. \"> {episodes}\": the curve had not settled by "
-        f"the last episode. \"{MISSING}\": not in the paper, no baseline of the same algorithm, or "
+        f'paper\'s); Sp compares across run counts. "> {episodes}": the curve had not settled by '
+        f'the last episode. "{MISSING}": not in the paper, no baseline of the same algorithm, or '
         "PI <= 0.",
         "",
     ]

@@ -82,8 +82,23 @@ def clear_traces(e, trace, trace_len, in_trace):
 
 @numba.njit(cache=True, inline="always")
 def td_update(
-    q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, next_action, terminal,
-    allowed, algorithm, alpha, gamma, lam, replacing,
+    q,
+    e,
+    trace,
+    trace_len,
+    in_trace,
+    cell,
+    action,
+    reward,
+    next_cell,
+    next_action,
+    terminal,
+    allowed,
+    algorithm,
+    alpha,
+    gamma,
+    lam,
+    replacing,
 ):
     """One TD(lambda) update for the transition (s, a, r, s', a') and the trace decay after it.
 
@@ -130,13 +145,43 @@ def td_update(
 
 @numba.njit(cache=True, inline="always")
 def td_step(
-    q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, allowed, epsilon, state,
-    algorithm, alpha, gamma, lam, replacing,
+    q,
+    e,
+    trace,
+    trace_len,
+    in_trace,
+    cell,
+    action,
+    reward,
+    next_cell,
+    allowed,
+    epsilon,
+    state,
+    algorithm,
+    alpha,
+    gamma,
+    lam,
+    replacing,
 ):
     """A non-terminal step: choose a' in s' (epsilon-greedy), update, return a'."""
     next_action = select_action(q[next_cell], allowed[next_cell], epsilon, state)
     td_update(
-        q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, next_action, False,
-        allowed, algorithm, alpha, gamma, lam, replacing,
+        q,
+        e,
+        trace,
+        trace_len,
+        in_trace,
+        cell,
+        action,
+        reward,
+        next_cell,
+        next_action,
+        False,
+        allowed,
+        algorithm,
+        alpha,
+        gamma,
+        lam,
+        replacing,
     )
     return next_action

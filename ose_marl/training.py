@@ -16,10 +16,9 @@ import polars as pl
 from envs.grid_navigation_v0 import parallel_env
 from ose_marl.config import TrainConfig
 from ose_marl.learners import Learner
-from ose_marl.recording import FREE, GOAL, OBSTACLE, Recorder, RunInfo
+from ose_marl.recording import Recorder, RunInfo
 from ose_marl.rng import robot_states
 from ose_marl.tables import RUN_SCHEMA
-
 
 
 @dataclass
@@ -31,7 +30,9 @@ class TrainResult:
     episodes: pl.DataFrame
 
 
-def make_learners(config: TrainConfig, agents: tuple[str, ...], action_targets, neighbours) -> dict[str, Learner]:
+def make_learners(
+    config: TrainConfig, agents: tuple[str, ...], action_targets, neighbours
+) -> dict[str, Learner]:
     """One learner per robot, robot i's generator the i-th child of the run's SeedSequence."""
     states = robot_states(config.seed, len(agents))
     return {
@@ -40,7 +41,9 @@ def make_learners(config: TrainConfig, agents: tuple[str, ...], action_targets, 
     }
 
 
-def episode_row(episode: int, robot: str, learner: Learner, steps: int, total: float, reached: bool, bumps: int) -> dict[str, Any]:
+def episode_row(
+    episode: int, robot: str, learner: Learner, steps: int, total: float, reached: bool, bumps: int
+) -> dict[str, Any]:
     """One row of the per-episode table, read after the learner's end-of-episode update."""
     threshold = learner.threshold
     return {
@@ -60,14 +63,11 @@ def episode_row(episode: int, robot: str, learner: Learner, steps: int, total: f
 def run_info(config: TrainConfig, env) -> RunInfo:
     """What a recorder is told about the run (the map is for drawing, never for learning)."""
     world = env.unwrapped.grid_map
-    grid = np.full(world.obstacle.shape, FREE, dtype=np.int8)
-    grid[world.obstacle] = OBSTACLE
-    grid[world.goal] = GOAL
     return RunInfo(
         run_name=config.run_name,
         config=config.to_dict(),
         agents=tuple(env.possible_agents),
-        grid=grid,
+        grid=world.cell_grid(),
         start_cells={agent: int(world.starts[i]) for i, agent in enumerate(env.possible_agents)},
         map_text=world.to_text(),
     )
@@ -79,7 +79,10 @@ def train(config: TrainConfig, recorder: Recorder | None = None) -> TrainResult:
     agents = tuple(env.possible_agents)
     geometry = env.unwrapped
     learners = make_learners(
-        config, agents, geometry.action_targets, geometry.neighbours(config.elimination.connectivity)
+        config,
+        agents,
+        geometry.action_targets,
+        geometry.neighbours(config.elimination.connectivity),
     )
     rows: list[dict[str, Any]] = []
     global_step = 0

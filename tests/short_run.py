@@ -5,4 +5,6 @@ from __future__ import annotations
 
 from ose_marl.config import EliminationConfig, TrainConfig
 
-SHORT = TrainConfig(episodes=12, elimination=EliminationConfig(start=2, initial_threshold=3.0, h=1.0))
+SHORT = TrainConfig(
+    episodes=12, elimination=EliminationConfig(start=2, initial_threshold=3.0, h=1.0)
+)

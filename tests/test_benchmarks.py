@@ -16,7 +16,12 @@ def run_script(name: str, *args: str, tmp_path: Path) -> str:
     env = {**os.environ, "CI": "true", "XDG_CONFIG_HOME": str(tmp_path)}
     completed = subprocess.run(
         [sys.executable, str(BENCHMARKS / name), *args],
-        capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600, check=False,
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=600,
+        check=False,
     )
     assert completed.returncode == 0, completed.stderr
     return completed.stdout

@@ -63,9 +63,24 @@ def test_help_lists_every_config_flag_with_its_field_doc(command, capsys):
 @pytest.mark.parametrize(
     ("command", "flags"),
     [
-        ("train", ["--no-elimination", "--elimination-start", "--no-record", "--no-record-steps", "--force"]),
-        ("experiment", ["--runs", "--algorithms", "--elimination-starts", "--workers", "--engine", "--resume"]),
-        ("table1", ["--runs", "--rel-tol", "--abs-tol", "--workers", "--engine", "--resume", "--force"]),
+        (
+            "train",
+            [
+                "--no-elimination",
+                "--elimination-start",
+                "--no-record",
+                "--no-record-steps",
+                "--force",
+            ],
+        ),
+        (
+            "experiment",
+            ["--runs", "--algorithms", "--elimination-starts", "--workers", "--engine", "--resume"],
+        ),
+        (
+            "table1",
+            ["--runs", "--rel-tol", "--abs-tol", "--workers", "--engine", "--resume", "--force"],
+        ),
         ("maps", ["NAME"]),
         ("inspect", ["FILE.rrd"]),
         ("view", ["--web", "--port"]),
@@ -90,14 +105,26 @@ def test_version(capsys):
 def test_train_writes_the_table_the_config_and_the_recording(tmp_path, capsys):
     status, out, err = run(["train", *TINY, "--out", tmp_path], capsys)
     assert status == 0, err
-    table, document, recording = (tmp_path / f"{RUN_NAME}{suffix}" for suffix in (".parquet", ".json", ".rrd"))
+    table, document, recording = (
+        tmp_path / f"{RUN_NAME}{suffix}" for suffix in (".parquet", ".json", ".rrd")
+    )
     assert pl.read_parquet(table).equals(train(TINY_CONFIG).episodes)
     data = json.loads(document.read_text())
     assert TrainConfig.from_dict(data["config"]) == TINY_CONFIG
     assert data["seed"] == 0 and data["run_name"] == RUN_NAME
-    assert set(data["versions"]) >= {"python", "numpy", "numba", "polars", "pettingzoo", "gymnasium", "rerun-sdk"}
+    assert set(data["versions"]) >= {
+        "python",
+        "numpy",
+        "numba",
+        "polars",
+        "pettingzoo",
+        "gymnasium",
+        "rerun-sdk",
+    }
     assert recording.stat().st_size > 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in (table, document, recording))
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        p.name for p in (table, document, recording)
+    )
     # The summary: one row per robot, the paths, and how to open the recording.
     assert f"{RUN_NAME}: OSE-Q(lambda) p=5 on map corridor, 2 robots, 3 episodes, seed 0" in out
     frame = train(TINY_CONFIG).episodes
@@ -152,7 +179,18 @@ def test_config_file_is_loaded_and_explicit_flags_override_it(tmp_path, capsys):
     toml = tmp_path / "run.toml"
     toml.write_text('episodes = 4\nmap = "corridor"\nrewards = [-1, 5, -3]\n[learner]\nalpha = 0.2\nlam = 0.0\n'
                     "[elimination]\nenabled = false\n")  # fmt: skip
-    argv = ["train", "--config", toml, "--episodes", "2", "--lambda", "0.7", "--no-record", "--out", tmp_path]
+    argv = [
+        "train",
+        "--config",
+        toml,
+        "--episodes",
+        "2",
+        "--lambda",
+        "0.7",
+        "--no-record",
+        "--out",
+        tmp_path,
+    ]
     assert run(argv, capsys)[0] == 0
     data = json.loads((tmp_path / "corridor__q_lambda__pnone__seed0.json").read_text())
     expected = TrainConfig(
@@ -205,24 +243,69 @@ def files(tmp_path):
 
 BAD_INPUTS = {
     "alpha": (["train", "--alpha", "1.5"], "learner.alpha=1.5 is out of range: must be in (0, 1]"),
-    "algorithm": (["train", "--algorithm", "dqn"], "learner.algorithm='dqn' is out of range: must be one of q_lambda, sarsa_lambda"),
-    "connectivity": (["train", "--connectivity", "6"], "elimination.connectivity=6 is out of range: must be 4 or 8"),
+    "algorithm": (
+        ["train", "--algorithm", "dqn"],
+        "learner.algorithm='dqn' is out of range: must be one of q_lambda, sarsa_lambda",
+    ),
+    "connectivity": (
+        ["train", "--connectivity", "6"],
+        "elimination.connectivity=6 is out of range: must be 4 or 8",
+    ),
     "not a number": (["train", "--gamma", "high"], "argument --gamma: invalid float value: 'high'"),
     "unknown flag": (["train", "--speed", "3"], "unrecognized arguments: --speed 3"),
-    "map file": (["train", "--map", "{tmp}/bad_map.txt"], "bad_map.txt: map line 1, column 3: unknown character 'x' (expected one of . # G 0-9)"),
-    "map name": (["train", "--map", "atlantis"], "unknown map 'atlantis' (built-in maps: paper, corridor, rooms"),
-    "missing config": (["train", "--config", "{tmp}/missing.toml"], "config file {tmp}/missing.toml does not exist"),
-    "unknown key": (["train", "--config", "{tmp}/unknown.toml"], "unknown setting(s) colour (known:"),
-    "rewards": (["train", "--rewards", "1,2"], "argument --rewards: '1,2' is not three numbers MOVE,GOAL,BUMP"),
+    "map file": (
+        ["train", "--map", "{tmp}/bad_map.txt"],
+        "bad_map.txt: map line 1, column 3: unknown character 'x' (expected one of . # G 0-9)",
+    ),
+    "map name": (
+        ["train", "--map", "atlantis"],
+        "unknown map 'atlantis' (built-in maps: paper, corridor, rooms",
+    ),
+    "missing config": (
+        ["train", "--config", "{tmp}/missing.toml"],
+        "config file {tmp}/missing.toml does not exist",
+    ),
+    "unknown key": (
+        ["train", "--config", "{tmp}/unknown.toml"],
+        "unknown setting(s) colour (known:",
+    ),
+    "rewards": (
+        ["train", "--rewards", "1,2"],
+        "argument --rewards: '1,2' is not three numbers MOVE,GOAL,BUMP",
+    ),
     "rewards text": (["train", "--rewards=a,b,c"], "'a,b,c' is not three numbers"),
-    "train out under a file": (["train", "--out", "{tmp}/a_file/runs"], "cannot create output folder {tmp}/a_file/runs: Not a directory"),
-    "experiment out under a file": (["experiment", "--runs", "1", "--episodes", "1", "--out", "{tmp}/a_file/exp"], "cannot create output folder {tmp}/a_file/exp: Not a directory"),
-    "experiment out is a file": (["experiment", "--out", "{tmp}/a_file"], "output folder {tmp}/a_file is a file"),
-    "non-empty out": (["experiment", "--runs", "1", "--out", "{tmp}/busy"], "output folder {tmp}/busy is not empty; pass --resume to continue the experiment in it, --force to start over"),
-    "resume and force": (["table1", "--resume", "--force"], "argument --force: not allowed with argument --resume"),
-    "starts": (["experiment", "--elimination-starts", "none,soon"], "'soon' is neither 'none' (the baseline) nor an episode number"),
-    "start 0": (["experiment", "--elimination-starts", "0", "--out", "{tmp}/x"], "elimination.start=0 is out of range: must be an integer >= 1"),
-    "algorithms": (["experiment", "--algorithms", "q_lambda,ppo", "--out", "{tmp}/x"], "learner.algorithm='ppo'"),
+    "train out under a file": (
+        ["train", "--out", "{tmp}/a_file/runs"],
+        "cannot create output folder {tmp}/a_file/runs: Not a directory",
+    ),
+    "experiment out under a file": (
+        ["experiment", "--runs", "1", "--episodes", "1", "--out", "{tmp}/a_file/exp"],
+        "cannot create output folder {tmp}/a_file/exp: Not a directory",
+    ),
+    "experiment out is a file": (
+        ["experiment", "--out", "{tmp}/a_file"],
+        "output folder {tmp}/a_file is a file",
+    ),
+    "non-empty out": (
+        ["experiment", "--runs", "1", "--out", "{tmp}/busy"],
+        "output folder {tmp}/busy is not empty; pass --resume to continue the experiment in it, --force to start over",
+    ),
+    "resume and force": (
+        ["table1", "--resume", "--force"],
+        "argument --force: not allowed with argument --resume",
+    ),
+    "starts": (
+        ["experiment", "--elimination-starts", "none,soon"],
+        "'soon' is neither 'none' (the baseline) nor an episode number",
+    ),
+    "start 0": (
+        ["experiment", "--elimination-starts", "0", "--out", "{tmp}/x"],
+        "elimination.start=0 is out of range: must be an integer >= 1",
+    ),
+    "algorithms": (
+        ["experiment", "--algorithms", "q_lambda,ppo", "--out", "{tmp}/x"],
+        "learner.algorithm='ppo'",
+    ),
     "runs": (["table1", "--runs", "0"], "argument --runs: '0' is not an integer >= 1"),
     "engine": (["experiment", "--engine", "gpu"], "argument --engine: invalid choice: 'gpu'"),
     "maps": (["maps", "atlantis"], "unknown map 'atlantis'"),
@@ -246,16 +329,24 @@ def test_console_script_exits_2_without_a_traceback(tmp_path):
     script = Path(sys.executable).with_name("ose-marl")
     command = [str(script)] if script.exists() else [sys.executable, "-m", "ose_marl"]
     result = subprocess.run(
-        [*command, "train", "--alpha", "1.5", "--out", str(tmp_path)], capture_output=True, text=True, check=False
+        [*command, "train", "--alpha", "1.5", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert result.returncode == 2
-    assert result.stderr == "ose-marl: error: learner.alpha=1.5 is out of range: must be in (0, 1]\n"
+    assert (
+        result.stderr == "ose-marl: error: learner.alpha=1.5 is out of range: must be in (0, 1]\n"
+    )
     assert list(tmp_path.iterdir()) == []
 
 
 def test_python_dash_m_runs_the_cli(tmp_path):
     result = subprocess.run(
-        [sys.executable, "-m", "ose_marl", "maps", "corridor"], capture_output=True, text=True, check=False
+        [sys.executable, "-m", "ose_marl", "maps", "corridor"],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout == "0......#\n.#####.G\n1......#\n"
@@ -275,7 +366,9 @@ def test_experiment_writes_both_tables_and_prints_the_summary(tmp_path, capsys):
     labels = ["Q(lambda)", "OSE-Q(lambda) p=3", "SARSA(lambda)", "OSE-SARSA(lambda) p=3"]
     assert summary["config"].to_list() == labels
     assert summary["runs"].to_list() == [3] * 4
-    assert episodes.group_by("config", maintain_order=True).len().rows() == [(label, 3 * 5 * 3) for label in labels]
+    assert episodes.group_by("config", maintain_order=True).len().rows() == [
+        (label, 3 * 5 * 3) for label in labels
+    ]
     header = stdout.splitlines()[0].split()
     assert header[:4] == ["config", "Sr", "Sp", "conv."]
     for row in summary.iter_rows(named=True):
@@ -297,7 +390,10 @@ def test_interrupt_prints_how_to_resume(tmp_path, capsys, monkeypatch):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(experiment, "run_chunk", interrupt)
-    status, _, err = run(["experiment", "--runs", "1", "--episodes", "2", "--workers", "1", "--out", tmp_path], capsys)
+    status, _, err = run(
+        ["experiment", "--runs", "1", "--episodes", "2", "--workers", "1", "--out", tmp_path],
+        capsys,
+    )
     assert status == 130
     assert err == (
         f"ose-marl: interrupted: 0 of 14 configurations finished and saved in {tmp_path}; "
@@ -307,12 +403,16 @@ def test_interrupt_prints_how_to_resume(tmp_path, capsys, monkeypatch):
 
 def test_table1_smoke_writes_the_five_files(tmp_path, capsys):
     out = tmp_path / "t1"
-    status, stdout, err = run(["table1", "--runs", "2", "--episodes", "12", "--workers", "1", "--out", out], capsys)
+    status, stdout, err = run(
+        ["table1", "--runs", "2", "--episodes", "12", "--workers", "1", "--out", out], capsys
+    )
     assert status == 0, err
     for name in ("episodes.parquet", "summary.parquet", "table1.md", "figure6.png", "config.json"):
         assert (out / name).stat().st_size > 0
     markdown = (out / "table1.md").read_text()
-    rows = [line for line in markdown.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    rows = [line for line in markdown.splitlines() if line.startswith("| ") and "---" not in line][
+        1:
+    ]
     assert len(rows) == 14
     for paper in PAPER_TABLE1.values():
         assert f"| {paper.performance_index:.1f} |" in markdown
@@ -323,8 +423,18 @@ def test_table1_smoke_writes_the_five_files(tmp_path, capsys):
     assert (document["runs"], document["episodes"], document["seed"]) == (2, 12, 0)
     assert (document["rel_tol"], document["abs_tol"]) == (0.05, 1.0)
     configs = [TrainConfig.from_dict(item["config"]) for item in document["configurations"]]
-    assert [c.label for c in configs] == pl.read_parquet(out / "summary.parquet")["config"].to_list()
-    assert set(document["versions"]) >= {"python", "numpy", "numba", "polars", "pettingzoo", "gymnasium", "rerun-sdk"}
+    assert [c.label for c in configs] == pl.read_parquet(out / "summary.parquet")[
+        "config"
+    ].to_list()
+    assert set(document["versions"]) >= {
+        "python",
+        "numpy",
+        "numba",
+        "polars",
+        "pettingzoo",
+        "gymnasium",
+        "rerun-sdk",
+    }
     assert pl.read_parquet(out / "episodes.parquet").height == 14 * 2 * 12 * 3
 
 

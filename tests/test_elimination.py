@@ -21,7 +21,9 @@ def q_from_values(values) -> np.ndarray:
 
 
 def component(height=3, width=3, **kwargs) -> StateElimination:
-    config = EliminationConfig(**{"start": 1, "mu": 1.0, "initial_threshold": 2.0, "h": 0.0, **kwargs})
+    config = EliminationConfig(
+        **{"start": 1, "mu": 1.0, "initial_threshold": 2.0, "h": 0.0, **kwargs}
+    )
     return StateElimination(
         config, action_targets(height, width), neighbours(height, width, config.connectivity)
     )
@@ -151,7 +153,11 @@ def test_disabled_elimination_keeps_everything():
     [
         ("start", 0, "elimination.start=0 is out of range: must be an integer >= 1"),
         ("mu", 0.0, "elimination.mu=0.0 is out of range: must be > 0"),
-        ("initial_threshold", -1.0, "elimination.initial_threshold=-1.0 is out of range: must be > 0"),
+        (
+            "initial_threshold",
+            -1.0,
+            "elimination.initial_threshold=-1.0 is out of range: must be > 0",
+        ),
         ("connectivity", 6, "elimination.connectivity=6 is out of range: must be 4 or 8"),
     ],
 )

@@ -24,7 +24,9 @@ ROBOTS = 3  # the paper map
 
 
 def quiet(configs=CONFIGS, runs=RUNS, **options):
-    return run_experiment(configs, runs, workers=options.pop("workers", 1), progress=False, **options)
+    return run_experiment(
+        configs, runs, workers=options.pop("workers", 1), progress=False, **options
+    )
 
 
 @pytest.fixture(scope="module")
@@ -112,13 +114,17 @@ def test_force_starts_over_and_keeps_foreign_files(tmp_path, reference):
 
 def test_resume_refuses_a_different_experiment(tmp_path):
     quiet(out=tmp_path)
-    with pytest.raises(ValueError, match=r"different experiment \(runs per configuration: 3 there, 4 now\)"):
+    with pytest.raises(
+        ValueError, match=r"different experiment \(runs per configuration: 3 there, 4 now\)"
+    ):
         quiet(runs=4, out=tmp_path, resume=True)
     with pytest.raises(ValueError, match="different experiment .configurations"):
         quiet(configs=[OSE_3], out=tmp_path, resume=True)
 
 
-def test_interrupted_experiment_keeps_finished_configs_and_resumes(tmp_path, monkeypatch, reference):
+def test_interrupted_experiment_keeps_finished_configs_and_resumes(
+    tmp_path, monkeypatch, reference
+):
     calls = []
     real = experiment.run_chunk
 
@@ -132,14 +138,18 @@ def test_interrupted_experiment_keeps_finished_configs_and_resumes(tmp_path, mon
     with pytest.raises(ExperimentInterrupted) as caught:
         quiet(out=tmp_path)
     message = str(caught.value)
-    assert message.startswith(f"interrupted: 1 of 2 configurations finished and saved in {tmp_path}")
+    assert message.startswith(
+        f"interrupted: 1 of 2 configurations finished and saved in {tmp_path}"
+    )
     assert "--resume" in message
     assert [p.name for p in (tmp_path / "configs").iterdir()] == ["q-lambda.parquet"]
     assert not (tmp_path / "episodes.parquet").exists()
     assert not list(tmp_path.rglob("*.tmp"))
 
     calls.clear()
-    monkeypatch.setattr(experiment, "run_chunk", lambda *args: calls.append(args[0].label) or real(*args))
+    monkeypatch.setattr(
+        experiment, "run_chunk", lambda *args: calls.append(args[0].label) or real(*args)
+    )
     resumed = quiet(out=tmp_path, resume=True)
     assert set(calls) == {OSE_3.label}  # the saved configuration is read back, not run again
     assert resumed.episodes.equals(reference.episodes)

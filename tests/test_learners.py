@@ -46,8 +46,11 @@ def test_corridor_values_after_one_and_two_episodes(algorithm):
 def test_lambda_zero_is_one_step_td():
     # One-step: episode 1 gives Q0 = -0.5, Q1 = 5 (no trace carries the goal back to 0).
     learner = Learner(
-        LearnerConfig(alpha=0.5, gamma=0.9, lam=0.0), NO_OSE, CORRIDOR_TARGETS,
-        CORRIDOR_NEIGHBOURS, robot_states(0, 1)[0],
+        LearnerConfig(alpha=0.5, gamma=0.9, lam=0.0),
+        NO_OSE,
+        CORRIDOR_TARGETS,
+        CORRIDOR_NEIGHBOURS,
+        robot_states(0, 1)[0],
     )
     run_corridor_episode(learner)
     np.testing.assert_allclose(learner.q[:, 0], [-0.5, 5.0, 0.0])
@@ -101,8 +104,23 @@ def _watkins_step(q, next_action):
     e, trace, trace_len, in_trace = _trace_arrays(*q.shape)
     allowed = np.ones(q.shape, dtype=np.bool_)
     td_update(
-        q, e, trace, trace_len, in_trace, 0, 0, 0.0, 1, next_action, False, allowed, WATKINS,
-        0.5, 0.9, 0.5, False,
+        q,
+        e,
+        trace,
+        trace_len,
+        in_trace,
+        0,
+        0,
+        0.0,
+        1,
+        next_action,
+        False,
+        allowed,
+        WATKINS,
+        0.5,
+        0.9,
+        0.5,
+        False,
     )
     return e
 
@@ -123,7 +141,25 @@ def test_sarsa_keeps_traces_after_an_exploratory_action():
     q = np.array([[0.0, 0.0], [1.0, 3.0]])
     e, trace, trace_len, in_trace = _trace_arrays(2, 2)
     allowed = np.ones((2, 2), dtype=np.bool_)
-    td_update(q, e, trace, trace_len, in_trace, 0, 0, 0.0, 1, 0, False, allowed, SARSA, 0.5, 0.9, 0.5, False)
+    td_update(
+        q,
+        e,
+        trace,
+        trace_len,
+        in_trace,
+        0,
+        0,
+        0.0,
+        1,
+        0,
+        False,
+        allowed,
+        SARSA,
+        0.5,
+        0.9,
+        0.5,
+        False,
+    )
     assert e[0, 0] == pytest.approx(0.45)
     # delta = 0 + 0.9 * Q(s', a'=0) - 0 = 0.9 for SARSA, not the max.
     assert q[0, 0] == pytest.approx(0.45)
@@ -133,7 +169,25 @@ def test_watkins_target_uses_the_max_over_allowed_actions():
     q = np.array([[0.0, 0.0], [1.0, 3.0]])
     e, trace, trace_len, in_trace = _trace_arrays(2, 2)
     allowed = np.array([[True, True], [True, False]])
-    td_update(q, e, trace, trace_len, in_trace, 0, 0, 0.0, 1, 0, False, allowed, WATKINS, 0.5, 0.9, 0.5, False)
+    td_update(
+        q,
+        e,
+        trace,
+        trace_len,
+        in_trace,
+        0,
+        0,
+        0.0,
+        1,
+        0,
+        False,
+        allowed,
+        WATKINS,
+        0.5,
+        0.9,
+        0.5,
+        False,
+    )
     assert q[0, 0] == pytest.approx(0.5 * 0.9 * 1.0)
 
 
@@ -167,7 +221,9 @@ def test_greedy_ties_are_broken_both_ways_and_masked_actions_never_chosen():
 
 
 def test_epsilon_schedules():
-    assert LearnerConfig(epsilon_schedule="inverse", epsilon0=0.5).epsilon(4) == pytest.approx(0.125)
+    assert LearnerConfig(epsilon_schedule="inverse", epsilon0=0.5).epsilon(4) == pytest.approx(
+        0.125
+    )
     exponential = LearnerConfig(epsilon_schedule="exponential", epsilon0=0.5, epsilon_decay=0.9)
     assert exponential.epsilon(1) == pytest.approx(0.5)
     assert exponential.epsilon(3) == pytest.approx(0.5 * 0.81)

@@ -124,9 +124,28 @@ def test_load_map_from_name_text_path_and_gridmap(tmp_path: Path) -> None:
     assert from_path.name == "little"
     assert load_map(str(path)) == from_path
     assert load_map("0.\n.G") == parse_map("0.\n.G")
-    assert load_map("0.G").name == "custom"
+    assert load_map("0.G").name == "custom-" + load_map("0.G").digest[:8]
+    assert load_map("0.G").name != load_map("G.0").name
     assert load_map(from_path) is from_path
     assert load_map("corridor").to_text() == MAPS["corridor"]
+
+
+def test_map_names_keep_every_dot_but_a_leading_one(tmp_path: Path) -> None:
+    (tmp_path / "my.map.txt").write_text("0.G\n", encoding="utf-8")
+    (tmp_path / "other.map.txt").write_text("0.G\n", encoding="utf-8")
+    mine, other = load_map(tmp_path / "my.map.txt"), load_map(tmp_path / "other.map.txt")
+    assert (mine.name, other.name) == ("my.map", "other.map")
+    assert mine.digest == other.digest  # the same world under two names
+    assert mine != other
+    dotted = parse_map("0.G\n", name="..hidden map")
+    assert dotted.slug == "hidden-map"
+
+
+def test_map_digest_is_the_sha256_of_its_text() -> None:
+    import hashlib
+
+    world = load_map("paper")
+    assert world.digest == hashlib.sha256(MAPS["paper"].encode()).hexdigest()
 
 
 def test_load_map_names_the_file_in_its_errors(tmp_path: Path) -> None:

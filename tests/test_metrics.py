@@ -7,6 +7,7 @@ import math
 
 import polars as pl
 import pytest
+from synthetic_episodes import config_frame, curve_frame
 
 import ose_marl.io
 import ose_marl.metrics
@@ -23,7 +24,6 @@ from ose_marl.metrics import (
     summarize,
 )
 from ose_marl.tables import EXPERIMENT_SCHEMA
-from synthetic_episodes import config_frame, curve_frame
 
 FINAL = 8  # episodes per run in the protocol fixture
 
@@ -49,9 +49,7 @@ def protocol_episodes() -> pl.DataFrame:
     """
     slow = [20, 16, 12, 9, 7, 5, 5, 5]
     final_eliminated = [[2, 4, 0], [1, 1, 4]]
-    eliminated = [
-        [[0, 0, 0]] * (FINAL - 1) + [final_eliminated[run]] for run in range(2)
-    ]
+    eliminated = [[[0, 0, 0]] * (FINAL - 1) + [final_eliminated[run]] for run in range(2)]
     fast_q = config_frame(
         "OSE-Q(lambda) p=3",
         "q_lambda",
@@ -87,12 +85,15 @@ def test_docstring_examples_hold() -> None:
 def test_learning_curve_averages_runs_and_robots_and_spreads_over_run_means() -> None:
     # Episode 1: run 0 robots (10, 20) -> run mean 15, run 1 (30, 40) -> 35; y_1 = 25.
     # std over run means (ddof 1) = sqrt(10^2 + 10^2) = 14.142; quartiles 15 + 20/4, 15 + 3*20/4.
-    frame = config_frame(
-        "Q(lambda)", "q_lambda", None, [[[10, 20], [4, 4]], [[30, 40], [6, 6]]]
-    )
+    frame = config_frame("Q(lambda)", "q_lambda", None, [[[10, 20], [4, 4]], [[30, 40], [6, 6]]])
     result = learning_curve(frame)
     assert result.columns == [
-        "episode", "mean_steps", "std_steps", "q25_steps", "q75_steps", "runs"
+        "episode",
+        "mean_steps",
+        "std_steps",
+        "q25_steps",
+        "q75_steps",
+        "runs",
     ]
     assert result["episode"].to_list() == [1, 2]
     assert result["mean_steps"].to_list() == [25.0, 5.0]
@@ -292,6 +293,19 @@ def test_summary_refuses_two_baselines_of_one_algorithm(protocol_episodes: pl.Da
 
 def test_episode_schema_is_the_documented_one() -> None:
     assert list(EXPERIMENT_SCHEMA) == [
-        "config", "algorithm", "elimination_start", "run", "seed", "episode", "robot", "steps",
-        "return", "reached_goal", "bumps", "epsilon", "threshold", "eliminated", "insignificant",
+        "config",
+        "algorithm",
+        "elimination_start",
+        "run",
+        "seed",
+        "episode",
+        "robot",
+        "steps",
+        "return",
+        "reached_goal",
+        "bumps",
+        "epsilon",
+        "threshold",
+        "eliminated",
+        "insignificant",
     ]

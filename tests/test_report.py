@@ -9,10 +9,10 @@ import matplotlib.image
 import numpy as np
 import polars as pl
 import pytest
+from synthetic_episodes import curve_frame
 
 from ose_marl.metrics import summarize
 from ose_marl.report import PAPER_TABLE1, plot_figure6, table1_markdown
-from synthetic_episodes import curve_frame
 
 EPISODES = 30
 

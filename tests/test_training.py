@@ -26,7 +26,9 @@ def mean_steps(frame: pl.DataFrame, episodes) -> float:
 
 @pytest.mark.parametrize("algorithm", ["q_lambda", "sarsa_lambda"])
 def test_baselines_learn_near_shortest_paths(algorithm):
-    config = TrainConfig(learner=LearnerConfig(algorithm=algorithm), elimination=EliminationConfig(enabled=False))
+    config = TrainConfig(
+        learner=LearnerConfig(algorithm=algorithm), elimination=EliminationConfig(enabled=False)
+    )
     frames = [train(config.with_seed(seed)).episodes for seed in range(4)]
     frame = pl.concat(frames)
     first, last = mean_steps(frame, range(1, 4)), mean_steps(frame, range(91, 101))
@@ -66,9 +68,11 @@ class PathWatcher:
 
     def on_episode_start(self, episode, cells):
         self.cells = dict(cells)
-        self.masks = None if self.learners is None else {
-            a: learner.eliminated.copy() for a, learner in self.learners.items()
-        }
+        self.masks = (
+            None
+            if self.learners is None
+            else {a: learner.eliminated.copy() for a, learner in self.learners.items()}
+        )
 
     def on_step(self, step, cells):
         for agent, cell in cells.items():
@@ -85,13 +89,19 @@ class PathWatcher:
 
 
 def test_eliminated_states_are_never_entered_afterwards():
-    config = TrainConfig(elimination=EliminationConfig(start=1, initial_threshold=2.0, h=0.5), episodes=60)
+    config = TrainConfig(
+        elimination=EliminationConfig(start=1, initial_threshold=2.0, h=0.5), episodes=60
+    )
     watcher = PathWatcher()
     result = train(config, recorder=watcher)
     assert watcher.completed and watcher.entered > 1000
     assert all(learner.eliminated.sum() > 0 for learner in result.learners.values())
     assert watcher.violations == []
-    counts = result.episodes.sort("robot", "episode").group_by("robot", maintain_order=True).agg("eliminated")
+    counts = (
+        result.episodes.sort("robot", "episode")
+        .group_by("robot", maintain_order=True)
+        .agg("eliminated")
+    )
     for series in counts["eliminated"]:
         assert list(series) == sorted(series)  # the eliminated set only grows
 

@@ -11,11 +11,9 @@ import time
 from pathlib import Path
 
 import pytest
-
 from short_run import SHORT
 
-from viz import RecordingError
-from viz import commands
+from viz import RecordingError, commands
 from viz.commands import inspect_recording, view_recordings, web_viewer_url
 
 REPO = Path(__file__).resolve().parents[1]
@@ -104,7 +102,9 @@ def test_view_checks_every_file_before_starting_anything(bad_files, recorded, mo
 def test_native_view_opens_the_files_in_the_venvs_rerun(recorded, monkeypatch):
     calls = []
     monkeypatch.setattr(
-        commands.subprocess, "run", lambda command, **k: calls.append(command) or subprocess.CompletedProcess(command, 0)
+        commands.subprocess,
+        "run",
+        lambda command, **k: calls.append(command) or subprocess.CompletedProcess(command, 0),
     )
     assert view_recordings([recorded[0]]) == 0
     assert calls == [[str(Path(sys.executable).parent / "rerun"), str(recorded[0])]]
@@ -134,7 +134,9 @@ def test_web_view_listens_on_localhost_only_and_stops_on_sigint(recorded):
     try:
         url = wait_for_url(server)
         assert url == web_viewer_url(port, grpc_port)
-        assert url.startswith(f"http://127.0.0.1:{port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}")
+        assert url.startswith(
+            f"http://127.0.0.1:{port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}"
+        )
         deadline = time.monotonic() + 10
         while listening_addresses(grpc_port) != {"127.0.0.1"} and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -150,6 +152,8 @@ def test_web_view_listens_on_localhost_only_and_stops_on_sigint(recorded):
         server.stdout.close()
     assert "web viewer stopped" in output
     deadline = time.monotonic() + 10
-    while (listening_addresses(port) or listening_addresses(grpc_port)) and time.monotonic() < deadline:
+    while (
+        listening_addresses(port) or listening_addresses(grpc_port)
+    ) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert listening_addresses(port) == set() and listening_addresses(grpc_port) == set()

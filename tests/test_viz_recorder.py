@@ -17,8 +17,11 @@ from polars.testing import assert_frame_equal
 from rerun.chunk import RrdReader
 from short_run import SHORT
 
+from envs.core import Cell
 from ose_marl.config import TrainConfig
-from ose_marl.recording import FREE, GOAL, OBSTACLE, RunInfo
+from ose_marl.recording import RunInfo
+
+FREE, OBSTACLE, GOAL = Cell.FREE, Cell.OBSTACLE, Cell.GOAL
 from ose_marl.training import train
 from viz import (
     RecordingError,
@@ -43,12 +46,17 @@ RERUN = Path(sys.executable).parent / "rerun"
 
 
 def verify(path: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, check=False)
+    return subprocess.run(
+        [str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, check=False
+    )
 
 
 # --- a hand-made 3 x 4 world driven through the hooks -------------------------------------------
 
-GRID = np.array([[FREE, FREE, FREE, FREE], [FREE, OBSTACLE, OBSTACLE, FREE], [FREE, FREE, FREE, GOAL]], dtype=np.int8)
+GRID = np.array(
+    [[FREE, FREE, FREE, FREE], [FREE, OBSTACLE, OBSTACLE, FREE], [FREE, FREE, FREE, GOAL]],
+    dtype=np.int8,
+)
 CONFIG = SHORT.to_dict()
 
 
@@ -92,7 +100,10 @@ def drive_fake_run(recorder: RunRecorder, *, episodes: int = 3) -> None:
         for cells in ({"robot_0": 4, "robot_1": 7}, {"robot_0": 8, "robot_1": 11}, {"robot_0": 9}):
             step += 1
             recorder.on_step(step, cells)
-        learners = {"robot_0": fake_learner(list(range(k - 1)), -k), "robot_1": fake_learner([5], k)}
+        learners = {
+            "robot_0": fake_learner(list(range(k - 1)), -k),
+            "robot_1": fake_learner([5], k),
+        }
         rows = [fake_row(k, "robot_0", 3), fake_row(k, "robot_1", 2)]
         recorder.on_episode_end(k, learners, rows)
     recorder.on_run_end(True)
@@ -171,7 +182,9 @@ def test_positions_are_sent_per_step_and_end_when_a_robot_leaves(tmp_path: Path)
     for chunk in RrdReader(path).stream():
         if chunk.entity_path == "/world/robots/robot_1" and not chunk.is_static:
             batch = chunk.to_record_batch()
-            rows += zip(batch.column("step").to_pylist(), batch.column("Points2D:positions").to_pylist())
+            rows += zip(
+                batch.column("step").to_pylist(), batch.column("Points2D:positions").to_pylist()
+            )
     # reset at step 0, then steps 1-2 on the grid, gone (empty) at step 3
     assert [(step, len(points)) for step, points in rows] == [(0, 1), (1, 1), (2, 1), (3, 0)]
     assert rows[0][1][0] == pytest.approx([3.5, 0.5])

@@ -19,7 +19,11 @@ from collections.abc import Sequence
 import rerun.blueprint as rrb
 
 #: The per-robot curves of the time-series panel, in tab order.
-PLOTTED_METRICS = (("steps", "steps per episode"), ("return", "return"), ("eliminated", "eliminated states"))
+PLOTTED_METRICS = (
+    ("steps", "steps per episode"),
+    ("return", "return"),
+    ("eliminated", "eliminated states"),
+)
 
 
 def robot_image_view(robot: str, layer: str, title: str) -> rrb.Spatial2DView:

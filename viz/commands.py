@@ -137,7 +137,11 @@ def _group_alive(process: subprocess.Popen) -> bool:
 
 
 def view_recordings(
-    paths: Sequence[str | os.PathLike[str]], *, web: bool = False, port: int = 9090, grpc_port: int = 9876
+    paths: Sequence[str | os.PathLike[str]],
+    *,
+    web: bool = False,
+    port: int = 9090,
+    grpc_port: int = 9876,
 ) -> int:
     """Open recordings in the native viewer, or with ``web=True`` serve the web viewer on 127.0.0.1.
 
@@ -167,7 +171,9 @@ def view_recordings(
         if _wait_listening(port, process, SERVER_START_SECONDS):
             print(f"Web viewer at {web_viewer_url(port, grpc_port)} (Ctrl-C stops it)", flush=True)
         return_code = process.wait()
-        print(f"the rerun web viewer exited early (status {return_code}); is port {port} or {grpc_port} taken?")
+        print(
+            f"the rerun web viewer exited early (status {return_code}); is port {port} or {grpc_port} taken?"
+        )
         return return_code or 1
     except KeyboardInterrupt:
         return _stop(process)

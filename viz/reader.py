@@ -33,7 +33,6 @@ from viz.recorder import (
     TIMELINE_EPISODE,
 )
 
-
 # Per-episode images of every robot: layer -> (archetype, numpy dtype of the pixels).
 _IMAGE_LAYERS = {
     "value": ("DepthImage", np.float32),
@@ -82,14 +81,20 @@ def open_reader(path: str | os.PathLike[str]) -> tuple[RrdReader, bool]:
     """
     path = Path(path)
     if not path.exists():
-        raise _fail(path, "no such recording", "check the path (training writes recordings/<run>.rrd)")
+        raise _fail(
+            path, "no such recording", "check the path (training writes recordings/<run>.rrd)"
+        )
     if not path.is_file():
         raise _fail(path, "not a file", "pass the path of an .rrd recording")
     if path.stat().st_size == 0:
-        raise _fail(path, "the recording is empty (0 bytes)", "record the run again with `ose-marl train`")
+        raise _fail(
+            path, "the recording is empty (0 bytes)", "record the run again with `ose-marl train`"
+        )
     with path.open("rb") as handle:
         if not handle.read(len(RRD_MAGIC)).startswith(RRD_MAGIC):
-            raise _fail(path, "not a rerun recording (.rrd)", "pass a file written by `ose-marl train`")
+            raise _fail(
+                path, "not a rerun recording (.rrd)", "pass a file written by `ose-marl train`"
+            )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RerunWarning)
         try:
@@ -99,13 +104,17 @@ def open_reader(path: str | os.PathLike[str]) -> tuple[RrdReader, bool]:
             raise _unreadable(path, str(error)) from None
     has_footer = not any("no footer" in str(w.message) for w in caught)
     if not recordings:
-        raise _fail(path, "the file holds no recording", "pass a recording written by `ose-marl train`")
+        raise _fail(
+            path, "the file holds no recording", "pass a recording written by `ose-marl train`"
+        )
     return reader, has_footer
 
 
 def _unreadable(path: Path, message: str) -> RecordingError:
     if "Not an RRD file" in message:
-        return _fail(path, "not a rerun recording (.rrd)", "pass a file written by `ose-marl train`")
+        return _fail(
+            path, "not a rerun recording (.rrd)", "pass a file written by `ose-marl train`"
+        )
     if "too small" in message or "exceeds file size" in message:
         return _fail(
             path,
@@ -220,7 +229,9 @@ def _metrics_frame(
             for name in RUN_METRICS:
                 row[name] = scalars[f"metrics/{name}"].get(episode)
             rows.append(row)
-    frame = pl.DataFrame(rows, schema={name: pl.Float64() for name in RUN_SCHEMA} | {"robot": pl.String()})
+    frame = pl.DataFrame(
+        rows, schema={name: pl.Float64() for name in RUN_SCHEMA} | {"robot": pl.String()}
+    )
     return frame.select(pl.col(name).cast(dtype) for name, dtype in RUN_SCHEMA.items())
 
 
@@ -232,7 +243,10 @@ def read_metrics(path: str | os.PathLike[str]) -> pl.DataFrame:
 def read_masks(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """robot -> ``(n_episodes, H, W)`` bool: the states eliminated after each finished episode."""
     masks = load_recording(path).images["eliminated"]
-    return {robot: np.isin(classes, (ELIMINATED, ELIMINATED_OBSTACLE)) for robot, classes in masks.items()}
+    return {
+        robot: np.isin(classes, (ELIMINATED, ELIMINATED_OBSTACLE))
+        for robot, classes in masks.items()
+    }
 
 
 def read_values(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:

@@ -20,7 +20,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import rerun as rr
 
-from ose_marl.recording import FREE, GOAL, OBSTACLE, RunInfo
+from envs.core import Cell
+from envs.palette import FREE_COLOUR, GOAL_COLOUR, OBSTACLE_COLOUR, robot_colour
+from ose_marl.recording import RunInfo
 from viz.blueprint import dashboard_blueprint
 
 if TYPE_CHECKING:
@@ -73,9 +75,9 @@ ELIMINATED = 3
 ELIMINATED_OBSTACLE = 4
 
 MAP_CLASSES = (
-    (FREE, "free", (235, 235, 235)),
-    (OBSTACLE, "obstacle", (60, 60, 60)),
-    (GOAL, "goal", (40, 170, 70)),
+    (Cell.FREE, "free", FREE_COLOUR),
+    (Cell.OBSTACLE, "obstacle", OBSTACLE_COLOUR),
+    (Cell.GOAL, "goal", GOAL_COLOUR),
 )
 MASK_CLASSES = (
     *MAP_CLASSES,
@@ -89,24 +91,6 @@ FLUSH_SECONDS = 0.5
 
 VALUE_COLORMAP = rr.components.Colormap.Viridis
 INSIGNIFICANCE_COLORMAP = rr.components.Colormap.Magma
-
-#: One colour per robot, reused for its points, path and curves (Okabe-Ito palette).
-ROBOT_COLORS = (
-    (230, 159, 0),
-    (86, 180, 233),
-    (204, 121, 167),
-    (0, 158, 115),
-    (240, 228, 66),
-    (0, 114, 178),
-    (213, 94, 0),
-    (0, 0, 0),
-    (153, 153, 153),
-    (117, 112, 179),
-)
-
-
-def robot_color(index: int) -> tuple[int, int, int]:
-    return ROBOT_COLORS[index % len(ROBOT_COLORS)]
 
 
 def value_range(config: dict[str, Any]) -> tuple[float, float]:
@@ -137,8 +121,8 @@ def mask_image(grid: np.ndarray, eliminated: np.ndarray) -> np.ndarray:
     """``(H, W)`` uint8 mask classes from the map ``grid`` and a flat ``(H*W,)`` eliminated mask."""
     classes = grid.astype(np.uint8)
     gone = eliminated.reshape(grid.shape)
-    classes[gone & (grid == OBSTACLE)] = ELIMINATED_OBSTACLE
-    classes[gone & (grid != OBSTACLE)] = ELIMINATED
+    classes[gone & (grid == Cell.OBSTACLE)] = ELIMINATED_OBSTACLE
+    classes[gone & (grid != Cell.OBSTACLE)] = ELIMINATED
     return classes
 
 
@@ -232,17 +216,29 @@ class RunRecorder:
         assert stream is not None
         stream.log(MAP, rr.AnnotationContext(MAP_CLASSES), static=True)
         stream.log(MAP, rr.SegmentationImage(info.grid.astype(np.uint8), opacity=1.0), static=True)
-        stream.log(MAP, rr.TextDocument(describe_run(info), media_type="text/markdown"), static=True)
+        stream.log(
+            MAP, rr.TextDocument(describe_run(info), media_type="text/markdown"), static=True
+        )
         stream.log("robots", rr.AnnotationContext(MASK_CLASSES), static=True)
         low, high = value_range(info.config)
         iota_low, iota_high = insignificance_range(info.config)
         for index, robot in enumerate(info.agents):
-            color = robot_color(index)
-            stream.log(robot_entity(robot), rr.Points2D.from_fields(colors=[color], radii=[0.3]), static=True)
-            stream.log(path_entity(robot), rr.LineStrips2D.from_fields(colors=[color], radii=[0.08]), static=True)
+            color = robot_colour(index)
+            stream.log(
+                robot_entity(robot),
+                rr.Points2D.from_fields(colors=[color], radii=[0.3]),
+                static=True,
+            )
+            stream.log(
+                path_entity(robot),
+                rr.LineStrips2D.from_fields(colors=[color], radii=[0.08]),
+                static=True,
+            )
             stream.log(
                 value_entity(robot),
-                rr.DepthImage.from_fields(colormap=VALUE_COLORMAP, depth_range=[low, high], meter=1.0),
+                rr.DepthImage.from_fields(
+                    colormap=VALUE_COLORMAP, depth_range=[low, high], meter=1.0
+                ),
                 static=True,
             )
             stream.log(
@@ -257,10 +253,16 @@ class RunRecorder:
             )
             for name in ROBOT_METRICS:
                 stream.log(
-                    metric_entity(robot, name), rr.SeriesLines(colors=[color], names=[robot]), static=True
+                    metric_entity(robot, name),
+                    rr.SeriesLines(colors=[color], names=[robot]),
+                    static=True,
                 )
         for name in RUN_METRICS:
-            stream.log(metric_entity(None, name), rr.SeriesLines(colors=[(90, 90, 90)], names=[name]), static=True)
+            stream.log(
+                metric_entity(None, name),
+                rr.SeriesLines(colors=[(90, 90, 90)], names=[name]),
+                static=True,
+            )
 
     def on_episode_start(self, episode: int, cells: dict[str, int]) -> None:
         if not self.record_steps:
@@ -288,12 +290,17 @@ class RunRecorder:
         for row in rows:
             robot = row["robot"]
             learner = learners[robot]
-            stream.log(value_entity(robot), rr.DepthImage(learner.values().reshape(shape).astype(np.float32)))
+            stream.log(
+                value_entity(robot),
+                rr.DepthImage(learner.values().reshape(shape).astype(np.float32)),
+            )
             stream.log(
                 insignificance_entity(robot),
                 rr.DepthImage(np.asarray(learner.insignificance, dtype=np.float32).reshape(shape)),
             )
-            stream.log(mask_entity(robot), rr.SegmentationImage(mask_image(info.grid, learner.eliminated)))
+            stream.log(
+                mask_entity(robot), rr.SegmentationImage(mask_image(info.grid, learner.eliminated))
+            )
             for name in ROBOT_METRICS:
                 stream.log(metric_entity(robot, name), rr.Scalars(float(row[name])))
         first = rows[0]
@@ -308,7 +315,9 @@ class RunRecorder:
         cells = np.array(self._cells, dtype=np.int64).reshape(len(self._steps), len(info.agents))
         indexes = [
             rr.TimeColumn(TIMELINE_STEP, sequence=np.array(self._steps, dtype=np.int64)),
-            rr.TimeColumn(TIMELINE_EPISODE, sequence=np.full(len(self._steps), episode, dtype=np.int64)),
+            rr.TimeColumn(
+                TIMELINE_EPISODE, sequence=np.full(len(self._steps), episode, dtype=np.int64)
+            ),
         ]
         for index, robot in enumerate(info.agents):
             present = cells[:, index] >= 0
