@@ -209,6 +209,10 @@ class GridMap:
                 flat[cell] = ROBOT_CHARS[i]
         return "".join("".join(row) + "\n" for row in chars)
 
+    def __reduce__(self) -> tuple:
+        # Rebuilt through the constructor, so an unpickled map is validated and read-only too.
+        return (GridMap, (self.name, self.obstacle, self.goal, self.starts))
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, GridMap):
             return NotImplemented

@@ -2,37 +2,96 @@
 
 Every field carries a one-line ``help`` in its metadata; the command line builds its flags and
 ``--help`` from them, and results files store ``TrainConfig.to_dict()`` so a run can be repeated.
+A field's metadata may also name the paper's symbol (``paper``), which the CLI offers as an alias
+(``--h`` for ``threshold_warmup``).
+
+Values are checked strictly, for library callers and config files alike: a number field refuses
+a bool or a string, an integer field refuses ``4.0``, and every number has bounds where it stops
+making sense (said in the message), so a mistake fails here with one line naming the field rather
+than deep inside a compiled kernel.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-ALGORITHMS = ("q_lambda", "sarsa_lambda")
+from envs.maps import GridMap, load_map
+
+#: Algorithm codes and their names in tables and figures (one home for both).
+ALGORITHMS: dict[str, str] = {"q_lambda": "Q(lambda)", "sarsa_lambda": "SARSA(lambda)"}
 EPSILON_SCHEDULES = ("inverse", "exponential", "constant")
 TRACES = ("accumulating", "replacing")
-ALGORITHM_LABELS = {"q_lambda": "Q(lambda)", "sarsa_lambda": "SARSA(lambda)"}
+
+#: Largest seed: run i uses ``seed + i`` and every seed must fit a signed 64-bit integer.
+MAX_SEED = 2**62
+#: Bounds past which a value only overflows or runs forever; they are far beyond any use.
+MAX_EPISODES = 1_000_000
+MAX_CYCLES = 10_000_000
+MAX_REWARD = 1e6
+MAX_THRESHOLD = 1e9
+#: exp(h / k) overflows a float64 past h = 709; far below that the threshold is already "never".
+MAX_THRESHOLD_WARMUP = 100.0
 
 
-def _help(text: str, **kwargs: Any) -> Any:
-    return field(metadata={"help": text}, **kwargs)
+def _field(text: str, *, paper: str | None = None, **kwargs: Any) -> Any:
+    metadata = {"help": text} if paper is None else {"help": text, "paper": paper}
+    return field(metadata=metadata, **kwargs)
 
 
 def _fail(owner: str, name: str, value: Any, allowed: str) -> None:
     raise ValueError(f"{owner}.{name}={value!r} is out of range: must be {allowed}")
 
 
-def _check_unit(owner: str, name: str, value: float, *, open_low: bool = False) -> None:
-    low_ok = value > 0 if open_low else value >= 0
-    if not (isinstance(value, (int, float)) and low_ok and value <= 1):
-        _fail(owner, name, value, "in (0, 1]" if open_low else "in [0, 1]")
+def _check_type(owner: str, name: str, value: Any, kind: type) -> None:
+    """Strict types: no bool for a number, no float for an int, no number for a string."""
+    if kind is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        wanted = "a number"
+    elif kind is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+        wanted = "an integer"
+    elif kind is bool:
+        ok = isinstance(value, bool)
+        wanted = "true or false"
+    else:
+        ok = isinstance(value, str)
+        wanted = "a string"
+    if not ok:
+        raise ValueError(
+            f"{owner}.{name}={value!r} has the wrong type {type(value).__name__}: must be {wanted}"
+        )
+
+
+def _check_number(
+    owner: str,
+    name: str,
+    value: Any,
+    *,
+    kind: type = float,
+    low: float,
+    high: float,
+    open_low: bool = False,
+) -> None:
+    _check_type(owner, name, value, kind)
+    low_ok = value > low if open_low else value >= low
+    if not (math.isfinite(value) and low_ok and value <= high):
+        bracket = "(" if open_low else "["
+        what = "an integer in" if kind is int else "in"
+        _fail(owner, name, value, f"{what} {bracket}{_bound(low)}, {_bound(high)}]")
+
+
+def _bound(value: float) -> str:
+    return str(int(value)) if value == int(value) else f"{value:g}"
 
 
 def _check_choice(owner: str, name: str, value: Any, choices: tuple[str, ...]) -> None:
+    _check_type(owner, name, value, str)
     if value not in choices:
         _fail(owner, name, value, "one of " + ", ".join(choices))
 
@@ -41,31 +100,33 @@ def _check_choice(owner: str, name: str, value: Any, choices: tuple[str, ...]) -
 class LearnerConfig:
     """One robot's tabular TD(lambda) learner (SPEC section 2)."""
 
-    algorithm: str = _help("q_lambda (Watkins) or sarsa_lambda", default="q_lambda")
-    alpha: float = _help("learning rate, in (0, 1]", default=0.3)
-    gamma: float = _help("discount factor, in [0, 1]", default=0.95)
-    lam: float = _help("eligibility-trace decay lambda, in [0, 1]; 0 gives one-step", default=0.5)
-    epsilon0: float = _help("exploration rate of episode 1, in [0, 1]", default=0.5)
-    epsilon_schedule: str = _help(
+    algorithm: str = _field("q_lambda (Watkins) or sarsa_lambda", default="q_lambda")
+    alpha: float = _field("learning rate, in (0, 1]", default=0.3)
+    gamma: float = _field("discount factor, in [0, 1]", default=0.95)
+    trace_decay: float = _field(
+        "eligibility-trace decay lambda, in [0, 1]; 0 gives one-step", paper="lambda", default=0.5
+    )
+    epsilon0: float = _field("exploration rate of episode 1, in [0, 1]", default=0.5)
+    epsilon_schedule: str = _field(
         "epsilon decay over episodes k: inverse (eps0/k), exponential (eps0*decay^(k-1)), constant",
         default="inverse",
     )
-    epsilon_decay: float = _help(
+    epsilon_decay: float = _field(
         "per-episode factor of the exponential schedule, in (0, 1]", default=0.95
     )
-    traces: str = _help(
+    traces: str = _field(
         "accumulating (e += 1) or replacing (e = 1) eligibility traces", default="accumulating"
     )
 
     def __post_init__(self) -> None:
         owner = "learner"
-        _check_choice(owner, "algorithm", self.algorithm, ALGORITHMS)
-        _check_unit(owner, "alpha", self.alpha, open_low=True)
-        _check_unit(owner, "gamma", self.gamma)
-        _check_unit(owner, "lam", self.lam)
-        _check_unit(owner, "epsilon0", self.epsilon0)
+        _check_choice(owner, "algorithm", self.algorithm, tuple(ALGORITHMS))
+        _check_number(owner, "alpha", self.alpha, low=0, high=1, open_low=True)
+        _check_number(owner, "gamma", self.gamma, low=0, high=1)
+        _check_number(owner, "trace_decay", self.trace_decay, low=0, high=1)
+        _check_number(owner, "epsilon0", self.epsilon0, low=0, high=1)
         _check_choice(owner, "epsilon_schedule", self.epsilon_schedule, EPSILON_SCHEDULES)
-        _check_unit(owner, "epsilon_decay", self.epsilon_decay, open_low=True)
+        _check_number(owner, "epsilon_decay", self.epsilon_decay, low=0, high=1, open_low=True)
         _check_choice(owner, "traces", self.traces, TRACES)
 
     def epsilon(self, episode: int) -> float:
@@ -85,35 +146,48 @@ class EliminationConfig:
     calibration sweep in docs/reproduction.md (SPEC 3.8). Only I0 / mu matters, so mu stays 1.
     """
 
-    enabled: bool = _help(
+    enabled: bool = _field(
         "eliminate insignificant states (OSE); off gives the baseline", default=True
     )
-    start: int = _help(
-        "elimination start p: first episode after which states may be eliminated", default=5
+    start: int = _field(
+        "elimination start p: first episode after which states may be eliminated, >= 1",
+        paper="p",
+        default=5,
     )
-    mu: float = _help(
-        "insignificance step mu added while a state stays a local minimum, > 0", default=1.0
+    insignificance_step: float = _field(
+        "insignificance step mu added while a state stays a local minimum, > 0",
+        paper="mu",
+        default=1.0,
     )
-    initial_threshold: float = _help("I0 of the threshold I(k) = I0 exp(h / k), > 0", default=32.0)
-    h: float = _help("h of the threshold I(k) = I0 exp(h / k), >= 0", default=0.0)
-    connectivity: int = _help("grid neighbourhood of the local-minimum test: 4 or 8", default=4)
+    initial_threshold: float = _field(
+        "I0 of the threshold I(k) = I0 exp(h / k), > 0", paper="I0", default=32.0
+    )
+    threshold_warmup: float = _field(
+        "h of the threshold I(k) = I0 exp(h / k): how much higher it is in early episodes, >= 0",
+        paper="h",
+        default=0.0,
+    )
+    connectivity: int = _field("grid neighbourhood of the local-minimum test: 4 or 8", default=4)
 
     def __post_init__(self) -> None:
         owner = "elimination"
-        if not isinstance(self.enabled, bool):
-            _fail(owner, "enabled", self.enabled, "true or false")
-        if not isinstance(self.start, int) or isinstance(self.start, bool) or self.start < 1:
-            _fail(owner, "start", self.start, "an integer >= 1")
-        if not (isinstance(self.mu, (int, float)) and self.mu > 0 and math.isfinite(self.mu)):
-            _fail(owner, "mu", self.mu, "> 0")
-        if not (
-            isinstance(self.initial_threshold, (int, float))
-            and self.initial_threshold > 0
-            and math.isfinite(self.initial_threshold)
-        ):
-            _fail(owner, "initial_threshold", self.initial_threshold, "> 0")
-        if not (isinstance(self.h, (int, float)) and self.h >= 0 and math.isfinite(self.h)):
-            _fail(owner, "h", self.h, ">= 0")
+        _check_type(owner, "enabled", self.enabled, bool)
+        _check_number(owner, "start", self.start, kind=int, low=1, high=MAX_EPISODES)
+        _check_number(
+            owner, "insignificance_step", self.insignificance_step, low=0, high=1e9, open_low=True
+        )
+        _check_number(
+            owner,
+            "initial_threshold",
+            self.initial_threshold,
+            low=0,
+            high=MAX_THRESHOLD,
+            open_low=True,
+        )
+        _check_number(
+            owner, "threshold_warmup", self.threshold_warmup, low=0, high=MAX_THRESHOLD_WARMUP
+        )
+        _check_type(owner, "connectivity", self.connectivity, int)
         if self.connectivity not in (4, 8):
             _fail(owner, "connectivity", self.connectivity, "4 or 8")
 
@@ -121,7 +195,7 @@ class EliminationConfig:
         """I(k) = I0 exp(h / k), paper eq. 17 as written (SPEC 3.3); nan when disabled."""
         if not self.enabled:
             return math.nan
-        return self.initial_threshold * math.exp(self.h / episode)
+        return self.initial_threshold * math.exp(self.threshold_warmup / episode)
 
     def active(self, episode: int) -> bool:
         """Whether the end of episode ``episode`` runs elimination (k >= p, SPEC 3.2)."""
@@ -130,60 +204,56 @@ class EliminationConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """One training run: K episodes of every robot on one map."""
+    """One training run: K episodes of every robot on one map.
+
+    ``map`` is given as a built-in name, a map file path, map text or a ``GridMap`` and is
+    resolved here, once: every later use (the env, the engine, names, results files) takes this
+    ``GridMap``. The map's content, not where it came from, is part of the run's identity.
+    """
 
     learner: LearnerConfig = field(default_factory=LearnerConfig)
     elimination: EliminationConfig = field(default_factory=EliminationConfig)
-    episodes: int = _help("episodes K per run, >= 1", default=100)
-    seed: int = _help("seed of the run; every robot's generator derives from it", default=0)
-    map: str = _help("built-in map name, map file path, or map text", default="paper")
-    max_cycles: int = _help("steps after which every live robot is truncated, >= 1", default=500)
-    rewards: tuple[float, float, float] = _help(
+    episodes: int = _field("episodes K per run, >= 1", default=100)
+    seed: int = _field("seed of the run; every robot's generator derives from it", default=0)
+    map: GridMap = _field(
+        "built-in map name, generated map name, map file path, or map text", default="paper"
+    )
+    max_cycles: int = _field("steps after which every live robot is truncated, >= 1", default=500)
+    rewards: tuple[float, float, float] = _field(
         "rewards (move, goal, bump), paper eq. 19", default=(-1.0, 10.0, -2.0)
     )
 
     def __post_init__(self) -> None:
         owner = "training"
-        if (
-            not isinstance(self.episodes, int)
-            or isinstance(self.episodes, bool)
-            or self.episodes < 1
-        ):
-            _fail(owner, "episodes", self.episodes, "an integer >= 1")
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
-            _fail(owner, "seed", self.seed, "an integer >= 0")
-        if not isinstance(self.map, str) or not self.map.strip():
-            _fail(owner, "map", self.map, "a built-in map name, a map file path or map text")
-        if (
-            not isinstance(self.max_cycles, int)
-            or isinstance(self.max_cycles, bool)
-            or self.max_cycles < 1
-        ):
-            _fail(owner, "max_cycles", self.max_cycles, "an integer >= 1")
-        rewards = tuple(self.rewards)
-        if len(rewards) != 3 or not all(
-            isinstance(r, (int, float)) and math.isfinite(r) for r in rewards
-        ):
-            _fail(owner, "rewards", self.rewards, "three finite numbers (move, goal, bump)")
+        for name, section in (("learner", LearnerConfig), ("elimination", EliminationConfig)):
+            if not isinstance(getattr(self, name), section):
+                raise ValueError(f"training.{name} must be a {section.__name__}")
+        _check_number(owner, "episodes", self.episodes, kind=int, low=1, high=MAX_EPISODES)
+        _check_number(owner, "seed", self.seed, kind=int, low=0, high=MAX_SEED)
+        _check_number(owner, "max_cycles", self.max_cycles, kind=int, low=1, high=MAX_CYCLES)
+        if not isinstance(self.map, GridMap):
+            if not isinstance(self.map, (str, os.PathLike)) or not str(self.map).strip():
+                _fail(owner, "map", self.map, "a map name, a map file path or map text")
+            object.__setattr__(self, "map", load_map(self.map))
+        rewards = self.rewards
+        if isinstance(rewards, (str, bytes)) or not hasattr(rewards, "__len__"):
+            _fail(owner, "rewards", rewards, "three numbers (move, goal, bump)")
+        if len(rewards) != 3:
+            _fail(owner, "rewards", rewards, "three numbers (move, goal, bump)")
+        for reward in rewards:
+            _check_number(owner, "rewards", reward, low=-MAX_REWARD, high=MAX_REWARD)
         object.__setattr__(self, "rewards", tuple(float(r) for r in rewards))
-
-    @property
-    def map_name(self) -> str:
-        """A short name for the map: the built-in name, a file's stem, or ``custom``."""
-        if "\n" in self.map:
-            return "custom"
-        return Path(self.map).stem if ("/" in self.map or self.map.endswith(".txt")) else self.map
 
     @property
     def run_name(self) -> str:
         """``<map>__<algorithm>__p<start>__seed<seed>``, the stem of the run's output files."""
         start = self.elimination.start if self.elimination.enabled else "none"
-        return f"{self.map_name}__{self.learner.algorithm}__p{start}__seed{self.seed}"
+        return f"{self.map.slug}__{self.learner.algorithm}__p{start}__seed{self.seed}"
 
     @property
     def label(self) -> str:
         """The paper's name of the configuration, e.g. ``OSE-Q(lambda) p=5``."""
-        name = ALGORITHM_LABELS[self.learner.algorithm]
+        name = ALGORITHMS[self.learner.algorithm]
         if self.elimination.enabled:
             return f"OSE-{name} p={self.elimination.start}"
         return name
@@ -192,45 +262,92 @@ class TrainConfig:
         return replace(self, seed=seed)
 
     def to_dict(self) -> dict[str, Any]:
-        data = asdict(self)
-        data["rewards"] = list(self.rewards)
-        return data
+        """Plain JSON-able data; the map as its name and full text, so it is its content."""
+        return {
+            "learner": asdict(self.learner),
+            "elimination": asdict(self.elimination),
+            "episodes": self.episodes,
+            "seed": self.seed,
+            "map": {"name": self.map.name, "text": self.map.to_text()},
+            "max_cycles": self.max_cycles,
+            "rewards": list(self.rewards),
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], *, source: str = "config") -> TrainConfig:
-        """Build from nested plain data (a TOML or JSON config); unknown keys are errors."""
+        """Build from nested plain data (a TOML or JSON config); unknown keys are errors.
+
+        ``map`` is a string (name, path or text) or ``{"name": ..., "text": ...}`` as
+        :meth:`to_dict` writes it.
+        """
+        if not isinstance(data, dict):
+            raise ValueError(f"{source}: expected a table of settings, got {type(data).__name__}")
         data = dict(data)
         sections = {"learner": LearnerConfig, "elimination": EliminationConfig}
         kwargs: dict[str, Any] = {}
-        for name, section_cls in sections.items():
-            section = data.pop(name, {})
-            if not isinstance(section, dict):
-                raise ValueError(f"{source}: [{name}] must be a table of settings")
-            _reject_unknown(section, section_cls, f"{source} [{name}]")
-            kwargs[name] = section_cls(**section)
-        _reject_unknown(data, cls, source, exclude=tuple(sections))
-        if "rewards" in data:
-            data["rewards"] = tuple(data["rewards"])
-        return cls(**kwargs, **data)
+        try:
+            for name, section_cls in sections.items():
+                section = data.pop(name, {})
+                if not isinstance(section, dict):
+                    raise ValueError(f"[{name}] must be a table of settings")
+                _reject_unknown(section, section_cls, f"[{name}]")
+                kwargs[name] = section_cls(**section)
+            _reject_unknown(data, cls, "", exclude=tuple(sections))
+            if isinstance(data.get("map"), dict):
+                data["map"] = _map_from_dict(data["map"])
+            if isinstance(data.get("rewards"), list):
+                data["rewards"] = tuple(data["rewards"])
+            return cls(**kwargs, **data)
+        except ValueError as error:
+            raise ValueError(f"{source}: {error}") from None
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> TrainConfig:
+    def from_file(cls, path: str | os.PathLike[str]) -> TrainConfig:
+        """A configuration from a TOML file, or a JSON file (a run's ``.json`` included).
+
+        A run's JSON, as ``ose-marl train`` writes it, holds the config under ``"config"``
+        beside versions and paths; that part is taken.
+        """
         path = Path(path)
+        source = f"config file {path}"
         try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
+            text = path.read_text(encoding="utf-8-sig")
         except FileNotFoundError:
-            raise ValueError(f"config file {path} does not exist") from None
-        except tomllib.TOMLDecodeError as error:
-            raise ValueError(f"config file {path}: invalid TOML: {error}") from None
-        return cls.from_dict(data, source=f"config file {path}")
+            raise ValueError(f"{source} does not exist (check the path)") from None
+        except IsADirectoryError:
+            raise ValueError(f"{source} is a directory (pass a .toml or .json file)") from None
+        except UnicodeDecodeError:
+            raise ValueError(f"{source} is not a UTF-8 text file") from None
+        if path.suffix == ".json":
+            try:
+                data = json.loads(text)
+            except json.JSONDecodeError as error:
+                raise ValueError(f"{source}: invalid JSON: {error}") from None
+            if isinstance(data, dict) and isinstance(data.get("config"), dict):
+                data = data["config"]
+        else:
+            try:
+                data = tomllib.loads(text)
+            except tomllib.TOMLDecodeError as error:
+                raise ValueError(f"{source}: invalid TOML: {error}") from None
+        return cls.from_dict(data, source=source)
+
+
+def _map_from_dict(data: dict[str, Any]) -> GridMap:
+    from envs.maps import parse_map
+
+    if set(data) != {"name", "text"} or not all(isinstance(v, str) for v in data.values()):
+        raise ValueError("map must be a name, a path, map text or {name = ..., text = ...}")
+    return parse_map(data["text"], name=data["name"])
 
 
 def _reject_unknown(
-    data: dict[str, Any], cls: type, source: str, exclude: tuple[str, ...] = ()
+    data: dict[str, Any], cls: type, where: str, exclude: tuple[str, ...] = ()
 ) -> None:
     known = {f.name for f in fields(cls)} - set(exclude)
     unknown = sorted(set(data) - known)
     if unknown:
+        prefix = f"{where} " if where else ""
         raise ValueError(
-            f"{source}: unknown setting(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})"
+            f"{prefix}unknown setting(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})"
         )

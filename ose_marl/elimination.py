@@ -1,8 +1,8 @@
-"""Online State Elimination (SPEC section 3), as compiled kernels and a small component around them.
+"""Online State Elimination (SPEC section 3) as compiled kernels.
 
-:class:`StateElimination` holds one robot's insignificance counters, eliminated set, protected
-states and the action mask they imply. Its kernels are what the fast engine calls too. It knows
-the grid only by geometry: which cell each action aims at and which cells are neighbours.
+The end-of-episode sweep over one robot's states, called through
+:func:`ose_marl.episode.end_episode` by both engines. It knows the grid only by geometry: which
+cell each action aims at and which cells are neighbours.
 
 Shapes: ``values, insignificance: (n_states,)`` float64; ``eliminated, protected: (n_states,)``
 bool; ``neighbours: (n_states, k)`` int64 padded with -1; ``action_targets, allowed:
@@ -11,12 +11,24 @@ bool; ``neighbours: (n_states, k)`` int64 padded with -1; ``action_targets, allo
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
 
-from ose_marl.config import EliminationConfig
+from envs.core import STAY
 
-STAY = 4
+
+class OSEParams(NamedTuple):
+    """OSE's settings as compiled code takes them (built by :func:`ose_params`)."""
+
+    insignificance_step: float
+    """mu, added to a counter per sweep while its state stays a local minimum (eq. 15)."""
+
+
+def ose_params(config) -> OSEParams:
+    """The :class:`OSEParams` of a :class:`ose_marl.config.EliminationConfig`."""
+    return OSEParams(float(config.insignificance_step))
 
 
 @numba.njit(cache=True, inline="always")
@@ -32,21 +44,30 @@ def is_local_minimum(values, neighbours, cell):
 
 
 @numba.njit(cache=True, inline="always")
-def forbid_entering(allowed, action_targets, cell):
-    """Remove every action that aims at ``cell``; STAY stays allowed (SPEC 3.4)."""
-    for s in range(action_targets.shape[0]):
+def forbid_entering(allowed, action_targets, neighbours, cell):
+    """Remove every action that aims at ``cell``; STAY stays allowed (SPEC 3.4).
+
+    Only ``cell`` itself (a move off the grid is clamped to it) and its grid neighbours can aim
+    at it, since every action moves at most one step: O(neighbours x actions), not O(states).
+    """
+    for k in range(-1, neighbours.shape[1]):
+        source = cell if k < 0 else neighbours[cell, k]
+        if source < 0:
+            break
         for a in range(action_targets.shape[1]):
-            if a != STAY and action_targets[s, a] == cell:
-                allowed[s, a] = False
+            if a != STAY and action_targets[source, a] == cell:
+                allowed[source, a] = False
 
 
 @numba.njit(cache=True, inline="always")
 def eliminate_step(
-    q, insignificance, eliminated, protected, allowed, neighbours, action_targets, threshold, mu
-):
+    q, insignificance, eliminated, protected, allowed, neighbours, action_targets, threshold,
+    last_visit, episode, params,
+):  # fmt: skip
     """One end-of-episode OSE sweep (SPEC 3.2, paper eq. 15-16). Returns the newly eliminated count.
 
-    Every value is taken before any state of this sweep is eliminated.
+    Every value is taken before any state of this sweep is eliminated. ``last_visit`` and
+    ``episode`` say which states the robot visited in this episode.
     """
     n_states, n_actions = q.shape
     values = np.empty(n_states)
@@ -62,7 +83,7 @@ def eliminate_step(
         if eliminated[s] or protected[s]:
             continue
         if is_local_minimum(values, neighbours, s):
-            insignificance[s] += mu
+            insignificance[s] += params.insignificance_step
         else:
             insignificance[s] = 0.0
         if insignificance[s] >= threshold:
@@ -70,47 +91,5 @@ def eliminate_step(
             n_new += 1
     for k in range(n_new):
         eliminated[newly[k]] = True
-        forbid_entering(allowed, action_targets, newly[k])
+        forbid_entering(allowed, action_targets, neighbours, newly[k])
     return n_new
-
-
-class StateElimination:
-    """One robot's OSE state: counters, eliminated set, protected states and the action mask.
-
-    With ``config.enabled`` False it keeps the full mask and does nothing, so a learner uses it
-    the same way with and without elimination.
-    """
-
-    def __init__(
-        self, config: EliminationConfig, action_targets: np.ndarray, neighbours: np.ndarray
-    ) -> None:
-        n_states, n_actions = action_targets.shape
-        self.config = config
-        self.action_targets = np.ascontiguousarray(action_targets, dtype=np.int64)
-        self.neighbours = np.ascontiguousarray(neighbours, dtype=np.int64)
-        self.insignificance = np.zeros(n_states)
-        self.eliminated = np.zeros(n_states, dtype=np.bool_)
-        self.protected = np.zeros(n_states, dtype=np.bool_)
-        self.allowed = np.ones((n_states, n_actions), dtype=np.bool_)
-
-    def protect(self, cell: int) -> None:
-        """Never eliminate ``cell``: the robot's episode terminated there (SPEC 3.6)."""
-        self.protected[cell] = True
-
-    def end_episode(self, q: np.ndarray, episode: int) -> int:
-        """Run the sweep after episode ``episode`` if it is >= p; return the newly eliminated count."""
-        if not self.config.active(episode):
-            return 0
-        return int(
-            eliminate_step(
-                q,
-                self.insignificance,
-                self.eliminated,
-                self.protected,
-                self.allowed,
-                self.neighbours,
-                self.action_targets,
-                self.config.threshold(episode),
-                float(self.config.mu),
-            )
-        )

@@ -2,10 +2,12 @@
 
 It is the same algorithm as :func:`ose_marl.training.train`, not an approximation: the loop below
 calls the environment's collision rule (:func:`envs.core.resolve_moves_into`, which
-:func:`envs.core.resolve_moves` wraps, and :func:`envs.core.step_reward`), the learners' kernels
-(:mod:`ose_marl.td`) and OSE's kernel (:func:`ose_marl.elimination.eliminate_step`), and every robot draws from its own generator in
-the same order as through PettingZoo. The schedules (epsilon, threshold) are computed by the same
-config methods. ``tests/test_engine_equivalence.py`` checks that both paths give identical tables.
+:func:`envs.core.resolve_moves` wraps, and :func:`envs.core.step_reward`) and, for every robot,
+the episode protocol of :mod:`ose_marl.episode` that :class:`ose_marl.learners.Learner` calls too
+(every per-step and end-of-episode decision). Every robot draws from its own generator in the
+same order as through PettingZoo, and the schedules (epsilon, elimination on/off, threshold)
+come from the same config methods. ``tests/test_engine_equivalence.py`` checks that both paths
+give identical tables.
 
 Like the environment, the engine simulates the world, so it reads the map; the learning kernels
 inside it still see only the grid geometry.
@@ -23,24 +25,39 @@ import polars as pl
 
 import envs.core
 import ose_marl.elimination
+import ose_marl.episode
 import ose_marl.rng
 import ose_marl.td
 from envs.core import action_targets as make_action_targets
 from envs.core import neighbours as make_neighbours
 from envs.core import resolve_moves_into, step_reward
-from envs.maps import load_map
 from ose_marl.config import TrainConfig
-from ose_marl.elimination import eliminate_step
-from ose_marl.learners import ALGORITHM_CODES
+from ose_marl.elimination import ose_params
+from ose_marl.episode import (
+    BUMPS,
+    DONE,
+    ELIMINATED,
+    INSIGNIFICANT,
+    REACHED,
+    RETURN,
+    STEPS,
+    TALLY_SIZE,
+    begin_episode,
+    end_episode,
+    transition,
+)
 from ose_marl.rng import robot_states
 from ose_marl.tables import RUN_SCHEMA
-from ose_marl.td import clear_traces, select_action, td_step, td_update
+from ose_marl.td import td_params
+
+#: The modules whose compiled functions the engine's loop inlines (see :func:`kernel_fingerprint`).
+INLINED_MODULES = (envs.core, ose_marl.rng, ose_marl.td, ose_marl.elimination, ose_marl.episode)
 
 
 def kernel_fingerprint() -> str:
     """A hash of the other source files whose compiled functions the engine's loop inlines."""
     digest = hashlib.sha256()
-    for module in (envs.core, ose_marl.rng, ose_marl.td, ose_marl.elimination):
+    for module in INLINED_MODULES:
         digest.update(Path(module.__file__).read_bytes())
     return digest.hexdigest()
 
@@ -52,39 +69,55 @@ class BatchResult:
     config: TrainConfig
     seeds: np.ndarray  # (n_runs,)
     agents: tuple[str, ...]
-    steps: np.ndarray
-    returns: np.ndarray
-    reached: np.ndarray
-    bumps: np.ndarray
-    eliminated: np.ndarray
-    insignificant: np.ndarray
+    tally: np.ndarray  # (n_runs, episodes, n_robots, TALLY_SIZE), see ose_marl.episode
     epsilon: np.ndarray  # (episodes,)
     threshold: np.ndarray  # (episodes,), nan without elimination
-    q: np.ndarray  # (n_runs, n_robots, n_states, n_actions), final
-    eliminated_mask: np.ndarray  # (n_runs, n_robots, n_states), final
+    q: np.ndarray | None  # (n_runs, n_robots, n_states, n_actions), final; None unless kept
+    eliminated_at: np.ndarray | None
+    """(n_runs, n_robots, n_states) int64: the episode after which each state was eliminated, 0
+    if never; None unless kept."""
 
-    def episodes_frame(self) -> pl.DataFrame:
+    @property
+    def steps(self) -> np.ndarray:
+        return self.tally[..., STEPS].astype(np.int64)
+
+    @property
+    def reached(self) -> np.ndarray:
+        return self.tally[..., REACHED] > 0
+
+    @property
+    def eliminated(self) -> np.ndarray:
+        """States in each robot's eliminated set after each episode."""
+        return self.tally[..., ELIMINATED].astype(np.int64)
+
+    @property
+    def eliminated_mask(self) -> np.ndarray | None:
+        """(n_runs, n_robots, n_states) bool: the final eliminated sets; None unless kept."""
+        return None if self.eliminated_at is None else self.eliminated_at > 0
+
+    def table(self) -> pl.DataFrame:
         """The long table, one row per (run, episode, robot), columns ``run, seed`` + train's."""
-        n_runs, n_episodes, n_robots = self.steps.shape
+        n_runs, n_episodes, n_robots = self.tally.shape[:3]
         shape = (n_runs, n_episodes, n_robots)
         run = np.broadcast_to(np.arange(n_runs)[:, None, None], shape).ravel()
         episode = np.broadcast_to(np.arange(1, n_episodes + 1)[None, :, None], shape).ravel()
         robot = np.broadcast_to(np.arange(n_robots)[None, None, :], shape).ravel()
         threshold = np.broadcast_to(self.threshold[None, :, None], shape).ravel()
+        tally = self.tally.reshape(-1, TALLY_SIZE)
         frame = pl.DataFrame(
             {
                 "run": run.astype(np.int64),
                 "seed": self.seeds[run].astype(np.int64),
                 "episode": episode.astype(np.int64),
                 "robot": pl.Series(np.array(self.agents)[robot], dtype=pl.String),
-                "steps": self.steps.ravel(),
-                "return": self.returns.ravel(),
-                "reached_goal": self.reached.ravel(),
-                "bumps": self.bumps.ravel(),
+                "steps": tally[:, STEPS].astype(np.int64),
+                "return": tally[:, RETURN],
+                "reached_goal": tally[:, REACHED] > 0,
+                "bumps": tally[:, BUMPS].astype(np.int64),
                 "epsilon": np.broadcast_to(self.epsilon[None, :, None], shape).ravel(),
                 "threshold": pl.Series(threshold).fill_nan(None),
-                "eliminated": self.eliminated.ravel(),
-                "insignificant": self.insignificant.ravel(),
+                "eliminated": tally[:, ELIMINATED].astype(np.int64),
+                "insignificant": tally[:, INSIGNIFICANT].astype(np.int64),
             }
         )
         return frame.cast({"run": pl.Int64, "seed": pl.Int64, **RUN_SCHEMA})
@@ -93,56 +126,41 @@ class BatchResult:
 def _compile_run_batch(fingerprint: str):
     """The engine's kernel: runs in parallel (``prange``), each with its own arrays and generators.
 
-    numba's on-disk cache tracks only this file, but the loop inlines kernels from four others; ``fingerprint`` (a hash of all of them, a closure variable, which
-    numba puts in the cache key) makes an edit anywhere recompile instead of reusing stale code.
+    numba's on-disk cache tracks only this file, but the loop inlines kernels from other files;
+    ``fingerprint`` (a hash of all of them, a closure variable, which numba puts in the cache key)
+    makes an edit anywhere recompile instead of reusing stale code.
     """
 
     @numba.njit(cache=True, error_model="numpy", parallel=True)
     def run_batch_kernel(
-        obstacle,
-        goal,
-        starts,
-        action_targets,
-        neighbours,
-        rewards,
-        max_cycles,
-        epsilons,
-        thresholds,
-        elimination_from,
-        mu,
-        algorithm,
-        alpha,
-        gamma,
-        lam,
-        replacing,
-        rng_states,
-    ):
-        fingerprint  # in numba's cache key: a changed kernel source recompiles this
+        obstacle, goal, starts, action_targets, neighbours, rewards, max_cycles, epsilons,
+        active, thresholds, td, ose, rng_states, keep_tables,
+    ):  # fmt: skip
+        assert len(fingerprint) > 0  # in numba's cache key: a changed kernel source recompiles
         n_runs, n_robots = rng_states.shape[0], rng_states.shape[1]
         n_episodes = epsilons.shape[0]
         n_states, n_actions = action_targets.shape
+        n_kept = n_runs if keep_tables else 0
         move_reward, goal_reward, bump_reward = rewards[0], rewards[1], rewards[2]
 
-        out_steps = np.zeros((n_runs, n_episodes, n_robots), dtype=np.int64)
-        out_returns = np.zeros((n_runs, n_episodes, n_robots))
-        out_reached = np.zeros((n_runs, n_episodes, n_robots), dtype=np.bool_)
-        out_bumps = np.zeros((n_runs, n_episodes, n_robots), dtype=np.int64)
-        out_eliminated = np.zeros((n_runs, n_episodes, n_robots), dtype=np.int64)
-        out_insignificant = np.zeros((n_runs, n_episodes, n_robots), dtype=np.int64)
-        out_q = np.zeros((n_runs, n_robots, n_states, n_actions))
-        out_mask = np.zeros((n_runs, n_robots, n_states), dtype=np.bool_)
+        out_tally = np.zeros((n_runs, n_episodes, n_robots, TALLY_SIZE))
+        out_q = np.zeros((n_kept, n_robots, n_states, n_actions))
+        out_eliminated_at = np.zeros((n_kept, n_robots, n_states), dtype=np.int64)
 
         for run in numba.prange(n_runs):
-            q = out_q[run]
+            q = np.zeros((n_robots, n_states, n_actions))
             e = np.zeros((n_robots, n_states, n_actions))
             trace = np.zeros((n_robots, n_states * n_actions, 2), dtype=np.int64)
             trace_len = np.zeros((n_robots, 1), dtype=np.int64)
             in_trace = np.zeros((n_robots, n_states, n_actions), dtype=np.bool_)
             insignificance = np.zeros((n_robots, n_states))
-            eliminated = out_mask[run]
+            eliminated = np.zeros((n_robots, n_states), dtype=np.bool_)
             protected = np.zeros((n_robots, n_states), dtype=np.bool_)
             allowed = np.ones((n_robots, n_states, n_actions), dtype=np.bool_)
-            states = rng_states[run]
+            last_visit = np.zeros((n_robots, n_states), dtype=np.int64)
+            eliminated_at = np.zeros((n_robots, n_states), dtype=np.int64)
+            tally = np.zeros((n_robots, TALLY_SIZE))
+            states = rng_states[run].copy()
             cells = np.empty(n_robots, dtype=np.int64)
             actions = np.empty(n_robots, dtype=np.int64)
             live = np.empty(n_robots, dtype=np.bool_)
@@ -153,29 +171,22 @@ def _compile_run_batch(fingerprint: str):
             flags = np.empty((2, n_robots), dtype=np.bool_)
 
             for k in range(n_episodes):
+                episode = k + 1
                 epsilon = epsilons[k]
                 for i in range(n_robots):
                     cells[i] = starts[i]
                     live[i] = True
-                    clear_traces(e[i], trace[i], trace_len[i], in_trace[i])
-                    actions[i] = select_action(
-                        q[i, cells[i]], allowed[i, cells[i]], epsilon, states[i]
-                    )
+                    actions[i] = begin_episode(
+                        q[i], e[i], trace[i], trace_len[i], in_trace[i], allowed[i],
+                        last_visit[i], tally[i], cells[i], episode, epsilon, states[i],
+                    )  # fmt: skip
                 t = 0
                 n_live = n_robots
                 while n_live > 0:
                     resolve_moves_into(
-                        cells,
-                        actions,
-                        live,
-                        obstacle,
-                        goal,
-                        new_cells,
-                        bumped,
-                        reached,
-                        target,
+                        cells, actions, live, obstacle, goal, new_cells, bumped, reached, target,
                         flags,
-                    )
+                    )  # fmt: skip
                     t += 1
                     for i in range(n_robots):
                         if not live[i]:
@@ -183,83 +194,34 @@ def _compile_run_batch(fingerprint: str):
                         reward = step_reward(
                             bumped[i], reached[i], move_reward, goal_reward, bump_reward
                         )
-                        out_steps[run, k, i] += 1
-                        out_returns[run, k, i] += reward
-                        if bumped[i]:
-                            out_bumps[run, k, i] += 1
-                        if reached[i]:
-                            td_update(
-                                q[i],
-                                e[i],
-                                trace[i],
-                                trace_len[i],
-                                in_trace[i],
-                                cells[i],
-                                actions[i],
-                                reward,
-                                new_cells[i],
-                                0,
-                                True,
-                                allowed[i],
-                                algorithm,
-                                alpha,
-                                gamma,
-                                lam,
-                                replacing,
-                            )
-                            protected[i, new_cells[i]] = True
-                            out_reached[run, k, i] = True
+                        # The env's episode end: the goal terminates, max_cycles truncates.
+                        action = transition(
+                            q[i], e[i], trace[i], trace_len[i], in_trace[i], allowed[i],
+                            protected[i], last_visit[i], tally[i], cells[i], actions[i], reward,
+                            new_cells[i], bumped[i], reached[i], t >= max_cycles, episode,
+                            epsilon, states[i], td,
+                        )  # fmt: skip
+                        cells[i] = new_cells[i]
+                        if action == DONE:
                             live[i] = False
                             n_live -= 1
                         else:
-                            actions[i] = td_step(
-                                q[i],
-                                e[i],
-                                trace[i],
-                                trace_len[i],
-                                in_trace[i],
-                                cells[i],
-                                actions[i],
-                                reward,
-                                new_cells[i],
-                                allowed[i],
-                                epsilon,
-                                states[i],
-                                algorithm,
-                                alpha,
-                                gamma,
-                                lam,
-                                replacing,
-                            )
-                            if t >= max_cycles:
-                                live[i] = False
-                                n_live -= 1
-                        cells[i] = new_cells[i]
+                            actions[i] = action
                 for i in range(n_robots):
-                    if k + 1 >= elimination_from:
-                        eliminate_step(
-                            q[i],
-                            insignificance[i],
-                            eliminated[i],
-                            protected[i],
-                            allowed[i],
-                            neighbours,
-                            action_targets,
-                            thresholds[k],
-                            mu,
-                        )
-                    out_eliminated[run, k, i] = eliminated[i].sum()
-                    out_insignificant[run, k, i] = np.count_nonzero(insignificance[i])
-        return (
-            out_steps,
-            out_returns,
-            out_reached,
-            out_bumps,
-            out_eliminated,
-            out_insignificant,
-            out_q,
-            out_mask,
-        )
+                    newly = end_episode(
+                        q[i], insignificance[i], eliminated[i], protected[i], allowed[i],
+                        last_visit[i], neighbours, action_targets, episode, active[k],
+                        thresholds[k], ose, tally[i],
+                    )  # fmt: skip
+                    if newly > 0 and keep_tables:
+                        for s in range(n_states):
+                            if eliminated[i, s] and eliminated_at[i, s] == 0:
+                                eliminated_at[i, s] = episode
+                    out_tally[run, k, i] = tally[i]
+            if keep_tables:
+                out_q[run] = q
+                out_eliminated_at[run] = eliminated_at
+        return out_tally, out_q, out_eliminated_at
 
     return run_batch_kernel
 
@@ -267,39 +229,40 @@ def _compile_run_batch(fingerprint: str):
 _run_batch = _compile_run_batch(kernel_fingerprint())
 
 
-def run_batch(config: TrainConfig, seeds, *, threads: int | None = None) -> BatchResult:
+def run_batch(
+    config: TrainConfig, seeds, *, threads: int | None = None, keep_tables: bool = True
+) -> BatchResult:
     """Run ``config`` once per seed (run i is exactly ``train(config.with_seed(seeds[i]))``).
 
     Runs are spread over ``threads`` threads (default: numba's, all cores); they are independent,
-    so the result does not depend on the thread count.
+    so the result does not depend on the thread count. ``keep_tables=False`` leaves out the final
+    Q tables and elimination episodes, whose size grows with runs x robots x states.
     """
-    if threads is not None and (not isinstance(threads, int) or threads < 1):
+    if threads is not None and (
+        not isinstance(threads, int) or isinstance(threads, bool) or threads < 1
+    ):
         raise ValueError(f"threads={threads!r} is out of range: must be an integer >= 1")
     seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
-    world = load_map(config.map)
-    height, width = world.obstacle.shape
+    world = config.map
+    height, width = world.height, world.width
     targets = make_action_targets(height, width)
     neighbours = make_neighbours(height, width, config.elimination.connectivity)
     n_robots = world.n_robots
     rng_states = (
         np.stack([robot_states(int(seed), n_robots) for seed in seeds])
         if len(seeds)
-        else (np.zeros((0, n_robots, 4), dtype=np.uint64))
+        else np.zeros((0, n_robots, 4), dtype=np.uint64)
     )
-    episodes = np.arange(1, config.episodes + 1)
-    epsilons = np.array([config.learner.epsilon(int(k)) for k in episodes], dtype=np.float64)
-    thresholds = np.array(
-        [config.elimination.threshold(int(k)) for k in episodes], dtype=np.float64
-    )
+    episodes = range(1, config.episodes + 1)
     elimination = config.elimination
-    # Sweeps run after episodes k >= p (SPEC 3.2); never when elimination is off.
-    elimination_from = elimination.start if elimination.enabled else config.episodes + 1
-    learner = config.learner
+    epsilons = np.array([config.learner.epsilon(k) for k in episodes], dtype=np.float64)
+    active = np.array([elimination.active(k) for k in episodes], dtype=np.bool_)
+    thresholds = np.array([elimination.threshold(k) for k in episodes], dtype=np.float64)
     previous_threads = numba.get_num_threads()
     if threads is not None:
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     try:
-        arrays = _run_batch(
+        tally, q, eliminated_at = _run_batch(
             np.ascontiguousarray(world.obstacle),
             np.ascontiguousarray(world.goal),
             np.ascontiguousarray(world.starts, dtype=np.int64),
@@ -308,17 +271,23 @@ def run_batch(config: TrainConfig, seeds, *, threads: int | None = None) -> Batc
             np.array(config.rewards, dtype=np.float64),
             config.max_cycles,
             epsilons,
+            active,
             thresholds,
-            elimination_from,
-            float(elimination.mu),
-            ALGORITHM_CODES[learner.algorithm],
-            float(learner.alpha),
-            float(learner.gamma),
-            float(learner.lam),
-            learner.traces == "replacing",
+            td_params(config.learner),
+            ose_params(elimination),
             rng_states,
+            keep_tables,
         )
     finally:
         numba.set_num_threads(previous_threads)
     agents = tuple(f"robot_{i}" for i in range(n_robots))
-    return BatchResult(config, seeds, agents, *arrays[:6], epsilons, thresholds, *arrays[6:])
+    return BatchResult(
+        config,
+        seeds,
+        agents,
+        tally,
+        epsilons,
+        thresholds,
+        q if keep_tables else None,
+        eliminated_at if keep_tables else None,
+    )

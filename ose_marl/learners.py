@@ -3,29 +3,29 @@
 The episode interface fits both algorithms, which need the next action before they update::
 
     action = learner.begin_episode(obs)
-    while running:
-        action = learner.step(reward, obs)
-    learner.end_episode(reward, obs, terminated)   # terminated: no bootstrap; truncated: bootstrap
+    while action is not None:                    # None once the robot's episode is over
+        action = learner.step(reward, obs, terminated=..., truncated=..., bumped=...)
+    learner.end_episode()                        # the OSE sweep; returns newly eliminated states
 
-The arithmetic lives in the compiled kernels of :mod:`ose_marl.td` and :mod:`ose_marl.elimination`,
-which the fast engine calls as well.
+Every decision inside lives in the compiled episode protocol (:mod:`ose_marl.episode`), which the
+fast engine calls as well; this class holds one robot's arrays and hands them over.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
+from ose_marl import episode as protocol
 from ose_marl.config import EliminationConfig, LearnerConfig
-from ose_marl.elimination import StateElimination
-from ose_marl.td import SARSA, WATKINS, clear_traces, select_action, td_step, td_update
-
-ALGORITHM_CODES = {"sarsa_lambda": SARSA, "q_lambda": WATKINS}
+from ose_marl.elimination import ose_params
+from ose_marl.td import td_params
 
 
 class Learner:
-    """Tabular TD(lambda) control over one robot's own cell (SPEC section 2).
+    """Tabular TD(lambda) control over one robot's own cell (SPEC section 2), with OSE (section 3).
 
     Parameters
     ----------
@@ -42,6 +42,13 @@ class Learner:
     ----------
     q : (n_states, n_actions) float64
         Action values, 0 at the start.
+    insignificance : (n_states,) float64
+        OSE's counters iota(s).
+    eliminated, protected : (n_states,) bool
+        The eliminated set E, and the states never to eliminate (where the robot's episode
+        terminated).
+    allowed : (n_states, n_actions) bool
+        The actions OSE leaves the robot (an action aiming into E is removed; STAY never is).
     episode : int
         The current (or last finished) episode, 1-based; 0 before the first.
     epsilon : float
@@ -58,121 +65,109 @@ class Learner:
     ) -> None:
         n_states, n_actions = action_targets.shape
         self.config = config
-        self.ose = StateElimination(elimination, action_targets, neighbours)
-        self.q = np.zeros((n_states, n_actions))
+        self.elimination = elimination
+        self.action_targets = np.ascontiguousarray(action_targets, dtype=np.int64)
+        self.neighbours = np.ascontiguousarray(neighbours, dtype=np.int64)
         self.rng_state = rng_state
+        self.q = np.zeros((n_states, n_actions))
+        self.insignificance = np.zeros(n_states)
+        self.eliminated = np.zeros(n_states, dtype=np.bool_)
+        self.protected = np.zeros(n_states, dtype=np.bool_)
+        self.allowed = np.ones((n_states, n_actions), dtype=np.bool_)
         self.episode = 0
         self.epsilon = config.epsilon0
+        self._td = td_params(config)
+        self._ose = ose_params(elimination)
         self._e = np.zeros((n_states, n_actions))
         self._trace = np.zeros((n_states * n_actions, 2), dtype=np.int64)
         self._trace_len = np.zeros(1, dtype=np.int64)
         self._in_trace = np.zeros((n_states, n_actions), dtype=np.bool_)
-        self._params = (
-            ALGORITHM_CODES[config.algorithm],
-            float(config.alpha),
-            float(config.gamma),
-            float(config.lam),
-            config.traces == "replacing",
-        )
+        self._last_visit = np.zeros(n_states, dtype=np.int64)
+        self._tally = np.zeros(protocol.TALLY_SIZE)
         self._cell = -1
         self._action = -1
-
-    # Public state for inspection and recording.
-    @property
-    def insignificance(self) -> np.ndarray:
-        return self.ose.insignificance
-
-    @property
-    def eliminated(self) -> np.ndarray:
-        return self.ose.eliminated
-
-    @property
-    def protected(self) -> np.ndarray:
-        return self.ose.protected
-
-    @property
-    def allowed(self) -> np.ndarray:
-        """(n_states, n_actions) bool: the actions OSE leaves this robot."""
-        return self.ose.allowed
 
     @property
     def threshold(self) -> float:
         """I(k) of the current episode; nan without elimination."""
-        return self.ose.config.threshold(max(self.episode, 1))
+        return self.elimination.threshold(max(self.episode, 1))
 
     def values(self) -> np.ndarray:
         """V(s) = max_a Q(s, a), ``(n_states,)``."""
         return self.q.max(axis=1)
 
+    def episode_stats(self) -> dict[str, Any]:
+        """The last episode's counts: steps, return, bumps, whether it reached the goal, and
+        the eliminated and insignificant state counts after its sweep."""
+        tally = self._tally
+        return {
+            "steps": int(tally[protocol.STEPS]),
+            "return": float(tally[protocol.RETURN]),
+            "reached_goal": bool(tally[protocol.REACHED]),
+            "bumps": int(tally[protocol.BUMPS]),
+            "eliminated": int(tally[protocol.ELIMINATED]),
+            "insignificant": int(tally[protocol.INSIGNIFICANT]),
+        }
+
     # The episode interface.
     def begin_episode(self, obs: int) -> int:
+        """Start the next episode in cell ``obs``; returns the first action."""
         self.episode += 1
         self.epsilon = self.config.epsilon(self.episode)
-        clear_traces(self._e, self._trace, self._trace_len, self._in_trace)
         self._cell = int(obs)
         self._action = int(
-            select_action(
-                self.q[self._cell], self.ose.allowed[self._cell], self.epsilon, self.rng_state
+            protocol.begin_episode(
+                self.q, self._e, self._trace, self._trace_len, self._in_trace, self.allowed,
+                self._last_visit, self._tally, self._cell, self.episode, self.epsilon,
+                self.rng_state,
             )
-        )
+        )  # fmt: skip
         return self._action
 
-    def step(self, reward: float, obs: int) -> int:
+    def step(
+        self,
+        reward: float,
+        obs: int,
+        *,
+        terminated: bool = False,
+        truncated: bool = False,
+        bumped: bool = False,
+    ) -> int | None:
+        """Learn from the last action's outcome; returns the next action, or None when the
+        robot's episode is over (``terminated``: no bootstrap; ``truncated``: bootstrap)."""
         if self._cell < 0:
             raise RuntimeError(
                 "Learner.step called outside an episode; call begin_episode(obs) first"
             )
         next_cell = int(obs)
-        self._action = int(
-            td_step(
-                self.q,
-                self._e,
-                self._trace,
-                self._trace_len,
-                self._in_trace,
-                self._cell,
-                self._action,
-                float(reward),
-                next_cell,
-                self.ose.allowed,
-                self.epsilon,
-                self.rng_state,
-                *self._params,
-            )
-        )
-        self._cell = next_cell
+        action = protocol.transition(
+            self.q, self._e, self._trace, self._trace_len, self._in_trace, self.allowed,
+            self.protected, self._last_visit, self._tally, self._cell, self._action,
+            float(reward), next_cell, bool(bumped), bool(terminated), bool(truncated),
+            self.episode, self.epsilon, self.rng_state, self._td,
+        )  # fmt: skip
+        if action == protocol.DONE:
+            self._cell = -1
+            return None
+        self._cell, self._action = next_cell, int(action)
         return self._action
 
-    def end_episode(self, reward: float, obs: int, terminated: bool) -> int:
-        """Last update of the episode, then the OSE sweep; returns the newly eliminated count.
-
-        Terminated: no bootstrap, and the final cell is protected (SPEC 3.6). Truncated: the
-        update bootstraps like any step (SPEC 1, episode end), its a' drawn as usual and unused.
-        """
-        if self._cell < 0:
-            raise RuntimeError("Learner.end_episode called outside an episode")
-        final_cell = int(obs)
-        if terminated:
-            td_update(
-                self.q,
-                self._e,
-                self._trace,
-                self._trace_len,
-                self._in_trace,
-                self._cell,
-                self._action,
-                float(reward),
-                final_cell,
-                0,
-                True,
-                self.ose.allowed,
-                *self._params,
+    def end_episode(self) -> int:
+        """After the robot's last step: the OSE sweep if k >= p; returns the newly eliminated count."""
+        if self._cell >= 0:
+            raise RuntimeError(
+                "Learner.end_episode called while the robot's episode goes on; pass "
+                "terminated=True or truncated=True to its last step() first"
             )
-            self.ose.protect(final_cell)
-        else:
-            self.step(reward, final_cell)
-        self._cell = -1
-        return self.ose.end_episode(self.q, self.episode)
+        k = self.episode
+        return int(
+            protocol.end_episode(
+                self.q, self.insignificance, self.eliminated, self.protected, self.allowed,
+                self._last_visit, self.neighbours, self.action_targets, k,
+                self.elimination.active(k), self.elimination.threshold(k), self._ose,
+                self._tally,
+            )
+        )  # fmt: skip
 
     def __repr__(self) -> str:
         eliminated = int(self.eliminated.sum())

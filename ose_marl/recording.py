@@ -1,8 +1,9 @@
 """The hooks through which a recorder (such as the rerun dashboard in ``viz``) observes training.
 
 ``train(config, recorder=...)`` calls these hooks; the learning code never imports a recorder's
-library. A recorder is any object with the methods of :class:`Recorder`; ``recorder=None`` costs
-nothing (the training loop checks once per call site).
+library. A recorder is any object with the methods of :class:`Recorder`; :class:`NullRecorder`
+(what ``recorder=None`` means) does nothing, and :class:`FanOut` passes every hook on to several
+recorders (a progress bar and a dashboard, say).
 
 Order of calls for one run::
 
@@ -41,6 +42,8 @@ class RunInfo:
     """Each robot's start cell (flat index ``row * width + col``)."""
     map_text: str = ""
     """The map in its text format (SPEC section 1), robots at their starts."""
+    threshold_max: float | None = None
+    """The largest OSE threshold I(k) over the run's episodes; None without elimination."""
 
     @property
     def height(self) -> int:
@@ -70,3 +73,75 @@ class Recorder(Protocol):
 
     def on_run_end(self, completed: bool) -> None:
         """Always called last; ``completed`` is False when training raised or was interrupted."""
+
+
+class NullRecorder:
+    """A recorder that records nothing."""
+
+    def on_run_start(self, info: RunInfo) -> None:
+        pass
+
+    def on_episode_start(self, episode: int, cells: dict[str, int]) -> None:
+        pass
+
+    def on_step(self, step: int, cells: dict[str, int]) -> None:
+        pass
+
+    def on_episode_end(
+        self, episode: int, learners: dict[str, Learner], rows: list[dict[str, Any]]
+    ) -> None:
+        pass
+
+    def on_run_end(self, completed: bool) -> None:
+        pass
+
+
+class FanOut:
+    """Passes every hook on to each of ``recorders`` in order (``None`` entries are skipped).
+
+    ``on_run_end`` reaches every recorder even when one of them raises; the first error is
+    raised after all have been told.
+    """
+
+    def __init__(self, *recorders: Recorder | None) -> None:
+        self.recorders = [recorder for recorder in recorders if recorder is not None]
+
+    def on_run_start(self, info: RunInfo) -> None:
+        for recorder in self.recorders:
+            recorder.on_run_start(info)
+
+    def on_episode_start(self, episode: int, cells: dict[str, int]) -> None:
+        for recorder in self.recorders:
+            recorder.on_episode_start(episode, cells)
+
+    def on_step(self, step: int, cells: dict[str, int]) -> None:
+        for recorder in self.recorders:
+            recorder.on_step(step, cells)
+
+    def on_episode_end(
+        self, episode: int, learners: dict[str, Learner], rows: list[dict[str, Any]]
+    ) -> None:
+        for recorder in self.recorders:
+            recorder.on_episode_end(episode, learners, rows)
+
+    def on_run_end(self, completed: bool) -> None:
+        error: BaseException | None = None
+        for recorder in self.recorders:
+            try:
+                recorder.on_run_end(completed)
+            except BaseException as caught:  # noqa: BLE001 - every recorder must be closed
+                error = error or caught
+        if error is not None:
+            raise error
+
+
+class EpisodeCounter(NullRecorder):
+    """Calls ``callback(episode)`` after every episode (to advance a progress bar, say)."""
+
+    def __init__(self, callback) -> None:
+        self.callback = callback
+
+    def on_episode_end(
+        self, episode: int, learners: dict[str, Learner], rows: list[dict[str, Any]]
+    ) -> None:
+        self.callback(episode)

@@ -12,13 +12,40 @@ of every pair with a non-zero trace (paper eq. 11) exact and cheap.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
 
+from envs.core import STAY
 from ose_marl.rng import next_double
 
 #: Algorithm codes used inside compiled code.
 SARSA, WATKINS = 0, 1
+ALGORITHM_CODES = {"sarsa_lambda": SARSA, "q_lambda": WATKINS}
+
+
+class TDParams(NamedTuple):
+    """A learner's settings as compiled code takes them (built by :func:`td_params`)."""
+
+    algorithm: int
+    """:data:`SARSA` or :data:`WATKINS`."""
+    alpha: float
+    gamma: float
+    trace_decay: float
+    replacing: bool
+    """Replacing (e = 1) rather than accumulating (e += 1) traces."""
+
+
+def td_params(config) -> TDParams:
+    """The :class:`TDParams` of a :class:`ose_marl.config.LearnerConfig`."""
+    return TDParams(
+        ALGORITHM_CODES[config.algorithm],
+        float(config.alpha),
+        float(config.gamma),
+        float(config.trace_decay),
+        config.traces == "replacing",
+    )
 
 
 @numba.njit(cache=True, inline="always")
@@ -57,7 +84,7 @@ def select_action(q_row, allowed_row, epsilon, state):
             if choice == 0:
                 return a
             choice -= 1
-    return n_actions - 1  # unreachable: STAY is always allowed (SPEC 3.4)
+    return STAY  # unreachable: STAY is always allowed (SPEC 3.4)
 
 
 @numba.njit(cache=True, inline="always")
@@ -82,24 +109,9 @@ def clear_traces(e, trace, trace_len, in_trace):
 
 @numba.njit(cache=True, inline="always")
 def td_update(
-    q,
-    e,
-    trace,
-    trace_len,
-    in_trace,
-    cell,
-    action,
-    reward,
-    next_cell,
-    next_action,
-    terminal,
-    allowed,
-    algorithm,
-    alpha,
-    gamma,
-    lam,
-    replacing,
-):
+    q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, next_action, terminal,
+    allowed, params,
+):  # fmt: skip
     """One TD(lambda) update for the transition (s, a, r, s', a') and the trace decay after it.
 
     SARSA(lambda): delta = r + gamma Q(s', a') - Q(s, a) (paper eq. 9).
@@ -110,13 +122,13 @@ def td_update(
     exploratory = False
     if terminal:
         target = reward
-    elif algorithm == WATKINS:
+    elif params.algorithm == WATKINS:
         best_next = greedy_value(q[next_cell], allowed[next_cell])
-        target = reward + gamma * best_next
+        target = reward + params.gamma * best_next
         # Judged before the update, as a' was chosen (paper Fig. 2: a* before the sweep).
         exploratory = q[next_cell, next_action] < best_next
     else:
-        target = reward + gamma * q[next_cell, next_action]
+        target = reward + params.gamma * q[next_cell, next_action]
     delta = target - q[cell, action]
 
     if not in_trace[cell, action]:
@@ -124,13 +136,13 @@ def td_update(
         trace[trace_len[0], 0] = cell
         trace[trace_len[0], 1] = action
         trace_len[0] += 1
-    if replacing:
+    if params.replacing:
         e[cell, action] = 1.0
     else:
         e[cell, action] += 1.0
 
-    step = alpha * delta
-    decay = gamma * lam
+    step = params.alpha * delta
+    decay = params.gamma * params.trace_decay
     if terminal or exploratory or decay == 0.0:
         for k in range(trace_len[0]):
             s, a = trace[k, 0], trace[k, 1]
@@ -145,43 +157,13 @@ def td_update(
 
 @numba.njit(cache=True, inline="always")
 def td_step(
-    q,
-    e,
-    trace,
-    trace_len,
-    in_trace,
-    cell,
-    action,
-    reward,
-    next_cell,
-    allowed,
-    epsilon,
-    state,
-    algorithm,
-    alpha,
-    gamma,
-    lam,
-    replacing,
-):
+    q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, allowed, epsilon, state,
+    params,
+):  # fmt: skip
     """A non-terminal step: choose a' in s' (epsilon-greedy), update, return a'."""
     next_action = select_action(q[next_cell], allowed[next_cell], epsilon, state)
     td_update(
-        q,
-        e,
-        trace,
-        trace_len,
-        in_trace,
-        cell,
-        action,
-        reward,
-        next_cell,
-        next_action,
-        False,
-        allowed,
-        algorithm,
-        alpha,
-        gamma,
-        lam,
-        replacing,
-    )
+        q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, next_action, False,
+        allowed, params,
+    )  # fmt: skip
     return next_action

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
 
 from envs.core import Action, action_targets, neighbours
-from ose_marl.config import EliminationConfig
-from ose_marl.elimination import StateElimination, is_local_minimum
+from ose_marl.config import EliminationConfig, LearnerConfig
+from ose_marl.elimination import is_local_minimum
+from ose_marl.learners import Learner
+from ose_marl.rng import robot_states
 
 
 def q_from_values(values) -> np.ndarray:
@@ -20,13 +23,35 @@ def q_from_values(values) -> np.ndarray:
     return q
 
 
-def component(height=3, width=3, **kwargs) -> StateElimination:
-    config = EliminationConfig(
-        **{"start": 1, "mu": 1.0, "initial_threshold": 2.0, "h": 0.0, **kwargs}
+class Sweeps:
+    """A learner whose Q table the test sets by hand before each end-of-episode sweep."""
+
+    def __init__(self, learner: Learner) -> None:
+        self.learner = learner
+        self.insignificance = learner.insignificance
+        self.eliminated = learner.eliminated
+        self.allowed = learner.allowed
+
+    def protect(self, cell: int) -> None:
+        self.learner.protected[cell] = True
+
+    def end_episode(self, q: np.ndarray, episode: int) -> int:
+        self.learner.q[:] = q
+        self.learner.episode = episode
+        return self.learner.end_episode()
+
+
+def component(height=3, width=3, **kwargs) -> Sweeps:
+    settings = {"start": 1, "insignificance_step": 1.0, "initial_threshold": 2.0, **kwargs}
+    config = EliminationConfig(**settings)
+    learner = Learner(
+        LearnerConfig(),
+        config,
+        action_targets(height, width),
+        neighbours(height, width, config.connectivity),
+        robot_states(0, 1)[0],
     )
-    return StateElimination(
-        config, action_targets(height, width), neighbours(height, width, config.connectivity)
-    )
+    return Sweeps(learner)
 
 
 # A 3 x 3 value map with a strict minimum in the centre (4 and 8 neighbours are all higher).
@@ -74,7 +99,7 @@ def test_counter_increments_while_minimum_and_resets_otherwise():
 
 
 def test_elimination_happens_when_the_counter_reaches_the_threshold():
-    ose = component(initial_threshold=3.0, mu=1.0)
+    ose = component(initial_threshold=3.0, insignificance_step=1.0)
     q = q_from_values(CENTRE_MIN)
     assert ose.end_episode(q, 1) == 0 and ose.end_episode(q, 2) == 0
     assert not ose.eliminated[4]
@@ -83,7 +108,7 @@ def test_elimination_happens_when_the_counter_reaches_the_threshold():
 
 
 def test_threshold_schedule_follows_eq_17():
-    config = EliminationConfig(initial_threshold=2.0, h=3.0)
+    config = EliminationConfig(initial_threshold=2.0, threshold_warmup=3.0)
     assert config.threshold(1) == pytest.approx(2.0 * math.e**3)
     assert config.threshold(3) == pytest.approx(2.0 * math.e)
     assert config.threshold(10**9) == pytest.approx(2.0)
@@ -93,7 +118,7 @@ def test_threshold_schedule_follows_eq_17():
 def test_high_early_threshold_delays_elimination():
     # I(k) = e^(4/k) = 54.6, 7.39, 3.79, 2.72 for k = 1..4 while iota = k: 3 < 3.79 at k = 3,
     # 4 >= 2.72 at k = 4, so the centre goes at the end of episode 4.
-    ose = component(initial_threshold=1.0, h=4.0)
+    ose = component(initial_threshold=1.0, threshold_warmup=4.0)
     q = q_from_values(CENTRE_MIN)
     eliminated_at = [k for k in range(1, 7) if ose.end_episode(q, k)]
     assert eliminated_at == [4]
@@ -151,16 +176,20 @@ def test_disabled_elimination_keeps_everything():
 @pytest.mark.parametrize(
     ("field", "value", "message"),
     [
-        ("start", 0, "elimination.start=0 is out of range: must be an integer >= 1"),
-        ("mu", 0.0, "elimination.mu=0.0 is out of range: must be > 0"),
+        ("start", 0, "elimination.start=0 is out of range: must be an integer in [1, 1000000]"),
+        (
+            "insignificance_step",
+            0.0,
+            "elimination.insignificance_step=0.0 is out of range: must be in (0, 1000000000]",
+        ),
         (
             "initial_threshold",
             -1.0,
-            "elimination.initial_threshold=-1.0 is out of range: must be > 0",
+            "elimination.initial_threshold=-1.0 is out of range: must be in (0, 1000000000]",
         ),
         ("connectivity", 6, "elimination.connectivity=6 is out of range: must be 4 or 8"),
     ],
 )
 def test_bad_elimination_settings_are_refused(field, value, message):
-    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(ValueError, match=re.escape(message)):
         EliminationConfig(**{field: value})

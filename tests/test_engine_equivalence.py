@@ -18,7 +18,7 @@ def configs():
             for elimination in (
                 EliminationConfig(enabled=False),
                 # Aggressive elimination so that states really are eliminated in 25 episodes.
-                EliminationConfig(start=2, initial_threshold=2.0, h=0.5),
+                EliminationConfig(start=2, initial_threshold=2.0, threshold_warmup=0.5),
             ):
                 yield pytest.param(
                     TrainConfig(
@@ -35,11 +35,11 @@ def configs():
 @pytest.mark.parametrize("config", list(configs()))
 def test_fast_engine_equals_the_pettingzoo_loop(config):
     batch = run_batch(config, SEEDS)
-    frame = batch.episodes_frame()
+    frame = batch.table()
     for run, seed in enumerate(SEEDS):
         reference = train(config.with_seed(seed))
         ours = frame.filter(run=run).drop("run", "seed")
-        assert ours.equals(reference.episodes), f"seed {seed}: per-episode tables differ"
+        assert ours.equals(reference.table), f"seed {seed}: per-episode tables differ"
         for i, learner in enumerate(reference.learners.values()):
             np.testing.assert_allclose(batch.q[run, i], learner.q, rtol=0, atol=1e-9)
             np.testing.assert_array_equal(batch.eliminated_mask[run, i], learner.eliminated)
@@ -55,10 +55,10 @@ def test_equivalence_covers_elimination_and_failures():
 
 def test_thread_count_does_not_change_results():
     config = TrainConfig(
-        elimination=EliminationConfig(start=2, initial_threshold=2.0, h=0.5), episodes=20
+        elimination=EliminationConfig(start=2, initial_threshold=2.0, threshold_warmup=0.5), episodes=20
     )
     one, two = run_batch(config, range(6), threads=1), run_batch(config, range(6), threads=2)
-    assert one.episodes_frame().equals(two.episodes_frame())
+    assert one.table().equals(two.table())
     np.testing.assert_array_equal(one.q, two.q)
     with pytest.raises(ValueError, match="threads=0 is out of range"):
         run_batch(config, [0], threads=0)

@@ -8,7 +8,7 @@ import pytest
 from ose_marl.config import EliminationConfig, LearnerConfig
 from ose_marl.learners import Learner
 from ose_marl.rng import next_double, robot_states
-from ose_marl.td import SARSA, WATKINS, select_action, td_update
+from ose_marl.td import SARSA, WATKINS, TDParams, select_action, td_update
 
 NO_OSE = EliminationConfig(enabled=False)
 
@@ -18,14 +18,15 @@ CORRIDOR_NEIGHBOURS = np.array([[1, -1], [0, 2], [1, -1]], dtype=np.int64)
 
 
 def corridor_learner(algorithm: str, **kwargs) -> Learner:
-    config = LearnerConfig(algorithm=algorithm, alpha=0.5, gamma=0.9, lam=0.5, **kwargs)
+    config = LearnerConfig(algorithm=algorithm, alpha=0.5, gamma=0.9, trace_decay=0.5, **kwargs)
     return Learner(config, NO_OSE, CORRIDOR_TARGETS, CORRIDOR_NEIGHBOURS, robot_states(0, 1)[0])
 
 
 def run_corridor_episode(learner: Learner) -> None:
     assert learner.begin_episode(0) == 0
     assert learner.step(-1.0, 1) == 0
-    learner.end_episode(10.0, 2, terminated=True)
+    assert learner.step(10.0, 2, terminated=True) is None
+    learner.end_episode()
 
 
 @pytest.mark.parametrize("algorithm", ["sarsa_lambda", "q_lambda"])
@@ -46,7 +47,7 @@ def test_corridor_values_after_one_and_two_episodes(algorithm):
 def test_lambda_zero_is_one_step_td():
     # One-step: episode 1 gives Q0 = -0.5, Q1 = 5 (no trace carries the goal back to 0).
     learner = Learner(
-        LearnerConfig(alpha=0.5, gamma=0.9, lam=0.0),
+        LearnerConfig(alpha=0.5, gamma=0.9, trace_decay=0.0),
         NO_OSE,
         CORRIDOR_TARGETS,
         CORRIDOR_NEIGHBOURS,
@@ -62,11 +63,11 @@ def test_replacing_traces_differ_from_accumulating_on_a_revisit():
     neighbours = np.array([[1], [0]], dtype=np.int64)
     results = {}
     for traces in ("accumulating", "replacing"):
-        config = LearnerConfig(alpha=0.5, gamma=1.0, lam=1.0, traces=traces)
+        config = LearnerConfig(alpha=0.5, gamma=1.0, trace_decay=1.0, traces=traces)
         learner = Learner(config, NO_OSE, targets, neighbours, robot_states(0, 1)[0])
         learner.begin_episode(0)
         learner.step(0.0, 0)  # delta 0, e = 1
-        learner.end_episode(1.0, 1, terminated=True)  # e = 2 (acc) or 1 (repl); delta = 1
+        learner.step(1.0, 1, terminated=True)  # e = 2 (acc) or 1 (repl); delta = 1
         results[traces] = learner.q[0, 0]
     assert results["accumulating"] == pytest.approx(1.0)  # 0.5 * 1 * 2
     assert results["replacing"] == pytest.approx(0.5)  # 0.5 * 1 * 1
@@ -78,14 +79,15 @@ def test_truncation_bootstraps_and_termination_does_not():
         learner = corridor_learner("sarsa_lambda")
         learner.q[1, 0] = 4.0
         learner.begin_episode(0)
-        learner.end_episode(-1.0, 1, terminated=terminated)
+        assert learner.step(-1.0, 1, terminated=terminated, truncated=not terminated) is None
         assert learner.q[0, 0] == pytest.approx(expected)
 
 
 def test_terminal_state_is_protected_only_on_termination():
     learner = corridor_learner("q_lambda")
     learner.begin_episode(0)
-    learner.end_episode(-1.0, 1, terminated=False)
+    learner.step(-1.0, 1, truncated=True)
+    learner.end_episode()
     assert not learner.protected.any()
     run_corridor_episode(learner)
     assert learner.protected.tolist() == [False, False, True]
@@ -116,11 +118,7 @@ def _watkins_step(q, next_action):
         next_action,
         False,
         allowed,
-        WATKINS,
-        0.5,
-        0.9,
-        0.5,
-        False,
+        TDParams(WATKINS, 0.5, 0.9, 0.5, False),
     )
     return e
 
@@ -154,11 +152,7 @@ def test_sarsa_keeps_traces_after_an_exploratory_action():
         0,
         False,
         allowed,
-        SARSA,
-        0.5,
-        0.9,
-        0.5,
-        False,
+        TDParams(SARSA, 0.5, 0.9, 0.5, False),
     )
     assert e[0, 0] == pytest.approx(0.45)
     # delta = 0 + 0.9 * Q(s', a'=0) - 0 = 0.9 for SARSA, not the max.
@@ -182,11 +176,7 @@ def test_watkins_target_uses_the_max_over_allowed_actions():
         0,
         False,
         allowed,
-        WATKINS,
-        0.5,
-        0.9,
-        0.5,
-        False,
+        TDParams(WATKINS, 0.5, 0.9, 0.5, False),
     )
     assert q[0, 0] == pytest.approx(0.5 * 0.9 * 1.0)
 
@@ -204,10 +194,7 @@ def test_select_action_draws_coin_then_pick():
         coin, pick = _draws(seed, 2)
         state = robot_states(seed, 1)[0]
         action = select_action(q_row, allowed, 0.5, state)
-        if coin < 0.5:
-            expected = [0, 1, 2, 4][int(pick * 4)]
-        else:
-            expected = [1, 2][int(pick * 2)]
+        expected = [0, 1, 2, 4][int(pick * 4)] if coin < 0.5 else [1, 2][int(pick * 2)]
         assert action == expected
         assert not np.array_equal(state, robot_states(seed, 1)[0])
 

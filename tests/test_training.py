@@ -12,7 +12,8 @@ import pytest
 
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.tables import RUN_SCHEMA
-from ose_marl.training import train
+from envs.grid_navigation_v0 import parallel_env
+from ose_marl.training import make_learners, train
 
 # Shortest paths on the paper map to the goal at (4, 4), entered from (7, 4) through (6, 4), (5, 4):
 # robot_0 (0, 0): 7 down, 4 right, 3 up = 14; robot_1 (0, 9): 7 + 5 + 3 = 15; robot_2 (9, 9):
@@ -29,7 +30,7 @@ def test_baselines_learn_near_shortest_paths(algorithm):
     config = TrainConfig(
         learner=LearnerConfig(algorithm=algorithm), elimination=EliminationConfig(enabled=False)
     )
-    frames = [train(config.with_seed(seed)).episodes for seed in range(4)]
+    frames = [train(config.with_seed(seed)).table for seed in range(4)]
     frame = pl.concat(frames)
     first, last = mean_steps(frame, range(1, 4)), mean_steps(frame, range(91, 101))
     assert first > 150
@@ -39,7 +40,7 @@ def test_baselines_learn_near_shortest_paths(algorithm):
 
 def test_result_table_has_one_row_per_episode_and_robot():
     result = train(TrainConfig(episodes=6, seed=3))
-    frame = result.episodes
+    frame = result.table
     assert frame.columns == list(RUN_SCHEMA)
     assert frame.height == 6 * 3
     assert frame.select("episode", "robot").unique().height == 18
@@ -90,7 +91,7 @@ class PathWatcher:
 
 def test_eliminated_states_are_never_entered_afterwards():
     config = TrainConfig(
-        elimination=EliminationConfig(start=1, initial_threshold=2.0, h=0.5), episodes=60
+        elimination=EliminationConfig(start=1, initial_threshold=2.0, threshold_warmup=0.5), episodes=60
     )
     watcher = PathWatcher()
     result = train(config, recorder=watcher)
@@ -98,7 +99,7 @@ def test_eliminated_states_are_never_entered_afterwards():
     assert all(learner.eliminated.sum() > 0 for learner in result.learners.values())
     assert watcher.violations == []
     counts = (
-        result.episodes.sort("robot", "episode")
+        result.table.sort("robot", "episode")
         .group_by("robot", maintain_order=True)
         .agg("eliminated")
     )
@@ -110,10 +111,10 @@ def test_same_seed_gives_byte_identical_parquet(tmp_path):
     config = TrainConfig(episodes=15, seed=11)
     paths = [tmp_path / "a.parquet", tmp_path / "b.parquet"]
     for path in paths:
-        train(config).episodes.write_parquet(path)
+        train(config).table.write_parquet(path)
     assert paths[0].read_bytes() == paths[1].read_bytes()
-    other = train(config.with_seed(12)).episodes
-    assert not other.equals(train(config).episodes)
+    other = train(config.with_seed(12)).table
+    assert not other.equals(train(config).table)
 
 
 def test_same_seed_gives_the_same_table_in_another_process(tmp_path):
@@ -122,18 +123,36 @@ def test_same_seed_gives_the_same_table_in_another_process(tmp_path):
         import sys
         from ose_marl.config import TrainConfig
         from ose_marl.training import train
-        train(TrainConfig(episodes=15, seed=11)).episodes.write_parquet(sys.argv[1])
+        train(TrainConfig(episodes=15, seed=11)).table.write_parquet(sys.argv[1])
         """
     )
     here, there = tmp_path / "here.parquet", tmp_path / "there.parquet"
-    train(TrainConfig(episodes=15, seed=11)).episodes.write_parquet(here)
+    train(TrainConfig(episodes=15, seed=11)).table.write_parquet(here)
     subprocess.run([sys.executable, "-c", script, str(there)], check=True)
     assert here.read_bytes() == there.read_bytes()
 
 
+def _same(a, b) -> bool:
+    return np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b
+
+
 def test_learners_only_get_grid_geometry():
-    result = train(TrainConfig(episodes=1))
-    learner = result.learners["robot_0"]
-    assert learner.ose.action_targets.shape == (100, 5)
-    assert learner.ose.neighbours.shape == (100, 4)
-    assert np.array_equal(learner.ose.action_targets[0], [0, 10, 0, 1, 0])  # clamped at the corner
+    # Two maps with the same grid and robot count but different obstacles, goal and starts: a
+    # learner handed anything of the map beyond its geometry (an obstacle mask, the goal, the
+    # GridMap itself) holds something that differs between them.
+    walled = "0........1\n..........\n.#######..\n..........\n....G.....\n" + "." * 9 + "2\n"
+    open_map = "1........0\n..........\n..........\n..........\n.........G\n" + "2" + "." * 9 + "\n"
+    made = []
+    for world in (walled, open_map):
+        env = parallel_env(map=world)
+        geometry = env.unwrapped
+        learners = make_learners(
+            TrainConfig(map=world), tuple(env.possible_agents), geometry.action_targets,
+            geometry.neighbours(4),
+        )  # fmt: skip
+        made.append(vars(learners["robot_0"]))
+    assert made[0].keys() == made[1].keys()
+    for name in made[0]:
+        assert _same(made[0][name], made[1][name]), f"learner.{name} depends on the map"
+    assert np.array_equal(made[0]["action_targets"][0], [0, 10, 0, 1, 0])  # clamped at the corner
+    assert made[0]["neighbours"].shape == (60, 4)

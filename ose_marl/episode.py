@@ -1,0 +1,102 @@
+"""The episode protocol: what happens to one robot's learner at each point of an episode.
+
+Three compiled functions hold every per-step and end-of-episode decision of the method, and both
+engines call them: :class:`ose_marl.learners.Learner` (one robot, driven through PettingZoo by
+:func:`ose_marl.training.train`) and the fast engine's loop (:mod:`ose_marl.engine`). A new
+reading of OSE or a new trace rule is written here, once::
+
+    action = begin_episode(...)                      # reset the tally, first action
+    while the robot is on the grid:
+        action = transition(..., terminated, truncated)   # count, learn, protect; DONE at the end
+    end_episode(..., active, threshold)              # the OSE sweep (if active), final counts
+
+Shapes of one robot's arrays: ``q, e: (n_states, n_actions)`` float64; ``trace, trace_len,
+in_trace`` as in :mod:`ose_marl.td`; ``allowed: (n_states, n_actions)`` bool; ``insignificance:
+(n_states,)`` float64; ``eliminated, protected: (n_states,)`` bool; ``last_visit: (n_states,)``
+int64, the last episode in which the robot was in each state (0: never); ``tally:
+(TALLY_SIZE,)`` float64, the counters below; ``rng: (4,)`` uint64.
+"""
+
+from __future__ import annotations
+
+import numba
+
+from ose_marl.elimination import eliminate_step
+from ose_marl.td import clear_traces, select_action, td_step, td_update
+
+#: Positions in a robot's tally. STEPS..REACHED count the current episode (reset at its start);
+#: ELIMINATED is the size of the eliminated set and INSIGNIFICANT the number of states with a
+#: non-zero insignificance counter, both after the episode's sweep.
+STEPS, RETURN, BUMPS, REACHED, ELIMINATED, INSIGNIFICANT = range(6)
+TALLY_SIZE = 6
+#: What :func:`transition` returns when the robot's episode is over.
+DONE = -1
+
+
+@numba.njit(cache=True, inline="always")
+def begin_episode(
+    q, e, trace, trace_len, in_trace, allowed, last_visit, tally, cell, episode, epsilon, rng
+):
+    """Start episode ``episode`` (1-based) in ``cell``: clear traces and counts, pick a (SPEC 2)."""
+    clear_traces(e, trace, trace_len, in_trace)
+    for k in range(REACHED + 1):
+        tally[k] = 0.0
+    last_visit[cell] = episode
+    return select_action(q[cell], allowed[cell], epsilon, rng)
+
+
+@numba.njit(cache=True, inline="always")
+def transition(
+    q, e, trace, trace_len, in_trace, allowed, protected, last_visit, tally, cell, action,
+    reward, next_cell, bumped, terminated, truncated, episode, epsilon, rng, td,
+):  # fmt: skip
+    """One step of one robot, ``(cell, action) -> (reward, next_cell)``; returns a' or DONE.
+
+    - Terminated (the robot entered the goal): the update does not bootstrap, and the cell it
+      ended in is protected from elimination (SPEC 3.6).
+    - Truncated (``max_cycles`` reached): the update bootstraps like any step, its a' drawn as
+      usual and then unused (SPEC 1, episode end), so the random streams stay aligned.
+    """
+    tally[STEPS] += 1.0
+    tally[RETURN] += reward
+    if bumped:
+        tally[BUMPS] += 1.0
+    last_visit[next_cell] = episode
+    if terminated:
+        td_update(
+            q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, 0, True, allowed, td
+        )
+        protected[next_cell] = True
+        tally[REACHED] = 1.0
+        return DONE
+    next_action = td_step(
+        q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, allowed, epsilon, rng,
+        td,
+    )  # fmt: skip
+    return DONE if truncated else next_action
+
+
+@numba.njit(cache=True, inline="always")
+def end_episode(
+    q, insignificance, eliminated, protected, allowed, last_visit, neighbours, action_targets,
+    episode, active, threshold, ose, tally,
+):  # fmt: skip
+    """After the robot's episode: the OSE sweep when ``active`` (k >= p, SPEC 3.2), then counts.
+
+    ``active`` and ``threshold`` are this episode's entries of the schedules that
+    :class:`ose_marl.config.EliminationConfig` defines (``active(k)``, ``threshold(k)``).
+    Returns the number of newly eliminated states.
+    """
+    newly = 0
+    if active:
+        newly = eliminate_step(
+            q, insignificance, eliminated, protected, allowed, neighbours, action_targets,
+            threshold, last_visit, episode, ose,
+        )  # fmt: skip
+    tally[ELIMINATED] += newly
+    counted = 0
+    for s in range(insignificance.shape[0]):
+        if insignificance[s] != 0.0:
+            counted += 1
+    tally[INSIGNIFICANT] = counted
+    return newly
