@@ -22,7 +22,8 @@ from machine import describe_machine
 
 from ose_marl.config import TrainConfig
 from ose_marl.engine import run_batch
-from ose_marl.experiment import paper_protocol, run_experiment
+from ose_marl.experiment import run_experiment
+from ose_marl.paper import paper_protocol
 from ose_marl.training import train
 
 
@@ -56,7 +57,7 @@ def main() -> None:
     run_batch(config, [10**6])
 
     time_a, steps_a = best_of(
-        3, lambda: sum(int(train(config.with_seed(seed)).episodes["steps"].sum()) for seed in seeds)
+        3, lambda: sum(int(train(config.with_seed(seed)).table["steps"].sum()) for seed in seeds)
     )
     time_b, steps_b = best_of(10, lambda: int(run_batch(config, seeds, threads=1).steps.sum()))
     time_b_all, _ = best_of(10, lambda: int(run_batch(config, seeds).steps.sum()))
@@ -66,7 +67,7 @@ def main() -> None:
     started = time.perf_counter()
     result = run_experiment(configs, runs_c, workers=args.workers, progress=False)
     time_c = time.perf_counter() - started
-    steps_c = int(result.episodes["steps"].sum())
+    steps_c = int(result.table["steps"].sum())
     own, child = peak_memory_mb()
 
     print(f"machine: {describe_machine()}")

@@ -39,7 +39,7 @@ START = 5
 
 
 def run(config: TrainConfig, runs: int) -> pl.DataFrame:
-    frame = run_batch(config, range(config.seed, config.seed + runs)).episodes_frame()
+    frame = run_batch(config, range(config.seed, config.seed + runs)).table()
     start = config.elimination.start if config.elimination.enabled else None
     return frame.with_columns(
         config=pl.lit(config.label),
@@ -60,7 +60,11 @@ def sweep(runs: int, *, smoke: bool = False) -> pl.DataFrame:
         baseline = run(baseline_config, runs)
         for connectivity, initial, h in grid[:1] if smoke else grid:
             elimination = EliminationConfig(
-                start=START, mu=1.0, initial_threshold=initial, h=h, connectivity=connectivity
+                start=START,
+                insignificance_step=1.0,
+                initial_threshold=initial,
+                threshold_warmup=h,
+                connectivity=connectivity,
             )
             variant = run(replace(baseline_config, elimination=elimination), runs)
             summary = summarize(pl.concat([baseline, variant]))

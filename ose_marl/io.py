@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import platform
 import secrets
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,6 +18,52 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     import polars as pl
+
+#: Packages whose versions are stored with every result.
+VERSIONED_PACKAGES = (
+    "ose-marl",
+    "numpy",
+    "numba",
+    "polars",
+    "pettingzoo",
+    "gymnasium",
+    "rerun-sdk",
+)
+
+
+def package_versions() -> dict[str, str | None]:
+    """Versions of Python and of the packages results depend on (None: not installed)."""
+    from importlib import metadata
+
+    versions: dict[str, str | None] = {"python": platform.python_version()}
+    for package in VERSIONED_PACKAGES:
+        try:
+            versions[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            versions[package] = None
+    return versions
+
+
+def ensure_folder(folder: str | os.PathLike[str]) -> Path:
+    """Create ``folder`` (and its parents) if needed and check that it can be written to."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise NotADirectoryError(f"output folder {folder} is a file; choose another --out")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise OSError(f"cannot create output folder {folder}: {error.strerror or error}") from None
+    # A real write, not os.access: root passes access checks that the file system then refuses
+    # (read-only mounts, dropped capabilities).
+    probe = folder / f".write-test.{os.getpid()}.{secrets.token_hex(4)}"
+    try:
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+    except OSError as error:
+        raise PermissionError(
+            f"output folder {folder} is not writable ({error.strerror}); choose another --out"
+        ) from None
+    probe.unlink()
+    return folder
 
 
 def write_atomic_bytes(path: str | os.PathLike[str], data: bytes) -> Path:

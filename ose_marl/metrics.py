@@ -24,25 +24,8 @@ from collections.abc import Iterable
 
 import polars as pl
 
-#: The columns of :func:`summarize`'s result, one row per configuration, and their types.
-SUMMARY_COLUMNS: dict[str, pl.DataType] = {
-    "config": pl.String(),
-    "algorithm": pl.String(),
-    "elimination_start": pl.Int64(),
-    "runs": pl.Int64(),
-    "successful_runs": pl.Int64(),
-    "success_rate": pl.Float64(),
-    "convergence_value": pl.Float64(),
-    "convergence_episode": pl.Int64(),
-    "acceleration": pl.Float64(),
-    "performance_index": pl.Float64(),
-    "sr_per_pi_x100": pl.Float64(),
-    "eliminated_per_robot": pl.Float64(),
-    "final_steps": pl.Float64(),
-}
-
-#: The order of algorithms in a summary; others follow alphabetically.
-ALGORITHM_ORDER = ("q_lambda", "sarsa_lambda")
+from ose_marl.config import ALGORITHMS
+from ose_marl.tables import SUMMARY_SCHEMA
 
 _CURVE_COLUMNS = ("episode", "run", "robot", "steps")
 
@@ -247,7 +230,7 @@ def sr_per_pi_x100(successful: int, performance: float) -> float | None:
 def summarize(
     episodes: pl.DataFrame, *, rel_tol: float = 0.05, abs_tol: float = 1.0, last: int = 10
 ) -> pl.DataFrame:
-    """Table 1: one row per configuration, with the columns of :data:`SUMMARY_COLUMNS`.
+    """Table 1: one row per configuration, with the columns of :data:`ose_marl.tables.SUMMARY_SCHEMA`.
 
     Parameters
     ----------
@@ -330,7 +313,7 @@ def summarize(
             None if baseline is None else acceleration_factor(baseline, row["convergence_episode"])
         )
     rows.sort(key=_summary_order)
-    return pl.DataFrame(rows, schema=SUMMARY_COLUMNS)
+    return pl.DataFrame(rows, schema=SUMMARY_SCHEMA)
 
 
 def _summarize_config(
@@ -370,8 +353,8 @@ def _summarize_config(
 
 def _summary_order(row: dict[str, object]) -> tuple[object, ...]:
     algorithm = row["algorithm"]
-    known = algorithm in ALGORITHM_ORDER
-    rank = ALGORITHM_ORDER.index(algorithm) if known else len(ALGORITHM_ORDER)
+    order = list(ALGORITHMS)
+    rank = order.index(algorithm) if algorithm in order else len(order)
     start = row["elimination_start"]
     return (rank, algorithm, start is not None, start or 0, row["config"])
 

@@ -1,15 +1,15 @@
-"""The reproduction's outputs: Table 1 beside the paper's (table1.md) and Figure 6 (figure6.png).
+"""Reports: text tables for the terminal, Table 1 beside the paper's (table1.md), Figure 6.
 
-The paper's numbers are kept here as data (:data:`PAPER_TABLE1`, from SPEC section 4). The figure
-is drawn on a bare :class:`matplotlib.figure.Figure` (no pyplot, so no global state and no
-interactive backend) and written atomically; the same input gives the same PNG bytes.
+The paper's numbers come from :mod:`ose_marl.paper`. Figures are drawn on a bare
+:class:`matplotlib.figure.Figure` (no pyplot, so no global state and no interactive backend) and
+written atomically; the same input gives the same PNG bytes.
 """
 
 from __future__ import annotations
 
 import io
 import os
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -17,63 +17,14 @@ import polars as pl
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
+from ose_marl.config import ALGORITHMS, TrainConfig
 from ose_marl.io import write_atomic_bytes
-from ose_marl.metrics import (
-    SUMMARY_COLUMNS,
-    convergence_episode,
-    learning_curve,
-    require_columns,
-)
+from ose_marl.metrics import convergence_episode, learning_curve, require_columns
+from ose_marl.paper import PAPER_EPISODES, PAPER_RUNS, PAPER_TABLE1
+from ose_marl.tables import SUMMARY_SCHEMA
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
-
-#: Runs per configuration in the paper's Table 1.
-PAPER_RUNS = 400
-#: Episodes per run in the paper.
-PAPER_EPISODES = 100
-
-
-@dataclass(frozen=True)
-class PaperRow:
-    """One row of the paper's Table 1."""
-
-    config: str
-    """The paper's name of the configuration."""
-    successful_runs: int
-    """Sr, out of :data:`PAPER_RUNS`."""
-    convergence_episode: int
-    """The episode from which the learning curve stays within its band."""
-    acceleration: float
-    """Baseline convergence episode / this one's."""
-    performance_index: float
-    """PI, eq. 20."""
-    sr_per_pi_x100: float
-    """Sr / PI x 100 as printed in the paper."""
-
-    @property
-    def success_rate(self) -> float:
-        """Sp = Sr / 400."""
-        return self.successful_runs / PAPER_RUNS
-
-
-#: The paper's Table 1, keyed by (algorithm, elimination start or None for the baseline).
-PAPER_TABLE1: dict[tuple[str, int | None], PaperRow] = {
-    ("q_lambda", None): PaperRow("Q(λ)", 400, 60, 1.00, 2852.0, 14.03),
-    ("q_lambda", 1): PaperRow("OSE-Q₁(λ)", 336, 55, 1.09, 2673.2, 12.57),
-    ("q_lambda", 3): PaperRow("OSE-Q₃(λ)", 392, 55, 1.09, 2676.5, 14.65),
-    ("q_lambda", 5): PaperRow("OSE-Q₅(λ)", 395, 41, 1.46, 2507.6, 15.75),
-    ("q_lambda", 7): PaperRow("OSE-Q₇(λ)", 396, 43, 1.40, 2536.5, 15.61),
-    ("q_lambda", 9): PaperRow("OSE-Q₉(λ)", 400, 43, 1.40, 2571.1, 15.56),
-    ("q_lambda", 11): PaperRow("OSE-Q₁₁(λ)", 400, 43, 1.40, 2590.6, 15.44),
-    ("sarsa_lambda", None): PaperRow("SARSA(λ)", 400, 60, 1.00, 2791.0, 14.33),
-    ("sarsa_lambda", 1): PaperRow("OSE-SARSA₁(λ)", 325, 53, 1.13, 2635.8, 12.33),
-    ("sarsa_lambda", 3): PaperRow("OSE-SARSA₃(λ)", 392, 53, 1.13, 2667.8, 14.69),
-    ("sarsa_lambda", 5): PaperRow("OSE-SARSA₅(λ)", 391, 41, 1.46, 2543.1, 15.37),
-    ("sarsa_lambda", 7): PaperRow("OSE-SARSA₇(λ)", 399, 42, 1.43, 2523.8, 15.81),
-    ("sarsa_lambda", 9): PaperRow("OSE-SARSA₉(λ)", 400, 42, 1.43, 2570.1, 15.56),
-    ("sarsa_lambda", 11): PaperRow("OSE-SARSA₁₁(λ)", 400, 42, 1.43, 2589.5, 15.45),
-}
 
 #: Figure 6's panels: (row, column) -> (algorithm, elimination starts drawn beside the baseline).
 FIGURE6_PANELS: dict[tuple[int, int], tuple[str, tuple[int, ...]]] = {
@@ -83,13 +34,103 @@ FIGURE6_PANELS: dict[tuple[int, int], tuple[str, tuple[int, ...]]] = {
     (1, 1): ("sarsa_lambda", (7, 9, 11)),
 }
 
-ALGORITHM_LABELS = {"q_lambda": "Q(λ)", "sarsa_lambda": "SARSA(λ)"}
+#: Episodes at the end of a run the train summary averages over (as y_c does, SPEC section 4).
+LAST_EPISODES = 10
 
 #: Curve colours: the baseline black, then one colour per position in a panel.
 BASELINE_COLOUR = "black"
 VARIANT_COLOURS = ("tab:blue", "tab:orange", "tab:green")
 
 MISSING = "—"
+
+
+def greek(label: str) -> str:
+    """A label for figures: ``OSE-Q(lambda) p=5`` -> ``OSE-Q(λ) p=5``."""
+    return label.replace("lambda", "λ")
+
+
+def text_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A plain aligned table: the first column left-aligned, the others right-aligned.
+
+    Examples
+    --------
+    >>> print(text_table(["a", "bb"], [["x", "1"], ["yy", "22"]]))
+    a   bb
+    --  --
+    x    1
+    yy  22
+    """
+    columns = zip(headers, *rows, strict=True)
+    widths = [max(len(str(cell)) for cell in column) for column in columns]
+
+    def line(cells: Sequence[str]) -> str:
+        parts = [
+            str(cell).ljust(width) if i == 0 else str(cell).rjust(width)
+            for i, (cell, width) in enumerate(zip(cells, widths, strict=True))
+        ]
+        return "  ".join(parts).rstrip()
+
+    return "\n".join([line(headers), line(["-" * width for width in widths]), *map(line, rows)])
+
+
+def _text_number(value: float | None, decimals: int) -> str:
+    if value is None:
+        return "-"
+    text = f"{value:.{decimals}f}"
+    return text.lstrip("-") if float(text) == 0 else text  # no "-0.0"
+
+
+def summary_table(summary: pl.DataFrame, *, episodes: int) -> str:
+    """The Table-1-shaped text table of a summary frame (``tables.SUMMARY_SCHEMA``)."""
+    headers = ["config", "Sr", "Sp", "conv. episode", "acceleration", "PI", "Sr/PI x 100",
+               "eliminated per robot"]  # fmt: skip
+    rows = [
+        [
+            row["config"],
+            f"{row['successful_runs']}/{row['runs']}",
+            f"{100 * row['success_rate']:.1f}%",
+            f"> {episodes}"
+            if row["convergence_episode"] > episodes
+            else str(row["convergence_episode"]),
+            _text_number(row["acceleration"], 2),
+            _text_number(row["performance_index"], 1),
+            _text_number(row["sr_per_pi_x100"], 2),
+            _text_number(row["eliminated_per_robot"], 1),
+        ]
+        for row in summary.iter_rows(named=True)
+    ]
+    return text_table(headers, rows)
+
+
+def train_summary(config: TrainConfig, table: pl.DataFrame) -> str:
+    """Per robot: mean steps of the last episodes, success in the final one, states eliminated."""
+    final = config.episodes
+    last = min(LAST_EPISODES, final)
+    per_robot = (
+        table.group_by("robot")
+        .agg(
+            mean_steps=pl.col("steps").filter(pl.col("episode") > final - last).mean(),
+            reached=pl.col("reached_goal").filter(pl.col("episode") == final).first(),
+            eliminated=pl.col("eliminated").filter(pl.col("episode") == final).first(),
+        )
+        .sort("robot")
+    )
+    rows = [
+        [row["robot"], f"{row['mean_steps']:.1f}", "yes" if row["reached"] else "no",
+         str(row["eliminated"])]
+        for row in per_robot.iter_rows(named=True)
+    ]  # fmt: skip
+    title = (
+        f"{config.run_name}: {config.label} on map {config.map.name}, {config.map.n_robots} "
+        f"robots, {final} episodes, seed {config.seed}"
+    )
+    headers = [
+        "robot",
+        f"mean steps (last {last})",
+        f"goal in episode {final}",
+        "states eliminated",
+    ]
+    return title + "\n\n" + text_table(headers, rows)
 
 
 def table1_markdown(
@@ -112,14 +153,14 @@ def table1_markdown(
     Parameters
     ----------
     summary
-        The summary table (columns of :data:`ose_marl.metrics.SUMMARY_COLUMNS`).
+        The summary table (columns of :data:`ose_marl.tables.SUMMARY_SCHEMA`).
     rel_tol, abs_tol, last
         The convergence tolerances and window the summary was computed with, stated above the
         table.
     runs, episodes
         Runs per configuration and episodes per run, stated above the table.
     """
-    require_columns(summary, SUMMARY_COLUMNS, what="table1_markdown")
+    require_columns(summary, SUMMARY_SCHEMA, what="table1_markdown")
     header = (
         f"Convergence: the first episode i with |y_j - y_c| <= max({rel_tol:g} y_c, {abs_tol:g}) "
         f"for every j >= i, y_c = mean of the last {last} episodes. "
@@ -247,7 +288,7 @@ def _draw_panel(
     last: int,
 ) -> None:
     """One panel: the algorithm's baseline and its OSE variants for ``starts``."""
-    name = ALGORITHM_LABELS.get(algorithm, algorithm)
+    name = greek(ALGORITHMS.get(algorithm, algorithm))
     axes.set_title(f"{name} vs OSE-{name}, p ∈ {{{', '.join(map(str, starts))}}}")
     axes.set_xlabel("episode")
     # Log scale: the curves fall from ~450 to ~14 steps, and the differences that matter (a few
@@ -270,7 +311,7 @@ def _draw_panel(
             _draw_curve(
                 axes,
                 selected.filter(pl.col("config") == config),
-                label=config,
+                label=greek(config),
                 colour=colour,
                 rel_tol=rel_tol,
                 abs_tol=abs_tol,

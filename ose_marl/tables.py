@@ -28,3 +28,20 @@ EXPERIMENT_SCHEMA: dict[str, pl.DataType] = {
     "seed": pl.Int64(),  # the run's seed: config.seed + run
     **RUN_SCHEMA,
 }
+
+#: One row per configuration (``summary.parquet``, :func:`ose_marl.metrics.summarize`).
+SUMMARY_SCHEMA: dict[str, pl.DataType] = {
+    "config": pl.String(),
+    "algorithm": pl.String(),
+    "elimination_start": pl.Int64(),
+    "runs": pl.Int64(),
+    "successful_runs": pl.Int64(),
+    "success_rate": pl.Float64(),
+    "convergence_value": pl.Float64(),
+    "convergence_episode": pl.Int64(),
+    "acceleration": pl.Float64(),
+    "performance_index": pl.Float64(),
+    "sr_per_pi_x100": pl.Float64(),
+    "eliminated_per_robot": pl.Float64(),
+    "final_steps": pl.Float64(),
+}

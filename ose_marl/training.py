@@ -77,7 +77,10 @@ def train(config: TrainConfig, recorder: Recorder | None = None) -> TrainResult:
     agents = tuple(env.possible_agents)
     geometry = env.unwrapped
     learners = make_learners(
-        config, agents, geometry.action_targets, geometry.neighbours(config.elimination.connectivity)
+        config,
+        agents,
+        geometry.action_targets,
+        geometry.neighbours(config.elimination.connectivity),
     )
     rows: list[dict[str, Any]] = []
     global_step = 0

@@ -6,5 +6,5 @@ from __future__ import annotations
 from ose_marl.config import EliminationConfig, TrainConfig
 
 SHORT = TrainConfig(
-    episodes=12, elimination=EliminationConfig(start=2, initial_threshold=3.0, h=1.0)
+    episodes=12, elimination=EliminationConfig(start=2, initial_threshold=3.0, threshold_warmup=1.0)
 )

@@ -13,7 +13,7 @@ import pytest
 
 from ose_marl.cli import main
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
-from ose_marl.report import PAPER_TABLE1
+from ose_marl.paper import PAPER_TABLE1
 from ose_marl.training import train
 
 TINY = ["--episodes", "3", "--map", "corridor"]
@@ -108,7 +108,7 @@ def test_train_writes_the_table_the_config_and_the_recording(tmp_path, capsys):
     table, document, recording = (
         tmp_path / f"{RUN_NAME}{suffix}" for suffix in (".parquet", ".json", ".rrd")
     )
-    assert pl.read_parquet(table).equals(train(TINY_CONFIG).episodes)
+    assert pl.read_parquet(table).equals(train(TINY_CONFIG).table)
     data = json.loads(document.read_text())
     assert TrainConfig.from_dict(data["config"]) == TINY_CONFIG
     assert data["seed"] == 0 and data["run_name"] == RUN_NAME
@@ -127,7 +127,7 @@ def test_train_writes_the_table_the_config_and_the_recording(tmp_path, capsys):
     )
     # The summary: one row per robot, the paths, and how to open the recording.
     assert f"{RUN_NAME}: OSE-Q(lambda) p=5 on map corridor, 2 robots, 3 episodes, seed 0" in out
-    frame = train(TINY_CONFIG).episodes
+    frame = train(TINY_CONFIG).table
     for robot in ("robot_0", "robot_1"):
         rows = frame.filter(robot=robot)
         line = next(line for line in out.splitlines() if line.startswith(robot))
@@ -161,14 +161,13 @@ def test_no_record_with_force_removes_the_stale_recording(tmp_path, capsys):
 
 
 def test_interrupted_train_leaves_no_files(tmp_path, capsys, monkeypatch):
-    from ose_marl import cli
+    from ose_marl import recording
 
     def stop_after_two(self, episode, learners, rows):
-        self.inner.on_episode_end(episode, learners, rows)
         if episode == 2:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli.EpisodeProgress, "on_episode_end", stop_after_two)
+    monkeypatch.setattr(recording.EpisodeCounter, "on_episode_end", stop_after_two)
     status, out, err = run(["train", *TINY, "--out", tmp_path], capsys)
     assert (status, out) == (130, "")
     assert err == "ose-marl: interrupted: training stopped, nothing written\n"
@@ -177,7 +176,7 @@ def test_interrupted_train_leaves_no_files(tmp_path, capsys, monkeypatch):
 
 def test_config_file_is_loaded_and_explicit_flags_override_it(tmp_path, capsys):
     toml = tmp_path / "run.toml"
-    toml.write_text('episodes = 4\nmap = "corridor"\nrewards = [-1, 5, -3]\n[learner]\nalpha = 0.2\nlam = 0.0\n'
+    toml.write_text('episodes = 4\nmap = "corridor"\nrewards = [-1, 5, -3]\n[learner]\nalpha = 0.2\ntrace_decay = 0.0\n'
                     "[elimination]\nenabled = false\n")  # fmt: skip
     argv = [
         "train",
@@ -194,7 +193,7 @@ def test_config_file_is_loaded_and_explicit_flags_override_it(tmp_path, capsys):
     assert run(argv, capsys)[0] == 0
     data = json.loads((tmp_path / "corridor__q_lambda__pnone__seed0.json").read_text())
     expected = TrainConfig(
-        learner=LearnerConfig(alpha=0.2, lam=0.7),
+        learner=LearnerConfig(alpha=0.2, trace_decay=0.7),
         elimination=EliminationConfig(enabled=False),
         episodes=2,
         map="corridor",
@@ -300,13 +299,13 @@ BAD_INPUTS = {
     ),
     "start 0": (
         ["experiment", "--elimination-starts", "0", "--out", "{tmp}/x"],
-        "elimination.start=0 is out of range: must be an integer >= 1",
+        "elimination.start=0 is out of range: must be an integer in [1, 1000000]",
     ),
     "algorithms": (
         ["experiment", "--algorithms", "q_lambda,ppo", "--out", "{tmp}/x"],
         "learner.algorithm='ppo'",
     ),
-    "runs": (["table1", "--runs", "0"], "argument --runs: '0' is not an integer >= 1"),
+    "runs": (["table1", "--runs", "0"], "argument --runs: '0' is not an integer in [1, 1000000]"),
     "engine": (["experiment", "--engine", "gpu"], "argument --engine: invalid choice: 'gpu'"),
     "maps": (["maps", "atlantis"], "unknown map 'atlantis'"),
     "recording": (["inspect", "{tmp}/not.rrd"], "not.rrd"),
@@ -384,19 +383,19 @@ def test_experiment_writes_both_tables_and_prints_the_summary(tmp_path, capsys):
 
 
 def test_interrupt_prints_how_to_resume(tmp_path, capsys, monkeypatch):
-    from ose_marl import experiment
+    from ose_marl import backends
 
-    def interrupt(*args):
+    def interrupt(task):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(experiment, "run_chunk", interrupt)
+    monkeypatch.setattr(backends, "run_task", interrupt)
     status, _, err = run(
         ["experiment", "--runs", "1", "--episodes", "2", "--workers", "1", "--out", tmp_path],
         capsys,
     )
     assert status == 130
     assert err == (
-        f"ose-marl: interrupted: 0 of 14 configurations finished and saved in {tmp_path}; "
+        f"ose-marl: interrupted: 0 of 14 configurations saved in {tmp_path}; "
         "run the same command again with --resume to finish the rest\n"
     )
 

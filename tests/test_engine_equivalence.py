@@ -55,7 +55,8 @@ def test_equivalence_covers_elimination_and_failures():
 
 def test_thread_count_does_not_change_results():
     config = TrainConfig(
-        elimination=EliminationConfig(start=2, initial_threshold=2.0, threshold_warmup=0.5), episodes=20
+        elimination=EliminationConfig(start=2, initial_threshold=2.0, threshold_warmup=0.5),
+        episodes=20,
     )
     one, two = run_batch(config, range(6), threads=1), run_batch(config, range(6), threads=2)
     assert one.table().equals(two.table())

@@ -8,11 +8,11 @@ from dataclasses import replace
 import polars as pl
 import pytest
 
-from ose_marl import experiment
+from ose_marl import backends
 from ose_marl.config import EliminationConfig, TrainConfig
-from ose_marl.experiment import ExperimentInterrupted, config_slug, run_experiment
-from ose_marl.metrics import SUMMARY_COLUMNS
-from ose_marl.tables import EXPERIMENT_SCHEMA
+from ose_marl.experiment import ExperimentInterrupted, run_experiment
+from ose_marl.folder import config_slug
+from ose_marl.tables import EXPERIMENT_SCHEMA, SUMMARY_SCHEMA
 from ose_marl.training import train
 
 BASE = TrainConfig(episodes=5, seed=10)
@@ -36,16 +36,16 @@ def reference():
 
 
 def test_run_i_uses_seed_plus_i_and_equals_train(reference):
-    frame = reference.episodes.filter(config=OSE_3.label)
+    frame = reference.table.filter(config=OSE_3.label)
     assert frame["seed"].unique().sort().to_list() == [10, 11, 12]
     run_2 = frame.filter(run=2).drop("config", "algorithm", "elimination_start", "run", "seed")
-    assert run_2.equals(train(OSE_3.with_seed(12)).episodes)
+    assert run_2.equals(train(OSE_3.with_seed(12)).table)
 
 
 def test_tables_have_the_documented_columns_and_sizes(reference):
-    episodes, summary = reference.episodes, reference.summary
+    episodes, summary = reference.table, reference.summary
     assert dict(episodes.schema) == EXPERIMENT_SCHEMA
-    assert dict(summary.schema) == SUMMARY_COLUMNS
+    assert dict(summary.schema) == SUMMARY_SCHEMA
     assert episodes.group_by("config").len().sort("config").rows() == [
         (OSE_3.label, RUNS * 5 * ROBOTS),
         (BASELINE.label, RUNS * 5 * ROBOTS),
@@ -63,25 +63,25 @@ def test_tables_have_the_documented_columns_and_sizes(reference):
 
 def test_two_workers_give_the_same_tables_as_one(reference):
     parallel = quiet(workers=2)
-    assert parallel.episodes.equals(reference.episodes)
+    assert parallel.table.equals(reference.table)
     assert parallel.summary.equals(reference.summary)
 
 
 def test_pettingzoo_engine_gives_the_same_tables_as_the_fast_one(reference):
     slow = quiet(runs=2, engine="pettingzoo")
-    fast = reference.episodes.filter(pl.col("run") < 2)
-    assert slow.episodes.equals(fast)
+    fast = reference.table.filter(pl.col("run") < 2)
+    assert slow.table.equals(fast)
 
 
 def test_output_folder_holds_every_table(tmp_path, reference):
     out = tmp_path / "exp"
     result = quiet(out=out)
     assert result.out == out
-    assert pl.read_parquet(out / "episodes.parquet").equals(reference.episodes)
+    assert pl.read_parquet(out / "episodes.parquet").equals(reference.table)
     assert pl.read_parquet(out / "summary.parquet").equals(reference.summary)
     for config in CONFIGS:
         stored = pl.read_parquet(out / "configs" / f"{config_slug(config)}.parquet")
-        assert stored.equals(reference.episodes.filter(config=config.label))
+        assert stored.equals(reference.table.filter(config=config.label))
     settings = json.loads((out / "experiment.json").read_text())
     assert settings["runs"] == RUNS and settings["engine"] == "fast"
     assert [TrainConfig.from_dict(c) for c in settings["configs"]] == CONFIGS
@@ -109,16 +109,14 @@ def test_force_starts_over_and_keeps_foreign_files(tmp_path, reference):
         "ose-q-lambda-p3.parquet", "q-lambda.parquet",
     ]  # fmt: skip
     assert (tmp_path / "notes.txt").read_text() == "mine"
-    assert pl.read_parquet(tmp_path / "episodes.parquet").equals(reference.episodes)
+    assert pl.read_parquet(tmp_path / "episodes.parquet").equals(reference.table)
 
 
 def test_resume_refuses_a_different_experiment(tmp_path):
     quiet(out=tmp_path)
-    with pytest.raises(
-        ValueError, match=r"different experiment \(runs per configuration: 3 there, 4 now\)"
-    ):
+    with pytest.raises(ValueError, match=r"different experiment \(runs: 3 there, 4 now\)"):
         quiet(runs=4, out=tmp_path, resume=True)
-    with pytest.raises(ValueError, match="different experiment .configurations"):
+    with pytest.raises(ValueError, match="different experiment .labels"):
         quiet(configs=[OSE_3], out=tmp_path, resume=True)
 
 
@@ -126,21 +124,19 @@ def test_interrupted_experiment_keeps_finished_configs_and_resumes(
     tmp_path, monkeypatch, reference
 ):
     calls = []
-    real = experiment.run_chunk
+    real = backends.run_task
 
-    def interrupted_on_second(config, first_run, n_runs, engine):
-        if config.label == OSE_3.label:
+    def interrupted_on_second(task):
+        if task.config.label == OSE_3.label:
             raise KeyboardInterrupt
-        calls.append(config.label)
-        return real(config, first_run, n_runs, engine)
+        calls.append(task.config.label)
+        return real(task)
 
-    monkeypatch.setattr(experiment, "run_chunk", interrupted_on_second)
+    monkeypatch.setattr(backends, "run_task", interrupted_on_second)
     with pytest.raises(ExperimentInterrupted) as caught:
         quiet(out=tmp_path)
     message = str(caught.value)
-    assert message.startswith(
-        f"interrupted: 1 of 2 configurations finished and saved in {tmp_path}"
-    )
+    assert message.startswith(f"interrupted: 1 of 2 configurations saved in {tmp_path}")
     assert "--resume" in message
     assert [p.name for p in (tmp_path / "configs").iterdir()] == ["q-lambda.parquet"]
     assert not (tmp_path / "episodes.parquet").exists()
@@ -148,13 +144,13 @@ def test_interrupted_experiment_keeps_finished_configs_and_resumes(
 
     calls.clear()
     monkeypatch.setattr(
-        experiment, "run_chunk", lambda *args: calls.append(args[0].label) or real(*args)
+        backends, "run_task", lambda task: calls.append(task.config.label) or real(task)
     )
     resumed = quiet(out=tmp_path, resume=True)
     assert set(calls) == {OSE_3.label}  # the saved configuration is read back, not run again
-    assert resumed.episodes.equals(reference.episodes)
+    assert resumed.table.equals(reference.table)
     assert resumed.summary.equals(reference.summary)
-    assert pl.read_parquet(tmp_path / "episodes.parquet").equals(reference.episodes)
+    assert pl.read_parquet(tmp_path / "episodes.parquet").equals(reference.table)
 
 
 @pytest.mark.parametrize(
@@ -166,9 +162,13 @@ def test_interrupted_experiment_keeps_finished_configs_and_resumes(
         ({"engine": "gpu"}, r"engine='gpu' is unknown: must be one of fast, pettingzoo"),
         ({"resume": True, "force": True}, "exclude each other"),
         ({"configs": [OSE_3, OSE_3]}, r"distinct labels .*repeated: OSE-Q\(lambda\) p=3"),
-        ({"configs": [replace(OSE_3, map="0x.G")]}, "unknown map"),
     ],
 )
 def test_bad_arguments_are_refused_before_running(arguments, message):
     with pytest.raises(ValueError, match=message):
         quiet(**arguments)
+
+
+def test_a_bad_map_is_refused_when_the_config_is_built():
+    with pytest.raises(ValueError, match="unknown map '0x.G'"):
+        replace(OSE_3, map="0x.G")

@@ -12,7 +12,6 @@ from synthetic_episodes import config_frame, curve_frame
 import ose_marl.io
 import ose_marl.metrics
 from ose_marl.metrics import (
-    SUMMARY_COLUMNS,
     acceleration_factor,
     convergence_episode,
     convergence_value,
@@ -23,7 +22,7 @@ from ose_marl.metrics import (
     successful_runs,
     summarize,
 )
-from ose_marl.tables import EXPERIMENT_SCHEMA
+from ose_marl.tables import EXPERIMENT_SCHEMA, SUMMARY_SCHEMA
 
 FINAL = 8  # episodes per run in the protocol fixture
 
@@ -217,7 +216,7 @@ def test_sr_per_pi_is_undefined_when_the_performance_index_is_not_positive() -> 
 
 def test_summary_rows_follow_table_1_order(protocol_episodes: pl.DataFrame) -> None:
     summary = summarize(protocol_episodes, last=3)
-    assert summary.schema == pl.Schema(SUMMARY_COLUMNS)
+    assert summary.schema == pl.Schema(SUMMARY_SCHEMA)
     assert summary["config"].to_list() == [
         "Q(lambda)",
         "OSE-Q(lambda) p=3",

@@ -91,7 +91,8 @@ class PathWatcher:
 
 def test_eliminated_states_are_never_entered_afterwards():
     config = TrainConfig(
-        elimination=EliminationConfig(start=1, initial_threshold=2.0, threshold_warmup=0.5), episodes=60
+        elimination=EliminationConfig(start=1, initial_threshold=2.0, threshold_warmup=0.5),
+        episodes=60,
     )
     watcher = PathWatcher()
     result = train(config, recorder=watcher)

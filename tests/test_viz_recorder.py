@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -68,6 +69,7 @@ def fake_info(run_name: str = "fake__q_lambda__p2__seed0") -> RunInfo:
         grid=GRID,
         start_cells={"robot_0": 0, "robot_1": 3},
         map_text="0..1\n.##.\n...G\n",
+        threshold_max=3.0 * math.exp(1.0 / 2),  # SHORT's I(2), its first sweep
     )
 
 
@@ -122,7 +124,10 @@ def test_mask_tells_eliminated_free_cells_from_eliminated_obstacles():
 
 def test_colour_ranges_follow_the_config():
     assert value_range(CONFIG) == pytest.approx((-1.0 * (1 - 0.95**500) / 0.05, 10.0))
-    assert insignificance_range(CONFIG) == pytest.approx((0.0, 3.0 * np.exp(1.0 / 2)))
+    assert insignificance_range(3.0 * np.exp(1.0 / 2)) == pytest.approx(
+        (0.0, 3.0 * np.exp(1.0 / 2))
+    )
+    assert insignificance_range(None) == (0.0, 1.0)
 
 
 def test_fake_run_reads_back_row_for_row(tmp_path: Path):
@@ -214,7 +219,7 @@ def test_metrics_equal_the_training_table(recorded):
     metrics = read_metrics(path)
     assert metrics.group_by("episode", "robot").len()["len"].max() == 1
     assert metrics.height == SHORT.episodes * len(result.learners)
-    assert_frame_equal(metrics, result.episodes)
+    assert_frame_equal(metrics, result.table)
 
 
 def test_masks_grow_and_end_as_the_learners_masks(recorded):
@@ -276,6 +281,6 @@ def test_killed_run_keeps_its_finished_episodes(tmp_path: Path):
     finished = recording.episodes
     assert len(finished) >= seen
     assert finished == list(range(1, len(finished) + 1))
-    expected = train(TrainConfig(episodes=len(finished))).episodes
+    expected = train(TrainConfig(episodes=len(finished))).table
     assert_frame_equal(recording.metrics, expected)
     assert all(mask.shape == (len(finished), 10, 10) for mask in read_masks(path).values())

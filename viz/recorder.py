@@ -108,13 +108,11 @@ def value_range(config: dict[str, Any]) -> tuple[float, float]:
     return min(0.0, r_move * discounted), max(0.0, r_goal)
 
 
-def insignificance_range(config: dict[str, Any]) -> tuple[float, float]:
-    """``[0, I(p)]``: iota(s) of a state not yet eliminated stays below I(k) <= I(p) (eq. 17)."""
-    elimination = config["elimination"]
-    if not elimination["enabled"]:
+def insignificance_range(threshold_max: float | None) -> tuple[float, float]:
+    """``[0, max I(k)]``: iota(s) of a state not yet eliminated stays below the threshold."""
+    if threshold_max is None:
         return 0.0, 1.0
-    top = elimination["initial_threshold"] * math.exp(elimination["h"] / elimination["start"])
-    return 0.0, top
+    return 0.0, threshold_max
 
 
 def mask_image(grid: np.ndarray, eliminated: np.ndarray) -> np.ndarray:
@@ -221,7 +219,7 @@ class RunRecorder:
         )
         stream.log("robots", rr.AnnotationContext(MASK_CLASSES), static=True)
         low, high = value_range(info.config)
-        iota_low, iota_high = insignificance_range(info.config)
+        iota_low, iota_high = insignificance_range(info.threshold_max)
         for index, robot in enumerate(info.agents):
             color = robot_colour(index)
             stream.log(

@@ -1,0 +1,72 @@
+"""A single run's files: where ``ose-marl train`` puts them, and writing them safely.
+
+One run writes ``<out>/<run_name>.parquet`` (the per-episode table), ``<run_name>.json`` (the
+resolved config, versions and paths) and, when recorded, ``<run_name>.rrd``. :func:`run_files`
+names them, :func:`check_run_files` refuses to overwrite them before any work starts, and
+:func:`save_run` writes the table and the config atomically; a library caller of
+:func:`ose_marl.training.train` uses the same two functions as the CLI.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from ose_marl.config import TrainConfig
+from ose_marl.io import ensure_folder, package_versions, write_atomic_text, write_parquet_atomic
+from ose_marl.training import TrainResult
+
+
+@dataclass(frozen=True)
+class RunFiles:
+    """The files of one run in one folder."""
+
+    table: Path
+    config: Path
+    recording: Path
+
+    def all(self) -> tuple[Path, ...]:
+        return (self.table, self.config, self.recording)
+
+
+def run_files(config: TrainConfig, out: str | os.PathLike[str]) -> RunFiles:
+    """The run's files in ``out``. Names are ``run_name`` plus a suffix, never ``with_suffix``
+    (a map name may hold dots: ``my.map`` must not become ``my.parquet``)."""
+    stem = config.run_name
+    folder = Path(out)
+    return RunFiles(folder / f"{stem}.parquet", folder / f"{stem}.json", folder / f"{stem}.rrd")
+
+
+def check_run_files(files: RunFiles, *, force: bool) -> None:
+    """Refuse to start a run whose files exist (a stale recording counts too) unless ``force``;
+    create the folder and check that it can be written to, before any training."""
+    existing = [str(path) for path in files.all() if path.exists()]
+    if existing and not force:
+        verb = "exists" if len(existing) == 1 else "exist"
+        raise FileExistsError(
+            f"{', '.join(existing)} already {verb}; pass --force to overwrite, or choose another "
+            "--out"
+        )
+    ensure_folder(files.table.parent)
+
+
+def save_run(result: TrainResult, files: RunFiles, *, recorded: bool) -> None:
+    """Write the run's table and config atomically; without a recording, remove a stale one."""
+    config = result.config
+    write_parquet_atomic(result.table, files.table)
+    outputs = {"table": str(files.table), "config": str(files.config)}
+    if recorded:
+        outputs["recording"] = str(files.recording)
+    document = {
+        "run_name": config.run_name,
+        "seed": config.seed,
+        "config": config.to_dict(),
+        "map_digest": config.map.digest,
+        "versions": package_versions(),
+        "outputs": outputs,
+    }
+    write_atomic_text(files.config, json.dumps(document, indent=2) + "\n")
+    if not recorded:
+        files.recording.unlink(missing_ok=True)
