@@ -1,4 +1,4 @@
-"""Time the PettingZoo training loop against the fast engine, and the full Table 1 protocol (issue 5).
+"""Time the PettingZoo training loop against the fast engine, and the full Table 1 protocol.
 
 (a) one configuration (OSE-Q(lambda) p=5, defaults), 20 runs x 100 episodes through ``train``
     (best of 3);
@@ -77,7 +77,8 @@ def main() -> None:
     )
     print(
         f"(b) fast engine, same runs, 1 thread: {time_b:.3f} s = {steps_b / time_b:,.0f} "
-        f"robot-steps/s ({time_a / time_b:.1f}x the PettingZoo loop); all cores: {time_b_all:.3f} s "
+        f"robot-steps/s ({time_a / time_b:.1f}x the PettingZoo loop); "
+        f"all cores: {time_b_all:.3f} s "
         f"= {steps_b / time_b_all:,.0f} robot-steps/s ({time_a / time_b_all:.1f}x)"
     )
     print(

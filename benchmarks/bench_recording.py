@@ -1,4 +1,4 @@
-"""What recording costs: a 100-episode, three-robot run on the paper map, with and without the recorder.
+"""What recording costs: a 100-episode, three-robot paper-map run, with and without the recorder.
 
     python benchmarks/bench_recording.py [--repeats 3]
 

@@ -69,7 +69,8 @@ def main() -> None:
                 )
             )
             print(
-                f"{config.label:24s} failing robots {len(failing):3d}, cut off by their own eliminated "
+                f"{config.label:24s} failing robots {len(failing):3d}, "
+                f"cut off by their own eliminated "
                 f"set {cut_off:3d}; start cell eliminated in {starts_gone} of "
                 f"{args.runs * world.n_robots} robot-runs"
             )

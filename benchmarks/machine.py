@@ -18,7 +18,7 @@ def cpu_model() -> str:
 
 
 def describe_machine() -> str:
-    """CPU, cores, OS and Python, e.g. ``Intel(R) Xeon(R), 2 cores, x86_64 Linux 6.1, Python 3.11``."""
+    """CPU, cores, OS and Python, e.g. ``Intel Xeon, 2 cores, x86_64 Linux 6.1, Python 3.11``."""
     return (
         f"{cpu_model()}, {os.cpu_count()} cores, {platform.machine()} {platform.system()} "
         f"{platform.release()}, Python {platform.python_version()}"

@@ -109,7 +109,8 @@ def _cell(value, decimals: int) -> str:
 def markdown(table: pl.DataFrame, best: dict, met: bool, runs: int, seconds: float) -> str:
     header = list(table.columns)
     lines = [
-        f"Sweep of OSE-Q(lambda) p={START} on the paper map, {runs} runs x 100 episodes per setting, "
+        f"Sweep of OSE-Q(lambda) p={START} on the paper map, {runs} runs x 100 episodes "
+        "per setting, "
         f"mu = 1, alpha 0.3, gamma 0.95, lambda 0.5, epsilon0 0.5; took {seconds:.0f} s on "
         f"{describe_machine()}.",
         "",

@@ -179,7 +179,7 @@ class LocalBackend:
 
 
 def _terminate_workers(pool: ProcessPoolExecutor) -> None:
-    """Stop the workers now, mid-task (Python >= 3.14 has a method for it; before, its processes)."""
+    """Stop the workers now, mid-task (Python >= 3.14 has a method; before, stop its processes)."""
     terminate = getattr(pool, "terminate_workers", None)
     if terminate is not None:
         terminate()

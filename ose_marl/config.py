@@ -1,4 +1,4 @@
-"""Configuration: frozen, validated dataclasses shared by the library, the CLI and the results files.
+"""Configuration: frozen, validated dataclasses shared by the library, the CLI and results files.
 
 Every field carries a one-line ``help`` in its metadata; the command line builds its flags and
 ``--help`` from them, and results files store ``TrainConfig.to_dict()`` so a run can be repeated.

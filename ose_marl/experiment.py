@@ -85,8 +85,8 @@ def run_experiment(
         :class:`~ose_marl.backends.LocalBackend` of ``workers`` processes (default: every core;
         1 runs in this process).
     engine
-        ``fast`` (:func:`ose_marl.engine.run_batch`) or ``pettingzoo`` (:func:`ose_marl.training.train`
-        per run); both give the same tables.
+        ``fast`` (:func:`ose_marl.engine.run_batch`) or ``pettingzoo``
+        (:func:`ose_marl.training.train` per run); both give the same tables.
     resume, force
         What to do with an output folder that already holds files: continue the same experiment,
         or remove its results and start over. Without either such a folder is refused.
@@ -299,7 +299,7 @@ def run_table1(
                 "config": config.to_dict(),
             }
             for config in configs
-        ],  # fmt: skip
+        ],
         "versions": package_versions(),
     }
     write_atomic_text(out / "config.json", json.dumps(document, indent=2) + "\n")

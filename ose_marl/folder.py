@@ -94,7 +94,7 @@ class ExperimentFolder:
                 complete = frame.height == expected and frame["config"].unique().to_list() == [
                     config.label
                 ]
-            except Exception as error:  # noqa: BLE001 - any unreadable file is re-run
+            except Exception as error:
                 complete, reason = False, f"unreadable ({type(error).__name__})"
             else:
                 reason = f"{frame.height} rows where {runs} runs have {expected}"

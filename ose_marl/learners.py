@@ -153,7 +153,7 @@ class Learner:
         return self._action
 
     def end_episode(self) -> int:
-        """After the robot's last step: the OSE sweep if k >= p; returns the newly eliminated count."""
+        """After the robot's last step: the OSE sweep if k >= p; returns how many states went."""
         if self._cell >= 0:
             raise RuntimeError(
                 "Learner.end_episode called while the robot's episode goes on; pass "

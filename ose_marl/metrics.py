@@ -2,8 +2,8 @@
 
 Everything here is a small pure function over polars frames. The input is the long per-episode
 table ``episodes`` with one row per (config, run, episode, robot) and the columns of
-:data:`ose_marl.tables.EXPERIMENT_SCHEMA`; the functions that take ``episodes`` for *one* configuration refuse a frame
-that mixes several.
+:data:`ose_marl.tables.EXPERIMENT_SCHEMA`; the functions that take ``episodes`` for *one*
+configuration refuse a frame that mixes several.
 
 Symbols (SPEC section 4), for one configuration run R times for K episodes:
 
@@ -230,13 +230,14 @@ def sr_per_pi_x100(successful: int, performance: float) -> float | None:
 def summarize(
     episodes: pl.DataFrame, *, rel_tol: float = 0.05, abs_tol: float = 1.0, last: int = 10
 ) -> pl.DataFrame:
-    """Table 1: one row per configuration, with the columns of :data:`ose_marl.tables.SUMMARY_SCHEMA`.
+    """Table 1: one row per configuration (columns :data:`ose_marl.tables.SUMMARY_SCHEMA`).
 
     Parameters
     ----------
     episodes
         The long per-episode table of any number of configurations (columns
-        :data:`ose_marl.tables.EXPERIMENT_SCHEMA` except ``seed, return, bumps, epsilon, threshold, insignificant``,
+        :data:`ose_marl.tables.EXPERIMENT_SCHEMA` except ``seed, return, bumps, epsilon,
+        threshold, insignificant``,
         which are not needed). Each configuration has one ``algorithm`` and one
         ``elimination_start`` (null: the baseline without elimination).
     rel_tol, abs_tol, last

@@ -27,7 +27,7 @@ def variant(base: TrainConfig, algorithm: str, start: int | None) -> TrainConfig
 
 
 def paper_protocol(base: TrainConfig | None = None) -> list[TrainConfig]:
-    """The paper's 14 configurations: Q(lambda), then SARSA(lambda), each baseline then p = 1..11."""
+    """The paper's 14 configurations: Q(lambda), then SARSA(lambda); baseline, then p = 1..11."""
     base = TrainConfig() if base is None else base
     return [variant(base, algorithm, start) for algorithm in ALGORITHMS for start in PAPER_STARTS]
 

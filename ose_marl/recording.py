@@ -129,7 +129,7 @@ class FanOut:
         for recorder in self.recorders:
             try:
                 recorder.on_run_end(completed)
-            except BaseException as caught:  # noqa: BLE001 - every recorder must be closed
+            except BaseException as caught:
                 error = error or caught
         if error is not None:
             raise error

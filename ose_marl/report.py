@@ -297,7 +297,7 @@ def _draw_panel(
     axes.set_yticks(STEP_TICKS, [str(tick) for tick in STEP_TICKS])
     axes.yaxis.set_minor_formatter(NullFormatter())
     axes.set_ylabel("steps per episode (log scale)")
-    curves = [(None, BASELINE_COLOUR)] + list(zip(starts, VARIANT_COLOURS, strict=False))
+    curves = [(None, BASELINE_COLOUR), *zip(starts, VARIANT_COLOURS, strict=False)]
     drawn = 0
     for start, colour in curves:
         selected = episodes.filter(

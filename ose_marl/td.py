@@ -1,4 +1,4 @@
-"""Tabular TD(lambda) kernels: epsilon-greedy selection and the SARSA(lambda) / Watkins Q(lambda) step.
+"""Tabular TD(lambda) kernels: epsilon-greedy selection, the SARSA(lambda) / Watkins Q(lambda) step.
 
 These compiled functions are the learning rule. :class:`ose_marl.learners.Learner` calls them one
 step at a time through the PettingZoo loop; the fast engine calls the very same functions inside

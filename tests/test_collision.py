@@ -136,7 +136,7 @@ def test_stay_is_neither_a_bump_nor_a_move_elsewhere() -> None:
 def test_two_robots_reaching_a_shared_goal_on_the_same_step_are_both_blocked() -> None:
     assert resolve("0G1", [E, W]) == ([0, 2], [True, True], [False, False], [BUMP, BUMP])
 
-    positions, bumped, rewards, terminations, env = env_step("0G1", {"robot_0": E, "robot_1": W})
+    positions, _bumped, rewards, terminations, env = env_step("0G1", {"robot_0": E, "robot_1": W})
     assert positions == {"robot_0": (0, 0), "robot_1": (0, 2)}
     assert rewards == {"robot_0": BUMP, "robot_1": BUMP}
     assert terminations == {"robot_0": False, "robot_1": False}

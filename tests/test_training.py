@@ -10,9 +10,9 @@ import numpy as np
 import polars as pl
 import pytest
 
+from envs.grid_navigation_v0 import parallel_env
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.tables import RUN_SCHEMA
-from envs.grid_navigation_v0 import parallel_env
 from ose_marl.training import make_learners, train
 
 # Shortest paths on the paper map to the goal at (4, 4), entered from (7, 4) through (6, 4), (5, 4):

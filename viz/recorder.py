@@ -12,7 +12,6 @@ step). Everything logged at the end of episode k is at ``episode=k`` and at the 
 from __future__ import annotations
 
 import json
-import math
 import uuid
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
