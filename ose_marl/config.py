@@ -27,6 +27,11 @@ from envs.maps import GridMap, load_map
 ALGORITHMS: dict[str, str] = {"q_lambda": "Q(lambda)", "sarsa_lambda": "SARSA(lambda)"}
 EPSILON_SCHEDULES = ("inverse", "exponential", "constant")
 TRACES = ("accumulating", "replacing")
+#: The readings of OSE's ambiguous points (SPEC 3); the first of each is the SPEC's decision.
+COUNTER_RULES = ("all", "visited")
+MINIMUM_RULES = ("strict", "non-strict")
+ELIMINATED_NEIGHBOUR_RULES = ("keep", "exclude")
+THRESHOLD_SCHEDULES = ("eq17", "figure3")
 
 #: Largest seed: run i uses ``seed + i`` and every seed must fit a signed 64-bit integer.
 MAX_SEED = 2**62
@@ -168,6 +173,43 @@ class EliminationConfig:
         default=0.0,
     )
     connectivity: int = _field("grid neighbourhood of the local-minimum test: 4 or 8", default=4)
+    counters: str = _field(
+        "which counters a sweep advances: all (every non-eliminated local minimum, SPEC 3.2) or "
+        "visited (only states visited in the episode; the others reset to 0)",
+        default="all",
+    )
+    """The paper: "insignificance factor iota(s) is also updated ... every time it visits a state"
+    (section 4, before eq. 15). ``all`` reads eq. 15 as a sweep over S; ``visited`` reads the
+    sentence literally."""
+    minimum: str = _field(
+        "local-minimum test: strict (V(s) < V(n) for every neighbour, SPEC 3.2) or non-strict "
+        "(V(s) <= V(n), Definition 2)",
+        default="strict",
+    )
+    """The paper, Definition 2: "the function has a local minimum point at x* if f(x*) <= f(x)
+    for all x in X within distance epsilon of x*". ``strict`` keeps flat unvisited regions
+    (all V = 0) from being minima."""
+    eliminated_neighbours: str = _field(
+        "eliminated states in the minimum test: keep (compared with their frozen value, SPEC 3.5) "
+        "or exclude (left out; known to cascade)",
+        default="keep",
+    )
+    """The paper, eq. 16: "S_{k+1} <- S_k ∩ S_min^k ... agent reduce its Q table to only the new
+    state space": ``exclude`` reads a reduced table as one whose eliminated states no longer
+    take part in any comparison."""
+    threshold_schedule: str = _field(
+        "I(k): eq17 (I0 exp(h / k), SPEC 3.3) or figure3 (the pseudo-code's I <- I exp(h / k), "
+        "compounded once per sweep)",
+        default="eq17",
+    )
+    """The paper, eq. 17: "I(t) = I0 e^{h/k}"; Figure 3: "I <- I e^{h/k}" inside the sweep. With
+    ``figure3`` I(k) = I0 exp(h (1/p + ... + 1/k)), compounded at each sweep from p on."""
+    protect_starts: bool = _field(
+        "never eliminate a robot's own start cell", default=False
+    )
+    """Not in the paper, which protects nothing: the paper's failures ("some important states
+    were also eliminated", section 6) include robots whose start is walled in; protecting the
+    start tests that reading of "important"."""
 
     def __post_init__(self) -> None:
         owner = "elimination"
@@ -190,12 +232,27 @@ class EliminationConfig:
         _check_type(owner, "connectivity", self.connectivity, int)
         if self.connectivity not in (4, 8):
             _fail(owner, "connectivity", self.connectivity, "4 or 8")
+        _check_choice(owner, "counters", self.counters, COUNTER_RULES)
+        _check_choice(owner, "minimum", self.minimum, MINIMUM_RULES)
+        _check_choice(
+            owner, "eliminated_neighbours", self.eliminated_neighbours, ELIMINATED_NEIGHBOUR_RULES
+        )
+        _check_choice(owner, "threshold_schedule", self.threshold_schedule, THRESHOLD_SCHEDULES)
+        _check_type(owner, "protect_starts", self.protect_starts, bool)
 
     def threshold(self, episode: int) -> float:
-        """I(k) = I0 exp(h / k), paper eq. 17 as written (SPEC 3.3); nan when disabled."""
+        """I(k): eq. 17 as written, I0 exp(h / k) (SPEC 3.3), or with ``threshold_schedule =
+        "figure3"`` I0 exp(h (1/p + ... + 1/k)) (before the first sweep, I0); nan when
+        disabled."""
         if not self.enabled:
             return math.nan
-        return self.initial_threshold * math.exp(self.threshold_warmup / episode)
+        if self.threshold_schedule == "eq17":
+            exponent = self.threshold_warmup / episode
+        else:
+            exponent = self.threshold_warmup * math.fsum(
+                1.0 / k for k in range(self.start, episode + 1)
+            )
+        return self.initial_threshold * math.exp(exponent)
 
     def active(self, episode: int) -> bool:
         """Whether the end of episode ``episode`` runs elimination (k >= p, SPEC 3.2)."""
@@ -252,11 +309,20 @@ class TrainConfig:
 
     @property
     def label(self) -> str:
-        """The paper's name of the configuration, e.g. ``OSE-Q(lambda) p=5``."""
+        """The paper's name of the configuration, e.g. ``OSE-Q(lambda) p=5``, followed by every
+        learner or OSE setting that differs from the defaults, e.g. ``OSE-Q(lambda) p=5 [I0=8,
+        counters=visited]``: distinct configurations get distinct labels."""
         name = ALGORITHMS[self.learner.algorithm]
+        changed = _changed(self.learner, LearnerConfig(), skip=("algorithm",))
         if self.elimination.enabled:
-            return f"OSE-{name} p={self.elimination.start}"
-        return name
+            name = f"OSE-{name} p={self.elimination.start}"
+            changed += _changed(self.elimination, EliminationConfig(), skip=("enabled", "start"))
+        return f"{name} [{', '.join(changed)}]" if changed else name
+
+    @property
+    def baseline_label(self) -> str:
+        """The label of this configuration's baseline: the same learner without elimination."""
+        return replace(self, elimination=replace(self.elimination, enabled=False)).label
 
     def with_seed(self, seed: int) -> TrainConfig:
         return replace(self, seed=seed)
@@ -331,6 +397,18 @@ class TrainConfig:
             except tomllib.TOMLDecodeError as error:
                 raise ValueError(f"{source}: invalid TOML: {error}") from None
         return cls.from_dict(data, source=source)
+
+
+def _changed(section: Any, defaults: Any, *, skip: tuple[str, ...]) -> list[str]:
+    """``symbol=value`` of every field of ``section`` that differs from ``defaults``."""
+    items = []
+    for item in fields(section):
+        value = getattr(section, item.name)
+        if item.name in skip or value == getattr(defaults, item.name):
+            continue
+        symbol = item.metadata.get("paper", item.name)
+        items.append(f"{symbol}={value:g}" if isinstance(value, float) else f"{symbol}={value}")
+    return items
 
 
 def _map_from_dict(data: dict[str, Any]) -> GridMap:

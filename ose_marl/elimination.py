@@ -20,25 +20,46 @@ from envs.core import STAY
 
 
 class OSEParams(NamedTuple):
-    """OSE's settings as compiled code takes them (built by :func:`ose_params`)."""
+    """OSE's settings as compiled code takes them (built by :func:`ose_params`); the readings
+    are documented on :class:`ose_marl.config.EliminationConfig`."""
 
     insignificance_step: float
     """mu, added to a counter per sweep while its state stays a local minimum (eq. 15)."""
+    visited_only: bool
+    """``counters = "visited"``: only states visited in the episode advance."""
+    strict: bool
+    """``minimum = "strict"``: V(s) < V(n); else V(s) <= V(n)."""
+    exclude_eliminated: bool
+    """``eliminated_neighbours = "exclude"``: eliminated neighbours are left out of the test."""
+    protect_starts: bool
+    """The robot's start cell is never eliminated."""
 
 
 def ose_params(config) -> OSEParams:
     """The :class:`OSEParams` of a :class:`ose_marl.config.EliminationConfig`."""
-    return OSEParams(float(config.insignificance_step))
+    return OSEParams(
+        float(config.insignificance_step),
+        config.counters == "visited",
+        config.minimum == "strict",
+        config.eliminated_neighbours == "exclude",
+        bool(config.protect_starts),
+    )
 
 
 @numba.njit(cache=True, inline="always")
-def is_local_minimum(values, neighbours, cell):
-    """V(s) < V(n) for every grid neighbour n: strict (SPEC 3.2), eliminated ones included (3.5)."""
+def is_local_minimum(values, neighbours, cell, eliminated, strict, exclude_eliminated):
+    """V(s) < V(n) (``strict``, SPEC 3.2) or V(s) <= V(n) for every grid neighbour n; eliminated
+    neighbours are compared with their frozen value (SPEC 3.5) unless ``exclude_eliminated``."""
     for k in range(neighbours.shape[1]):
         other = neighbours[cell, k]
         if other < 0:
             break
-        if not values[cell] < values[other]:
+        if exclude_eliminated and eliminated[other]:
+            continue
+        if strict:
+            if not values[cell] < values[other]:
+                return False
+        elif not values[cell] <= values[other]:
             return False
     return True
 
@@ -82,7 +103,10 @@ def eliminate_step(
     for s in range(n_states):
         if eliminated[s] or protected[s]:
             continue
-        if is_local_minimum(values, neighbours, s):
+        counted = not params.visited_only or last_visit[s] == episode
+        if counted and is_local_minimum(
+            values, neighbours, s, eliminated, params.strict, params.exclude_eliminated
+        ):
             insignificance[s] += params.insignificance_step
         else:
             insignificance[s] = 0.0

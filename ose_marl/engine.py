@@ -178,7 +178,8 @@ def _compile_run_batch(fingerprint: str):
                     live[i] = True
                     actions[i] = begin_episode(
                         q[i], e[i], trace[i], trace_len[i], in_trace[i], allowed[i],
-                        last_visit[i], tally[i], cells[i], episode, epsilon, states[i],
+                        protected[i], last_visit[i], tally[i], cells[i], episode, epsilon,
+                        states[i], ose,
                     )  # fmt: skip
                 t = 0
                 n_live = n_robots

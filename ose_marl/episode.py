@@ -35,13 +35,19 @@ DONE = -1
 
 @numba.njit(cache=True, inline="always")
 def begin_episode(
-    q, e, trace, trace_len, in_trace, allowed, last_visit, tally, cell, episode, epsilon, rng
-):
-    """Start episode ``episode`` (1-based) in ``cell``: clear traces and counts, pick a (SPEC 2)."""
+    q, e, trace, trace_len, in_trace, allowed, protected, last_visit, tally, cell, episode,
+    epsilon, rng, ose,
+):  # fmt: skip
+    """Start episode ``episode`` (1-based) in ``cell``: clear traces and counts, pick a (SPEC 2).
+
+    With ``ose.protect_starts`` the start cell is protected from elimination.
+    """
     clear_traces(e, trace, trace_len, in_trace)
     for k in range(REACHED + 1):
         tally[k] = 0.0
     last_visit[cell] = episode
+    if ose.protect_starts:
+        protected[cell] = True
     return select_action(q[cell], allowed[cell], epsilon, rng)
 
 

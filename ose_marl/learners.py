@@ -118,8 +118,8 @@ class Learner:
         self._action = int(
             protocol.begin_episode(
                 self.q, self._e, self._trace, self._trace_len, self._in_trace, self.allowed,
-                self._last_visit, self._tally, self._cell, self.episode, self.epsilon,
-                self.rng_state,
+                self.protected, self._last_visit, self._tally, self._cell, self.episode,
+                self.epsilon, self.rng_state, self._ose,
             )
         )  # fmt: skip
         return self._action

@@ -10,9 +10,14 @@ import pytest
 
 from envs.core import Action, action_targets, neighbours
 from ose_marl.config import EliminationConfig, LearnerConfig
-from ose_marl.elimination import is_local_minimum
+from ose_marl.elimination import is_local_minimum as _is_local_minimum
 from ose_marl.learners import Learner
 from ose_marl.rng import robot_states
+
+
+def is_local_minimum(values, table, cell) -> bool:
+    """The SPEC's reading: strict, eliminated neighbours kept (none are eliminated here)."""
+    return _is_local_minimum(values, table, cell, np.zeros(values.size, dtype=bool), True, False)
 
 
 def q_from_values(values) -> np.ndarray:
@@ -193,3 +198,76 @@ def test_disabled_elimination_keeps_everything():
 def test_bad_elimination_settings_are_refused(field, value, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         EliminationConfig(**{field: value})
+
+
+# -- the readings of OSE (issue 9): each switch on a hand-checked case ---------------------------
+
+
+def test_visited_counters_advance_only_for_states_visited_in_the_episode():
+    ose = component(initial_threshold=10.0, counters="visited")
+    q = q_from_values(CENTRE_MIN)
+    ose.learner._last_visit[4] = 1  # the centre was visited in episode 1 only
+    ose.end_episode(q, 1)
+    assert ose.insignificance[4] == 1.0
+    ose.end_episode(q, 2)  # still a minimum, but not visited in episode 2: reset
+    assert ose.insignificance[4] == 0.0
+    everywhere = component(initial_threshold=10.0)
+    everywhere.end_episode(q, 1)
+    everywhere.end_episode(q, 2)
+    assert everywhere.insignificance[4] == 2.0
+
+
+def test_non_strict_minimum_makes_a_flat_region_minimal():
+    flat = np.zeros((9, 5))
+    strict = component(initial_threshold=1.0)
+    assert strict.end_episode(flat, 1) == 0
+    non_strict = component(initial_threshold=1.0, minimum="non-strict")
+    non_strict.protect(8)
+    # V(s) <= V(n) holds everywhere on a flat map: all 8 unprotected states go at once.
+    assert non_strict.end_episode(flat, 1) == 8
+    assert non_strict.eliminated.tolist() == [True] * 8 + [False]
+
+
+def test_excluding_eliminated_neighbours_cascades():
+    # After the centre (V = 1) goes, (0, 1) has neighbours (0, 0) = 5, (0, 2) = 5 and the
+    # eliminated centre: left out, (0, 1) with V = 4 becomes a minimum, as do (1, 0), (1, 2),
+    # (2, 1) (SPEC 3.5's cascade); kept in, nothing else goes.
+    q = q_from_values(CENTRE_MIN)
+    keep = component(initial_threshold=1.0)
+    exclude = component(initial_threshold=1.0, eliminated_neighbours="exclude")
+    assert keep.end_episode(q, 1) == 1 and exclude.end_episode(q, 1) == 1
+    assert keep.end_episode(q, 2) == 0
+    assert exclude.end_episode(q, 2) == 4
+    assert np.flatnonzero(exclude.eliminated).tolist() == [1, 3, 4, 5, 7]
+
+
+def test_figure3_threshold_compounds_once_per_sweep():
+    # eq. 17, I0 = 1, h = 1, p = 1: I(k) = e^(1/k) = 2.72, 1.65, ...; the counter is k after k
+    # sweeps, so the centre goes at k = 2. Figure 3: I(k) = e^(1 + 1/2 + ... + 1/k) = 2.72, 4.48,
+    # 6.25, 8.03, ... grows faster than k: the centre never goes.
+    settings = {"initial_threshold": 1.0, "threshold_warmup": 1.0}
+    eq17, figure3 = component(**settings), component(**settings, threshold_schedule="figure3")
+    q = q_from_values(CENTRE_MIN)
+    assert [k for k in range(1, 11) if eq17.end_episode(q, k)] == [2]
+    assert [k for k in range(1, 11) if figure3.end_episode(q, k)] == []
+    config = figure3.learner.elimination
+    assert config.threshold(1) == pytest.approx(math.e)
+    assert config.threshold(3) == pytest.approx(math.exp(1 + 1 / 2 + 1 / 3))
+    later = EliminationConfig(start=3, initial_threshold=2.0, threshold_warmup=1.0,
+                              threshold_schedule="figure3")  # fmt: skip
+    assert later.threshold(4) == pytest.approx(2.0 * math.exp(1 / 3 + 1 / 4))
+
+
+def test_protected_start_is_never_eliminated():
+    ose = component(initial_threshold=1.0, protect_starts=True)
+    q = q_from_values(CENTRE_MIN)
+    ose.learner.begin_episode(4)  # the robot starts in the centre, the one minimum
+    ose.learner.step(-1.0, 4, truncated=True)
+    assert ose.learner.protected[4]
+    ose.learner.q[:] = q
+    assert ose.learner.end_episode() == 0
+    unprotected = component(initial_threshold=1.0)
+    unprotected.learner.begin_episode(4)
+    unprotected.learner.step(-1.0, 4, truncated=True)
+    unprotected.learner.q[:] = q
+    assert unprotected.learner.end_episode() == 1

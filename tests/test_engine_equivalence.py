@@ -32,7 +32,31 @@ def configs():
                 )
 
 
-@pytest.mark.parametrize("config", list(configs()))
+def readings():
+    """Every reading of OSE switched on, one at a time, with aggressive elimination."""
+    aggressive = {"start": 2, "initial_threshold": 2.0, "threshold_warmup": 0.5}
+    switches = {
+        "visited": {"counters": "visited"},
+        "non-strict": {"minimum": "non-strict", "initial_threshold": 6.0},
+        "exclude": {"eliminated_neighbours": "exclude"},
+        "figure3": {"threshold_schedule": "figure3"},
+        "protect-starts": {"protect_starts": True},
+        "eight": {"connectivity": 8},
+    }
+    for name, switch in switches.items():
+        for algorithm in ("q_lambda", "sarsa_lambda"):
+            yield pytest.param(
+                TrainConfig(
+                    learner=LearnerConfig(algorithm=algorithm),
+                    elimination=EliminationConfig(**{**aggressive, **switch}),
+                    episodes=20,
+                    max_cycles=200,
+                ),
+                id=f"{name}-{algorithm}",
+            )
+
+
+@pytest.mark.parametrize("config", [*configs(), *readings()])
 def test_fast_engine_equals_the_pettingzoo_loop(config):
     batch = run_batch(config, SEEDS)
     frame = batch.table()
