@@ -204,9 +204,7 @@ class EliminationConfig:
     )
     """The paper, eq. 17: "I(t) = I0 e^{h/k}"; Figure 3: "I <- I e^{h/k}" inside the sweep. With
     ``figure3`` I(k) = I0 exp(h (1/p + ... + 1/k)), compounded at each sweep from p on."""
-    protect_starts: bool = _field(
-        "never eliminate a robot's own start cell", default=False
-    )
+    protect_starts: bool = _field("never eliminate a robot's own start cell", default=False)
     """Not in the paper, which protects nothing: the paper's failures ("some important states
     were also eliminated", section 6) include robots whose start is walled in; protecting the
     start tests that reading of "important"."""

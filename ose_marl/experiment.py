@@ -26,6 +26,7 @@ import polars as pl
 from tqdm import tqdm
 
 from ose_marl.backends import ENGINES, Backend, LocalBackend, TaskResult, plan_tasks
+from envs.maps import shortest_paths
 from ose_marl.config import TrainConfig
 from ose_marl.folder import ExperimentFolder, config_slug
 from ose_marl.io import package_versions, write_atomic_text
@@ -233,11 +234,17 @@ def _check_arguments(
 def _config_frame(config: TrainConfig, chunks: list[pl.DataFrame]) -> pl.DataFrame:
     """One configuration's rows in the experiment's columns, sorted by run, episode, robot."""
     start = config.elimination.start if config.elimination.enabled else None
+    lengths = shortest_paths(config.map)
+    robots = [f"robot_{i}" for i in range(config.map.n_robots)]
     frame = pl.concat(chunks).select(
         pl.lit(config.label, pl.String).alias("config"),
         pl.lit(config.learner.algorithm, pl.String).alias("algorithm"),
         pl.lit(start, pl.Int64).alias("elimination_start"),
+        pl.lit(config.baseline_label, pl.String).alias("baseline"),
         pl.all(),
+        pl.col("robot")
+        .replace_strict(robots, lengths.tolist(), return_dtype=pl.Int64)
+        .alias("shortest_path"),
     )
     return (
         frame.sort("run", "episode", "robot")

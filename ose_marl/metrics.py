@@ -15,19 +15,42 @@ Symbols (SPEC section 4), for one configuration run R times for K episodes:
 - successful run: every robot reached the goal in the run's final episode; ``Sr`` counts them and
   ``Sp = Sr / R``;
 - performance index (eq. 20): ``PI = sum_i (y_i - y_c)``, and the paper's ``Sr / PI x 100``.
+
+And SPEC section 4.1, the interval estimates and the paired metric:
+
+- excess of a robot in an episode: ``steps - L_r`` (``L_r``: its shortest path, the table's
+  ``shortest_path``); run excess: the mean over robots and episodes ``1..W``; configuration
+  excess: the mean over runs;
+- paired difference: the mean over runs i of (variant's run excess i - baseline's run excess i),
+  same seeds;
+- intervals: percentile bootstrap over runs (``scipy.stats.bootstrap``, seeded: the same input
+  gives the same interval) for the excess, the paired difference and the convergence episode
+  (recomputed from each resample's mean curve); Wilson for Sp (``scipy.stats.binomtest``).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
+import numpy as np
 import polars as pl
+from scipy import stats
 
 from ose_marl.config import ALGORITHMS
 from ose_marl.tables import SUMMARY_SCHEMA
 
 _CURVE_COLUMNS = ("episode", "run", "robot", "steps")
+
+#: Defaults of the interval estimates (SPEC 4.1): one confidence level per table, resamples
+#: of the percentile bootstrap, and the window W of the excess metric, in episodes.
+CONFIDENCE = 0.9
+RESAMPLES = 2000
+WINDOW = 50
+#: The bootstrap's generator seed: fixed, so the same input always gives the same interval.
+BOOTSTRAP_SEED = 2014
+#: Resamples evaluated at once (bounds the bootstrap's memory).
+_BATCH = 500
 
 
 def require_columns(frame: pl.DataFrame, columns: Iterable[str], *, what: str) -> None:
@@ -227,8 +250,118 @@ def sr_per_pi_x100(successful: int, performance: float) -> float | None:
     return successful / performance * 100
 
 
+def wilson_interval(successes: int, trials: int, *, confidence: float = CONFIDENCE):
+    """The Wilson score interval of a binomial proportion, as ``(low, high)``.
+
+    Examples
+    --------
+    >>> low, high = wilson_interval(8, 10, confidence=0.95)
+    >>> round(low, 3), round(high, 3)
+    (0.49, 0.943)
+    """
+    interval = stats.binomtest(successes, trials).proportion_ci(confidence, method="wilson")
+    return float(interval.low), float(interval.high)
+
+
+def bootstrap_interval(
+    samples: tuple[np.ndarray, ...],
+    statistic: Callable[..., np.ndarray],
+    *,
+    confidence: float = CONFIDENCE,
+    resamples: int = RESAMPLES,
+    paired: bool = False,
+) -> tuple[float, float] | tuple[None, None]:
+    """A percentile-bootstrap interval over observations (runs), seeded by
+    :data:`BOOTSTRAP_SEED`; ``(None, None)`` with fewer than two observations.
+
+    ``statistic(*samples, axis=-1)`` must be vectorised (reduce the last axis), as
+    :func:`scipy.stats.bootstrap` calls it on batches of resamples.
+    """
+    if len(samples[0]) < 2:
+        return None, None
+    result = stats.bootstrap(
+        samples,
+        statistic,
+        n_resamples=resamples,
+        batch=_BATCH,
+        vectorized=True,
+        paired=paired,
+        confidence_level=confidence,
+        method="percentile",
+        rng=np.random.default_rng(BOOTSTRAP_SEED),
+    )
+    interval = result.confidence_interval
+    return float(interval.low), float(interval.high)
+
+
+def mean_interval(values: np.ndarray, **options) -> tuple[float, float] | tuple[None, None]:
+    """:func:`bootstrap_interval` of the mean of ``values`` (one per run)."""
+    return bootstrap_interval((np.asarray(values, dtype=np.float64),), np.mean, **options)
+
+
+def paired_difference_interval(variant: np.ndarray, baseline: np.ndarray, **options):
+    """:func:`bootstrap_interval` of mean(variant - baseline), resampling run indices jointly."""
+
+    def mean_difference(x, y, axis=-1):
+        return np.mean(x - y, axis=axis)
+
+    samples = (np.asarray(variant, dtype=np.float64), np.asarray(baseline, dtype=np.float64))
+    return bootstrap_interval(samples, mean_difference, paired=True, **options)
+
+
+def convergence_episodes(
+    curves: np.ndarray, *, rel_tol: float = 0.05, abs_tol: float = 1.0, last: int = 10
+) -> np.ndarray:
+    """:func:`convergence_episode` of many curves at once: ``curves (n, K)`` over episodes 1..K
+    -> ``(n,)`` int64 (``K + 1`` where a curve has not settled)."""
+    n_episodes = curves.shape[1]
+    target = curves[:, -last:].mean(axis=1)
+    band = np.maximum(rel_tol * target, abs_tol)
+    outside = np.abs(curves - target[:, None]) > band[:, None]
+    last_outside = n_episodes - 1 - np.argmax(outside[:, ::-1], axis=1)
+    return np.where(outside.any(axis=1), last_outside + 2, 1).astype(np.int64)
+
+
+def convergence_episode_interval(
+    step_sums: np.ndarray,
+    rows_per_episode: int,
+    *,
+    rel_tol: float = 0.05,
+    abs_tol: float = 1.0,
+    last: int = 10,
+    **options,
+) -> tuple[float, float] | tuple[None, None]:
+    """The bootstrap interval of the convergence episode: each resample of runs gives a mean
+    curve and its convergence episode.
+
+    ``step_sums (runs, K)``: each run's steps summed over its robots per episode;
+    ``rows_per_episode``: robots per run (the curve is ``sum / (runs x robots)``). The sums are
+    whole numbers, so each resample's curve is exact whatever the order of summation.
+    """
+    runs = step_sums.shape[0]
+    sums = np.ascontiguousarray(step_sums, dtype=np.float64)
+
+    def statistic(indices, axis=-1):
+        indices = np.asarray(indices)
+        flat = indices.reshape(-1, runs)
+        offsets = flat + np.arange(flat.shape[0])[:, None] * runs
+        counts = np.bincount(offsets.ravel(), minlength=flat.size).reshape(flat.shape)
+        curves = (counts @ sums) / (runs * rows_per_episode)
+        episodes = convergence_episodes(curves, rel_tol=rel_tol, abs_tol=abs_tol, last=last)
+        return episodes.reshape(indices.shape[:-1]).astype(np.float64)
+
+    return bootstrap_interval((np.arange(runs),), statistic, **options)
+
+
 def summarize(
-    episodes: pl.DataFrame, *, rel_tol: float = 0.05, abs_tol: float = 1.0, last: int = 10
+    episodes: pl.DataFrame,
+    *,
+    rel_tol: float = 0.05,
+    abs_tol: float = 1.0,
+    last: int = 10,
+    window: int = WINDOW,
+    confidence: float = CONFIDENCE,
+    resamples: int = RESAMPLES,
 ) -> pl.DataFrame:
     """Table 1: one row per configuration (columns :data:`ose_marl.tables.SUMMARY_SCHEMA`).
 
@@ -242,6 +375,9 @@ def summarize(
         ``elimination_start`` (null: the baseline without elimination).
     rel_tol, abs_tol, last
         Passed to :func:`convergence_episode` and :func:`convergence_value`.
+    window, confidence, resamples
+        The excess metric's window W, the intervals' confidence level (for the whole table) and
+        the bootstrap's resamples (SPEC 4.1).
 
     Returns
     -------
@@ -249,24 +385,36 @@ def summarize(
         Sorted by algorithm (``q_lambda``, ``sarsa_lambda``, then others alphabetically), the
         baseline first, then by elimination start. Columns:
 
-        - ``runs`` R, ``successful_runs`` Sr, ``success_rate`` Sp = Sr / R;
+        - ``runs`` R, ``successful_runs`` Sr, ``success_rate`` Sp = Sr / R, and its Wilson
+          interval ``success_low``, ``success_high``;
         - ``convergence_value`` y_c, ``convergence_episode`` (K + 1 if the curve has not settled,
-          see :func:`convergence_episode`);
-        - ``acceleration``: the convergence episode of the same algorithm's baseline in this
-          frame divided by this one's (1.0 for the baseline itself); null when the frame holds no
-          baseline for that algorithm;
+          see :func:`convergence_episode`) and its bootstrap interval
+          ``convergence_episode_low``, ``_high``;
+        - ``acceleration``: the convergence episode of the configuration's baseline in this
+          frame divided by this one's (1.0 for the baseline itself); null without a baseline;
         - ``performance_index`` PI and ``sr_per_pi_x100`` (null when PI <= 0);
         - ``eliminated_per_robot``: mean over runs and robots of ``eliminated`` in the final
-          episode; ``final_steps``: mean steps in the final episode (``y_K``).
+          episode; ``final_steps``: mean steps in the final episode (``y_K``);
+        - ``excess_steps`` with its interval (null without a ``shortest_path`` column), and
+          ``delta_excess``, the paired difference to the baseline, with its interval (null for a
+          baseline, without a baseline, or when the baseline's runs have other seeds).
+
+        A configuration's baseline is the one its ``baseline`` column names (the label of the
+        same settings without elimination); a table without that column pairs each
+        configuration with the one of its algorithm whose ``elimination_start`` is null.
 
     Raises
     ------
     ValueError
         A required column is missing, a configuration has several algorithms or elimination
-        starts, an algorithm has several baselines, or the runs of a configuration end at
-        different episodes.
+        starts, an algorithm has several baselines (without a ``baseline`` column), or the runs
+        of a configuration end at different episodes.
     """
     _check_tolerances(rel_tol=rel_tol, abs_tol=abs_tol)
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence={confidence!r} is out of range: must be in (0, 1)")
+    if window < 1:
+        raise ValueError(f"window={window!r} is out of range: must be >= 1 episode")
     needed = (
         "config",
         "algorithm",
@@ -276,9 +424,16 @@ def summarize(
         "eliminated",
     )
     require_columns(episodes, needed, what="summarize")
-    rows = []
+    # Optional columns count only when filled (a hand-made table may leave them null).
+    optional = [
+        name
+        for name in ("baseline", "seed", "shortest_path")
+        if name in episodes.columns and episodes[name].null_count() == 0
+    ]
+    options = {"confidence": confidence, "resamples": resamples}
+    rows, excess = [], {}
     # One configuration's needed columns at a time: Table 1's full table is ~200 MB.
-    columns = list(dict.fromkeys(needed))
+    columns = list(dict.fromkeys((*needed, *optional)))
     for config in sorted(episodes["config"].unique().to_list()):
         frame = episodes.filter(pl.col("config") == config).select(columns)
         algorithms = frame["algorithm"].unique().to_list()
@@ -288,33 +443,66 @@ def summarize(
                 f"summarize: configuration {config!r} mixes algorithms {sorted(algorithms)} or "
                 f"elimination starts {starts}; each configuration needs exactly one of each"
             )
-        rows.append(
-            _summarize_config(
-                frame,
-                config=config,
-                algorithm=algorithms[0],
-                elimination_start=starts[0],
-                rel_tol=rel_tol,
-                abs_tol=abs_tol,
-                last=last,
-            )
+        row, excess[config] = _summarize_config(
+            frame,
+            config=config,
+            algorithm=algorithms[0],
+            elimination_start=starts[0],
+            rel_tol=rel_tol,
+            abs_tol=abs_tol,
+            last=last,
+            window=window,
+            **options,
         )
-    baselines: dict[str, int] = {}
+        rows.append(row)
+    by_config = {row["config"]: row for row in rows}
+    baselines = _baselines(rows, episodes if "baseline" in optional else None)
+    for row in rows:
+        baseline = baselines.get(row["config"])
+        base = by_config.get(baseline) if baseline is not None else None
+        row["acceleration"] = (
+            None
+            if base is None
+            else acceleration_factor(base["convergence_episode"], row["convergence_episode"])
+        )
+        row.update(_paired_difference(excess[row["config"]], excess, base, row, options))
+    rows.sort(key=_summary_order)
+    return pl.DataFrame(rows, schema=SUMMARY_SCHEMA)
+
+
+def _baselines(rows: list[dict], table: pl.DataFrame | None) -> dict[str, str]:
+    """config -> the config of its baseline (a baseline is its own)."""
+    present = {row["config"] for row in rows}
+    if table is not None:
+        pairs = table.select("config", "baseline").unique().rows()
+        return {config: baseline for config, baseline in pairs if baseline in present}
+    per_algorithm: dict[str, str] = {}
     for row in rows:
         if row["elimination_start"] is None:
-            if row["algorithm"] in baselines:
+            if row["algorithm"] in per_algorithm:
                 raise ValueError(
                     f"summarize: algorithm {row['algorithm']!r} has several baselines "
                     "(configurations with a null elimination_start)"
                 )
-            baselines[row["algorithm"]] = row["convergence_episode"]
-    for row in rows:
-        baseline = baselines.get(row["algorithm"])
-        row["acceleration"] = (
-            None if baseline is None else acceleration_factor(baseline, row["convergence_episode"])
-        )
-    rows.sort(key=_summary_order)
-    return pl.DataFrame(rows, schema=SUMMARY_SCHEMA)
+            per_algorithm[row["algorithm"]] = row["config"]
+    return {
+        row["config"]: per_algorithm[row["algorithm"]]
+        for row in rows
+        if row["algorithm"] in per_algorithm
+    }
+
+
+def _paired_difference(runs: dict | None, excess: dict, base: dict | None, row: dict, options):
+    """The ``delta_excess`` columns of ``row`` against its baseline row ``base``."""
+    empty = {"delta_excess": None, "delta_excess_low": None, "delta_excess_high": None}
+    if runs is None or base is None or base["config"] == row["config"]:
+        return empty
+    reference = excess[base["config"]]
+    if reference is None or not np.array_equal(runs["seed"], reference["seed"]):
+        return empty
+    low, high = paired_difference_interval(runs["excess"], reference["excess"], **options)
+    delta = float(np.mean(runs["excess"] - reference["excess"]))
+    return {"delta_excess": delta, "delta_excess_low": low, "delta_excess_high": high}
 
 
 def _summarize_config(
@@ -326,14 +514,24 @@ def _summarize_config(
     rel_tol: float,
     abs_tol: float,
     last: int,
-) -> dict[str, object]:
-    """One summary row (without ``acceleration``, which needs the baseline's row)."""
+    window: int,
+    confidence: float,
+    resamples: int,
+) -> tuple[dict[str, object], dict[str, np.ndarray] | None]:
+    """One summary row (without the columns that need the baseline's row), and the per-run
+    excess (``run``, ``seed``, ``excess`` arrays) when the table has ``shortest_path``."""
+    options = {"confidence": confidence, "resamples": resamples}
     curve = learning_curve(episodes)
     runs = episodes["run"].n_unique()
     successful = successful_runs(episodes)
     performance = performance_index(curve, last=last)
     final = _final_episode_rows(episodes, what=f"summarize: configuration {config!r}")
-    return {
+    step_sums, robots = _step_sums(episodes)
+    success_low, success_high = wilson_interval(successful, runs, confidence=confidence)
+    convergence_low, convergence_high = convergence_episode_interval(
+        step_sums, robots, rel_tol=rel_tol, abs_tol=abs_tol, last=last, **options
+    )
+    row = {
         "config": config,
         "algorithm": algorithm,
         "elimination_start": elimination_start,
@@ -349,7 +547,65 @@ def _summarize_config(
         "sr_per_pi_x100": sr_per_pi_x100(successful, performance),
         "eliminated_per_robot": final["eliminated"].cast(pl.Float64).mean(),
         "final_steps": final["steps"].cast(pl.Float64).mean(),
+        "success_low": success_low,
+        "success_high": success_high,
+        "convergence_episode_low": convergence_low,
+        "convergence_episode_high": convergence_high,
+        "excess_steps": None,
+        "excess_steps_low": None,
+        "excess_steps_high": None,
     }
+    if "shortest_path" not in episodes.columns:
+        return row, None
+    excess = run_excess(episodes, window=window)
+    values = excess["excess"].to_numpy()
+    low, high = mean_interval(values, **options)
+    row.update(excess_steps=float(values.mean()), excess_steps_low=low, excess_steps_high=high)
+    seeds = excess["seed"].to_numpy() if "seed" in excess.columns else excess["run"].to_numpy()
+    return row, {"excess": values, "seed": seeds}
+
+
+def run_excess(episodes: pl.DataFrame, *, window: int = WINDOW) -> pl.DataFrame:
+    """Each run's excess steps (SPEC 4.1): the mean over robots and episodes 1..``window`` of
+    ``steps - shortest_path``. One configuration's rows; columns ``run`` (sorted), ``seed`` (if
+    the table has it) and ``excess``.
+
+    Examples
+    --------
+    >>> frame = pl.DataFrame({"run": [0, 0, 0, 0], "episode": [1, 1, 2, 2],
+    ...     "robot": ["robot_0", "robot_1"] * 2, "steps": [10, 6, 4, 6],
+    ...     "shortest_path": [4, 6] * 2})
+    >>> run_excess(frame, window=1)["excess"].to_list()  # ((10 - 4) + (6 - 6)) / 2
+    [3.0]
+    >>> run_excess(frame, window=50)["excess"].to_list()  # (6 + 0 + 0 + 0) / 4
+    [1.5]
+    """
+    _require_one_config(episodes, what="run_excess")
+    require_columns(episodes, ("run", "episode", "steps", "shortest_path"), what="run_excess")
+    keys = ["run", "seed"] if "seed" in episodes.columns else ["run"]
+    return (
+        episodes.filter(pl.col("episode") <= window)
+        .group_by(keys)
+        .agg(excess=(pl.col("steps") - pl.col("shortest_path")).cast(pl.Float64).mean())
+        .sort("run")
+    )
+
+
+def _step_sums(episodes: pl.DataFrame) -> tuple[np.ndarray, int]:
+    """``(runs, K)`` steps summed over each run's robots per episode, and robots per run."""
+    per_episode = (
+        episodes.group_by("run", "episode")
+        .agg(steps=pl.col("steps").sum(), robots=pl.len())
+        .sort("run", "episode")
+    )
+    runs = per_episode["run"].n_unique()
+    robots = per_episode["robots"].unique().to_list()
+    if len(robots) != 1 or per_episode.height % runs:
+        raise ValueError(
+            "summarize: every run must have the same robots in every episode (a rectangular "
+            "table of runs x episodes x robots)"
+        )
+    return per_episode["steps"].to_numpy().reshape(runs, -1), int(robots[0])
 
 
 def _summary_order(row: dict[str, object]) -> tuple[object, ...]:

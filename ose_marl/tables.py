@@ -24,9 +24,11 @@ EXPERIMENT_SCHEMA: dict[str, pl.DataType] = {
     "config": pl.String(),  # TrainConfig.label, e.g. "OSE-Q(lambda) p=5"
     "algorithm": pl.String(),
     "elimination_start": pl.Int64(),  # null for the baseline without elimination
+    "baseline": pl.String(),  # the label of this configuration's baseline (TrainConfig.baseline_label)
     "run": pl.Int64(),
     "seed": pl.Int64(),  # the run's seed: config.seed + run
     **RUN_SCHEMA,
+    "shortest_path": pl.Int64(),  # the robot's L_r (SPEC 4.1): evaluation only
 }
 
 #: One row per configuration (``summary.parquet``, :func:`ose_marl.metrics.summarize`).
@@ -44,4 +46,15 @@ SUMMARY_SCHEMA: dict[str, pl.DataType] = {
     "sr_per_pi_x100": pl.Float64(),
     "eliminated_per_robot": pl.Float64(),
     "final_steps": pl.Float64(),
+    # SPEC 4.1: intervals (one confidence level per table) and the paired excess metric.
+    "success_low": pl.Float64(),
+    "success_high": pl.Float64(),
+    "convergence_episode_low": pl.Float64(),
+    "convergence_episode_high": pl.Float64(),
+    "excess_steps": pl.Float64(),
+    "excess_steps_low": pl.Float64(),
+    "excess_steps_high": pl.Float64(),
+    "delta_excess": pl.Float64(),
+    "delta_excess_low": pl.Float64(),
+    "delta_excess_high": pl.Float64(),
 }

@@ -17,10 +17,13 @@ def config_frame(
     *,
     reached_goal: Sequence[Sequence[Sequence[bool]]] | None = None,
     eliminated: Sequence[Sequence[Sequence[int]]] | None = None,
+    shortest_path: Sequence[int] | None = None,
+    baseline: str | None = None,
 ) -> pl.DataFrame:
     """The rows of one configuration from ``steps[run][episode - 1][robot]``.
 
-    ``reached_goal`` defaults to ``steps < 500`` and ``eliminated`` to 0 (same nesting).
+    ``reached_goal`` defaults to ``steps < 500`` and ``eliminated`` to 0 (same nesting);
+    ``shortest_path`` (one per robot) and ``baseline`` (a label) to null.
     """
     rows = []
     for run, run_steps in enumerate(steps):
@@ -50,6 +53,8 @@ def config_frame(
                             0 if eliminated is None else eliminated[run][episode_index][robot]
                         ),
                         "insignificant": 0,
+                        "baseline": baseline,
+                        "shortest_path": None if shortest_path is None else shortest_path[robot],
                     }
                 )
     return pl.DataFrame(rows, schema=EXPERIMENT_SCHEMA)

@@ -32,7 +32,8 @@ def run(argv, capsys):
 
 
 def flat(text: str) -> str:
-    return " ".join(text.split())
+    # argparse wraps help at hyphens too ("non-\neliminated"): join such breaks back.
+    return " ".join(text.split()).replace("- ", "-")
 
 
 def config_helps(*, per_config: bool):

@@ -38,7 +38,8 @@ def reference():
 def test_run_i_uses_seed_plus_i_and_equals_train(reference):
     frame = reference.table.filter(config=OSE_3.label)
     assert frame["seed"].unique().sort().to_list() == [10, 11, 12]
-    run_2 = frame.filter(run=2).drop("config", "algorithm", "elimination_start", "run", "seed")
+    extra = ("config", "algorithm", "elimination_start", "baseline", "run", "seed", "shortest_path")
+    run_2 = frame.filter(run=2).drop(extra)
     assert run_2.equals(train(OSE_3.with_seed(12)).table)
 
 
@@ -172,3 +173,28 @@ def test_bad_arguments_are_refused_before_running(arguments, message):
 def test_a_bad_map_is_refused_when_the_config_is_built():
     with pytest.raises(ValueError, match="unknown map '0x.G'"):
         replace(OSE_3, map="0x.G")
+
+
+def test_paired_excess_tells_harm_from_no_effect():
+    # Paper map, 40 runs: OSE that never eliminates (I0 = 1e9) equals the baseline run for run;
+    # I0 = 4, h = 0 from p = 1 walls robots in (docs/reproduction.md) and wastes steps.
+    base = TrainConfig(episodes=60, seed=0)
+    configs = [
+        replace(base, elimination=EliminationConfig(enabled=False)),
+        replace(base, elimination=EliminationConfig(start=1, initial_threshold=1e9)),
+        replace(base, elimination=EliminationConfig(start=1, initial_threshold=4.0)),
+    ]
+    summary = quiet(configs=configs, runs=40, workers=2).summary
+    rows = {row["config"]: row for row in summary.iter_rows(named=True)}
+    baseline, never, harmful = (rows[config.label] for config in configs)
+    assert never["eliminated_per_robot"] == 0
+    assert (never["delta_excess"], never["delta_excess_low"], never["delta_excess_high"]) == (
+        0.0, 0.0, 0.0,
+    )  # fmt: skip
+    assert harmful["eliminated_per_robot"] > 0
+    assert harmful["delta_excess_low"] > 0
+    assert harmful["success_high"] < 1.0  # runs fail, and the Wilson interval says so
+    assert baseline["delta_excess"] is None and baseline["excess_steps"] > 0
+    low, high = baseline["convergence_episode_low"], baseline["convergence_episode_high"]
+    assert low <= baseline["convergence_episode"] <= high
+    assert baseline["success_low"] < 1.0 == baseline["success_high"] == baseline["success_rate"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import doctest
 import math
 
+import numpy as np
 import polars as pl
 import pytest
 from synthetic_episodes import config_frame, curve_frame
@@ -14,6 +15,7 @@ import ose_marl.metrics
 from ose_marl.metrics import (
     acceleration_factor,
     convergence_episode,
+    convergence_episodes,
     convergence_value,
     learning_curve,
     performance_index,
@@ -21,6 +23,7 @@ from ose_marl.metrics import (
     success_rate,
     successful_runs,
     summarize,
+    wilson_interval,
 )
 from ose_marl.tables import EXPERIMENT_SCHEMA, SUMMARY_SCHEMA
 
@@ -295,6 +298,7 @@ def test_episode_schema_is_the_documented_one() -> None:
         "config",
         "algorithm",
         "elimination_start",
+        "baseline",
         "run",
         "seed",
         "episode",
@@ -307,4 +311,81 @@ def test_episode_schema_is_the_documented_one() -> None:
         "threshold",
         "eliminated",
         "insignificant",
+        "shortest_path",
     ]
+
+
+# -- SPEC 4.1: intervals and the paired excess metric ------------------------------------------
+
+
+def test_wilson_interval_matches_the_formula() -> None:
+    # p = 0.8, n = 10, z = 1.95996: centre (p + z^2/2n) / (1 + z^2/n) = 0.71674, half-width
+    # z sqrt(p(1-p)/n + z^2/4n^2) / (1 + z^2/n) = 0.22658.
+    low, high = wilson_interval(8, 10, confidence=0.95)
+    assert (low, high) == pytest.approx((0.71674 - 0.22658, 0.71674 + 0.22658), abs=2e-5)
+    assert wilson_interval(10, 10)[1] == pytest.approx(1.0)
+
+
+def test_vectorised_convergence_episodes_equal_the_scalar_definition() -> None:
+    rng = np.random.default_rng(3)
+    curves = np.maximum(1.0, 400 * np.exp(-np.arange(40) / 6)[None, :] + rng.normal(0, 2, (50, 40)))
+    curves[7, -1] = 900.0  # never settles: K + 1
+    many = convergence_episodes(curves, rel_tol=0.05, abs_tol=1.0, last=10)
+    for row, value in zip(curves, many, strict=True):
+        curve = pl.DataFrame({"episode": range(1, 41), "mean_steps": row})
+        assert value == convergence_episode(curve, rel_tol=0.05, abs_tol=1.0, last=10)
+    assert many[7] == 41
+
+
+def _excess_pair(variant_steps, baseline_steps, lengths):
+    variant = config_frame("OSE-Q(lambda) p=1", "q_lambda", 1, variant_steps,
+                           shortest_path=lengths, baseline="Q(lambda)")  # fmt: skip
+    base = config_frame("Q(lambda)", "q_lambda", None, baseline_steps, shortest_path=lengths,
+                        baseline="Q(lambda)")  # fmt: skip
+    return summarize(pl.concat([base, variant]), last=1, window=2)
+
+
+def test_excess_and_paired_difference_by_hand() -> None:
+    lengths = [3, 5]
+    # steps[run][episode][robot]; W = 2 of 3 episodes count.
+    base = [[[5, 9], [3, 5], [3, 5]], [[7, 5], [4, 6], [3, 5]]]
+    variant = [[[4, 9], [3, 5], [3, 5]], [[7, 5], [3, 5], [3, 5]]]
+    summary = _excess_pair(variant, base, lengths)
+    baseline, ose = summary.row(0, named=True), summary.row(1, named=True)
+    # Baseline run excesses: run 0 (2 + 4 + 0 + 0) / 4 = 1.5, run 1 (4 + 0 + 1 + 1) / 4 = 1.5.
+    assert baseline["excess_steps"] == pytest.approx(1.5)
+    assert baseline["excess_steps_low"] == pytest.approx(1.5)  # both runs equal: no spread
+    assert baseline["delta_excess"] is None
+    # Variant: run 0 (1 + 4) / 4 = 1.25 (-0.25), run 1 (4 + 0) / 4 = 1.0 (-0.5): mean -0.375.
+    assert ose["excess_steps"] == pytest.approx(1.125)
+    assert ose["delta_excess"] == pytest.approx(-0.375)
+    # Two runs: resamples are (-0.25, -0.25), (-0.5, -0.5) or a mix, so the mean lies in
+    # [-0.5, -0.25] and both ends are reached.
+    assert (ose["delta_excess_low"], ose["delta_excess_high"]) == pytest.approx((-0.5, -0.25))
+
+
+def test_a_variant_equal_to_its_baseline_has_difference_zero_exactly() -> None:
+    steps = [[[5, 9], [3, 5]], [[7, 5], [4, 6]], [[9, 9], [5, 5]]]
+    summary = _excess_pair(steps, steps, [3, 5])
+    ose = summary.row(1, named=True)
+    assert (ose["delta_excess"], ose["delta_excess_low"], ose["delta_excess_high"]) == (0, 0, 0)
+
+
+def test_the_same_input_gives_the_same_intervals() -> None:
+    rng = np.random.default_rng(0)
+    steps = rng.integers(3, 30, (20, 6, 2)).tolist()
+    first, second = (_excess_pair(steps, steps, [3, 5]) for _ in range(2))
+    assert first.equals(second)
+    assert first["convergence_episode_low"].null_count() == 0
+
+
+def test_no_difference_without_matching_seeds() -> None:
+    lengths = [3, 5]
+    base = config_frame("Q(lambda)", "q_lambda", None, [[[5, 5]], [[6, 6]]], shortest_path=lengths,
+                        baseline="Q(lambda)").with_columns(pl.col("seed") + 7)  # fmt: skip
+    variant = config_frame("OSE-Q(lambda) p=1", "q_lambda", 1, [[[5, 5]], [[6, 6]]],
+                           shortest_path=lengths, baseline="Q(lambda)")  # fmt: skip
+    summary = summarize(pl.concat([base, variant]), last=1)
+    assert summary["delta_excess"].to_list() == [None, None]
+    # ((5 - 3) + (5 - 5)) / 2 = 1 and ((6 - 3) + (6 - 5)) / 2 = 2: 1.5 on both sides.
+    assert summary["excess_steps"].to_list() == [1.5, 1.5]
