@@ -24,6 +24,7 @@ from envs.maps import MAPS, load_map
 from ose_marl.backends import ENGINES
 from ose_marl.config import ALGORITHMS, EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.experiment import run_experiment, run_table1
+from ose_marl.metrics import CONFIDENCE, WINDOW
 from ose_marl.paper import PAPER_STARTS, variant
 from ose_marl.recording import EpisodeCounter, FanOut
 from ose_marl.report import summary_table, text_table, train_summary
@@ -205,6 +206,16 @@ def _non_negative_float(text: str) -> float:
     return value
 
 
+def _confidence(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not 0 < value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a confidence level in (0, 1)")
+    return value
+
+
 def _progress_bar(total: int, unit: str):
     from tqdm import tqdm
 
@@ -256,6 +267,8 @@ def _experiment_options(args: argparse.Namespace) -> dict[str, Any]:
         "workers": args.workers,
         "engine": args.engine,
         "resume": args.resume,
+        "window": args.window,
+        "confidence": args.confidence,
     }
 
 
@@ -299,7 +312,7 @@ def command_table1(args: argparse.Namespace) -> int:
     print(result.markdown)
     print(
         f"wrote {args.out}/: episodes.parquet, summary.parquet, table1.md, figure6.png, "
-        "config.json (and experiment.json, configs/)"
+        "delta.png, config.json (and experiment.json, configs/)"
     )
     return 0
 
@@ -363,6 +376,19 @@ def _add_experiment_flags(parser: argparse.ArgumentParser, *, runs: int, out_hel
         default="fast",
         help="fast (compiled, many runs at once) or pettingzoo (the reference loop); "
         "both give identical tables (default: fast)",
+    )
+    statistics = parser.add_argument_group("statistics (SPEC section 4.1)")
+    statistics.add_argument(
+        "--window",
+        type=_bounded_int(1, 1_000_000),
+        default=WINDOW,
+        help=f"episodes 1..W over which excess steps are averaged (default: {WINDOW})",
+    )
+    statistics.add_argument(
+        "--confidence",
+        type=_confidence,
+        default=CONFIDENCE,
+        help=f"confidence level of every interval in the summary (default: {CONFIDENCE})",
     )
     exclusive = group.add_mutually_exclusive_group()
     exclusive.add_argument(

@@ -25,16 +25,16 @@ import numpy as np
 import polars as pl
 from tqdm import tqdm
 
-from ose_marl.backends import ENGINES, Backend, LocalBackend, TaskResult, plan_tasks
 from envs.maps import shortest_paths
+from ose_marl.backends import ENGINES, Backend, LocalBackend, TaskResult, plan_tasks
 from ose_marl.config import TrainConfig
 from ose_marl.folder import ExperimentFolder, config_slug
 from ose_marl.io import package_versions, write_atomic_text
-from ose_marl.metrics import summarize
+from ose_marl.metrics import CONFIDENCE, WINDOW, summarize
 from ose_marl.tables import EXPERIMENT_SCHEMA
 
 #: What ``run_table1`` writes beside the experiment's own files.
-TABLE1_FILES = ("table1.md", "figure6.png", "config.json")
+TABLE1_FILES = ("table1.md", "figure6.png", "delta.png", "config.json")
 
 
 class ExperimentInterrupted(KeyboardInterrupt):
@@ -68,6 +68,8 @@ def run_experiment(
     progress: bool = True,
     rel_tol: float = 0.05,
     abs_tol: float = 1.0,
+    window: int = WINDOW,
+    confidence: float = CONFIDENCE,
     keep_eliminations: bool = False,
 ) -> ExperimentResult:
     """Run every configuration ``runs`` times (run i with seed ``config.seed + i``).
@@ -93,8 +95,9 @@ def run_experiment(
         or remove its results and start over. Without either such a folder is refused.
     progress
         Show a progress bar over runs on stderr (only when stderr is a terminal).
-    rel_tol, abs_tol
-        Convergence tolerances of the summary (:func:`ose_marl.metrics.summarize`).
+    rel_tol, abs_tol, window, confidence
+        Convergence tolerances, the excess window W and the intervals' confidence level of the
+        summary (:func:`ose_marl.metrics.summarize`).
     keep_eliminations
         Also return when each state was eliminated (for experiment recordings); needs every
         configuration to run in this call (no ``resume``).
@@ -123,6 +126,8 @@ def run_experiment(
         "engine": engine,
         "rel_tol": rel_tol,
         "abs_tol": abs_tol,
+        "window": window,
+        "confidence": confidence,
         "seeds": "run i of a configuration uses seed config.seed + i",
         "versions": package_versions(),
     }
@@ -159,7 +164,9 @@ def run_experiment(
             "the rest"
         ) from None
     table = pl.concat([done[index] for index in range(len(configs))])
-    summary = summarize(table, rel_tol=rel_tol, abs_tol=abs_tol)
+    summary = summarize(
+        table, rel_tol=rel_tol, abs_tol=abs_tol, window=window, confidence=confidence
+    )
     if folder is not None:
         folder.save_tables(table, summary)
     return ExperimentResult(
@@ -268,15 +275,17 @@ def run_table1(
     out: str | os.PathLike[str],
     rel_tol: float = 0.05,
     abs_tol: float = 1.0,
+    window: int = WINDOW,
+    confidence: float = CONFIDENCE,
     force: bool = False,
     **options: Any,
 ) -> Table1Result:
     """The paper's protocol on ``base``: :func:`run_experiment` of
-    :func:`ose_marl.paper.paper_protocol`, then ``table1.md``, ``figure6.png`` and
-    ``config.json`` written into ``out`` beside the experiment's files. ``options`` go to
+    :func:`ose_marl.paper.paper_protocol`, then ``table1.md``, ``figure6.png``, ``delta.png``
+    and ``config.json`` written into ``out`` beside the experiment's files. ``options`` go to
     :func:`run_experiment`."""
     from ose_marl.paper import paper_protocol
-    from ose_marl.report import LAST_EPISODES, plot_figure6, table1_markdown
+    from ose_marl.report import LAST_EPISODES, plot_delta, plot_figure6, table1_markdown
 
     configs = paper_protocol(base)
     out = Path(out)
@@ -284,11 +293,17 @@ def run_table1(
         for name in TABLE1_FILES:
             (out / name).unlink(missing_ok=True)
     tolerances = {"rel_tol": rel_tol, "abs_tol": abs_tol}
-    result = run_experiment(configs, runs, out=out, force=force, **tolerances, **options)
+    statistics = {"window": window, "confidence": confidence}
+    result = run_experiment(
+        configs, runs, out=out, force=force, **tolerances, **statistics, **options
+    )
     episodes = base.episodes
-    markdown = table1_markdown(result.summary, runs=runs, episodes=episodes, **tolerances)
+    markdown = table1_markdown(
+        result.summary, runs=runs, episodes=episodes, **tolerances, **statistics
+    )
     write_atomic_text(out / "table1.md", markdown)
     plot_figure6(result.table, out / "figure6.png", **tolerances)
+    plot_delta(result.summary, out / "delta.png", confidence=confidence)
     document = {
         "protocol": "paper Table 1 (SPEC section 4): q_lambda and sarsa_lambda, each as baseline "
         "and with OSE for elimination start p in 1, 3, 5, 7, 9, 11",
@@ -297,6 +312,7 @@ def run_table1(
         "seed": base.seed,
         "seeds": "run i of every configuration uses seed + i",
         **tolerances,
+        **statistics,
         "last": LAST_EPISODES,
         "engine": options.get("engine", "fast"),
         "configurations": [

@@ -141,6 +141,8 @@ def table1_markdown(
     runs: int,
     episodes: int,
     last: int = 10,
+    window: int = 50,
+    confidence: float = 0.9,
 ) -> str:
     """Our Table 1 (a :func:`ose_marl.metrics.summarize` frame) with the paper's numbers beside it.
 
@@ -154,18 +156,24 @@ def table1_markdown(
     ----------
     summary
         The summary table (columns of :data:`ose_marl.tables.SUMMARY_SCHEMA`).
-    rel_tol, abs_tol, last
-        The convergence tolerances and window the summary was computed with, stated above the
-        table.
+    rel_tol, abs_tol, last, window, confidence
+        The convergence tolerances and window, the excess window W and the intervals'
+        confidence level the summary was computed with, stated above the table.
     runs, episodes
         Runs per configuration and episodes per run, stated above the table.
+
+    Our Sp, convergence episode, excess and paired difference carry their interval in
+    brackets; the paper's numbers have none (it gives none).
     """
     require_columns(summary, SUMMARY_SCHEMA, what="table1_markdown")
     header = (
         f"Convergence: the first episode i with |y_j - y_c| <= max({rel_tol:g} y_c, {abs_tol:g}) "
         f"for every j >= i, y_c = mean of the last {last} episodes. "
         f"Ours: {runs} runs x {episodes} episodes per configuration; "
-        f"paper: {PAPER_RUNS} runs x {PAPER_EPISODES} episodes."
+        f"paper: {PAPER_RUNS} runs x {PAPER_EPISODES} episodes. Brackets: {confidence:.0%} "
+        "intervals (percentile bootstrap over runs; Wilson for Sp). Excess: steps beyond each "
+        f"robot's shortest path, mean over robots and episodes 1..{window}; Δ excess: the paired "
+        "difference to the baseline's runs on the same seeds (negative: fewer wasted steps)."
     )
     columns = [
         "Configuration",
@@ -181,6 +189,8 @@ def table1_markdown(
         "PI paper",
         "Sr/PI x 100",
         "Sr/PI x 100 paper",
+        "Excess steps",
+        "Δ excess",
         "Eliminated per robot",
     ]
     lines = [
@@ -198,9 +208,15 @@ def table1_markdown(
                     row["config"].replace("|", "\\|"),
                     str(row["successful_runs"]),
                     MISSING if paper is None else str(paper.successful_runs),
-                    _percent(row["success_rate"]),
+                    _percent(row["success_rate"])
+                    + _bracket(row["success_low"], row["success_high"], _percent),
                     MISSING if paper is None else _percent(paper.success_rate),
-                    f"> {episodes}" if converged > episodes else str(converged),
+                    (f"> {episodes}" if converged > episodes else str(converged))
+                    + _bracket(
+                        row["convergence_episode_low"],
+                        row["convergence_episode_high"],
+                        lambda value: f"> {episodes}" if value > episodes else f"{value:.0f}",
+                    ),
                     MISSING if paper is None else str(paper.convergence_episode),
                     _number(row["acceleration"], 2),
                     MISSING if paper is None else _number(paper.acceleration, 2),
@@ -208,6 +224,10 @@ def table1_markdown(
                     MISSING if paper is None else _number(paper.performance_index, 1),
                     _number(row["sr_per_pi_x100"], 2),
                     MISSING if paper is None else _number(paper.sr_per_pi_x100, 2),
+                    _number(row["excess_steps"], 2)
+                    + _bracket(row["excess_steps_low"], row["excess_steps_high"], _fixed2),
+                    _signed(row["delta_excess"])
+                    + _bracket(row["delta_excess_low"], row["delta_excess_high"], _signed),
                     _number(row["eliminated_per_robot"], 1),
                 ]
             )
@@ -271,10 +291,59 @@ def plot_figure6(
         "mean over runs and robots; shaded: interquartile range of the per-run means; "
         "dotted: convergence episode"
     )
+    return save_png(figure, path, dpi=dpi)
+
+
+def save_png(figure: Figure, path: str | os.PathLike[str], *, dpi: int) -> Path:
+    """Write ``figure`` as a PNG atomically; the bytes depend on the data only."""
     buffer = io.BytesIO()
     # No "Software" entry: the PNG then depends on the data only, not on the matplotlib version.
     figure.savefig(buffer, format="png", dpi=dpi, metadata={"Software": None})
     return write_atomic_bytes(path, buffer.getvalue())
+
+
+def plot_delta(
+    summary: pl.DataFrame,
+    path: str | os.PathLike[str],
+    *,
+    confidence: float = 0.9,
+    title: str = "Paired difference in excess steps, OSE minus its baseline",
+    dpi: int = 150,
+) -> Path:
+    """Each variant's paired difference in excess steps (SPEC 4.1) with its interval, against 0.
+
+    One panel per algorithm; a variant left of 0 wastes fewer steps than its baseline on the same
+    seeds, right of 0 more. Rows without a difference (baselines) are left out.
+    """
+    require_columns(summary, ("config", "algorithm", "delta_excess"), what="plot_delta")
+    rows = summary.filter(pl.col("delta_excess").is_not_null())
+    algorithms = [a for a in ALGORITHMS if a in rows["algorithm"].to_list()] or [None]
+    figure = Figure(figsize=(9, 1.2 + 0.35 * max(1, rows.height)), dpi=dpi, layout="constrained")
+    panels = figure.subplots(len(algorithms), 1, squeeze=False, sharex=True)[:, 0]
+    for axes, algorithm in zip(panels, algorithms, strict=True):
+        part = rows.filter(pl.col("algorithm") == algorithm) if algorithm else rows
+        y = list(range(part.height))[::-1]
+        delta = part["delta_excess"].to_numpy()
+        low = part["delta_excess_low"].fill_null(float("nan")).to_numpy()
+        high = part["delta_excess_high"].fill_null(float("nan")).to_numpy()
+        harmful = low > 0
+        helpful = high < 0
+        colours = ["tab:red" if h else "tab:green" if g else "tab:grey"
+                   for h, g in zip(harmful, helpful, strict=True)]  # fmt: skip
+        for yi, d, lo, hi, colour in zip(y, delta, low, high, colours, strict=True):
+            axes.plot([lo, hi], [yi, yi], color=colour, linewidth=2)
+            axes.plot([d], [yi], "o", color=colour)
+        axes.axvline(0.0, color="black", linewidth=1)
+        axes.set_yticks(y, [greek(label) for label in part["config"].to_list()])
+        name = greek(ALGORITHMS.get(algorithm, "")) if algorithm else ""
+        axes.set_title(name, loc="left", fontsize="medium")
+        axes.grid(True, axis="x", alpha=0.3)
+    panels[-1].set_xlabel(
+        f"Δ excess steps per robot and episode, {confidence:.0%} interval "
+        "(green: fewer wasted steps, red: more, grey: no evidence either way)"
+    )
+    figure.suptitle(title)
+    return save_png(figure, path, dpi=dpi)
 
 
 def _draw_panel(
@@ -353,6 +422,20 @@ def _draw_curve(
     )
     if settled <= final:
         axes.axvline(settled, color=colour, linestyle=":", linewidth=1.2)
+
+
+def _bracket(low: float | None, high: float | None, show) -> str:
+    return "" if low is None or high is None else f" [{show(low)}, {show(high)}]"
+
+
+def _fixed2(value: float) -> str:
+    return f"{value:.2f}"
+
+
+def _signed(value: float | None) -> str:
+    if value is None:
+        return MISSING
+    return "0.00" if round(value, 2) == 0 else f"{value:+.2f}"
 
 
 def _markdown_row(cells: list[str]) -> str:

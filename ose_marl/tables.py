@@ -24,7 +24,7 @@ EXPERIMENT_SCHEMA: dict[str, pl.DataType] = {
     "config": pl.String(),  # TrainConfig.label, e.g. "OSE-Q(lambda) p=5"
     "algorithm": pl.String(),
     "elimination_start": pl.Int64(),  # null for the baseline without elimination
-    "baseline": pl.String(),  # the label of this configuration's baseline (TrainConfig.baseline_label)
+    "baseline": pl.String(),  # the label of its baseline (TrainConfig.baseline_label)
     "run": pl.Int64(),
     "seed": pl.Int64(),  # the run's seed: config.seed + run
     **RUN_SCHEMA,

@@ -63,8 +63,8 @@ def test_table_puts_the_papers_numbers_beside_ours(table1_episodes: pl.DataFrame
     markdown = table1_markdown(summary, rel_tol=0.05, abs_tol=1.0, runs=2, episodes=EPISODES)
     rows = table_rows(markdown)
     header, alignment, body = rows[0], rows[1], rows[2:]
-    assert len(header) == 14
-    assert alignment == ["---"] + ["---:"] * 13
+    assert len(header) == 16
+    assert alignment == ["---"] + ["---:"] * 15
     assert [row[0] for row in body] == summary["config"].to_list()
     assert all(len(row) == len(header) for row in body)
     by_config = {row[0]: dict(zip(header, row, strict=True)) for row in body}
@@ -72,8 +72,11 @@ def test_table_puts_the_papers_numbers_beside_ours(table1_episodes: pl.DataFrame
     baseline = by_config["Q(lambda)"]
     ours = summary.row(0, named=True)
     assert baseline["Sr"] == "2" and baseline["Sr paper"] == "400"
-    assert baseline["Sp"] == "100.0%" and baseline["Sp paper"] == "100.0%"
-    assert baseline["Conv. episode"] == str(ours["convergence_episode"]) == "9"
+    # Two successful runs of two: Wilson's 90% interval is [2 / (2 + z^2), 1] = [42.5%, 100%].
+    assert baseline["Sp"] == "100.0% [42.5%, 100.0%]" and baseline["Sp paper"] == "100.0%"
+    low, high = ours["convergence_episode_low"], ours["convergence_episode_high"]
+    assert baseline["Conv. episode"] == f"9 [{low:.0f}, {high:.0f}]"
+    assert ours["convergence_episode"] == 9
     assert baseline["Conv. episode paper"] == "60"
     assert baseline["Acceleration"] == "1.00" and baseline["Acceleration paper"] == "1.00"
     assert baseline["PI"] == f"{ours['performance_index']:.1f}" and baseline["PI paper"] == "2852.0"
@@ -83,7 +86,8 @@ def test_table_puts_the_papers_numbers_beside_ours(table1_episodes: pl.DataFrame
 
     variant = by_config["OSE-SARSA(lambda) p=5"]
     assert variant["Sr paper"] == "391" and variant["Sp paper"] == "97.8%"
-    assert variant["Conv. episode"] == "7" and variant["Acceleration"] == f"{9 / 7:.2f}"
+    assert variant["Conv. episode"].startswith("7 [")
+    assert variant["Acceleration"] == f"{9 / 7:.2f}"
     assert variant["PI paper"] == "2543.1" and variant["Sr/PI x 100 paper"] == "15.37"
 
 
@@ -92,7 +96,8 @@ def test_table_marks_what_is_undefined(table1_episodes: pl.DataFrame) -> None:
     markdown = table1_markdown(summary, rel_tol=0.05, abs_tol=1.0, runs=2, episodes=EPISODES)
     rows = table_rows(markdown)
     by_config = {row[0]: dict(zip(rows[0], row, strict=True)) for row in rows[2:]}
-    assert by_config["OSE-Q(lambda) p=1"]["Conv. episode"] == f"> {EPISODES}"  # never settled
+    never = f"> {EPISODES}"  # never settled, in every resample too
+    assert by_config["OSE-Q(lambda) p=1"]["Conv. episode"] == f"{never} [{never}, {never}]"
     assert by_config["OSE-Q(lambda) p=2"]["Sr paper"] == "—"  # not in the paper
     assert by_config["OSE-SARSA(lambda) p=5"]["Acceleration"] == "—"  # no SARSA baseline here
     assert by_config["OSE-SARSA(lambda) p=5"]["Acceleration paper"] == "1.46"
@@ -154,3 +159,21 @@ def test_figure6_replaces_an_existing_file(table1_episodes: pl.DataFrame, tmp_pa
     path.write_bytes(b"old")
     plot_figure6(table1_episodes, path, dpi=50)
     assert png_size(path.read_bytes()) == (600, 400)
+
+
+def test_delta_figure_is_a_png_of_the_variants(tmp_path) -> None:
+    from ose_marl.report import plot_delta
+
+    summary = pl.DataFrame(
+        {
+            "config": ["Q(lambda)", "OSE-Q(lambda) p=1", "OSE-Q(lambda) p=5"],
+            "algorithm": ["q_lambda"] * 3,
+            "delta_excess": [None, 2.5, -0.1],
+            "delta_excess_low": [None, 1.0, -0.3],
+            "delta_excess_high": [None, 4.0, 0.2],
+        }
+    )
+    path = plot_delta(summary, tmp_path / "delta.png")
+    width, height = png_size(path.read_bytes())
+    assert width == 9 * 150 and height == int((1.2 + 0.35 * 2) * 150)
+    assert plot_delta(summary, tmp_path / "again.png").read_bytes() == path.read_bytes()
