@@ -206,6 +206,10 @@ def _non_negative_float(text: str) -> float:
     return value
 
 
+def _show_list(values) -> str:
+    return ",".join(f"{value:g}" for value in values)
+
+
 def _confidence(text: str) -> float:
     try:
         value = float(text)
@@ -314,6 +318,26 @@ def command_table1(args: argparse.Namespace) -> int:
         f"wrote {args.out}/: episodes.parquet, summary.parquet, table1.md, figure6.png, "
         "delta.png, config.json (and experiment.json, configs/)"
     )
+    return 0
+
+
+def command_ablation(args: argparse.Namespace) -> int:
+    from ose_marl.ablation import run_ablation, settings
+
+    grid = settings(args.readings, args.initial_thresholds, args.threshold_warmups)
+    result = run_ablation(
+        build_config(args),
+        out=args.out,
+        runs=args.runs,
+        grid=grid,
+        algorithms=args.algorithms,
+        start=args.start,
+        force=args.force,
+        **_experiment_options(args),
+    )
+    print(result.markdown)
+    print(f"wrote {args.out}/: ablation.parquet, ablation.md, ablation.png (and selection/, "
+          "confirmation/)")  # fmt: skip
     return 0
 
 
@@ -492,6 +516,57 @@ def build_parser() -> ArgumentParser:
     )
     add_config_flags(table1, per_config=False)
     table1.set_defaults(handler=command_table1, out="results/table1")
+
+    from ose_marl import ablation as study
+
+    ablation = commands.add_parser(
+        "ablation",
+        help="the pre-registered ablation of OSE's readings x I0 x h, with held-out confirmation",
+        description="Compare every reading of OSE (and combinations) over a grid of I0 and h "
+        "on both algorithms by the paired excess metric; select the best on seeds "
+        "seed..seed+R-1 by the rule in ose_marl/ablation.py and confirm it on seeds "
+        "seed+R..seed+2R-1. Writes ablation.parquet, ablation.md and ablation.png into --out.",
+    )
+    _add_experiment_flags(
+        ablation, runs=study.RUNS, out_help="output folder (default: results/ablation)"
+    )
+    grid = ablation.add_argument_group("the grid")
+    grid.add_argument(
+        "--readings",
+        type=_comma_list(str),
+        default=list(study.READINGS),
+        metavar="LIST",
+        help=f"readings to compare (default: all: {','.join(study.READINGS)})",
+    )
+    grid.add_argument(
+        "--initial-thresholds",
+        type=_comma_list(float),
+        default=list(study.INITIAL_THRESHOLDS),
+        metavar="LIST",
+        help=f"I0 values (default: {_show_list(study.INITIAL_THRESHOLDS)})",
+    )
+    grid.add_argument(
+        "--threshold-warmups",
+        type=_comma_list(float),
+        default=list(study.THRESHOLD_WARMUPS),
+        metavar="LIST",
+        help=f"h values (default: {_show_list(study.THRESHOLD_WARMUPS)})",
+    )
+    grid.add_argument(
+        "--algorithms",
+        type=_comma_list(str),
+        default=list(ALGORITHMS),
+        metavar="LIST",
+        help=f"comma-separated (default: {','.join(ALGORITHMS)})",
+    )
+    grid.add_argument(
+        "--start",
+        type=_bounded_int(1, 1_000_000),
+        default=study.ELIMINATION_START,
+        help=f"elimination start p of every setting (default: {study.ELIMINATION_START})",
+    )
+    add_config_flags(ablation, per_config=False)
+    ablation.set_defaults(handler=command_ablation, out="results/ablation")
 
     maps = commands.add_parser(
         "maps",

@@ -1,0 +1,342 @@
+"""A pre-registered ablation of OSE's readings: which reading of the paper, if any, helps?
+
+The paper leaves several points of OSE open (SPEC 3); :class:`ose_marl.config.EliminationConfig`
+has a switch for each. This study crosses the readings (and the combinations below) with a grid
+of I0 and h, on both algorithms and the paper map, and judges every setting by the paired excess
+metric of SPEC 4.1 against the baseline on the same seeds.
+
+**The rule, fixed here before the study ran** (and repeated in ``ablation.md``):
+
+1. *Selection*, on seeds ``seed .. seed + R - 1``: for each algorithm, among the settings whose
+   success rate Sp is at least :data:`MIN_SUCCESS`, the setting with the smallest upper bound of
+   its ``delta_excess`` interval wins (ties: the smaller ``delta_excess``, then the label).
+2. *Confirmation*, on the held-out seeds ``seed + R .. seed + 2R - 1``: the winner and its
+   baseline are run again. The winner is **confirmed** when there, too, Sp >= :data:`MIN_SUCCESS`
+   and the whole ``delta_excess`` interval lies below 0 (fewer wasted steps than the baseline).
+3. ``EliminationConfig``'s defaults change only for a setting confirmed for both algorithms;
+   otherwise they stay, and the report says why.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
+from ose_marl.experiment import run_experiment
+from ose_marl.io import write_atomic_text, write_parquet_atomic
+from ose_marl.paper import variant
+
+#: The readings compared: name -> EliminationConfig overrides. "spec" is SPEC 3's decisions.
+READINGS: dict[str, dict[str, Any]] = {
+    "spec": {},
+    "visited": {"counters": "visited"},
+    "non-strict": {"minimum": "non-strict"},
+    "exclude": {"eliminated_neighbours": "exclude"},
+    "figure3": {"threshold_schedule": "figure3"},
+    "protect-starts": {"protect_starts": True},
+    "8-neighbours": {"connectivity": 8},
+    "visited+protect-starts": {"counters": "visited", "protect_starts": True},
+    "8-neighbours+protect-starts": {"connectivity": 8, "protect_starts": True},
+    "visited+8-neighbours": {"counters": "visited", "connectivity": 8},
+}
+#: The threshold grid: I0 and h of I(k) = I0 exp(h / k).
+INITIAL_THRESHOLDS = (8.0, 16.0, 32.0, 64.0)
+THRESHOLD_WARMUPS = (0.0, 5.0, 20.0)
+#: The elimination start p of every setting: the paper's best (Table 1, p = 5).
+ELIMINATION_START = 5
+#: Runs per setting and phase.
+RUNS = 100
+#: Settings that lose more runs than this are not eligible (the paper's own bar, Sp >= 98%).
+MIN_SUCCESS = 0.98
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One point of the study: a reading with one I0 and one h."""
+
+    reading: str
+    initial_threshold: float
+    threshold_warmup: float
+
+    def elimination(self, start: int) -> EliminationConfig:
+        return EliminationConfig(
+            start=start,
+            initial_threshold=self.initial_threshold,
+            threshold_warmup=self.threshold_warmup,
+            **READINGS[self.reading],
+        )
+
+
+def settings(
+    readings: Sequence[str] = tuple(READINGS),
+    initial_thresholds: Sequence[float] = INITIAL_THRESHOLDS,
+    threshold_warmups: Sequence[float] = THRESHOLD_WARMUPS,
+) -> list[Setting]:
+    """The grid; ``figure3`` only with h > 0, where it differs from eq. 17."""
+    unknown = [name for name in readings if name not in READINGS]
+    if unknown:
+        raise ValueError(f"unknown reading(s) {', '.join(unknown)} (known: {', '.join(READINGS)})")
+    return [
+        Setting(reading, float(i0), float(h))
+        for reading in readings
+        for i0 in initial_thresholds
+        for h in threshold_warmups
+        if not (READINGS[reading].get("threshold_schedule") == "figure3" and h == 0)
+    ]
+
+
+@dataclass
+class AblationResult:
+    """Both phases' summaries (with the setting's columns), the winners and the verdict."""
+
+    table: pl.DataFrame
+    """One row per (phase, configuration): the summary columns plus ``phase``, ``reading``,
+    ``initial_threshold``, ``threshold_warmup``."""
+    winners: dict[str, str | None]
+    """algorithm -> the winning configuration's label (None: no eligible setting)."""
+    confirmed: dict[str, bool]
+    markdown: str
+    seconds: float
+
+
+def run_ablation(
+    base: TrainConfig | None = None,
+    *,
+    out: str | os.PathLike[str] = "results/ablation",
+    runs: int = RUNS,
+    grid: Sequence[Setting] | None = None,
+    algorithms: Sequence[str] = tuple(ALGORITHMS),
+    start: int = ELIMINATION_START,
+    **options: Any,
+) -> AblationResult:
+    """Run the study (module docstring) and write ``ablation.parquet``, ``ablation.md`` and
+    ``ablation.png`` into ``out``; each phase's experiment is kept in ``out/selection`` and
+    ``out/confirmation`` (so ``resume`` continues an interrupted study). ``options`` go to
+    :func:`ose_marl.experiment.run_experiment` (workers, engine, resume, force, confidence,
+    window, backend)."""
+    began = time.perf_counter()
+    base = TrainConfig() if base is None else base
+    grid = settings() if grid is None else list(grid)
+    if not grid:
+        raise ValueError("the ablation grid is empty")
+    out = Path(out)
+    labelled: dict[str, Setting] = {}
+    configs = []
+    for algorithm in algorithms:
+        configs.append(variant(base, algorithm, None))
+        for setting in grid:
+            config = replace(
+                base,
+                learner=replace(base.learner, algorithm=algorithm),
+                elimination=setting.elimination(start),
+            )
+            labelled[config.label] = setting
+            configs.append(config)
+    selection = run_experiment(configs, runs, out=out / "selection", **options)
+    chosen = _select(selection.summary)
+    held_out = []
+    for algorithm in algorithms:
+        winner = chosen.get(algorithm)
+        if winner is not None:
+            picked = next(c for c in configs if c.label == winner)
+            held_out += [variant(base, algorithm, None), picked]
+    held_out = [config.with_seed(base.seed + runs) for config in held_out]
+    confirmation = (
+        run_experiment(held_out, runs, out=out / "confirmation", **options) if held_out else None
+    )
+    confirmed = {
+        algorithm: confirmation is not None
+        and chosen.get(algorithm) is not None
+        and _holds(confirmation.summary, chosen[algorithm])
+        for algorithm in algorithms
+    }
+    phases = [_with_settings(selection.summary, "selection", labelled)]
+    if confirmation is not None:
+        phases.append(_with_settings(confirmation.summary, "confirmation", labelled))
+    table = pl.concat(phases, how="vertical")
+    write_parquet_atomic(table, out / "ablation.parquet")
+    confidence = options.get("confidence", 0.9)
+    plot_ablation(table, out / "ablation.png", confidence=confidence)
+    seconds = time.perf_counter() - began
+    same = len({labelled[label] for label in chosen.values() if label is not None}) == 1
+    markdown = ablation_markdown(
+        table, chosen, confirmed, runs=runs, seed=base.seed, start=start, grid=grid,
+        confidence=confidence, seconds=seconds, same_winner=same,
+    )  # fmt: skip
+    write_atomic_text(out / "ablation.md", markdown)
+    return AblationResult(table, chosen, confirmed, markdown, seconds)
+
+
+def _select(summary: pl.DataFrame) -> dict[str, str | None]:
+    """The rule's step 1: per algorithm, the eligible setting with the lowest interval top."""
+    eligible = summary.filter(
+        pl.col("delta_excess_high").is_not_null() & (pl.col("success_rate") >= MIN_SUCCESS)
+    ).sort("delta_excess_high", "delta_excess", "config")
+    winners: dict[str, str | None] = {}
+    for algorithm in summary["algorithm"].unique(maintain_order=True).to_list():
+        rows = eligible.filter(pl.col("algorithm") == algorithm)
+        winners[algorithm] = rows["config"][0] if rows.height else None
+    return winners
+
+
+def _holds(summary: pl.DataFrame, label: str) -> bool:
+    """The rule's step 2 on the held-out seeds."""
+    row = summary.filter(pl.col("config") == label).row(0, named=True)
+    high = row["delta_excess_high"]
+    return row["success_rate"] >= MIN_SUCCESS and high is not None and high < 0
+
+
+def _with_settings(summary: pl.DataFrame, phase: str, labelled: dict[str, Setting]):
+    settings_of = [labelled.get(label) for label in summary["config"].to_list()]
+    return summary.select(
+        pl.lit(phase).alias("phase"),
+        pl.Series("reading", [s.reading if s else None for s in settings_of], dtype=pl.String),
+        pl.Series(
+            "initial_threshold",
+            [s.initial_threshold if s else None for s in settings_of],
+            dtype=pl.Float64,
+        ),
+        pl.Series(
+            "threshold_warmup",
+            [s.threshold_warmup if s else None for s in settings_of],
+            dtype=pl.Float64,
+        ),
+        pl.all(),
+    )
+
+
+def ablation_markdown(
+    table: pl.DataFrame,
+    winners: dict[str, str | None],
+    confirmed: dict[str, bool],
+    *,
+    runs: int,
+    seed: int,
+    start: int,
+    grid: Sequence[Setting],
+    confidence: float,
+    seconds: float,
+    same_winner: bool,
+) -> str:
+    """The report: the rule, the best settings per algorithm, the confirmation, the verdict."""
+    from ose_marl.report import greek, text_table
+
+    lines = [
+        "# Ablation of OSE's readings",
+        "",
+        f"{len(grid)} settings per algorithm (readings x I0 x h, p = {start}) on the paper "
+        f"map, {runs} runs each; {confidence:.0%} intervals; {seconds:.0f} s wall.",
+        "",
+        "**Rule, fixed before the run** (`ose_marl/ablation.py`): on the selection seeds "
+        f"{seed}..{seed + runs - 1}, per algorithm, among the settings with Sp >= "
+        f"{MIN_SUCCESS:.0%} the one with the lowest upper bound of Δ excess wins; it is "
+        f"confirmed when on the held-out seeds {seed + runs}..{seed + 2 * runs - 1} it again has "
+        f"Sp >= {MIN_SUCCESS:.0%} and a Δ excess interval entirely below 0. Defaults change "
+        "only for a setting confirmed for both algorithms.",
+        "",
+    ]
+    selection = table.filter(pl.col("phase") == "selection")
+    for algorithm, winner in winners.items():
+        name = ALGORITHMS.get(algorithm, algorithm)
+        rows = selection.filter(
+            (pl.col("algorithm") == algorithm) & pl.col("delta_excess").is_not_null()
+        ).sort("delta_excess_high", "delta_excess", "config")
+        lines += [f"## {greek(name)}", "", "Best ten settings by the upper bound of Δ excess:", ""]
+        body = [
+            [
+                row["config"],
+                f"{100 * row['success_rate']:.1f}%",
+                f"{row['delta_excess']:+.2f} [{row['delta_excess_low']:+.2f}, "
+                f"{row['delta_excess_high']:+.2f}]",
+                f"{row['eliminated_per_robot']:.1f}",
+            ]
+            for row in rows.head(10).iter_rows(named=True)
+        ]
+        lines += ["```", text_table(["setting", "Sp", "Δ excess", "eliminated"], body), "```", ""]
+        harmful = rows.filter(pl.col("delta_excess_low") > 0).height
+        helpful = rows.filter(pl.col("delta_excess_high") < 0).height
+        lines.append(
+            f"Of {rows.height} settings, {helpful} waste significantly fewer steps than the "
+            f"baseline and {harmful} significantly more."
+        )
+        lines.append("")
+        if winner is None:
+            lines += ["No setting reaches the success bar: nothing to confirm.", ""]
+            continue
+        held = table.filter((pl.col("phase") == "confirmation") & (pl.col("config") == winner))
+        verdict = "**confirmed**" if confirmed.get(algorithm) else "**not confirmed**"
+        if held.height:
+            row = held.row(0, named=True)
+            lines.append(
+                f"Winner: `{winner}`. Held-out seeds: Sp {100 * row['success_rate']:.1f}%, "
+                f"Δ excess {row['delta_excess']:+.2f} [{row['delta_excess_low']:+.2f}, "
+                f"{row['delta_excess_high']:+.2f}]: {verdict}."
+            )
+        lines.append("")
+    both = all(confirmed.values()) and same_winner
+    lines.append(
+        "Verdict: "
+        + (
+            "one setting is confirmed for both algorithms; it may become the default."
+            if both
+            else "no setting is confirmed for both algorithms, so EliminationConfig's defaults "
+            "stay as they are."
+        )
+    )
+    lines.append("")
+    return "\n".join(lines)
+
+
+def plot_ablation(
+    table: pl.DataFrame, path: str | os.PathLike[str], *, confidence: float, dpi: int = 120
+) -> Path:
+    """Every setting's Δ excess with its interval on the selection seeds, sorted, one panel per
+    algorithm, coloured by reading; the winners' held-out results as black diamonds."""
+    from matplotlib.figure import Figure
+
+    from ose_marl.report import greek, save_png
+
+    selection = table.filter((pl.col("phase") == "selection") & pl.col("reading").is_not_null())
+    algorithms = selection["algorithm"].unique(maintain_order=True).to_list()
+    figure = Figure(figsize=(12, 3.5 * len(algorithms)), dpi=dpi, layout="constrained")
+    panels = figure.subplots(len(algorithms), 1, squeeze=False)[:, 0]
+    colours = {name: f"C{i}" for i, name in enumerate(READINGS)}
+    for axes, algorithm in zip(panels, algorithms, strict=True):
+        rows = selection.filter(pl.col("algorithm") == algorithm).sort("delta_excess")
+        for x, row in enumerate(rows.iter_rows(named=True)):
+            colour = colours[row["reading"]]
+            axes.plot([x, x], [row["delta_excess_low"], row["delta_excess_high"]], color=colour)
+            marker = "o" if row["success_rate"] >= MIN_SUCCESS else "x"
+            axes.plot([x], [row["delta_excess"]], marker, color=colour, markersize=4)
+        held = table.filter(
+            (pl.col("phase") == "confirmation")
+            & (pl.col("algorithm") == algorithm)
+            & pl.col("reading").is_not_null()
+        )
+        labels = rows["config"].to_list()
+        for row in held.iter_rows(named=True):
+            x = labels.index(row["config"])
+            axes.errorbar(
+                [x + 0.4], [row["delta_excess"]],
+                yerr=[[row["delta_excess"] - row["delta_excess_low"]],
+                      [row["delta_excess_high"] - row["delta_excess"]]],
+                fmt="D", color="black", label="winner, held-out seeds",
+            )  # fmt: skip
+        for name, colour in colours.items():
+            if name in rows["reading"].to_list():
+                axes.plot([], [], "o", color=colour, label=name)
+        axes.axhline(0.0, color="black", linewidth=1)
+        axes.set_yscale("symlog", linthresh=1.0)
+        axes.set_xlabel("settings, sorted by Δ excess (x: Sp below the bar)")
+        axes.set_ylabel(f"Δ excess steps ({confidence:.0%} interval)")
+        axes.set_title(greek(ALGORITHMS.get(algorithm, algorithm)), loc="left")
+        axes.legend(fontsize="x-small", ncol=2, loc="upper left")
+        axes.grid(True, alpha=0.3)
+    return save_png(figure, path, dpi=dpi)
