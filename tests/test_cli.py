@@ -85,6 +85,7 @@ def test_help_lists_every_config_flag_with_its_field_doc(command, capsys):
         ("maps", ["NAME"]),
         ("inspect", ["FILE.rrd"]),
         ("view", ["--web", "--port"]),
+        ("ablation", ["--runs", "--readings", "--initial-thresholds", "--threshold-warmups", "--confidence", "--window"]),
     ],
 )
 def test_help_of_every_command(command, flags, capsys):
