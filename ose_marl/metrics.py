@@ -432,10 +432,12 @@ def summarize(
     ]
     options = {"confidence": confidence, "resamples": resamples}
     rows, excess = [], {}
-    # One configuration's needed columns at a time: Table 1's full table is ~200 MB.
+    # Only the needed columns, split by configuration once (filtering per configuration would
+    # scan the whole table for each of them).
     columns = list(dict.fromkeys((*needed, *optional)))
-    for config in sorted(episodes["config"].unique().to_list()):
-        frame = episodes.filter(pl.col("config") == config).select(columns)
+    parts = episodes.select(columns).partition_by("config", as_dict=True, maintain_order=True)
+    for config in sorted(key[0] for key in parts):
+        frame = parts[(config,)]
         algorithms = frame["algorithm"].unique().to_list()
         starts = frame["elimination_start"].unique().to_list()
         if len(algorithms) != 1 or len(starts) != 1:

@@ -318,7 +318,7 @@ def plot_delta(
     require_columns(summary, ("config", "algorithm", "delta_excess"), what="plot_delta")
     rows = summary.filter(pl.col("delta_excess").is_not_null())
     algorithms = [a for a in ALGORITHMS if a in rows["algorithm"].to_list()] or [None]
-    figure = Figure(figsize=(9, 1.2 + 0.35 * max(1, rows.height)), dpi=dpi, layout="constrained")
+    figure = Figure(figsize=(9, 1.6 + 0.35 * max(1, rows.height)), dpi=dpi, layout="constrained")
     panels = figure.subplots(len(algorithms), 1, squeeze=False, sharex=True)[:, 0]
     for axes, algorithm in zip(panels, algorithms, strict=True):
         part = rows.filter(pl.col("algorithm") == algorithm) if algorithm else rows
@@ -339,8 +339,8 @@ def plot_delta(
         axes.set_title(name, loc="left", fontsize="medium")
         axes.grid(True, axis="x", alpha=0.3)
     panels[-1].set_xlabel(
-        f"Δ excess steps per robot and episode, {confidence:.0%} interval "
-        "(green: fewer wasted steps, red: more, grey: no evidence either way)"
+        f"Δ excess steps per robot and episode, {confidence:.0%} interval\n"
+        "green: fewer wasted steps than the baseline, red: more, grey: neither shown"
     )
     figure.suptitle(title)
     return save_png(figure, path, dpi=dpi)

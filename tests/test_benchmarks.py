@@ -54,3 +54,8 @@ def test_calibration_sweep_smoke(tmp_path):
 def test_failure_analysis_smoke(tmp_path):
     out = run_script("failure_analysis.py", "--runs", "3", tmp_path=tmp_path)
     assert out.count("failing robots") == 6 and "of 9 robot-runs" in out
+
+
+def test_statistics_benchmark_smoke(tmp_path):
+    out = run_script("bench_statistics.py", "--runs", "5", "--repeats", "1", tmp_path=tmp_path)
+    assert "the statistics add" in out and "machine:" in out

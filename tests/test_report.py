@@ -175,5 +175,5 @@ def test_delta_figure_is_a_png_of_the_variants(tmp_path) -> None:
     )
     path = plot_delta(summary, tmp_path / "delta.png")
     width, height = png_size(path.read_bytes())
-    assert width == 9 * 150 and height == int((1.2 + 0.35 * 2) * 150)
+    assert width == 9 * 150 and height == int((1.6 + 0.35 * 2) * 150)
     assert plot_delta(summary, tmp_path / "again.png").read_bytes() == path.read_bytes()

@@ -1,0 +1,52 @@
+"""What the interval estimates of SPEC 4.1 cost: summarize() of the Table 1 protocol's table.
+
+Runs the 14 configurations (``--runs`` each, default 400) through the fast engine once, then
+times ``summarize`` as it is (Table 1's columns, the excess metric, the paired differences and
+every interval, 2000 resamples) against the same call with the bootstrap and Wilson intervals
+replaced by no-ops: the difference is what the statistics add.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from machine import describe_machine
+
+from ose_marl import metrics
+from ose_marl.experiment import run_experiment
+from ose_marl.paper import paper_protocol
+
+
+def best_of(repeats: int, function) -> float:
+    times = []
+    for _ in range(repeats):
+        began = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - began)
+    return min(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=400)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    table = run_experiment(paper_protocol(), args.runs, progress=False).table
+    full = best_of(args.repeats, lambda: metrics.summarize(table))
+    real = metrics.bootstrap_interval, metrics.wilson_interval
+    metrics.bootstrap_interval = lambda *a, **k: (None, None)
+    metrics.wilson_interval = lambda *a, **k: (0.0, 1.0)
+    try:
+        bare = best_of(args.repeats, lambda: metrics.summarize(table))
+    finally:
+        metrics.bootstrap_interval, metrics.wilson_interval = real
+    print(f"machine: {describe_machine()}")
+    print(f"table: {table.height:,} rows (14 configurations x {args.runs} runs x 100 episodes)")
+    print(f"summarize with every interval ({metrics.RESAMPLES} resamples): {full:.2f} s")
+    print(f"summarize without intervals: {bare:.2f} s")
+    print(f"the statistics add {full - bare:.2f} s")
+
+
+if __name__ == "__main__":
+    main()
