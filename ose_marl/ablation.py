@@ -232,7 +232,8 @@ def ablation_markdown(
         "# Ablation of OSE's readings",
         "",
         f"{len(grid)} settings per algorithm (readings x I0 x h, p = {start}) on the paper "
-        f"map, {runs} runs each; {confidence:.0%} intervals; {seconds:.0f} s wall.",
+        f"map, {runs} runs each; {confidence:.0%} intervals; {seconds:.0f} s wall for this "
+        "invocation (a resumed one reads finished configurations back).",
         "",
         "**Rule, fixed before the run** (`ose_marl/ablation.py`): on the selection seeds "
         f"{seed}..{seed + runs - 1}, per algorithm, among the settings with Sp >= "
@@ -252,6 +253,7 @@ def ablation_markdown(
         body = [
             [
                 row["config"],
+                "yes" if row["success_rate"] >= MIN_SUCCESS else "no",
                 f"{100 * row['success_rate']:.1f}%",
                 f"{row['delta_excess']:+.2f} [{row['delta_excess_low']:+.2f}, "
                 f"{row['delta_excess_high']:+.2f}]",
@@ -259,7 +261,8 @@ def ablation_markdown(
             ]
             for row in rows.head(10).iter_rows(named=True)
         ]
-        lines += ["```", text_table(["setting", "Sp", "Δ excess", "eliminated"], body), "```", ""]
+        headers = ["setting", "eligible", "Sp", "Δ excess", "eliminated"]
+        lines += ["```", text_table(headers, body), "```", ""]
         harmful = rows.filter(pl.col("delta_excess_low") > 0).height
         helpful = rows.filter(pl.col("delta_excess_high") < 0).height
         lines.append(
