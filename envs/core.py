@@ -45,6 +45,10 @@ ACTION_DELTAS = np.array([[-1, 0], [1, 0], [0, -1], [0, 1], [0, 0]], dtype=np.in
 #: Ways a learner may look at a cell's surroundings (SPEC section 3.2).
 CONNECTIVITIES = (4, 8)
 
+#: ``claim`` entries of the collision rule: no robot on or proposing the cell, or several.
+NO_ROBOT = -1
+SEVERAL_ROBOTS = -2
+
 _NEIGHBOUR_OFFSETS = {
     4: ((-1, 0), (1, 0), (0, -1), (0, 1)),
     8: ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)),
@@ -86,19 +90,24 @@ def neighbours(height: int, width: int, connectivity: int = 4) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def resolve_moves(cells, actions, live, obstacle, goal):
+def resolve_moves(cells, actions, live, obstacle, goal, claim=None):
     """Apply one simultaneous step of every live robot (SPEC section 1, rules 1-5).
 
     Parameters
     ----------
     cells : (n_robots,) int64
-        Each robot's cell before the step (ignored for robots that are not live).
+        Each robot's cell before the step (ignored for robots that are not live). Live robots
+        are on distinct cells, as the rule itself keeps them.
     actions : (n_robots,) int64
         Each robot's action (ignored for robots that are not live).
     live : (n_robots,) bool
         Robots still on the grid; finished robots hold no tile.
     obstacle, goal : (height, width) bool
         The map.
+    claim : (height * width,) int64, optional
+        Scratch, all :data:`NO_ROBOT` on entry and again on return (see
+        :func:`resolve_moves_into`); a caller that steps many times passes one it keeps, so the
+        step does not allocate one of the grid's size.
 
     Returns
     -------
@@ -125,25 +134,34 @@ def resolve_moves(cells, actions, live, obstacle, goal):
         reached,
         np.empty(n, dtype=np.int64),
         np.empty((2, n), dtype=np.bool_),
+        claim,
     )
     return new_cells, bumped, reached
 
 
 @numba.njit(cache=True, inline="always")
 def resolve_moves_into(
-    cells, actions, live, obstacle, goal, new_cells, bumped, reached, target, flags
+    cells, actions, live, obstacle, goal, new_cells, bumped, reached, target, flags, claim=None
 ):
     """:func:`resolve_moves` writing into given arrays, for loops that must not allocate.
 
     ``new_cells, bumped, reached, target``: (n_robots,) outputs and scratch; ``flags``:
-    (2, n_robots) bool scratch.
+    (2, n_robots) bool scratch; ``claim``: (height * width,) int64 scratch that must hold
+    :data:`NO_ROBOT` everywhere on entry and is left so on return (only the cells the step
+    touches are written and reset). Allocate it once per world,
+    ``np.full(height * width, NO_ROBOT, dtype=np.int64)``; without it the step allocates one.
+
+    The cost is O(n_robots) per step whatever the grid's size: rules 2 and 3 look robots up
+    through ``claim`` by cell instead of comparing every pair, and rule 4 follows a work list
+    from the robots that stay back to the one robot (if any) that proposed each one's cell.
     """
     height, width = obstacle.shape
     n = cells.shape[0]
+    if claim is None:
+        claim = np.full(height * width, NO_ROBOT, dtype=np.int64)
     moving = flags[0]
     blocked = flags[1]
     for i in range(n):
-        new_cells[i] = cells[i]
         target[i] = cells[i]
         bumped[i] = False
         reached[i] = False
@@ -162,34 +180,53 @@ def resolve_moves_into(
             target[i] = row * width + col
             moving[i] = True
 
-    # Rules 2 and 3: several robots proposing one cell, and swaps, are all blocked.
+    # Rule 3: swaps are blocked. Here claim[cell] is the live robot on the cell.
     for i in range(n):
-        if not moving[i]:
-            continue
-        for j in range(n):
-            if j == i or not moving[j]:
-                continue
-            if target[j] == target[i] or (target[i] == cells[j] and target[j] == cells[i]):
+        if live[i]:
+            claim[cells[i]] = i
+    for i in range(n):
+        if moving[i]:
+            j = claim[target[i]]
+            if j != NO_ROBOT and moving[j] and target[j] == cells[i]:
                 blocked[i] = True
-                break
+    for i in range(n):
+        if live[i]:
+            claim[cells[i]] = NO_ROBOT
+
+    # Rule 2: several robots proposing one cell are all blocked. From here on claim[cell] is
+    # the one robot proposing the cell, or SEVERAL_ROBOTS.
+    for i in range(n):
+        if moving[i]:
+            claim[target[i]] = i if claim[target[i]] == NO_ROBOT else SEVERAL_ROBOTS
+    for i in range(n):
+        if moving[i] and claim[target[i]] == SEVERAL_ROBOTS:
+            blocked[i] = True
     for i in range(n):
         if blocked[i]:
             moving[i] = False
             bumped[i] = True
 
-    # Rule 4: a target held by a robot that ends the step in place is blocked; repeat.
-    changed = True
-    while changed:
-        changed = False
-        for i in range(n):
-            if not moving[i]:
-                continue
-            for j in range(n):
-                if j != i and live[j] and not moving[j] and cells[j] == target[i]:
-                    moving[i] = False
-                    bumped[i] = True
-                    changed = True
-                    break
+    # Rule 4: a target held by a robot that ends the step in place is blocked; repeat. Every
+    # robot that stays blocks the one robot still moving into its cell, which then stays too:
+    # a work list of robots that stay reaches the fixed point, each robot entering it once.
+    # new_cells serves as the list's storage until rule 5 writes the outcome.
+    work = new_cells
+    n_work = 0
+    for i in range(n):
+        if live[i] and not moving[i]:
+            work[n_work] = i
+            n_work += 1
+    while n_work > 0:
+        n_work -= 1
+        follower = claim[cells[work[n_work]]]
+        if follower >= 0 and moving[follower]:
+            moving[follower] = False
+            bumped[follower] = True
+            work[n_work] = follower
+            n_work += 1
+    for i in range(n):
+        if target[i] != cells[i]:
+            claim[target[i]] = NO_ROBOT
 
     # Rule 5: movers arrive; a robot on a goal cell has reached it.
     for i in range(n):
@@ -197,6 +234,8 @@ def resolve_moves_into(
             new_cells[i] = target[i]
             if goal[target[i] // width, target[i] % width]:
                 reached[i] = True
+        else:
+            new_cells[i] = cells[i]
 
 
 @numba.njit(cache=True, inline="always")

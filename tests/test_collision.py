@@ -1,16 +1,25 @@
 """The move/collision rule of SPEC section 1, case by case, on hand-checkable grids.
 
 Each case calls ``envs.core.resolve_moves`` directly and, where the case fits on a valid map,
-goes through the environment too.
+goes through the environment too. The O(n_robots) rule is checked against the former
+O(n_robots^2) one (``tests/collision_reference.py``) on random worlds of up to 64 robots.
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
+from collision_reference import reference_resolve_moves
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from envs import grid_navigation_v0
-from envs.core import Action, resolve_moves, step_rewards
+from envs.core import NO_ROBOT, Action, resolve_moves, resolve_moves_into, step_rewards
 
 N, S, W, E, STAY = Action.N, Action.S, Action.W, Action.E, Action.STAY
 MOVE, GOAL, BUMP = -1.0, 10.0, -2.0
@@ -136,7 +145,7 @@ def test_stay_is_neither_a_bump_nor_a_move_elsewhere() -> None:
 def test_two_robots_reaching_a_shared_goal_on_the_same_step_are_both_blocked() -> None:
     assert resolve("0G1", [E, W]) == ([0, 2], [True, True], [False, False], [BUMP, BUMP])
 
-    positions, bumped, rewards, terminations, env = env_step("0G1", {"robot_0": E, "robot_1": W})
+    positions, _, rewards, terminations, env = env_step("0G1", {"robot_0": E, "robot_1": W})
     assert positions == {"robot_0": (0, 0), "robot_1": (0, 2)}
     assert rewards == {"robot_0": BUMP, "robot_1": BUMP}
     assert terminations == {"robot_0": False, "robot_1": False}
@@ -185,3 +194,130 @@ def test_step_rewards_pick_goal_then_bump_then_move(rewards: tuple, expected: li
     bumped = np.array([False, True, False])
     reached = np.array([True, False, False])
     assert step_rewards(bumped, reached, *rewards).tolist() == expected
+
+
+def test_a_column_of_64_robots_follows_its_head_into_the_free_cell() -> None:
+    cells = np.arange(64, dtype=np.int64)
+    obstacle, goal = np.zeros((1, 65), bool), np.zeros((1, 65), bool)
+    moves = np.full(64, E, dtype=np.int64)
+    new_cells, bumped, reached = resolve_moves(cells, moves, np.ones(64, bool), obstacle, goal)
+    assert new_cells.tolist() == list(range(1, 65))
+    assert not bumped.any() and not reached.any()
+
+    # The head stays: every robot behind it is blocked in turn (rule 4, 63 rounds deep).
+    moves[63] = STAY
+    new_cells, bumped, _ = resolve_moves(cells, moves, np.ones(64, bool), obstacle, goal)
+    assert new_cells.tolist() == list(range(64))
+    assert bumped.tolist() == [True] * 63 + [False]
+
+
+def ring_of_64() -> tuple[np.ndarray, np.ndarray]:
+    """The 64 border cells of a 17 x 17 grid, clockwise from (0, 0), and each one's move."""
+    side = 17
+    path = (
+        [(0, c) for c in range(side - 1)]
+        + [(r, side - 1) for r in range(side - 1)]
+        + [(side - 1, c) for c in range(side - 1, 0, -1)]
+        + [(r, 0) for r in range(side - 1, 0, -1)]
+    )
+    moves = [E] * 16 + [S] * 16 + [W] * 16 + [N] * 16
+    return np.array([r * side + c for r, c in path], dtype=np.int64), np.array(moves)
+
+
+def test_a_ring_of_64_robots_turns_and_a_robot_cutting_in_jams_it_all() -> None:
+    cells, moves = ring_of_64()
+    obstacle, goal = np.zeros((17, 17), bool), np.zeros((17, 17), bool)
+    new_cells, bumped, _ = resolve_moves(cells, moves, np.ones(64, bool), obstacle, goal)
+    assert new_cells.tolist() == np.roll(cells, -1).tolist()
+    assert not bumped.any()
+
+    # A 65th robot at (1, 1) moves N into (0, 1), the cell robot_0 proposes: both blocked (rule
+    # 2), and then every robot of the ring behind robot_0 (rule 4), all the way round.
+    cells = np.append(cells, 1 * 17 + 1)
+    moves = np.append(moves, N)
+    new_cells, bumped, _ = resolve_moves(cells, moves, np.ones(65, bool), obstacle, goal)
+    assert new_cells.tolist() == cells.tolist()
+    assert bumped.all()
+
+
+def test_the_claim_scratch_is_left_clear_and_used_by_resolve_moves() -> None:
+    cells, obstacle, goal = world("01\n32")
+    claim = np.full(4, NO_ROBOT, dtype=np.int64)
+    new_cells, _, _ = resolve_moves(
+        cells, np.array([E, S, W, N]), np.ones(4, bool), obstacle, goal, claim
+    )
+    assert new_cells.tolist() == [1, 3, 2, 0]
+    assert claim.tolist() == [NO_ROBOT] * 4
+    # The scratch is used as given, hence the duty to leave it clear: a stale entry on the free
+    # cell robot_0 moves into makes the cell look contested.
+    cells, obstacle, goal = world("0.")
+    claim = np.array([NO_ROBOT, 0], dtype=np.int64)
+    new_cells, bumped, _ = resolve_moves(
+        cells, np.array([E]), np.ones(1, bool), obstacle, goal, claim
+    )
+    assert (new_cells.tolist(), bumped.tolist()) == ([0], [True])
+
+
+def random_world(seed: int, height: int, width: int, n_robots: int, density: float) -> tuple:
+    """A world drawn from ``seed``: obstacles, goals, live robots on distinct free cells, robots
+    that finished on a goal (their stale cells may coincide), and one action per robot."""
+    rng = np.random.default_rng(seed)
+    obstacle = rng.random((height, width)) < density
+    goal = ~obstacle & (rng.random((height, width)) < 0.05)
+    open_cells = np.flatnonzero(~obstacle & ~goal)
+    n_robots = min(n_robots, open_cells.size)
+    cells = rng.permutation(open_cells)[:n_robots].astype(np.int64)
+    live = rng.random(n_robots) < 0.85
+    goal_cells = np.flatnonzero(goal)
+    if goal_cells.size:
+        finished = ~live
+        cells[finished] = rng.choice(goal_cells, size=int(finished.sum()))
+    return cells, live, obstacle, goal, rng
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    height=st.integers(1, 12),
+    width=st.integers(1, 12),
+    n_robots=st.integers(1, 64),
+    density=st.sampled_from([0.0, 0.1, 0.3]),
+)
+def test_the_linear_rule_equals_the_former_pairwise_rule(
+    seed: int, height: int, width: int, n_robots: int, density: float
+) -> None:
+    cells, live, obstacle, goal, rng = random_world(seed, height, width, n_robots, density)
+    n = cells.size
+    if n == 0:
+        return
+    claim = np.full(height * width, NO_ROBOT, dtype=np.int64)
+    outputs = (np.empty(n, np.int64), np.empty(n, bool), np.empty(n, bool))
+    scratch = (np.empty(n, np.int64), np.empty((2, n), bool))
+    for _ in range(6):  # a few steps of one world, reusing the scratch as engines do
+        actions = rng.integers(0, 5, size=n)
+        expected = reference_resolve_moves(cells, actions, live, obstacle, goal)
+        resolve_moves_into(cells, actions, live, obstacle, goal, *outputs, *scratch, claim)
+        for got, want in zip(outputs, expected, strict=True):
+            assert got.tolist() == want.tolist()
+        assert (claim == NO_ROBOT).all()
+        assert resolve_moves(cells, actions, live, obstacle, goal)[0].tolist() == (
+            expected[0].tolist()
+        )
+        cells = outputs[0].copy()
+        live = live & ~outputs[2]
+
+
+def test_collision_benchmark_runs_and_names_the_machine(tmp_path: Path) -> None:
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_collision.py"
+    completed = subprocess.run(
+        [sys.executable, str(script), "--smoke"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CI": "true"},
+        cwd=tmp_path,
+        timeout=600,
+        check=False,
+    )
+    assert completed.returncode == 0, completed.stderr
+    assert "machine:" in completed.stdout
+    assert completed.stdout.count("| 10 x 10 |") == 4  # one row per robot count
