@@ -1,4 +1,5 @@
-"""Map text: built-in maps, parsing and its error messages, loading, the random generator."""
+"""Map text: built-in maps, parsing and its error messages, ``@`` starts, loading, the random
+generator. The named generators are tested in ``tests/test_generators.py``."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from envs.maps import (
     MAPS,
     GridMap,
     generate_random_map,
+    goal_distances,
     load_map,
     parse_map,
     reachable_from_goal,
@@ -82,11 +84,11 @@ def test_to_text_draws_robots_at_given_cells_and_drops_absent_ones() -> None:
             "(make every row 3 characters long)",
         ),
         ("0..\n....\n..G", "map line 2, column 4: row has 4 cells but the first row has 3"),
-        ("0.x\n..G", "map line 1, column 3: unknown character 'x' (expected one of . # G 0-9)"),
+        ("0.x\n..G", "map line 1, column 3: unknown character 'x' (expected one of . # G 0-9 @)"),
         ("\n0.G\n. .", "map line 3, column 2: unknown character ' '"),
         ("0..\n\n..G", "map line 2, column 1: blank line inside the map"),
         ("0..\n...", "map: no goal cell (put a 'G' on a free cell)"),
-        ("...\n..G", "map: no robot (put the digit '0' on robot_0's start cell)"),
+        ("...\n..G", "map: no robot (put the digit '0', or '@', on a start cell)"),
         (
             "1..\n..G",
             "map line 1, column 1: robot digit '1' but no '0' "
@@ -188,6 +190,124 @@ def test_reachable_from_goal_follows_four_neighbour_moves() -> None:
     assert reachable_from_goal(obstacle, goal).tolist() == [[False, False], [False, True]]
 
 
+def test_at_signs_are_robots_in_reading_order() -> None:
+    grid = parse_map(".@.@\n@.G.\n...@")
+    assert grid.starts.tolist() == [1, 3, 4, 11]
+    assert grid.n_robots == 4
+    # Four robots print as digits, in the same order, so the text parses back to the same map.
+    assert grid.to_text() == ".0.1\n2.G.\n...3\n"
+    assert parse_map(grid.to_text(), name=grid.name) == grid
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (
+            "0.@\n..G",
+            "map line 1, column 3: '@' in a map whose first start is '0' at line 1, column 1 "
+            "(mark every start with its robot's digit 0-9 or every start with '@', not both)",
+        ),
+        ("..\n@.\n.0\nG.", "map line 3, column 2: '0' in a map whose first start is '@' at line 2"),
+        ("@#@\n##G", "map line 1, column 1: robot_0 cannot reach a goal from its start"),
+        (".#@\n@#G", "map line 2, column 1: robot_1 cannot reach a goal from its start"),
+    ],
+)
+def test_at_sign_maps_are_refused_with_place_and_reason(text: str, message: str) -> None:
+    with pytest.raises(ValueError, match="^" + re.escape(message)):
+        parse_map(text)
+
+
+def many_robots_text(n_robots: int, width: int = 40) -> str:
+    """A map whose first ``n_robots`` cells in reading order are '@' starts, goal last."""
+    cells = ["@"] * n_robots + ["."] * (-(n_robots + 1) % width) + ["G"]
+    return "".join(char + "\n" * ((i + 1) % width == 0) for i, char in enumerate(cells))
+
+
+@pytest.mark.parametrize("n_robots", [11, 64, 300])
+def test_more_than_ten_robots_print_as_at_signs_and_parse_back(n_robots: int) -> None:
+    grid = parse_map(many_robots_text(n_robots))
+    assert grid.n_robots == n_robots
+    assert grid.starts.tolist() == list(range(n_robots))
+    assert grid.to_text() == many_robots_text(n_robots)
+    assert parse_map(grid.to_text(), name=grid.name) == grid
+
+
+def test_ten_robots_keep_their_digits() -> None:
+    grid = parse_map(many_robots_text(10, width=11))
+    assert grid.to_text() == "0123456789G\n"
+
+
+def test_a_grid_map_of_more_than_ten_robots_needs_its_starts_in_reading_order() -> None:
+    obstacle, goal = np.zeros((2, 6), bool), np.zeros((2, 6), bool)
+    goal[1, 5] = True
+    assert GridMap("ten", obstacle, goal, np.array([9, 8, 7, 6, 5, 4, 3, 2, 1, 0])).n_robots == 10
+    with pytest.raises(
+        ValueError,
+        match=r"GridMap 'eleven': with more than 10 robots the starts must be in reading order, "
+        r"as '@' numbers them, but robot_2 starts at cell 3 and robot_3 at cell 2 \(sort the",
+    ):
+        GridMap("eleven", obstacle, goal, np.array([0, 1, 3, 2, 4, 5, 6, 7, 8, 9, 10]))
+
+
+def test_a_map_file_with_a_byte_order_mark_is_read(tmp_path: Path) -> None:
+    path = tmp_path / "bom.txt"
+    path.write_bytes(b"\xef\xbb\xbf0.\r\n.G\r\n")
+    assert load_map(path).to_text() == "0.\n.G\n"
+    assert load_map(str(path)).name == "bom"
+
+
+@pytest.mark.parametrize(
+    ("content", "detail"),
+    [
+        (b"\x89PNG\r\n\x1a\n\x00\x00", "byte 0x89 at offset 0"),
+        (b"0.G\n\x00\x00\n", "byte 0x00 at offset 4"),
+    ],
+)
+def test_a_binary_map_file_is_not_a_text_file(tmp_path: Path, content: bytes, detail: str) -> None:
+    path = tmp_path / "picture.txt"
+    path.write_bytes(content)
+    message = f"map file {str(path)!r} is not a text file ({detail}; a map file is UTF-8 text"
+    for spec in (path, str(path)):
+        with pytest.raises(ValueError, match="^" + re.escape(message)):
+            load_map(spec)
+
+
+@pytest.mark.parametrize("spec", ["maps/missing", "missing.txt", "/no/such/folder/map"])
+def test_a_missing_map_file_is_named_as_such(spec: str) -> None:
+    with pytest.raises(ValueError, match="^" + re.escape(f"map file {spec!r} does not exist")):
+        load_map(spec)
+    with pytest.raises(ValueError, match="^" + re.escape(f"map file {spec!r} does not exist")):
+        load_map(Path(spec))
+
+
+def test_a_directory_is_not_a_map_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    folder = tmp_path / "maps"
+    folder.mkdir()
+    with pytest.raises(ValueError, match=re.escape(f"map {str(folder)!r} is a directory")):
+        load_map(str(folder))
+    with pytest.raises(ValueError, match=re.escape(f"map file {str(folder)!r} is a directory")):
+        load_map(folder)
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match=r"^map 'maps' is a directory \(give the path of a map"):
+        load_map("maps")
+    with pytest.raises(ValueError, match=r"^map '\.' is a directory"):
+        load_map(".")
+
+
+def test_an_empty_string_is_empty_map_text() -> None:
+    with pytest.raises(ValueError, match=r"^map: the text is empty"):
+        load_map("")
+
+
+def test_goal_distances_count_steps_around_obstacles() -> None:
+    grid = parse_map("0.#G\n..#.\n....")
+    assert goal_distances(grid.obstacle, grid.goal).tolist() == [
+        [7, 6, -1, 0],
+        [6, 5, -1, 1],
+        [5, 4, 3, 2],
+    ]
+
+
 @pytest.mark.parametrize("seed", range(20))
 def test_random_maps_are_valid_and_deterministic_per_seed(seed: int) -> None:
     grid = generate_random_map(6, 7, 3, obstacle_density=0.35, seed=seed)
@@ -203,6 +323,13 @@ def test_random_maps_differ_between_seeds() -> None:
     assert len(texts) == 10
 
 
+def test_random_maps_number_robots_in_reading_order_also_beyond_ten() -> None:
+    grid = generate_random_map(12, 12, 64, obstacle_density=0.1, seed=3)
+    assert grid.n_robots == 64
+    assert np.all(np.diff(grid.starts) > 0)
+    assert parse_map(grid.to_text(), name=grid.name) == grid
+
+
 def test_random_map_with_hopeless_density_falls_back_to_an_open_grid() -> None:
     grid = generate_random_map(2, 2, 3, obstacle_density=0.99, seed=0)
     assert grid.obstacle.sum() == 0
@@ -213,7 +340,7 @@ def test_random_map_with_hopeless_density_falls_back_to_an_open_grid() -> None:
     ("args", "kwargs", "message"),
     [
         ((0, 3, 1), {}, "height and width must be >= 1"),
-        ((3, 3, 11), {}, "n_robots must be 1..10"),
+        ((3, 3, 0), {}, "n_robots must be >= 1"),
         ((1, 2, 2), {}, "a 1 x 2 grid has 2 cells, too few for 2 robots and a goal"),
         ((3, 3, 1), {"obstacle_density": 1.0}, r"obstacle_density must be in \[0, 1\)"),
     ],
@@ -229,4 +356,4 @@ def test_docstring_examples_run() -> None:
     import envs.maps
 
     result = doctest.testmod(envs.maps)
-    assert (result.failed, result.attempted) == (0, 8)
+    assert (result.failed, result.attempted) == (0, 14)
