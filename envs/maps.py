@@ -489,7 +489,7 @@ def load_map(spec: str | os.PathLike[str] | GridMap) -> GridMap:
         return _load_file(path)
     if "/" in spec or os.sep in spec or spec.endswith(".txt"):
         raise ValueError(f"map file {spec!r} does not exist (check the path)")
-    if spec.split("-", 1)[0] in GENERATOR_KINDS:
+    if "-" in spec and spec.split("-", 1)[0] in GENERATOR_KINDS:
         raise ValueError(
             f"map name {spec!r} is not of the form {_NAME_FORM}[-<option><value>...] "
             f"(e.g. maze-50x50-r16-s3)"

@@ -255,7 +255,7 @@ BAD_INPUTS = {
     "unknown flag": (["train", "--speed", "3"], "unrecognized arguments: --speed 3"),
     "map file": (
         ["train", "--map", "{tmp}/bad_map.txt"],
-        "bad_map.txt: map line 1, column 3: unknown character 'x' (expected one of . # G 0-9)",
+        "bad_map.txt: map line 1, column 3: unknown character 'x' (expected one of . # G 0-9 @)",
     ),
     "map name": (
         ["train", "--map", "atlantis"],

@@ -289,6 +289,18 @@ def test_a_bad_name_says_what_and_the_fix(name: str, message: str) -> None:
         load_map(name)
 
 
+def test_a_bare_kind_is_an_unknown_map_that_shows_the_name_form() -> None:
+    with pytest.raises(
+        ValueError,
+        match=re.escape(
+            "unknown map 'maze' (built-in maps: paper, corridor, rooms; generated maps: "
+            "<kind>-<H>x<W>-r<N>-s<seed> with kind maze, rooms, random, open, e.g. "
+            "maze-50x50-r16-s3; or pass a path to a map file or the map text itself)"
+        ),
+    ):
+        load_map("maze")
+
+
 @pytest.mark.parametrize(
     ("args", "options", "message"),
     [
