@@ -11,7 +11,8 @@ map has no goal, so every robot stays on the grid and each call resolves all of 
 variants are timed: the former rule (``tests/collision_reference.py``), the O(n) rule with its
 ``claim`` scratch allocated once (as an engine should call it), and the O(n) rule without one (so
 it allocates a grid-sized array per call, as a caller that passes no ``claim`` gets). Compilation
-happens before the clock starts; the best of ``--repeats`` timings is reported, with the machine.
+happens before the clock starts (and anew in every run: numba's cache would not notice a
+change to the inlined rule); the best of ``--repeats`` timings is reported, with the machine.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ ROBOT_COUNTS = (3, 10, 32, 64)
 OBSTACLE_DENSITY = 0.1
 
 
-@numba.njit(cache=True)
+@numba.njit
 def run_former(cells, actions, live, obstacle, goal):
     """Step ``actions: (steps, n)`` through the former rule; the last cells: ``(n,)``."""
     n = cells.shape[0]
@@ -50,7 +51,7 @@ def run_former(cells, actions, live, obstacle, goal):
     return cells
 
 
-@numba.njit(cache=True)
+@numba.njit
 def run_linear(cells, actions, live, obstacle, goal):
     """Step ``actions`` through the O(n) rule with one ``claim`` for the whole loop."""
     n = cells.shape[0]
@@ -76,7 +77,7 @@ def run_linear(cells, actions, live, obstacle, goal):
     return cells
 
 
-@numba.njit(cache=True)
+@numba.njit
 def run_linear_allocating(cells, actions, live, obstacle, goal):
     """Step ``actions`` through the O(n) rule passing no ``claim``: one allocated per call."""
     n = cells.shape[0]

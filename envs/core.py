@@ -146,94 +146,71 @@ def resolve_moves_into(
     """:func:`resolve_moves` writing into given arrays, for loops that must not allocate.
 
     ``new_cells, bumped, reached, target``: (n_robots,) outputs and scratch; ``flags``:
-    (2, n_robots) bool scratch; ``claim``: (height * width,) int64 scratch that must hold
-    :data:`NO_ROBOT` everywhere on entry and is left so on return (only the cells the step
-    touches are written and reset). Allocate it once per world,
+    (2, n_robots) bool scratch (only its first row is used); ``claim``: (height * width,) int64
+    scratch that must hold :data:`NO_ROBOT` everywhere on entry and is left so on return (only
+    the cells the step touches are written and reset). Allocate it once per world,
     ``np.full(height * width, NO_ROBOT, dtype=np.int64)``; without it the step allocates one.
 
-    The cost is O(n_robots) per step whatever the grid's size: rules 2 and 3 look robots up
-    through ``claim`` by cell instead of comparing every pair, and rule 4 follows a work list
-    from the robots that stay back to the one robot (if any) that proposed each one's cell.
+    The cost is O(n_robots) per step whatever the grid's size: ``claim`` records the one robot
+    proposing each cell (or that several do), which answers rules 2 and 3 without comparing
+    pairs, and rule 4 follows, from each robot that stays, the chain of robots proposing to
+    enter the cell of the one before.
     """
     height, width = obstacle.shape
     n = cells.shape[0]
     if claim is None:
         claim = np.full(height * width, NO_ROBOT, dtype=np.int64)
     moving = flags[0]
-    blocked = flags[1]
+
+    # Rule 1: off the grid or into an obstacle is blocked. The other proposals claim their cell.
     for i in range(n):
         target[i] = cells[i]
         bumped[i] = False
         reached[i] = False
         moving[i] = False
-        blocked[i] = False
-
-    # Rule 1: off the grid or into an obstacle is blocked.
-    for i in range(n):
         if not live[i] or actions[i] == STAY:
             continue
         row = cells[i] // width + ACTION_DELTAS[actions[i], 0]
         col = cells[i] % width + ACTION_DELTAS[actions[i], 1]
         if row < 0 or row >= height or col < 0 or col >= width or obstacle[row, col]:
             bumped[i] = True
-        else:
-            target[i] = row * width + col
-            moving[i] = True
+            continue
+        cell = row * width + col
+        target[i] = cell
+        moving[i] = True
+        claim[cell] = i if claim[cell] == NO_ROBOT else SEVERAL_ROBOTS
 
-    # Rule 3: swaps are blocked. Here claim[cell] is the live robot on the cell.
+    # Rules 2 and 3: a cell claimed by several robots blocks them all; a robot whose cell is
+    # claimed by the robot on its own target is half of a swap. (When several robots claim the
+    # cell of a robot that swaps with one of them, that robot is blocked by rule 4 instead, as
+    # its target's robot stays: the outcome is the same.)
     for i in range(n):
-        if live[i]:
-            claim[cells[i]] = i
-    for i in range(n):
-        if moving[i]:
-            j = claim[target[i]]
-            if j != NO_ROBOT and moving[j] and target[j] == cells[i]:
-                blocked[i] = True
-    for i in range(n):
-        if live[i]:
-            claim[cells[i]] = NO_ROBOT
-
-    # Rule 2: several robots proposing one cell are all blocked. From here on claim[cell] is
-    # the one robot proposing the cell, or SEVERAL_ROBOTS.
-    for i in range(n):
-        if moving[i]:
-            claim[target[i]] = i if claim[target[i]] == NO_ROBOT else SEVERAL_ROBOTS
-    for i in range(n):
-        if moving[i] and claim[target[i]] == SEVERAL_ROBOTS:
-            blocked[i] = True
-    for i in range(n):
-        if blocked[i]:
+        if not moving[i]:
+            continue
+        entering = claim[cells[i]]
+        if claim[target[i]] == SEVERAL_ROBOTS or (entering >= 0 and cells[entering] == target[i]):
             moving[i] = False
             bumped[i] = True
 
-    # Rule 4: a target held by a robot that ends the step in place is blocked; repeat. Every
-    # robot that stays blocks the one robot still moving into its cell, which then stays too:
-    # a work list of robots that stay reaches the fixed point, each robot entering it once.
-    # new_cells serves as the list's storage until rule 5 writes the outcome.
-    work = new_cells
-    n_work = 0
+    # Rule 4: a target held by a robot that ends the step in place is blocked; repeat. Only one
+    # robot can still be moving into any cell, so the robots blocked this way form chains, each
+    # starting behind a robot that stays: following every chain once reaches the fixed point.
     for i in range(n):
-        if live[i] and not moving[i]:
-            work[n_work] = i
-            n_work += 1
-    while n_work > 0:
-        n_work -= 1
-        follower = claim[cells[work[n_work]]]
-        if follower >= 0 and moving[follower]:
+        if not live[i] or moving[i]:
+            continue
+        follower = claim[cells[i]]
+        while follower >= 0 and moving[follower]:
             moving[follower] = False
             bumped[follower] = True
-            work[n_work] = follower
-            n_work += 1
+            follower = claim[cells[follower]]
+
+    # Rule 5: movers arrive; a robot on a goal cell has reached it. Claims are cleared.
     for i in range(n):
         if target[i] != cells[i]:
             claim[target[i]] = NO_ROBOT
-
-    # Rule 5: movers arrive; a robot on a goal cell has reached it.
-    for i in range(n):
         if moving[i]:
             new_cells[i] = target[i]
-            if goal[target[i] // width, target[i] % width]:
-                reached[i] = True
+            reached[i] = goal[target[i] // width, target[i] % width]
         else:
             new_cells[i] = cells[i]
 
