@@ -150,6 +150,7 @@ def resolve_moves_into(
     scratch that must hold :data:`NO_ROBOT` everywhere on entry and is left so on return (only
     the cells the step touches are written and reset). Allocate it once per world,
     ``np.full(height * width, NO_ROBOT, dtype=np.int64)``; without it the step allocates one.
+    ``new_cells`` may be ``cells`` itself, to make the step in place.
 
     The cost is O(n_robots) per step whatever the grid's size: ``claim`` records the one robot
     proposing each cell (or that several do), which answers rules 2 and 3 without comparing

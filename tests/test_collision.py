@@ -303,6 +303,11 @@ def test_the_linear_rule_equals_the_former_pairwise_rule(
         assert resolve_moves(cells, actions, live, obstacle, goal)[0].tolist() == (
             expected[0].tolist()
         )
+        in_place = cells.copy()
+        resolve_moves_into(
+            in_place, actions, live, obstacle, goal, in_place, *outputs[1:], *scratch
+        )
+        assert in_place.tolist() == expected[0].tolist()
         cells = outputs[0].copy()
         live = live & ~outputs[2]
 
