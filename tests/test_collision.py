@@ -312,6 +312,7 @@ def test_the_linear_rule_equals_the_former_pairwise_rule(
         live = live & ~outputs[2]
 
 
+@pytest.mark.slow  # compiles the three variants afresh
 def test_collision_benchmark_runs_and_names_the_machine(tmp_path: Path) -> None:
     script = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_collision.py"
     completed = subprocess.run(
