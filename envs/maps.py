@@ -42,6 +42,7 @@ Examples
 
 from __future__ import annotations
 
+import codecs
 import functools
 import hashlib
 import math
@@ -514,15 +515,18 @@ def _load_file(path: Path) -> GridMap:
         raise ValueError(
             f"map file {str(path)!r} cannot be read: {error.strerror} (check its permissions)"
         ) from None
+    bom = len(codecs.BOM_UTF8) if data.startswith(codecs.BOM_UTF8) else 0
     try:
-        text = data.decode("utf-8-sig")
-        if "\0" in text:  # valid UTF-8, but no text file holds NUL bytes
-            raise UnicodeDecodeError("utf-8", data, data.index(b"\0"), len(data), "NUL byte")
+        text = data[bom:].decode("utf-8")
     except UnicodeDecodeError as error:
+        offset = bom + error.start
+    else:
+        offset = data.find(b"\0")  # valid UTF-8, but a text file holds no NUL byte
+    if offset >= 0:
         raise ValueError(
-            f"map file {str(path)!r} is not a text file (byte 0x{data[error.start]:02x} at "
-            f"offset {error.start}; a map file is UTF-8 text, one line per grid row)"
-        ) from None
+            f"map file {str(path)!r} is not a text file (byte 0x{data[offset]:02x} at offset "
+            f"{offset}; a map file is UTF-8 text, one line per grid row)"
+        )
     try:
         return parse_map(text, name=path.name.removesuffix(".txt"))
     except ValueError as error:

@@ -261,6 +261,7 @@ def test_a_map_file_with_a_byte_order_mark_is_read(tmp_path: Path) -> None:
     [
         (b"\x89PNG\r\n\x1a\n\x00\x00", "byte 0x89 at offset 0"),
         (b"0.G\n\x00\x00\n", "byte 0x00 at offset 4"),
+        (b"\xef\xbb\xbf0.G\n\xff\n", "byte 0xff at offset 7"),
     ],
 )
 def test_a_binary_map_file_is_not_a_text_file(tmp_path: Path, content: bytes, detail: str) -> None:
