@@ -13,6 +13,7 @@ variants are timed: the former rule (``tests/collision_reference.py``), the O(n)
 it allocates a grid-sized array per call, as a caller that passes no ``claim`` gets). Compilation
 happens before the clock starts (and anew in every run: numba's cache would not notice a
 change to the inlined rule); the best of ``--repeats`` timings is reported, with the machine.
+Times are this process's CPU time, so that other work on a shared machine does not count.
 """
 
 from __future__ import annotations
@@ -114,9 +115,9 @@ def best_rate(run, world: tuple, repeats: int) -> float:
     steps = world[1].shape[0]
     best = float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.process_time()
         run(*world)
-        best = min(best, time.perf_counter() - start)
+        best = min(best, time.process_time() - start)
     return steps / best
 
 

@@ -6,7 +6,8 @@ Usage::
 
 Each figure is the best of ``--repeats`` calls of ``generate_map`` (layout, goal, starts and the
 ``GridMap`` validation), and of printing and parsing the map's text. The compiled helpers are
-loaded before the clock starts. Target (issue 10): a 200 x 200 map in well under a second.
+loaded before the clock starts. Times are this process's CPU time, so that other work on a
+shared machine does not count. Target (issue 10): a 200 x 200 map in well under a second.
 """
 
 from __future__ import annotations
@@ -26,9 +27,9 @@ N_ROBOTS = 64
 def best_seconds(call, repeats: int) -> float:
     best = float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.process_time()
         call()
-        best = min(best, time.perf_counter() - start)
+        best = min(best, time.process_time() - start)
     return best
 
 
