@@ -45,6 +45,10 @@ ACTION_DELTAS = np.array([[-1, 0], [1, 0], [0, -1], [0, 1], [0, 0]], dtype=np.in
 #: Ways a learner may look at a cell's surroundings (SPEC section 3.2).
 CONNECTIVITIES = (4, 8)
 
+#: ``claim`` entries of the collision rule: no robot on or proposing the cell, or several.
+NO_ROBOT = -1
+SEVERAL_ROBOTS = -2
+
 _NEIGHBOUR_OFFSETS = {
     4: ((-1, 0), (1, 0), (0, -1), (0, 1)),
     8: ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)),
@@ -86,19 +90,24 @@ def neighbours(height: int, width: int, connectivity: int = 4) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def resolve_moves(cells, actions, live, obstacle, goal):
+def resolve_moves(cells, actions, live, obstacle, goal, claim=None):
     """Apply one simultaneous step of every live robot (SPEC section 1, rules 1-5).
 
     Parameters
     ----------
     cells : (n_robots,) int64
-        Each robot's cell before the step (ignored for robots that are not live).
+        Each robot's cell before the step (ignored for robots that are not live). Live robots
+        are on distinct cells, as the rule itself keeps them.
     actions : (n_robots,) int64
         Each robot's action (ignored for robots that are not live).
     live : (n_robots,) bool
         Robots still on the grid; finished robots hold no tile.
     obstacle, goal : (height, width) bool
         The map.
+    claim : (height * width,) int64, optional
+        Scratch, all :data:`NO_ROBOT` on entry and again on return (see
+        :func:`resolve_moves_into`); a caller that steps many times passes one it keeps, so the
+        step does not allocate one of the grid's size.
 
     Returns
     -------
@@ -125,78 +134,86 @@ def resolve_moves(cells, actions, live, obstacle, goal):
         reached,
         np.empty(n, dtype=np.int64),
         np.empty((2, n), dtype=np.bool_),
+        claim,
     )
     return new_cells, bumped, reached
 
 
 @numba.njit(cache=True, inline="always")
 def resolve_moves_into(
-    cells, actions, live, obstacle, goal, new_cells, bumped, reached, target, flags
+    cells, actions, live, obstacle, goal, new_cells, bumped, reached, target, flags, claim=None
 ):
     """:func:`resolve_moves` writing into given arrays, for loops that must not allocate.
 
     ``new_cells, bumped, reached, target``: (n_robots,) outputs and scratch; ``flags``:
-    (2, n_robots) bool scratch.
+    (2, n_robots) bool scratch (only its first row is used); ``claim``: (height * width,) int64
+    scratch that must hold :data:`NO_ROBOT` everywhere on entry and is left so on return (only
+    the cells the step touches are written and reset). Allocate it once per world,
+    ``np.full(height * width, NO_ROBOT, dtype=np.int64)``; without it the step allocates one.
+    ``new_cells`` may be ``cells`` itself, to make the step in place.
+
+    The cost is O(n_robots) per step whatever the grid's size: ``claim`` records the one robot
+    proposing each cell (or that several do), which answers rules 2 and 3 without comparing
+    pairs, and rule 4 follows, from each robot that stays, the chain of robots proposing to
+    enter the cell of the one before.
     """
     height, width = obstacle.shape
     n = cells.shape[0]
+    if claim is None:
+        claim = np.full(height * width, NO_ROBOT, dtype=np.int64)
     moving = flags[0]
-    blocked = flags[1]
+
+    # Rule 1: off the grid or into an obstacle is blocked. The other proposals claim their cell.
     for i in range(n):
-        new_cells[i] = cells[i]
         target[i] = cells[i]
         bumped[i] = False
         reached[i] = False
         moving[i] = False
-        blocked[i] = False
-
-    # Rule 1: off the grid or into an obstacle is blocked.
-    for i in range(n):
         if not live[i] or actions[i] == STAY:
             continue
         row = cells[i] // width + ACTION_DELTAS[actions[i], 0]
         col = cells[i] % width + ACTION_DELTAS[actions[i], 1]
         if row < 0 or row >= height or col < 0 or col >= width or obstacle[row, col]:
             bumped[i] = True
-        else:
-            target[i] = row * width + col
-            moving[i] = True
+            continue
+        cell = row * width + col
+        target[i] = cell
+        moving[i] = True
+        claim[cell] = i if claim[cell] == NO_ROBOT else SEVERAL_ROBOTS
 
-    # Rules 2 and 3: several robots proposing one cell, and swaps, are all blocked.
+    # Rules 2 and 3: a cell claimed by several robots blocks them all; a robot whose cell is
+    # claimed by the robot on its own target is half of a swap. (When several robots claim the
+    # cell of a robot that swaps with one of them, that robot is blocked by rule 4 instead, as
+    # its target's robot stays: the outcome is the same.)
     for i in range(n):
         if not moving[i]:
             continue
-        for j in range(n):
-            if j == i or not moving[j]:
-                continue
-            if target[j] == target[i] or (target[i] == cells[j] and target[j] == cells[i]):
-                blocked[i] = True
-                break
-    for i in range(n):
-        if blocked[i]:
+        entering = claim[cells[i]]
+        if claim[target[i]] == SEVERAL_ROBOTS or (entering >= 0 and cells[entering] == target[i]):
             moving[i] = False
             bumped[i] = True
 
-    # Rule 4: a target held by a robot that ends the step in place is blocked; repeat.
-    changed = True
-    while changed:
-        changed = False
-        for i in range(n):
-            if not moving[i]:
-                continue
-            for j in range(n):
-                if j != i and live[j] and not moving[j] and cells[j] == target[i]:
-                    moving[i] = False
-                    bumped[i] = True
-                    changed = True
-                    break
-
-    # Rule 5: movers arrive; a robot on a goal cell has reached it.
+    # Rule 4: a target held by a robot that ends the step in place is blocked; repeat. Only one
+    # robot can still be moving into any cell, so the robots blocked this way form chains, each
+    # starting behind a robot that stays: following every chain once reaches the fixed point.
     for i in range(n):
+        if not live[i] or moving[i]:
+            continue
+        follower = claim[cells[i]]
+        while follower >= 0 and moving[follower]:
+            moving[follower] = False
+            bumped[follower] = True
+            follower = claim[cells[follower]]
+
+    # Rule 5: movers arrive; a robot on a goal cell has reached it. Claims are cleared.
+    for i in range(n):
+        if target[i] != cells[i]:
+            claim[target[i]] = NO_ROBOT
         if moving[i]:
             new_cells[i] = target[i]
-            if goal[target[i] // width, target[i] % width]:
-                reached[i] = True
+            reached[i] = goal[target[i] // width, target[i] % width]
+        else:
+            new_cells[i] = cells[i]
 
 
 @numba.njit(cache=True, inline="always")

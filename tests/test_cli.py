@@ -85,7 +85,17 @@ def test_help_lists_every_config_flag_with_its_field_doc(command, capsys):
         ("maps", ["NAME"]),
         ("inspect", ["FILE.rrd"]),
         ("view", ["--web", "--port"]),
-        ("ablation", ["--runs", "--readings", "--initial-thresholds", "--threshold-warmups", "--confidence", "--window"]),
+        (
+            "ablation",
+            [
+                "--runs",
+                "--readings",
+                "--initial-thresholds",
+                "--threshold-warmups",
+                "--confidence",
+                "--window",
+            ],
+        ),
     ],
 )
 def test_help_of_every_command(command, flags, capsys):
@@ -256,7 +266,7 @@ BAD_INPUTS = {
     "unknown flag": (["train", "--speed", "3"], "unrecognized arguments: --speed 3"),
     "map file": (
         ["train", "--map", "{tmp}/bad_map.txt"],
-        "bad_map.txt: map line 1, column 3: unknown character 'x' (expected one of . # G 0-9)",
+        "bad_map.txt: map line 1, column 3: unknown character 'x' (expected one of . # G 0-9 @)",
     ),
     "map name": (
         ["train", "--map", "atlantis"],
@@ -452,3 +462,24 @@ def test_maps_lists_the_built_in_maps_and_prints_one(tmp_path, capsys):
     path = tmp_path / "mine.txt"
     path.write_text(out)
     assert run(["maps", path], capsys)[1] == out
+
+
+def test_maps_generate_prints_what_the_name_gives(tmp_path, capsys):
+    status, out, _ = run(["maps", "generate", "rooms", "--size", "12x16", "--robots", "5",
+                          "--seed", "2"], capsys)  # fmt: skip
+    assert status == 0
+    status, by_name, _ = run(["maps", "rooms-12x16-r5-s2"], capsys)
+    assert status == 0 and by_name == out
+    lines = out.splitlines()
+    assert len(lines) == 12 and {len(line) for line in lines} == {16}
+    assert sum(line.count(str(i)) for line in lines for i in range(5)) == 5
+    target = tmp_path / "rooms.map.txt"
+    assert run(["maps", "generate", "rooms", "--size", "12x16", "--robots", "5", "--seed", "2",
+                "--out", target], capsys)[0] == 0  # fmt: skip
+    assert target.read_text() == out
+    status, _, err = run(["maps", "generate", "rooms", "--out", target], capsys)
+    assert status == 2 and "already exists; pass --force" in err
+    status, _, err = run(["maps", "generate", "--size", "5x5"], capsys)
+    assert status == 2 and "needs a KIND" in err
+    status, _, err = run(["maps", "generate", "maze", "--size", "5by5"], capsys)
+    assert status == 2 and "is not a size HxW" in err
