@@ -15,23 +15,35 @@ import pettingzoo
 
 from envs import grid_navigation_v0
 from envs.core import ACTION_DELTAS, N_ACTIONS, Action, action_targets, neighbours
-from envs.maps import MAPS, GridMap, generate_random_map, load_map, parse_map
+from envs.maps import (
+    GENERATOR_KINDS,
+    MAPS,
+    GridMap,
+    generate_map,
+    generate_random_map,
+    load_map,
+    parse_map,
+    shortest_paths,
+)
 
 ENV_ID = "ose/GridNavigation-v0"
 
 __all__ = [
     "ACTION_DELTAS",
     "ENV_ID",
+    "GENERATOR_KINDS",
     "MAPS",
     "N_ACTIONS",
     "Action",
     "GridMap",
     "action_targets",
+    "generate_map",
     "generate_random_map",
     "grid_navigation_v0",
     "load_map",
     "neighbours",
     "parse_map",
+    "shortest_paths",
 ]
 
 # pettingzoo.register warns when an id is registered twice (e.g. after importlib.reload).
