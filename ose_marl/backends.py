@@ -16,6 +16,8 @@ import math
 import multiprocessing
 import os
 import signal
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -25,6 +27,7 @@ import numpy as np
 import polars as pl
 
 from ose_marl.config import TrainConfig
+from ose_marl.processes import DeferredInterrupt
 from ose_marl.recording import NullRecorder
 
 ENGINES = ("fast", "pettingzoo")
@@ -33,6 +36,8 @@ ENGINES = ("fast", "pettingzoo")
 TASKS_PER_WORKER = 4
 #: Largest chunk of runs in one fast-engine task (keeps the progress bar moving).
 MAX_FAST_CHUNK = 50
+#: How often a worker checks that its parent still runs.
+ORPHAN_CHECK_SECONDS = 0.25
 
 
 @dataclass(frozen=True)
@@ -142,11 +147,27 @@ class Backend(Protocol):
         Ctrl-C, stop the outstanding tasks and re-raise KeyboardInterrupt."""
 
 
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the system tells it)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 class LocalBackend:
-    """A pool of ``workers`` fresh worker processes on this machine; 1 runs in this process."""
+    """A pool of ``workers`` fresh worker processes on this machine; 1 runs in this process.
+
+    ``workers`` is capped at :func:`available_cores` (``requested`` keeps what was asked): the
+    runs are CPU-bound, so more processes than cores only add start-up time and the memory of
+    one more interpreter each (a few hundred MB), and results do not depend on the number.
+
+    A worker ends as soon as its parent does, however the parent ended (``kill -9`` included).
+    In this process, Ctrl-C is held while a task's compiled code runs and takes effect after it.
+    """
 
     def __init__(self, workers: int | None = None) -> None:
-        self.workers = workers or os.cpu_count() or 1
+        self.requested = workers
+        self.workers = min(workers or available_cores(), available_cores())
 
     def run(
         self,
@@ -155,14 +176,19 @@ class LocalBackend:
         on_status: Callable[[str], None] = lambda message: None,
     ) -> None:
         if self.workers == 1 or len(tasks) <= 1:
-            for task in tasks:
-                on_result(run_task(task))
+            with DeferredInterrupt() as interrupt:
+                for task in tasks:
+                    on_result(run_task(task))
+                    interrupt.check()
             return
         # spawn: a fresh interpreter per worker (forking a process that runs polars' and numba's
         # threads can deadlock); workers ignore Ctrl-C so that only this process handles it.
         context = multiprocessing.get_context("spawn")
         pool = ProcessPoolExecutor(
-            min(self.workers, len(tasks)), mp_context=context, initializer=_ignore_sigint
+            min(self.workers, len(tasks)),
+            mp_context=context,
+            initializer=_start_worker,
+            initargs=(os.getpid(),),
         )
         try:
             futures = {pool.submit(run_task, task): task for task in tasks}
@@ -171,7 +197,7 @@ class LocalBackend:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in sorted(finished, key=lambda f: futures[f].index):
                     on_result(future.result())
-        except KeyboardInterrupt:
+        except BaseException:  # Ctrl-C, or a result that could not be saved: stop now
             _terminate_workers(pool)
             raise
         finally:
@@ -179,7 +205,8 @@ class LocalBackend:
 
 
 def _terminate_workers(pool: ProcessPoolExecutor) -> None:
-    """Stop the workers now, mid-task (Python >= 3.14 has a method for it; before, its processes)."""
+    """Stop the workers now, mid-task (Python >= 3.14 has a method for it; before, its
+    processes)."""
     terminate = getattr(pool, "terminate_workers", None)
     if terminate is not None:
         terminate()
@@ -188,5 +215,23 @@ def _terminate_workers(pool: ProcessPoolExecutor) -> None:
         process.terminate()
 
 
-def _ignore_sigint() -> None:
+def _start_worker(parent: int) -> None:
+    """Every pool worker's initializer: Ctrl-C is the parent's to handle, and the worker exits
+    when its parent is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    watchdog = threading.Thread(
+        target=_exit_when_orphaned, args=(parent,), name="exit-when-orphaned", daemon=True
+    )
+    watchdog.start()
+
+
+def _exit_when_orphaned(parent: int) -> None:
+    """Exit this process once ``parent`` has ended (the system then gives it another parent).
+
+    Without this a worker whose parent was killed waits forever for tasks that never come. It
+    polls because there is nothing portable to wait on; while a task's compiled code holds the
+    interpreter, the check waits for the task to end.
+    """
+    while os.getppid() == parent:
+        time.sleep(ORPHAN_CHECK_SECONDS)
+    os._exit(1)

@@ -5,34 +5,49 @@ Commands: ``train`` (one run, the main job), ``experiment`` (many runs of severa
 every configuration field are generated from the dataclasses of :mod:`ose_marl.config`, their help
 from the fields' ``help`` metadata, and the paper's symbol of a field is an alias (``--h``).
 
-A user mistake prints one line ``ose-marl: error: <message>`` to stderr and exits with status 2.
+A user mistake prints one line ``ose-marl: error: <message>`` to stderr and exits with status 2;
+so does a file that cannot be written (named, with the system's reason). Ctrl-C prints what was
+kept and exits with 130, also when the shell started the command with Ctrl-C ignored (a
+background job); a closed output pipe (``| head``) ends the command quietly.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shlex
+import shutil
+import signal
 import sys
 import time
 import typing
 from collections.abc import Callable, Sequence
 from dataclasses import fields, replace
+from pathlib import Path
 from typing import Any
 
 from envs.maps import MAPS, load_map
-from ose_marl.backends import ENGINES
-from ose_marl.config import ALGORITHMS, EliminationConfig, LearnerConfig, TrainConfig
+from ose_marl.backends import ENGINES, LocalBackend
+from ose_marl.config import (
+    ALGORITHMS,
+    MAX_EPISODES,
+    EliminationConfig,
+    LearnerConfig,
+    TrainConfig,
+)
 from ose_marl.experiment import run_experiment, run_table1
 from ose_marl.paper import PAPER_STARTS, variant
+from ose_marl.processes import DeferredInterrupt
 from ose_marl.recording import EpisodeCounter, FanOut
 from ose_marl.report import summary_table, text_table, train_summary
 from ose_marl.runs import check_run_files, run_files, save_run
 from ose_marl.training import train
 
 PROG = "ose-marl"
-#: Exit status of a user mistake (argparse's own) and of Ctrl-C (128 + SIGINT).
-USAGE_ERROR, INTERRUPTED = 2, 130
+#: Exit status of a user mistake (argparse's own), of Ctrl-C (128 + SIGINT) and of a closed
+#: output pipe (128 + SIGPIPE, as if the pipe's signal had ended the command).
+USAGE_ERROR, INTERRUPTED, BROKEN_PIPE = 2, 130, 141
 
 #: The configuration sections: (name, dataclass); "training" is TrainConfig's own fields.
 SECTIONS: tuple[tuple[str, type], ...] = (
@@ -172,11 +187,15 @@ def _start(text: str) -> int | None:
     if text.lower() == "none":
         return None
     try:
-        return int(text)
+        value = int(text)
     except ValueError:
+        value = 0
+    if not 1 <= value <= MAX_EPISODES:
         raise argparse.ArgumentTypeError(
-            f"{text!r} is neither 'none' (the baseline) nor an episode number"
-        ) from None
+            f"{text!r} is neither 'none' (the baseline) nor an episode number in "
+            f"[1, {MAX_EPISODES}]"
+        )
+    return value
 
 
 def _bounded_int(low: int, high: int) -> Callable[[str], int]:
@@ -217,24 +236,76 @@ def _progress_bar(total: int, unit: str):
 # -- commands ---------------------------------------------------------------------------------
 
 
+class _GuardedRecording:
+    """The dashboard recorder, whose writer's failure (a full disk, say) becomes one ``OSError``
+    naming the recording instead of the recording library's traceback."""
+
+    def __init__(self, recorder, path: Path) -> None:
+        self.recorder = recorder
+        self.path = path
+
+    def on_run_start(self, info) -> None:
+        with self._guard():
+            self.recorder.on_run_start(info)
+
+    def on_episode_start(self, episode, cells) -> None:
+        with self._guard():
+            self.recorder.on_episode_start(episode, cells)
+
+    def on_step(self, step, cells) -> None:
+        with self._guard():
+            self.recorder.on_step(step, cells)
+
+    def on_episode_end(self, episode, learners, rows) -> None:
+        with self._guard():
+            self.recorder.on_episode_end(episode, learners, rows)
+
+    def on_run_end(self, completed) -> None:
+        with self._guard():
+            self.recorder.on_run_end(completed)
+
+    @contextlib.contextmanager
+    def _guard(self):
+        try:
+            yield
+        except (RuntimeError, OSError) as error:  # what rerun raises when its file sink fails
+            reason = error.strerror if isinstance(error, OSError) and error.strerror else error
+            free = shutil.disk_usage(self.path.parent).free
+            raise OSError(
+                f"cannot write the recording {self.path}: {reason} ({free // 1024} kB free on "
+                "its file system; --no-record trains without a recording)"
+            ) from None
+
+
 def command_train(args: argparse.Namespace) -> int:
     config = build_config(args)
     files = run_files(config, args.out)
-    check_run_files(files, force=args.force)
+    removed = check_run_files(files, force=args.force)
+    _print_notes([f"removed {path}, left half-written by a killed run" for path in removed])
     # The recording is written under a hidden name and published whole when the run is saved.
-    partial = files.recording.with_name(f".{files.recording.name}.{os.getpid()}.partial")
+    partial = files.partial_recording()
     dashboard = None
     if args.record:
+        # rerun logs its writer's errors on stderr itself; the one-line error below says them.
+        os.environ.setdefault("RUST_LOG", "off")
         import viz  # lazily: rerun is only needed when recording
 
-        dashboard = viz.RunRecorder(partial, record_steps=args.record_steps)
+        dashboard = _GuardedRecording(
+            viz.RunRecorder(partial, record_steps=args.record_steps), files.recording
+        )
     try:
-        with _progress_bar(config.episodes, "episode") as bar:
-            counter = EpisodeCounter(lambda episode: bar.update(1))
-            result = train(config, recorder=FanOut(counter, dashboard))
-        save_run(result, files, recorded=args.record)
-        if args.record:
-            os.replace(partial, files.recording)
+        # Ctrl-C takes effect at the end of an episode, never inside compiled code; once the
+        # last episode is done the run is saved whatever.
+        with DeferredInterrupt() as interrupt, _progress_bar(config.episodes, "episode") as bar:
+
+            def episode_done(episode: int) -> None:
+                bar.update(1)
+                interrupt.check()
+
+            result = train(config, recorder=FanOut(EpisodeCounter(episode_done), dashboard))
+            save_run(result, files, recorded=args.record)
+            if args.record:
+                os.replace(partial, files.recording)
     except KeyboardInterrupt:
         raise KeyboardInterrupt("interrupted: training stopped, nothing written") from None
     finally:
@@ -252,11 +323,16 @@ def command_train(args: argparse.Namespace) -> int:
 
 
 def _experiment_options(args: argparse.Namespace) -> dict[str, Any]:
-    return {
-        "workers": args.workers,
-        "engine": args.engine,
-        "resume": args.resume,
-    }
+    backend = LocalBackend(args.workers)
+    if args.workers is not None and backend.workers < args.workers:
+        _print_notes(
+            [
+                f"--workers {args.workers} is more than the {backend.workers} cores this "
+                f"process may use: running {backend.workers} (more processes than cores only "
+                "add start-up time and a few hundred MB of memory each)"
+            ]
+        )
+    return {"backend": backend, "engine": args.engine, "resume": args.resume}
 
 
 def _print_notes(notes: list[str]) -> None:
@@ -509,12 +585,22 @@ def _one_line(error: BaseException) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``ose-marl``; returns the exit status (2 for a user mistake, 130 for Ctrl-C)."""
     args = build_parser().parse_args(argv)
+    # A shell starts a background job (`ose-marl train &`) with SIGINT ignored, and Python then
+    # leaves it ignored: `kill -INT` must still stop the command.
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        return args.handler(args)
+        status = args.handler(args)
+        sys.stdout.flush()  # here, so that a closed pipe is met below, not at exit
+        return status
     except KeyboardInterrupt as interrupt:
         message = _one_line(interrupt) if str(interrupt) else "interrupted"
         print(f"{PROG}: {message}", file=sys.stderr)
         return INTERRUPTED
+    except BrokenPipeError:
+        # The reader went away (`| head`): stop quietly, and let nothing flush into the pipe.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return BROKEN_PIPE
     except (ValueError, OSError) as error:  # user mistakes: bad values, files, folders
         print(f"{PROG}: error: {_one_line(error)}", file=sys.stderr)
         return USAGE_ERROR

@@ -1,4 +1,4 @@
-"""Configuration: frozen, validated dataclasses shared by the library, the CLI and the results files.
+"""Configuration: frozen, validated dataclasses shared by the library, the CLI and results files.
 
 Every field carries a one-line ``help`` in its metadata; the command line builds its flags and
 ``--help`` from them, and results files store ``TrainConfig.to_dict()`` so a run can be repeated.
@@ -80,7 +80,9 @@ def _check_number(
 ) -> None:
     _check_type(owner, name, value, kind)
     low_ok = value > low if open_low else value >= low
-    if not (math.isfinite(value) and low_ok and value <= high):
+    # Not math.isfinite on an int: a JSON integer of any size would overflow a float.
+    finite = not isinstance(value, float) or math.isfinite(value)
+    if not (finite and low_ok and value <= high):
         bracket = "(" if open_low else "["
         what = "an integer in" if kind is int else "in"
         _fail(owner, name, value, f"{what} {bracket}{_bound(low)}, {_bound(high)}]")
@@ -215,7 +217,7 @@ class TrainConfig:
     elimination: EliminationConfig = field(default_factory=EliminationConfig)
     episodes: int = _field("episodes K per run, >= 1", default=100)
     seed: int = _field("seed of the run; every robot's generator derives from it", default=0)
-    map: GridMap = _field(
+    map: GridMap = _field(  # noqa: RUF009 - a name, resolved to a GridMap in __post_init__
         "built-in map name, generated map name, map file path, or map text", default="paper"
     )
     max_cycles: int = _field("steps after which every live robot is truncated, >= 1", default=500)
@@ -234,7 +236,10 @@ class TrainConfig:
         if not isinstance(self.map, GridMap):
             if not isinstance(self.map, (str, os.PathLike)) or not str(self.map).strip():
                 _fail(owner, "map", self.map, "a map name, a map file path or map text")
-            object.__setattr__(self, "map", load_map(self.map))
+            try:
+                object.__setattr__(self, "map", load_map(self.map))
+            except OSError as error:  # a path the system refuses to look at (too long, say)
+                _fail(owner, "map", self.map, f"a readable map file ({error.strerror})")
         rewards = self.rewards
         if isinstance(rewards, (str, bytes)) or not hasattr(rewards, "__len__"):
             _fail(owner, "rewards", rewards, "three numbers (move, goal, bump)")
@@ -318,17 +323,19 @@ class TrainConfig:
             raise ValueError(f"{source} is a directory (pass a .toml or .json file)") from None
         except UnicodeDecodeError:
             raise ValueError(f"{source} is not a UTF-8 text file") from None
+        # ValueError beyond the decoders' own: an integer of more digits than Python converts;
+        # RecursionError: nesting deeper than the decoder's recursion.
         if path.suffix == ".json":
             try:
                 data = json.loads(text)
-            except json.JSONDecodeError as error:
+            except (ValueError, RecursionError) as error:
                 raise ValueError(f"{source}: invalid JSON: {error}") from None
             if isinstance(data, dict) and isinstance(data.get("config"), dict):
                 data = data["config"]
         else:
             try:
                 data = tomllib.loads(text)
-            except tomllib.TOMLDecodeError as error:
+            except (ValueError, RecursionError) as error:
                 raise ValueError(f"{source}: invalid TOML: {error}") from None
         return cls.from_dict(data, source=source)
 
@@ -345,7 +352,7 @@ def _reject_unknown(
     data: dict[str, Any], cls: type, where: str, exclude: tuple[str, ...] = ()
 ) -> None:
     known = {f.name for f in fields(cls)} - set(exclude)
-    unknown = sorted(set(data) - known)
+    unknown = sorted(str(key) for key in set(data) - known)
     if unknown:
         prefix = f"{where} " if where else ""
         raise ValueError(

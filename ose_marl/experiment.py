@@ -13,6 +13,7 @@ metrics (:mod:`ose_marl.metrics`). :func:`run_table1` adds the paper's protocol
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -27,7 +28,7 @@ from tqdm import tqdm
 
 from ose_marl.backends import ENGINES, Backend, LocalBackend, TaskResult, plan_tasks
 from ose_marl.config import TrainConfig
-from ose_marl.folder import ExperimentFolder, config_slug
+from ose_marl.folder import ExperimentFolder, config_slug, folder_lock
 from ose_marl.io import package_versions, write_atomic_text
 from ose_marl.metrics import summarize
 from ose_marl.tables import EXPERIMENT_SCHEMA
@@ -68,6 +69,7 @@ def run_experiment(
     rel_tol: float = 0.05,
     abs_tol: float = 1.0,
     keep_eliminations: bool = False,
+    extra_files: Sequence[str] = (),
 ) -> ExperimentResult:
     """Run every configuration ``runs`` times (run i with seed ``config.seed + i``).
 
@@ -85,8 +87,8 @@ def run_experiment(
         :class:`~ose_marl.backends.LocalBackend` of ``workers`` processes (default: every core;
         1 runs in this process).
     engine
-        ``fast`` (:func:`ose_marl.engine.run_batch`) or ``pettingzoo`` (:func:`ose_marl.training.train`
-        per run); both give the same tables.
+        ``fast`` (:func:`ose_marl.engine.run_batch`) or ``pettingzoo``
+        (:func:`ose_marl.training.train` per run); both give the same tables.
     resume, force
         What to do with an output folder that already holds files: continue the same experiment,
         or remove its results and start over. Without either such a folder is refused.
@@ -97,6 +99,11 @@ def run_experiment(
     keep_eliminations
         Also return when each state was eliminated (for experiment recordings); needs every
         configuration to run in this call (no ``resume``).
+    extra_files
+        Files (relative to ``out``) the caller writes there beside the experiment's, listed in
+        ``experiment.json`` so that a later ``force`` removes them too.
+
+    The output folder is used by one process at a time (:class:`ose_marl.folder.FolderLock`).
 
     With worker processes the workers are fresh interpreters (``spawn``), so a script that calls
     this must guard its top level with ``if __name__ == "__main__":``.
@@ -107,6 +114,10 @@ def run_experiment(
         Bad arguments, or ``resume`` into a folder that holds a different experiment.
     FileExistsError
         ``out`` holds files and neither ``resume`` nor ``force`` was given.
+    ose_marl.folder.FolderInUseError
+        Another running process uses ``out``.
+    OSError
+        A file could not be written (it is named; finished configurations are on disk).
     ExperimentInterrupted
         Ctrl-C; finished configurations are on disk.
     """
@@ -125,48 +136,67 @@ def run_experiment(
         "seeds": "run i of a configuration uses seed config.seed + i",
         "versions": package_versions(),
     }
-    folder = None if out is None else ExperimentFolder(out, configs)
-    done: dict[int, pl.DataFrame] = {}
-    if folder is not None:
-        folder.prepare(settings, resume=resume, force=force)
-        if resume:
-            done = folder.finished(runs)
-    pending = [index for index in range(len(configs)) if index not in done]
-    workers_hint = getattr(backend, "workers", None) or 1
-    tasks = plan_tasks(
-        configs, pending, runs, engine, workers_hint, keep_eliminations=keep_eliminations
-    )
-    collect = _Collector(configs, tasks, folder, done)
-    bar = tqdm(
-        total=len(pending) * runs, unit="run", desc="runs", disable=None if progress else True,
-        file=sys.stderr, dynamic_ncols=True,
-    )  # fmt: skip
+    folder = None if out is None else ExperimentFolder(out, configs, extra_files)
+    with contextlib.nullcontext() if folder is None else folder.locked():
+        done: dict[int, pl.DataFrame] = {}
+        if folder is not None:
+            folder.prepare(settings, resume=resume, force=force)
+            if resume:
+                done = folder.finished(runs)
+        pending = [index for index in range(len(configs)) if index not in done]
+        workers_hint = getattr(backend, "workers", None) or 1
+        tasks = plan_tasks(
+            configs, pending, runs, engine, workers_hint, keep_eliminations=keep_eliminations
+        )
+        collect = _Collector(configs, tasks, folder, done)
+        bar = tqdm(
+            total=len(pending) * runs, unit="run", desc="runs", disable=None if progress else True,
+            file=sys.stderr, dynamic_ncols=True,
+        )  # fmt: skip
 
-    def on_result(result: TaskResult) -> None:
-        collect(result)
-        bar.update(result.task.n_runs)
+        def on_result(result: TaskResult) -> None:
+            collect(result)
+            bar.update(result.task.n_runs)
 
-    try:
-        with bar:
-            backend.run(tasks, on_result, bar.set_description)
-    except KeyboardInterrupt:
-        finished = f"interrupted: {collect.saved} of {len(configs)} configurations saved"
-        if folder is None:
-            raise ExperimentInterrupted(f"{finished}; nothing is kept (no output folder)") from None
-        raise ExperimentInterrupted(
-            f"{finished} in {folder.path}; run the same command again with --resume to finish "
-            "the rest"
-        ) from None
-    table = pl.concat([done[index] for index in range(len(configs))])
-    summary = summarize(table, rel_tol=rel_tol, abs_tol=abs_tol)
-    if folder is not None:
-        folder.save_tables(table, summary)
+        try:
+            with bar:
+                backend.run(tasks, on_result, bar.set_description)
+            table = pl.concat([done[index] for index in range(len(configs))])
+            summary = summarize(table, rel_tol=rel_tol, abs_tol=abs_tol)
+            if folder is not None:
+                folder.save_tables(table, summary)
+        except KeyboardInterrupt:
+            raise ExperimentInterrupted(_interrupted(collect, folder)) from None
+        except OSError as error:
+            if folder is None or error.errno is None:
+                raise
+            # A file the folder could not take (a full disk, say): what is saved stays usable.
+            raise OSError(
+                error.errno,
+                f"{error.strerror}; {_saved(collect, folder)}: fix that, then run the same "
+                "command again with --resume to finish the rest",
+                error.filename,
+            ) from None
     return ExperimentResult(
         table,
         summary,
         None if folder is None else folder.path,
         [] if folder is None else folder.notes,
         {configs[index].label: array for index, array in collect.eliminated_at.items()},
+    )
+
+
+def _saved(collect: _Collector, folder: ExperimentFolder | None) -> str:
+    where = "" if folder is None else f" in {folder.path}"
+    return f"{collect.saved} of {len(collect.configs)} configurations saved{where}"
+
+
+def _interrupted(collect: _Collector, folder: ExperimentFolder | None) -> str:
+    if folder is None:
+        return f"interrupted: {_saved(collect, folder)}; nothing is kept (no output folder)"
+    return (
+        f"interrupted: {_saved(collect, folder)}; run the same command again with --resume to "
+        "finish the rest"
     )
 
 
@@ -273,15 +303,8 @@ def run_table1(
 
     configs = paper_protocol(base)
     out = Path(out)
-    if force and out.is_dir():  # our own files only; run_experiment removes its own
-        for name in TABLE1_FILES:
-            (out / name).unlink(missing_ok=True)
     tolerances = {"rel_tol": rel_tol, "abs_tol": abs_tol}
-    result = run_experiment(configs, runs, out=out, force=force, **tolerances, **options)
     episodes = base.episodes
-    markdown = table1_markdown(result.summary, runs=runs, episodes=episodes, **tolerances)
-    write_atomic_text(out / "table1.md", markdown)
-    plot_figure6(result.table, out / "figure6.png", **tolerances)
     document = {
         "protocol": "paper Table 1 (SPEC section 4): q_lambda and sarsa_lambda, each as baseline "
         "and with OSE for elimination start p in 1, 3, 5, 7, 9, 11",
@@ -299,8 +322,15 @@ def run_table1(
                 "config": config.to_dict(),
             }
             for config in configs
-        ],  # fmt: skip
+        ],
         "versions": package_versions(),
     }
-    write_atomic_text(out / "config.json", json.dumps(document, indent=2) + "\n")
+    with folder_lock(out):  # the report too is written while this process holds the folder
+        result = run_experiment(
+            configs, runs, out=out, force=force, extra_files=TABLE1_FILES, **tolerances, **options
+        )
+        markdown = table1_markdown(result.summary, runs=runs, episodes=episodes, **tolerances)
+        write_atomic_text(out / "table1.md", markdown)
+        plot_figure6(result.table, out / "figure6.png", **tolerances)
+        write_atomic_text(out / "config.json", json.dumps(document, indent=2) + "\n")
     return Table1Result(result, markdown)

@@ -1,4 +1,5 @@
-"""An experiment's output folder: what it holds, and how it is started, resumed and forced.
+"""An experiment's output folder: what it holds, who may use it, and how it is started, resumed
+and forced.
 
 ::
 
@@ -7,31 +8,51 @@
     out/configs/<slug>.parquet   one configuration's rows, written as soon as it is complete
     out/episodes.parquet         every configuration's rows (tables.EXPERIMENT_SCHEMA)
     out/summary.parquet          one row per configuration (tables.SUMMARY_SCHEMA)
+    out/.ose-marl.lock           while a process uses the folder: which one (FolderLock)
 
-Every file is written atomically. A folder that already holds files is refused unless
-``resume`` (finished configurations are read back instead of run again; the folder must hold
-the same experiment, compared field by field, maps by content) or ``force`` (the files this
-experiment's ``experiment.json`` lists are removed first, and nothing else). This module knows
-nothing of how the runs are scheduled (:mod:`ose_marl.backends`).
+One process at a time: :class:`FolderLock` refuses a folder that another running process uses,
+naming it, and takes over the lock a killed process left behind. Every file is written
+atomically. A folder that already holds files is refused unless ``resume`` (finished
+configurations are read back instead of run again; the folder must hold the same experiment,
+compared field by field, maps by content; a corrupt configuration file is noted and re-run) or
+``force`` (the files this experiment's ``experiment.json`` lists are removed first, and nothing
+else). This module knows nothing of how the runs are scheduled (:mod:`ose_marl.backends`).
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import fcntl
 import json
 import os
 import re
+import socket
+import sys
+import time
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import polars as pl
 
 from ose_marl.config import TrainConfig
-from ose_marl.io import ensure_folder, write_atomic_text, write_parquet_atomic
+from ose_marl.io import (
+    ensure_folder,
+    remove_stale_temporaries,
+    write_atomic_text,
+    write_parquet_atomic,
+)
+from ose_marl.processes import is_running, process_start_time
+from ose_marl.tables import EXPERIMENT_SCHEMA
 
 EXPERIMENT_FILE = "experiment.json"
 EPISODES_FILE = "episodes.parquet"
 SUMMARY_FILE = "summary.parquet"
 CONFIGS_DIR = "configs"
+LOCK_FILE = ".ose-marl.lock"
+#: flock errors of file systems that do not support it; the lock record alone then decides.
+NO_FLOCK = (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS)
 
 
 def config_slug(config: TrainConfig) -> str:
@@ -39,17 +60,160 @@ def config_slug(config: TrainConfig) -> str:
     return re.sub(r"[^a-z0-9]+", "-", config.label.lower().replace("p=", "p")).strip("-")
 
 
+class FolderInUseError(OSError):
+    """The output folder is used by another running process (the message names it)."""
+
+
+class FolderLock:
+    """Exclusive use of an output folder by one process at a time.
+
+    The lock is the file ``.ose-marl.lock`` in the folder: its process holds an ``flock`` on it
+    while it runs, and writes into it who it is (pid, process start time, host, command). The
+    system releases the flock when a process ends in any way, ``kill -9`` included; the record it
+    leaves behind is then *stale* and the next process takes the lock over. A record counts as
+    live only while a process with its pid *and* start time runs (a later process that reuses the
+    pid does not count), or when it comes from another host, which cannot be checked: so a file
+    system whose flock is not shared between processes (some network mounts) still refuses a
+    folder in use.
+
+    Use it through :func:`folder_lock`.
+    """
+
+    def __init__(self, folder: str | os.PathLike[str]) -> None:
+        self.folder = Path(folder)
+        self.path = self.folder / LOCK_FILE
+        self.stale: dict[str, Any] | None = None
+        """The record of the ended process whose lock was taken over, if any."""
+        self._descriptor: int | None = None
+
+    def acquire(self) -> None:
+        """Take the lock, or raise :class:`FolderInUseError` naming the process that holds it."""
+        while True:
+            descriptor = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _read_record(descriptor)
+                os.close(descriptor)
+                raise FolderInUseError(self._in_use(holder)) from None
+            except OSError as error:
+                if error.errno not in NO_FLOCK:
+                    os.close(descriptor)
+                    raise
+            # A releasing holder unlinks the file before it unlocks: locking that unlinked file
+            # locks nothing, so open the file now at the path again.
+            try:
+                same = os.path.samestat(os.fstat(descriptor), os.stat(self.path))
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(descriptor)
+        previous = _read_record(descriptor)
+        if previous is not None and _record_is_live(previous):
+            os.close(descriptor)
+            raise FolderInUseError(self._in_use(previous))
+        self.stale = previous
+        record = {
+            "pid": os.getpid(),
+            "start_time": process_start_time(os.getpid()),
+            "host": socket.gethostname(),
+            "since": time.strftime("%Y-%m-%d %H:%M:%S"),
+            "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]])[:300],
+        }
+        data = (json.dumps(record) + "\n").encode()
+        os.ftruncate(descriptor, 0)
+        os.pwrite(descriptor, data, 0)
+        os.fsync(descriptor)
+        self._descriptor = descriptor
+
+    def release(self) -> None:
+        if self._descriptor is None:
+            return
+        self.path.unlink(missing_ok=True)  # before unlocking: see acquire
+        os.close(self._descriptor)
+        self._descriptor = None
+
+    def _in_use(self, holder: dict[str, Any] | None) -> str:
+        if holder is None:
+            return (
+                f"output folder {self.folder} is in use by another process (its lock "
+                f"{self.path} names none); wait for it to end, or choose another --out"
+            )
+        pid, host = holder.get("pid"), holder.get("host")
+        where = "" if host == socket.gethostname() else f" on host {host}"
+        what = f"{holder.get('command', '?')}, since {holder.get('since', '?')}"
+        advice = "wait for it to end, or choose another --out"
+        if where:
+            advice += f"; if it has ended, delete {self.path}"
+        return f"output folder {self.folder} is in use by process {pid}{where} ({what}); {advice}"
+
+
+#: The locks this process holds, by resolved folder (see :func:`folder_lock`).
+_HELD: dict[Path, FolderLock] = {}
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | os.PathLike[str]) -> Iterator[FolderLock]:
+    """Create ``folder`` if needed and hold its :class:`FolderLock` for the block. A process may
+    take a lock it already holds (``run_table1`` holds it around ``run_experiment``): the inner
+    block gets the same lock, and the outermost releases it."""
+    folder = ensure_folder(folder)
+    key = folder.resolve()
+    if key in _HELD:
+        yield _HELD[key]
+        return
+    lock = FolderLock(folder)
+    lock.acquire()
+    _HELD[key] = lock
+    try:
+        yield lock
+    finally:
+        del _HELD[key]
+        lock.release()
+
+
+def _read_record(descriptor: int) -> dict[str, Any] | None:
+    """The lock record in the open lock file, or None if it holds none (empty or garbage)."""
+    try:
+        data = os.pread(descriptor, 65536, 0)
+        record = json.loads(data.decode("utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or not isinstance(record.get("pid"), int):
+        return None
+    return record
+
+
+def _record_is_live(record: dict[str, Any]) -> bool:
+    """Whether the process a lock record names still runs (see :class:`FolderLock`)."""
+    if record.get("host") != socket.gethostname():
+        return True
+    if record["pid"] == os.getpid():
+        return False  # this process, which does not hold the lock: left by a failed release
+    start_time = record.get("start_time")
+    return is_running(record["pid"], start_time if isinstance(start_time, int) else None)
+
+
 class ExperimentFolder:
     """The output folder of one experiment (see the module docstring).
 
     ``settings`` is what identifies the experiment (configurations, runs, ...): it is stored in
-    ``experiment.json`` and compared on resume. ``notes`` collects what a user should be told
-    (a corrupt file that will be re-run).
+    ``experiment.json`` and compared on resume. ``extra_files`` are files a caller writes into
+    the folder beside the experiment's own (``run_table1``'s report), listed with them so that a
+    later ``force`` removes them too. ``notes`` collects what a user should be told (a corrupt
+    file that will be re-run, a killed process's lock taken over).
     """
 
-    def __init__(self, path: str | os.PathLike[str], configs: list[TrainConfig]) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        configs: list[TrainConfig],
+        extra_files: Sequence[str] = (),
+    ) -> None:
         self.path = Path(path)
         self.configs = configs
+        self.extra_files = list(extra_files)
         self.notes: list[str] = []
 
     def config_path(self, config: TrainConfig) -> Path:
@@ -59,14 +223,32 @@ class ExperimentFolder:
     def own_files(self) -> list[str]:
         """Every file (relative to the folder) this experiment writes."""
         configs = [f"{CONFIGS_DIR}/{config_slug(config)}.parquet" for config in self.configs]
-        return [EXPERIMENT_FILE, EPISODES_FILE, SUMMARY_FILE, *configs]
+        return [EXPERIMENT_FILE, EPISODES_FILE, SUMMARY_FILE, *configs, *self.extra_files]
+
+    @contextlib.contextmanager
+    def locked(self) -> Iterator[None]:
+        """Create the folder if needed and hold its lock (:func:`folder_lock`) for the block."""
+        with folder_lock(self.path) as lock:
+            if lock.stale is not None:
+                self.notes.append(
+                    f"took over the lock of process {lock.stale['pid']} "
+                    f"({lock.stale.get('command', '?')}), which has ended"
+                )
+            yield
 
     def prepare(self, settings: dict[str, Any], *, resume: bool, force: bool) -> None:
-        """Create the folder, or check it may be used (see the module docstring)."""
+        """Check that the folder may be used (see the module docstring) and write
+        ``experiment.json``; call it, and run the experiment, inside :meth:`locked`."""
         folder = self.path
-        if folder.exists() and not folder.is_dir():
-            raise NotADirectoryError(f"output folder {folder} is a file; choose another --out")
-        if folder.is_dir() and any(folder.iterdir()):
+        removed = [
+            path
+            for where in (folder, folder / CONFIGS_DIR)
+            for path in remove_stale_temporaries(where)
+        ]
+        if removed:
+            names = ", ".join(str(path.relative_to(folder)) for path in removed)
+            self.notes.append(f"removed what killed processes left half-written: {names}")
+        if any(path.name != LOCK_FILE for path in folder.iterdir()):
             if force:
                 self._remove_own_files()
             elif resume:
@@ -76,32 +258,27 @@ class ExperimentFolder:
                     f"output folder {folder} is not empty; pass --resume to continue the "
                     "experiment in it, --force to start over, or choose another --out"
                 )
-        ensure_folder(folder)
-        ensure_folder(folder / CONFIGS_DIR)
         document = {**settings, "files": self.own_files}
         write_atomic_text(folder / EXPERIMENT_FILE, json.dumps(document, indent=2) + "\n")
+        ensure_folder(folder / CONFIGS_DIR)
 
     def finished(self, runs: int) -> dict[int, pl.DataFrame]:
         """The configurations already on disk, by index; a corrupt file is noted and re-run."""
         done = {}
         for index, config in enumerate(self.configs):
             path = self.config_path(config)
-            if not path.is_file():
+            if not path.exists():
                 continue
-            expected = runs * config.episodes * config.map.n_robots
             try:
                 frame = pl.read_parquet(path)
-                complete = frame.height == expected and frame["config"].unique().to_list() == [
-                    config.label
-                ]
-            except Exception as error:  # noqa: BLE001 - any unreadable file is re-run
-                complete, reason = False, f"unreadable ({type(error).__name__})"
+            except Exception as error:  # whatever makes it unreadable, it is re-run
+                problem = f"unreadable ({type(error).__name__})"
             else:
-                reason = f"{frame.height} rows where {runs} runs have {expected}"
-            if complete:
+                problem = _config_file_problem(frame, config, runs)
+            if problem is None:
                 done[index] = frame
             else:
-                self.notes.append(f"{path} is {reason}: re-running {config.label!r}")
+                self.notes.append(f"{path} is {problem}: re-running {config.label!r}")
         return done
 
     def save_config(self, config: TrainConfig, frame: pl.DataFrame) -> Path:
@@ -157,10 +334,26 @@ class ExperimentFolder:
         files = stored.get("files")
         if isinstance(files, list):
             listed |= {name for name in files if isinstance(name, str)}
+        ours = (self.path.resolve(), (self.path / CONFIGS_DIR).resolve())
         for name in sorted(listed):
             path = (self.path / name).resolve()
-            if path.parent in (self.path.resolve(), (self.path / CONFIGS_DIR).resolve()):
-                path.unlink(missing_ok=True)
+            if path.parent in ours and path.name != LOCK_FILE and path.is_file():
+                path.unlink()
+
+
+def _config_file_problem(frame: pl.DataFrame, config: TrainConfig, runs: int) -> str | None:
+    """What is wrong with a configuration's stored rows, or None if they are what it writes."""
+    if dict(frame.schema) != EXPERIMENT_SCHEMA:
+        return "not a configuration's table (other columns)"
+    expected = runs * config.episodes * config.map.n_robots
+    if frame.height != expected:
+        return f"incomplete ({frame.height} rows where {runs} runs have {expected})"
+    if frame["config"].unique().to_list() != [config.label]:
+        return f"not the rows of {config.label!r}"
+    run_seeds = frame.select("run", "seed").unique().sort("run")
+    if run_seeds.rows() != [(run, config.seed + run) for run in range(runs)]:
+        return f"not runs 0..{runs - 1} with seeds {config.seed}..{config.seed + runs - 1}"
+    return None
 
 
 def _difference(key: str, there: Any, here: Any) -> str:

@@ -3,18 +3,28 @@
 Every writer goes through :func:`_atomic_target`: the data is written to a temporary file in the
 destination's own folder (so the final ``os.replace`` is a rename on one file system), flushed and
 fsynced, then renamed over the destination; the folder is fsynced too so the rename survives a
-crash. On any error the temporary file is removed and the destination is left untouched.
+crash. On any error the temporary file is removed and the destination is left untouched, and a
+failure of the file system (a full disk, a read-only mount) is raised as an ``OSError`` that names
+the destination, never the temporary file nor a library's own wording of the error.
+
+Temporary files are named ``.<name>.<pid>.<8 hex digits>.<tag>`` (:func:`temporary_path`): a
+process killed mid-write leaves one behind, and :func:`remove_stale_temporaries` removes those
+whose process no longer runs.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import platform
+import re
 import secrets
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from ose_marl.processes import is_running
 
 if TYPE_CHECKING:
     import polars as pl
@@ -44,6 +54,35 @@ def package_versions() -> dict[str, str | None]:
     return versions
 
 
+#: A temporary file of :func:`temporary_path`: the pid of the process that wrote it is group 2.
+TEMPORARY_NAME = re.compile(r"^\.(.+)\.(\d+)\.[0-9a-f]{8}\.(tmp|partial)$")
+#: An error message of a Rust writer (polars, rerun) that carries the system's error number.
+_OS_ERROR_CODE = re.compile(r"\(os error (\d+)\)")
+
+
+def temporary_path(destination: str | os.PathLike[str], tag: str = "tmp") -> Path:
+    """A new hidden name beside ``destination`` for this process to write before renaming."""
+    destination = Path(destination)
+    name = f".{destination.name}.{os.getpid()}.{secrets.token_hex(4)}.{tag}"
+    return destination.with_name(name)
+
+
+def remove_stale_temporaries(folder: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporary files in ``folder`` whose writer no longer runs (it was killed
+    mid-write); return them. Other files, and those of running processes, are left alone."""
+    removed = []
+    try:
+        entries = list(Path(folder).iterdir())
+    except OSError:
+        return removed
+    for path in sorted(entries):
+        match = TEMPORARY_NAME.match(path.name)
+        if match and path.is_file() and not is_running(int(match.group(2))):
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
+
 def ensure_folder(folder: str | os.PathLike[str]) -> Path:
     """Create ``folder`` (and its parents) if needed and check that it can be written to."""
     folder = Path(folder)
@@ -55,7 +94,7 @@ def ensure_folder(folder: str | os.PathLike[str]) -> Path:
         raise OSError(f"cannot create output folder {folder}: {error.strerror or error}") from None
     # A real write, not os.access: root passes access checks that the file system then refuses
     # (read-only mounts, dropped capabilities).
-    probe = folder / f".write-test.{os.getpid()}.{secrets.token_hex(4)}"
+    probe = temporary_path(folder / "write-test")
     try:
         os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
     except OSError as error:
@@ -104,16 +143,34 @@ def _atomic_target(path: str | os.PathLike[str]) -> Iterator[Path]:
     folder = destination.parent
     if not folder.is_dir():
         raise FileNotFoundError(f"cannot write {destination}: folder {folder} does not exist")
-    # A unique name created by os.open (not mkstemp) so the file gets the usual umask permissions.
-    temporary = folder / f".{destination.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
-    os.close(os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+    temporary = temporary_path(destination)
+    try:
+        # Created by os.open (not mkstemp) so the file gets the usual umask permissions.
+        os.close(os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+    except OSError as error:
+        raise _named_error(error, destination) or error from None
     try:
         yield temporary
         os.replace(temporary, destination)
-    except BaseException:
+    except BaseException as error:
         temporary.unlink(missing_ok=True)
-        raise
+        named = _named_error(error, destination) if isinstance(error, Exception) else None
+        if named is None:
+            raise
+        raise named from None
     _fsync_folder(folder)
+
+
+def _named_error(error: Exception, destination: Path) -> OSError | None:
+    """A file system's refusal as ``OSError(errno, strerror, destination)``; None for an error
+    that carries no system error number (a bug, bad data: it is raised as it is)."""
+    code = error.errno if isinstance(error, OSError) else None
+    if code is None:
+        match = _OS_ERROR_CODE.search(str(error))
+        code = int(match.group(1)) if match else None
+    if code is None or code not in errno.errorcode:
+        return None
+    return OSError(code, os.strerror(code), str(destination))
 
 
 def _fsync_folder(folder: Path) -> None:

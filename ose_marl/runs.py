@@ -1,10 +1,12 @@
 """A single run's files: where ``ose-marl train`` puts them, and writing them safely.
 
 One run writes ``<out>/<run_name>.parquet`` (the per-episode table), ``<run_name>.json`` (the
-resolved config, versions and paths) and, when recorded, ``<run_name>.rrd``. :func:`run_files`
-names them, :func:`check_run_files` refuses to overwrite them before any work starts, and
-:func:`save_run` writes the table and the config atomically; a library caller of
-:func:`ose_marl.training.train` uses the same two functions as the CLI.
+resolved config, versions and paths) and, when recorded, ``<run_name>.rrd``, which is recorded
+under a hidden ``.partial`` name and renamed when the run is saved. :func:`run_files` names
+them, :func:`check_run_files` refuses to overwrite them before any work starts (and removes
+what killed runs left half-written), and :func:`save_run` writes the table and the config
+atomically; a library caller of :func:`ose_marl.training.train` uses the same functions as the
+CLI.
 """
 
 from __future__ import annotations
@@ -15,7 +17,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ose_marl.config import TrainConfig
-from ose_marl.io import ensure_folder, package_versions, write_atomic_text, write_parquet_atomic
+from ose_marl.io import (
+    ensure_folder,
+    package_versions,
+    remove_stale_temporaries,
+    temporary_path,
+    write_atomic_text,
+    write_parquet_atomic,
+)
 from ose_marl.training import TrainResult
 
 
@@ -30,6 +39,10 @@ class RunFiles:
     def all(self) -> tuple[Path, ...]:
         return (self.table, self.config, self.recording)
 
+    def partial_recording(self) -> Path:
+        """A new hidden name to record into, published as :attr:`recording` when saved."""
+        return temporary_path(self.recording, "partial")
+
 
 def run_files(config: TrainConfig, out: str | os.PathLike[str]) -> RunFiles:
     """The run's files in ``out``. Names are ``run_name`` plus a suffix, never ``with_suffix``
@@ -39,9 +52,10 @@ def run_files(config: TrainConfig, out: str | os.PathLike[str]) -> RunFiles:
     return RunFiles(folder / f"{stem}.parquet", folder / f"{stem}.json", folder / f"{stem}.rrd")
 
 
-def check_run_files(files: RunFiles, *, force: bool) -> None:
+def check_run_files(files: RunFiles, *, force: bool) -> list[Path]:
     """Refuse to start a run whose files exist (a stale recording counts too) unless ``force``;
-    create the folder and check that it can be written to, before any training."""
+    create the folder and check that it can be written to, before any training. Return the
+    files that killed runs left half-written in the folder, now removed."""
     existing = [str(path) for path in files.all() if path.exists()]
     if existing and not force:
         verb = "exists" if len(existing) == 1 else "exist"
@@ -49,7 +63,8 @@ def check_run_files(files: RunFiles, *, force: bool) -> None:
             f"{', '.join(existing)} already {verb}; pass --force to overwrite, or choose another "
             "--out"
         )
-    ensure_folder(files.table.parent)
+    folder = ensure_folder(files.table.parent)
+    return remove_stale_temporaries(folder)
 
 
 def save_run(result: TrainResult, files: RunFiles, *, recorded: bool) -> None:

@@ -53,8 +53,9 @@ def test_help_lists_every_config_flag_with_its_field_doc(command, capsys):
     text = flat(out)
     for help_text in config_helps(per_config=command == "train"):
         assert flat(help_text) in text
-    for flag in ("--alpha", "--lam", "--lambda", "--epsilon-schedule", "--mu", "--initial-threshold",
-                 "--connectivity", "--max-cycles", "--rewards", "--config", "--out"):  # fmt: skip
+    for flag in ("--alpha", "--lam", "--lambda", "--epsilon-schedule", "--mu",
+                 "--initial-threshold", "--connectivity", "--max-cycles", "--rewards", "--config",
+                 "--out"):  # fmt: skip
         assert flag in out
     assert ("--algorithm " in out) == (command == "train")
     assert "(default: 0.3)" in text  # alpha's default comes from TrainConfig()
@@ -132,7 +133,8 @@ def test_train_writes_the_table_the_config_and_the_recording(tmp_path, capsys):
         rows = frame.filter(robot=robot)
         line = next(line for line in out.splitlines() if line.startswith(robot))
         assert line.split() == [
-            robot, f"{rows['steps'].mean():.1f}", "yes" if rows["reached_goal"][-1] else "no", str(rows["eliminated"][-1]),
+            robot, f"{rows['steps'].mean():.1f}", "yes" if rows["reached_goal"][-1] else "no",
+            str(rows["eliminated"][-1]),
         ]  # fmt: skip
     assert str(table) in out and str(document) in out
     assert f"ose-marl view {recording}" in out
@@ -176,7 +178,8 @@ def test_interrupted_train_leaves_no_files(tmp_path, capsys, monkeypatch):
 
 def test_config_file_is_loaded_and_explicit_flags_override_it(tmp_path, capsys):
     toml = tmp_path / "run.toml"
-    toml.write_text('episodes = 4\nmap = "corridor"\nrewards = [-1, 5, -3]\n[learner]\nalpha = 0.2\ntrace_decay = 0.0\n'
+    toml.write_text('episodes = 4\nmap = "corridor"\nrewards = [-1, 5, -3]\n'
+                    "[learner]\nalpha = 0.2\ntrace_decay = 0.0\n"
                     "[elimination]\nenabled = false\n")  # fmt: skip
     argv = [
         "train",
@@ -213,7 +216,8 @@ def test_every_config_flag_reaches_the_config(tmp_path, capsys):
     argv = [
         "train", "--no-record", "--out", tmp_path, "--algorithm", "sarsa_lambda", "--alpha", "0.4",
         "--gamma", "0.9", "--lam", "0.3", "--epsilon0", "0.2", "--epsilon-schedule", "inverse",
-        "--epsilon-decay", "0.8", "--traces", "replacing", "--elimination-start", "2", "--mu", "0.5",
+        "--epsilon-decay", "0.8", "--traces", "replacing", "--elimination-start", "2",
+        "--mu", "0.5",
         "--initial-threshold", "2.5", "--h", "0.5", "--connectivity", "8", "--episodes", "2",
         "--seed", "4", "--map", "corridor", "--max-cycles", "50", "--rewards=-2,8,-4",
     ]  # fmt: skip
@@ -287,7 +291,8 @@ BAD_INPUTS = {
     ),
     "non-empty out": (
         ["experiment", "--runs", "1", "--out", "{tmp}/busy"],
-        "output folder {tmp}/busy is not empty; pass --resume to continue the experiment in it, --force to start over",
+        "output folder {tmp}/busy is not empty; pass --resume to continue the experiment in it, "
+        "--force to start over",
     ),
     "resume and force": (
         ["table1", "--resume", "--force"],
@@ -299,7 +304,12 @@ BAD_INPUTS = {
     ),
     "start 0": (
         ["experiment", "--elimination-starts", "0", "--out", "{tmp}/x"],
-        "elimination.start=0 is out of range: must be an integer in [1, 1000000]",
+        "'0' is neither 'none' (the baseline) nor an episode number in [1, 1000000]",
+    ),
+    "start past the bound": (
+        ["experiment", "--elimination-starts", "none,99999999999999999999"],
+        "'99999999999999999999' is neither 'none' (the baseline) nor an episode number in "
+        "[1, 1000000]",
     ),
     "algorithms": (
         ["experiment", "--algorithms", "q_lambda,ppo", "--out", "{tmp}/x"],
@@ -356,8 +366,8 @@ def test_python_dash_m_runs_the_cli(tmp_path):
 
 def test_experiment_writes_both_tables_and_prints_the_summary(tmp_path, capsys):
     out = tmp_path / "exp"
-    argv = ["experiment", "--runs", "3", "--episodes", "5", "--elimination-starts", "none,3", "--workers", "1",
-            "--out", out]  # fmt: skip
+    argv = ["experiment", "--runs", "3", "--episodes", "5", "--elimination-starts", "none,3",
+            "--workers", "1", "--out", out]  # fmt: skip
     status, stdout, err = run(argv, capsys)
     assert status == 0, err
     episodes = pl.read_parquet(out / "episodes.parquet")
