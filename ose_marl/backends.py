@@ -7,11 +7,13 @@ configuration and run indices, and the experiment runner assembles them in a fix
 
 A backend is any object with ``run(tasks, on_result, on_status)`` as :class:`LocalBackend`:
 the folder logic and the protocol (:mod:`ose_marl.experiment`, :mod:`ose_marl.paper`) never see
-how tasks are scheduled, so another scheduler plugs in beside this one.
+how tasks are scheduled, so another scheduler plugs in beside this one, as
+:class:`ose_marl.ray_backend.RayBackend` does (:func:`make_backend` builds either by name).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import multiprocessing
 import os
@@ -28,6 +30,7 @@ from ose_marl.config import TrainConfig
 from ose_marl.recording import NullRecorder
 
 ENGINES = ("fast", "pettingzoo")
+BACKENDS = ("local", "ray")
 
 #: Tasks per worker the runs are split into, so that no worker idles while another finishes.
 TASKS_PER_WORKER = 4
@@ -178,8 +181,43 @@ class LocalBackend:
             pool.shutdown(wait=True, cancel_futures=True)
 
 
+def make_backend(name: str, *, workers: int | None = None, address: str | None = None) -> Backend:
+    """The backend called ``name``: ``local`` (:class:`LocalBackend`) or ``ray``
+    (:class:`ose_marl.ray_backend.RayBackend`, imported only then).
+
+    With ``ray``, ``address`` joins an existing cluster (``HOST:PORT`` or ``auto``) and is probed
+    now, so that a wrong one fails before anything is written; without it a private Ray instance
+    of ``workers`` CPUs is started when the tasks run.
+
+    Raises
+    ------
+    ValueError
+        An unknown name, ``address`` without ``ray``, a malformed address, or Ray not installed
+        (the message says how to install it).
+    ConnectionError
+        Nothing that looks like a Ray cluster answers at ``address``.
+    """
+    if name not in BACKENDS:
+        raise ValueError(f"backend {name!r} is unknown: must be one of {', '.join(BACKENDS)}")
+    if name == "local":
+        if address is not None:
+            raise ValueError(
+                "--address needs --backend ray: the local backend runs on this machine only"
+            )
+        return LocalBackend(workers)
+    if importlib.util.find_spec("ray") is None:
+        raise ValueError(
+            "--backend ray needs Ray, which is not installed: pip install 'ose-marl[ray]'"
+        )
+    from ose_marl.ray_backend import RayBackend
+
+    backend = RayBackend(workers, address)
+    backend.check()
+    return backend
+
+
 def _terminate_workers(pool: ProcessPoolExecutor) -> None:
-    """Stop the workers now, mid-task (Python >= 3.14 has a method for it; before, its processes)."""
+    """Stop the workers now, mid-task (Python >= 3.14 has a method for it; else, its processes)."""
     terminate = getattr(pool, "terminate_workers", None)
     if terminate is not None:
         terminate()

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from ose_marl.backends import ENGINES, Backend, LocalBackend, TaskResult, plan_tasks
 from ose_marl.config import TrainConfig
-from ose_marl.folder import ExperimentFolder, config_slug
+from ose_marl.folder import ExperimentFolder, config_slug, label_slug
 from ose_marl.io import package_versions, write_atomic_text
 from ose_marl.metrics import summarize
 from ose_marl.tables import EXPERIMENT_SCHEMA
@@ -68,14 +68,15 @@ def run_experiment(
     rel_tol: float = 0.05,
     abs_tol: float = 1.0,
     keep_eliminations: bool = False,
+    labels: Sequence[str] | None = None,
+    groups: Sequence[int] | None = None,
 ) -> ExperimentResult:
     """Run every configuration ``runs`` times (run i with seed ``config.seed + i``).
 
     Parameters
     ----------
     configs
-        The configurations, with distinct labels (``TrainConfig.label``: algorithm and elimination
-        start); the tables keep this order.
+        The configurations, with distinct labels; the tables keep this order.
     runs
         Independent runs per configuration, >= 1.
     out
@@ -85,8 +86,8 @@ def run_experiment(
         :class:`~ose_marl.backends.LocalBackend` of ``workers`` processes (default: every core;
         1 runs in this process).
     engine
-        ``fast`` (:func:`ose_marl.engine.run_batch`) or ``pettingzoo`` (:func:`ose_marl.training.train`
-        per run); both give the same tables.
+        ``fast`` (:func:`ose_marl.engine.run_batch`) or ``pettingzoo``
+        (:func:`ose_marl.training.train` per run); both give the same tables.
     resume, force
         What to do with an output folder that already holds files: continue the same experiment,
         or remove its results and start over. Without either such a folder is refused.
@@ -97,6 +98,14 @@ def run_experiment(
     keep_eliminations
         Also return when each state was eliminated (for experiment recordings); needs every
         configuration to run in this call (no ``resume``).
+    labels
+        The configurations' names, distinct (default: ``TrainConfig.label``, algorithm and
+        elimination start): the ``config`` column, the file names, what resume compares.
+    groups
+        A group number per configuration: each group is summarized on its own, so a variant's
+        acceleration is relative to the baseline of its group (a sweep's grid points that share
+        their other settings). Default: one group, whose summary is in Table 1's order; with
+        groups, the summary keeps the configurations' order.
 
     With worker processes the workers are fresh interpreters (``spawn``), so a script that calls
     this must guard its top level with ``if __name__ == "__main__":``.
@@ -111,13 +120,16 @@ def run_experiment(
         Ctrl-C; finished configurations are on disk.
     """
     configs = list(configs)
-    _check_arguments(configs, runs, workers, engine, resume, force)
+    labels = [config.label for config in configs] if labels is None else list(labels)
+    _check_arguments(configs, labels, groups, runs, workers, engine, resume, force)
     if keep_eliminations and resume:
         raise ValueError("keep_eliminations needs every configuration run now: not with resume")
     backend = backend if backend is not None else LocalBackend(workers)
+    # Before the folder is touched: a backend that joins a cluster connects to count its CPUs.
+    workers_hint = getattr(backend, "workers", None) or 1
     settings = {
         "configs": [config.to_dict() for config in configs],
-        "labels": [config.label for config in configs],
+        "labels": labels,
         "runs": runs,
         "engine": engine,
         "rel_tol": rel_tol,
@@ -125,18 +137,19 @@ def run_experiment(
         "seeds": "run i of a configuration uses seed config.seed + i",
         "versions": package_versions(),
     }
-    folder = None if out is None else ExperimentFolder(out, configs)
+    if groups is not None:
+        settings["groups"] = list(groups)
+    folder = None if out is None else ExperimentFolder(out, configs, labels)
     done: dict[int, pl.DataFrame] = {}
     if folder is not None:
         folder.prepare(settings, resume=resume, force=force)
         if resume:
             done = folder.finished(runs)
     pending = [index for index in range(len(configs)) if index not in done]
-    workers_hint = getattr(backend, "workers", None) or 1
     tasks = plan_tasks(
         configs, pending, runs, engine, workers_hint, keep_eliminations=keep_eliminations
     )
-    collect = _Collector(configs, tasks, folder, done)
+    collect = _Collector(configs, labels, tasks, folder, done)
     bar = tqdm(
         total=len(pending) * runs, unit="run", desc="runs", disable=None if progress else True,
         file=sys.stderr, dynamic_ncols=True,
@@ -158,7 +171,7 @@ def run_experiment(
             "the rest"
         ) from None
     table = pl.concat([done[index] for index in range(len(configs))])
-    summary = summarize(table, rel_tol=rel_tol, abs_tol=abs_tol)
+    summary = _summary(table, labels, groups, rel_tol=rel_tol, abs_tol=abs_tol)
     if folder is not None:
         folder.save_tables(table, summary)
     return ExperimentResult(
@@ -166,15 +179,36 @@ def run_experiment(
         summary,
         None if folder is None else folder.path,
         [] if folder is None else folder.notes,
-        {configs[index].label: array for index, array in collect.eliminated_at.items()},
+        {labels[index]: array for index, array in collect.eliminated_at.items()},
     )
+
+
+def _summary(
+    table: pl.DataFrame,
+    labels: list[str],
+    groups: Sequence[int] | None,
+    *,
+    rel_tol: float,
+    abs_tol: float,
+) -> pl.DataFrame:
+    """:func:`summarize` of the whole table, or of each group, rows in configuration order."""
+    if groups is None:
+        return summarize(table, rel_tol=rel_tol, abs_tol=abs_tol)
+    parts = []
+    for group in dict.fromkeys(groups):
+        members = [label for label, g in zip(labels, groups, strict=True) if g == group]
+        rows = table.filter(pl.col("config").is_in(members))
+        parts.append(summarize(rows, rel_tol=rel_tol, abs_tol=abs_tol))
+    order = pl.DataFrame({"config": labels, "_order": range(len(labels))})
+    return pl.concat(parts).join(order, on="config").sort("_order").drop("_order")
 
 
 class _Collector:
     """Gathers task results; a configuration is assembled (and saved) when its last chunk is in."""
 
-    def __init__(self, configs, tasks, folder, done: dict[int, pl.DataFrame]) -> None:
+    def __init__(self, configs, labels, tasks, folder, done: dict[int, pl.DataFrame]) -> None:
         self.configs = configs
+        self.labels = labels
         self.folder = folder
         self.done = done
         self.saved = len(done)
@@ -192,17 +226,19 @@ class _Collector:
             return
         chunks = self.chunks.pop(index)
         parts = [chunks[first] for first in sorted(chunks)]
-        config = self.configs[index]
-        self.done[index] = _config_frame(config, [part.table for part in parts])
+        frame = _config_frame(self.configs[index], self.labels[index], [p.table for p in parts])
+        self.done[index] = frame
         if parts[0].eliminated_at is not None:
             self.eliminated_at[index] = np.concatenate([part.eliminated_at for part in parts])
         if self.folder is not None:
-            self.folder.save_config(config, self.done[index])
+            self.folder.save_config(index, frame)
             self.saved += 1  # only once the atomic write has finished
 
 
 def _check_arguments(
     configs: list[TrainConfig],
+    labels: list[str],
+    groups: Sequence[int] | None,
     runs: int,
     workers: int | None,
     engine: str,
@@ -221,20 +257,32 @@ def _check_arguments(
         raise ValueError(f"engine={engine!r} is unknown: must be one of {', '.join(ENGINES)}")
     if resume and force:
         raise ValueError("resume and force exclude each other: resume continues, force starts over")
-    labels = [config.label for config in configs]
+    if len(labels) != len(configs) or not all(isinstance(label, str) for label in labels):
+        raise ValueError(f"labels: {len(configs)} strings needed, one per configuration")
+    if groups is not None and len(groups) != len(configs):
+        raise ValueError(f"groups: {len(configs)} group numbers needed, one per configuration")
     repeated = sorted({label for label in labels if labels.count(label) > 1})
     if repeated:
         raise ValueError(
             f"configurations must have distinct labels (algorithm and elimination start); "
             f"repeated: {', '.join(repeated)}"
         )
+    slugs = [label_slug(label) for label in labels]
+    clashing = sorted(
+        {label for label, slug in zip(labels, slugs, strict=True) if slugs.count(slug) > 1}
+    )
+    if clashing:
+        raise ValueError(
+            f"labels {', '.join(map(repr, clashing))} give the same file name; make them differ "
+            "in letters or digits"
+        )
 
 
-def _config_frame(config: TrainConfig, chunks: list[pl.DataFrame]) -> pl.DataFrame:
+def _config_frame(config: TrainConfig, label: str, chunks: list[pl.DataFrame]) -> pl.DataFrame:
     """One configuration's rows in the experiment's columns, sorted by run, episode, robot."""
     start = config.elimination.start if config.elimination.enabled else None
     frame = pl.concat(chunks).select(
-        pl.lit(config.label, pl.String).alias("config"),
+        pl.lit(label, pl.String).alias("config"),
         pl.lit(config.learner.algorithm, pl.String).alias("algorithm"),
         pl.lit(start, pl.Int64).alias("elimination_start"),
         pl.all(),
@@ -299,7 +347,7 @@ def run_table1(
                 "config": config.to_dict(),
             }
             for config in configs
-        ],  # fmt: skip
+        ],
         "versions": package_versions(),
     }
     write_atomic_text(out / "config.json", json.dumps(document, indent=2) + "\n")

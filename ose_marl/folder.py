@@ -34,31 +34,43 @@ SUMMARY_FILE = "summary.parquet"
 CONFIGS_DIR = "configs"
 
 
-def config_slug(config: TrainConfig) -> str:
+def label_slug(label: str) -> str:
     """A configuration's file stem, from its label: ``OSE-Q(lambda) p=5`` -> ``ose-q-lambda-p5``."""
-    return re.sub(r"[^a-z0-9]+", "-", config.label.lower().replace("p=", "p")).strip("-")
+    return re.sub(r"[^a-z0-9]+", "-", label.lower().replace("p=", "p")).strip("-")
+
+
+def config_slug(config: TrainConfig) -> str:
+    """The file stem of a configuration labelled by ``TrainConfig.label``."""
+    return label_slug(config.label)
 
 
 class ExperimentFolder:
     """The output folder of one experiment (see the module docstring).
 
     ``settings`` is what identifies the experiment (configurations, runs, ...): it is stored in
-    ``experiment.json`` and compared on resume. ``notes`` collects what a user should be told
-    (a corrupt file that will be re-run).
+    ``experiment.json`` and compared on resume. ``labels`` name the configurations (default:
+    ``TrainConfig.label``): the ``config`` column and the file names. ``notes`` collects what a
+    user should be told (a corrupt file that will be re-run).
     """
 
-    def __init__(self, path: str | os.PathLike[str], configs: list[TrainConfig]) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        configs: list[TrainConfig],
+        labels: list[str] | None = None,
+    ) -> None:
         self.path = Path(path)
         self.configs = configs
+        self.labels = [config.label for config in configs] if labels is None else list(labels)
         self.notes: list[str] = []
 
-    def config_path(self, config: TrainConfig) -> Path:
-        return self.path / CONFIGS_DIR / f"{config_slug(config)}.parquet"
+    def config_path(self, index: int) -> Path:
+        return self.path / CONFIGS_DIR / f"{label_slug(self.labels[index])}.parquet"
 
     @property
     def own_files(self) -> list[str]:
         """Every file (relative to the folder) this experiment writes."""
-        configs = [f"{CONFIGS_DIR}/{config_slug(config)}.parquet" for config in self.configs]
+        configs = [f"{CONFIGS_DIR}/{label_slug(label)}.parquet" for label in self.labels]
         return [EXPERIMENT_FILE, EPISODES_FILE, SUMMARY_FILE, *configs]
 
     def prepare(self, settings: dict[str, Any], *, resume: bool, force: bool) -> None:
@@ -84,28 +96,29 @@ class ExperimentFolder:
     def finished(self, runs: int) -> dict[int, pl.DataFrame]:
         """The configurations already on disk, by index; a corrupt file is noted and re-run."""
         done = {}
-        for index, config in enumerate(self.configs):
-            path = self.config_path(config)
+        for index, (config, label) in enumerate(zip(self.configs, self.labels, strict=True)):
+            path = self.config_path(index)
             if not path.is_file():
                 continue
             expected = runs * config.episodes * config.map.n_robots
             try:
                 frame = pl.read_parquet(path)
                 complete = frame.height == expected and frame["config"].unique().to_list() == [
-                    config.label
+                    label
                 ]
-            except Exception as error:  # noqa: BLE001 - any unreadable file is re-run
+            except Exception as error:  # any unreadable file is re-run
                 complete, reason = False, f"unreadable ({type(error).__name__})"
             else:
                 reason = f"{frame.height} rows where {runs} runs have {expected}"
             if complete:
                 done[index] = frame
             else:
-                self.notes.append(f"{path} is {reason}: re-running {config.label!r}")
+                self.notes.append(f"{path} is {reason}: re-running {label!r}")
         return done
 
-    def save_config(self, config: TrainConfig, frame: pl.DataFrame) -> Path:
-        return write_parquet_atomic(frame, self.config_path(config))
+    def save_config(self, index: int, frame: pl.DataFrame) -> Path:
+        """Write configuration number ``index``'s rows (atomically)."""
+        return write_parquet_atomic(frame, self.config_path(index))
 
     def save_tables(self, table: pl.DataFrame, summary: pl.DataFrame) -> None:
         write_parquet_atomic(table, self.path / EPISODES_FILE)
