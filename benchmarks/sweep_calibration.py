@@ -1,11 +1,12 @@
 """Calibrate the parameters the paper does not give: the epsilon schedule, I0 and h (issue 5).
 
+The grid is the sweep file ``benchmarks/calibration.toml`` (``ose-marl sweep`` runs it too, on
+either backend); this script runs it through :func:`ose_marl.sweep.run_sweep` and turns the
+summary into the markdown table of docs/calibration-sweep.md with the chosen setting.
+
 Criterion, fixed before looking at results: among the settings whose OSE-Q(lambda) p=5 succeeds in
 at least 98% of runs, take the one with the best Sr/PI x 100 of OSE-Q(lambda) p=5. The baselines
 (no OSE) depend only on the epsilon schedule and are reported beside it.
-
-mu is fixed at 1: a state is eliminated once it has been a minimum n episodes in a row with
-n * mu >= I0 exp(h / k), so only I0 / mu matters and sweeping mu too would repeat the grid.
 
     python benchmarks/sweep_calibration.py [--runs 200] [--out docs/calibration-sweep.md] [--smoke]
 """
@@ -13,81 +14,69 @@ n * mu >= I0 exp(h / k), so only I0 / mu matters and sweeping mu too would repea
 from __future__ import annotations
 
 import argparse
-import itertools
-import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import polars as pl
 from machine import describe_machine
 
-from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
-from ose_marl.engine import run_batch
 from ose_marl.io import write_atomic_text
-from ose_marl.metrics import summarize
+from ose_marl.sweep import Sweep, make_sweep, read_sweep, run_sweep
 
-SCHEDULES = {
-    "exponential 0.90": ("exponential", 0.90),
-    "exponential 0.95": ("exponential", 0.95),
-    "inverse": ("inverse", 1.0),
-}
-CONNECTIVITIES = (4, 8)
-INITIAL_THRESHOLDS = (4.0, 8.0, 16.0, 32.0, 64.0)
-HS = (0.0, 5.0, 20.0)
-START = 5
+GRID_FILE = Path(__file__).resolve().parent / "calibration.toml"
 
 
-def run(config: TrainConfig, runs: int) -> pl.DataFrame:
-    frame = run_batch(config, range(config.seed, config.seed + runs)).table()
-    start = config.elimination.start if config.elimination.enabled else None
-    return frame.with_columns(
-        config=pl.lit(config.label),
-        algorithm=pl.lit(config.learner.algorithm),
-        elimination_start=pl.lit(start, dtype=pl.Int64),
-    )
+def smoke_version(sweep: Sweep) -> Sweep:
+    """The first schedule and the first value of every grid field (CI)."""
+    first = sweep.points[1].overrides  # the first variant (point 0 is its baseline)
+    grid = {name: [value] for name, value in first.items() if name.startswith("elimination.")}
+    points = [{k: v for k, v in first.items() if not k.startswith("elimination.")}]
+    return make_sweep(sweep.base, grid=grid, points=points, baselines=True, runs=sweep.runs)
 
 
-def sweep(runs: int, *, smoke: bool = False) -> pl.DataFrame:
+def schedule_name(overrides: dict) -> str:
+    schedule = overrides["learner.epsilon_schedule"]
+    if schedule == "exponential":
+        return f"exponential {overrides['learner.epsilon_decay']:.2f}"
+    return schedule
+
+
+def sweep_table(sweep: Sweep, runs: int) -> pl.DataFrame:
+    """One row per OSE setting, with its group's baseline beside it."""
+    summary = run_sweep(sweep, runs, progress=False).summary
+    rows_by_label = {row["config"]: row for row in summary.iter_rows(named=True)}
+    baselines = {
+        point.group: rows_by_label[point.label]
+        for point in sweep.points
+        if not point.config.elimination.enabled
+    }
     rows = []
-    schedules = dict(list(SCHEDULES.items())[:1]) if smoke else SCHEDULES
-    grid = list(itertools.product(CONNECTIVITIES, INITIAL_THRESHOLDS, HS))
-    for name, (schedule, decay) in schedules.items():
-        learner = LearnerConfig(
-            algorithm="q_lambda", epsilon_schedule=schedule, epsilon_decay=decay
+    for point in sweep.points:
+        if not point.config.elimination.enabled:
+            continue
+        ose, base, elimination = (
+            rows_by_label[point.label],
+            baselines[point.group],
+            point.config.elimination,
         )
-        baseline_config = TrainConfig(learner=learner, elimination=EliminationConfig(enabled=False))
-        baseline = run(baseline_config, runs)
-        for connectivity, initial, h in grid[:1] if smoke else grid:
-            elimination = EliminationConfig(
-                start=START,
-                insignificance_step=1.0,
-                initial_threshold=initial,
-                threshold_warmup=h,
-                connectivity=connectivity,
-            )
-            variant = run(replace(baseline_config, elimination=elimination), runs)
-            summary = summarize(pl.concat([baseline, variant]))
-            base, ose = summary.row(0, named=True), summary.row(1, named=True)
-            rows.append(
-                {
-                    "schedule": name,
-                    "neighbours": connectivity,
-                    "I0": initial,
-                    "h": h,
-                    "Sp": ose["success_rate"],
-                    "conv_episode": ose["convergence_episode"],
-                    "acceleration": ose["acceleration"],
-                    "PI": ose["performance_index"],
-                    "Sr/PI x100": ose["sr_per_pi_x100"],
-                    "eliminated": ose["eliminated_per_robot"],
-                    "y_c": ose["convergence_value"],
-                    "baseline_conv": base["convergence_episode"],
-                    "baseline_PI": base["performance_index"],
-                    "baseline_Sr/PI": base["sr_per_pi_x100"],
-                }
-            )
-            print(rows[-1], file=sys.stderr)
+        rows.append(
+            {
+                "schedule": schedule_name(point.overrides),
+                "neighbours": elimination.connectivity,
+                "I0": float(elimination.initial_threshold),
+                "h": float(elimination.threshold_warmup),
+                "Sp": ose["success_rate"],
+                "conv_episode": ose["convergence_episode"],
+                "acceleration": ose["acceleration"],
+                "PI": ose["performance_index"],
+                "Sr/PI x100": ose["sr_per_pi_x100"],
+                "eliminated": ose["eliminated_per_robot"],
+                "y_c": ose["convergence_value"],
+                "baseline_conv": base["convergence_episode"],
+                "baseline_PI": base["performance_index"],
+                "baseline_Sr/PI": base["sr_per_pi_x100"],
+            }
+        )
     return pl.DataFrame(rows)
 
 
@@ -109,7 +98,7 @@ def _cell(value, decimals: int) -> str:
 def markdown(table: pl.DataFrame, best: dict, met: bool, runs: int, seconds: float) -> str:
     header = list(table.columns)
     lines = [
-        f"Sweep of OSE-Q(lambda) p={START} on the paper map, {runs} runs x 100 episodes per setting, "
+        f"Sweep of OSE-Q(lambda) p=5 on the paper map, {runs} runs x 100 episodes per setting, "
         f"mu = 1, alpha 0.3, gamma 0.95, lambda 0.5, epsilon0 0.5; took {seconds:.0f} s on "
         f"{describe_machine()}.",
         "",
@@ -138,14 +127,18 @@ def markdown(table: pl.DataFrame, best: dict, met: bool, runs: int, seconds: flo
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=200)
+    parser.add_argument("--runs", type=int, default=None, help="default: the grid file's")
     parser.add_argument("--out", type=Path, default=None, help="write the table as markdown here")
     parser.add_argument("--smoke", action="store_true", help="one setting only (CI)")
     args = parser.parse_args()
+    sweep = read_sweep(GRID_FILE)
+    if args.smoke:
+        sweep = smoke_version(sweep)
+    runs = args.runs or sweep.runs
     started = time.perf_counter()
-    table = sweep(args.runs, smoke=args.smoke)
+    table = sweep_table(sweep, runs)
     best, met = choose(table)
-    text = markdown(table, best, met, args.runs, time.perf_counter() - started)
+    text = markdown(table, best, met, runs, time.perf_counter() - started)
     print(text)
     if args.out is not None:
         write_atomic_text(args.out, text)

@@ -1,7 +1,9 @@
 """The ``ose-marl`` command line: parse, build configurations, call the library, print.
 
 Commands: ``train`` (one run, the main job), ``experiment`` (many runs of several configurations),
-``table1`` (the paper's protocol), ``maps``, ``inspect`` and ``view`` (recordings). The flags of
+``table1`` (the paper's protocol), ``sweep`` (a grid of configurations from a file), ``maps``,
+``inspect`` and ``view`` (recordings). Every command that runs an experiment takes the backend
+flags of :func:`add_backend_flags` (``--backend local|ray``, ``--address``). The flags of
 every configuration field are generated from the dataclasses of :mod:`ose_marl.config`, their help
 from the fields' ``help`` metadata, and the paper's symbol of a field is an alias (``--h``).
 
@@ -21,13 +23,14 @@ from dataclasses import fields, replace
 from typing import Any
 
 from envs.maps import MAPS, load_map
-from ose_marl.backends import ENGINES
+from ose_marl.backends import BACKENDS, ENGINES, Backend, make_backend
 from ose_marl.config import ALGORITHMS, EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.experiment import run_experiment, run_table1
 from ose_marl.paper import PAPER_STARTS, variant
 from ose_marl.recording import EpisodeCounter, FanOut
 from ose_marl.report import summary_table, text_table, train_summary
 from ose_marl.runs import check_run_files, run_files, save_run
+from ose_marl.sweep import DEFAULT_RUNS, read_sweep, run_sweep
 from ose_marl.training import train
 
 PROG = "ose-marl"
@@ -251,8 +254,14 @@ def command_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def backend_from_args(args: argparse.Namespace) -> Backend:
+    """The backend that :func:`add_backend_flags`' flags (and ``--workers``) choose."""
+    return make_backend(args.backend, workers=args.workers, address=args.address)
+
+
 def _experiment_options(args: argparse.Namespace) -> dict[str, Any]:
     return {
+        "backend": backend_from_args(args),
         "workers": args.workers,
         "engine": args.engine,
         "resume": args.resume,
@@ -304,6 +313,22 @@ def command_table1(args: argparse.Namespace) -> int:
     return 0
 
 
+def command_sweep(args: argparse.Namespace) -> int:
+    sweep = read_sweep(args.grid)
+    runs = args.runs or sweep.runs or DEFAULT_RUNS
+    out = args.out or f"results/sweep-{time.strftime('%Y%m%d-%H%M%S')}"
+    result = run_sweep(sweep, runs, out=out, force=args.force, **_experiment_options(args))
+    _print_notes(result.notes)
+    print(summary_table(result.summary, episodes=max(c.episodes for c in sweep.configs)))
+    groups = len(set(sweep.groups))
+    print(
+        f"\n{len(sweep.points)} grid points ({groups} group{'s' * (groups > 1)} sharing a "
+        f"baseline) x {runs} runs written to {out}/: episodes.parquet ({result.table.height} "
+        "rows), summary.parquet, experiment.json, configs/"
+    )
+    return 0
+
+
 def command_maps(args: argparse.Namespace) -> int:
     if args.name is not None:
         print(load_map(args.name).to_text(), end="")
@@ -342,20 +367,48 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
-def _add_experiment_flags(parser: argparse.ArgumentParser, *, runs: int, out_help: str) -> None:
+def add_backend_flags(parser: argparse.ArgumentParser) -> None:
+    """``--backend local|ray`` and ``--address``, for every command that runs an experiment
+    (with ``--workers``, which :func:`_add_experiment_flags` adds); see
+    :func:`backend_from_args`."""
+    group = parser.add_argument_group("where the runs happen")
+    group.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="local: a pool of processes on this machine; ray: a Ray cluster, a private one on "
+        "this machine unless --address is given (needs pip install 'ose-marl[ray]'); both give "
+        "identical files (default: local)",
+    )
+    group.add_argument(
+        "--address",
+        metavar="HOST:PORT",
+        default=None,
+        help="with --backend ray: join the running cluster whose head node is there (port 6379 "
+        "unless `ray start --port` said otherwise), or 'auto' for the one started on this "
+        "machine; the cluster keeps running afterwards",
+    )
+
+
+def _add_experiment_flags(
+    parser: argparse.ArgumentParser, *, runs: int | None, out_help: str, runs_help: str = ""
+) -> None:
     group = parser.add_argument_group("experiment")
     group.add_argument(
         "--runs",
         type=_bounded_int(1, 1_000_000),
         default=runs,
-        help=f"independent runs per configuration; run i uses seed --seed + i (default: {runs})",
+        help="independent runs per configuration; run i uses seed --seed + i "
+        f"(default: {runs_help or runs})",
     )
     group.add_argument("--out", metavar="DIR", default=None, help=out_help)
     group.add_argument(
         "--workers",
         type=_bounded_int(1, MAX_WORKERS),
         default=None,
-        help="worker processes (default: every core); 1 runs in this process",
+        help="worker processes (default: every core; 1 runs in this process); with --backend "
+        "ray the CPUs of the private instance, or with --address the most tasks at once "
+        "(default: every CPU of the cluster)",
     )
     group.add_argument(
         "--engine",
@@ -440,6 +493,7 @@ def build_parser() -> ArgumentParser:
         runs=20,
         out_help="output folder (default: a new folder results/experiment-<timestamp>)",
     )
+    add_backend_flags(experiment)
     add_config_flags(experiment, per_config=False)
     experiment.set_defaults(handler=command_experiment)
 
@@ -451,6 +505,7 @@ def build_parser() -> ArgumentParser:
         "summary.parquet, table1.md, figure6.png and config.json into --out.",
     )
     _add_experiment_flags(table1, runs=400, out_help="output folder (default: results/table1)")
+    add_backend_flags(table1)
     tolerance = table1.add_argument_group("convergence (SPEC section 4)")
     tolerance.add_argument(
         "--rel-tol",
@@ -466,6 +521,25 @@ def build_parser() -> ArgumentParser:
     )
     add_config_flags(table1, per_config=False)
     table1.set_defaults(handler=command_table1, out="results/table1")
+
+    sweep = commands.add_parser(
+        "sweep",
+        help="a base configuration and a grid of overrides from a file, run as one experiment",
+        description="Run every grid point of GRID.toml (a [base] configuration, a [grid] of "
+        "field = [values] and/or a list of [[points]]) --runs times and print one summary row "
+        "per grid point; each grid point's acceleration is relative to the baseline "
+        "(elimination.enabled = false) that shares its other settings. See docs/distributed.md "
+        "and ose_marl/sweep.py for the file's format.",
+    )
+    sweep.add_argument("grid", metavar="GRID.toml", help="the sweep file")
+    _add_experiment_flags(
+        sweep,
+        runs=None,
+        runs_help=f"the sweep file's runs, else {DEFAULT_RUNS}",
+        out_help="output folder (default: a new folder results/sweep-<timestamp>)",
+    )
+    add_backend_flags(sweep)
+    sweep.set_defaults(handler=command_sweep)
 
     maps = commands.add_parser(
         "maps",
