@@ -9,7 +9,6 @@ teardown asserts that none is left.
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import socket
@@ -22,7 +21,14 @@ from pathlib import Path
 
 import polars as pl
 import pytest
-from ray_cluster import RAY_ENV, LocalCluster, free_port, ray_processes
+from ray_cluster import (
+    RAY_ENV,
+    LocalCluster,
+    free_port,
+    ray_processes,
+    reap_zombies,
+    set_subreaper,
+)
 
 from ose_marl.cli import main
 from ose_marl.config import TrainConfig
@@ -39,23 +45,6 @@ BASE = TrainConfig(episodes=30, seed=3)
 CONFIGS = [variant(BASE, "q_lambda", None), variant(BASE, "q_lambda", 3)]
 RUNS = 4
 FILES = ("episodes.parquet", "summary.parquet")
-PR_SET_CHILD_SUBREAPER = 36
-
-
-def set_subreaper(on: bool) -> None:
-    libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(PR_SET_CHILD_SUBREAPER, int(on), 0, 0, 0) != 0:
-        raise OSError(ctypes.get_errno(), "prctl(PR_SET_CHILD_SUBREAPER)")
-
-
-def reap_zombies() -> None:
-    while True:
-        try:
-            pid, _ = os.waitpid(-1, os.WNOHANG)
-        except ChildProcessError:
-            return
-        if pid == 0:
-            return
 
 
 @pytest.fixture(scope="module", autouse=True)
