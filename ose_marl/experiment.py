@@ -29,7 +29,7 @@ from tqdm import tqdm
 from envs.maps import shortest_paths
 from ose_marl.backends import ENGINES, Backend, LocalBackend, TaskResult, plan_tasks
 from ose_marl.config import TrainConfig
-from ose_marl.folder import ExperimentFolder, config_slug, folder_lock
+from ose_marl.folder import ExperimentFolder, config_slug, folder_lock, label_slug
 from ose_marl.io import package_versions, write_atomic_text
 from ose_marl.metrics import CONFIDENCE, WINDOW, summarize
 from ose_marl.tables import EXPERIMENT_SCHEMA
@@ -73,14 +73,15 @@ def run_experiment(
     confidence: float = CONFIDENCE,
     keep_eliminations: bool = False,
     extra_files: Sequence[str] = (),
+    labels: Sequence[str] | None = None,
+    groups: Sequence[int] | None = None,
 ) -> ExperimentResult:
     """Run every configuration ``runs`` times (run i with seed ``config.seed + i``).
 
     Parameters
     ----------
     configs
-        The configurations, with distinct labels (``TrainConfig.label``: algorithm and elimination
-        start); the tables keep this order.
+        The configurations, with distinct labels; the tables keep this order.
     runs
         Independent runs per configuration, >= 1.
     out
@@ -106,6 +107,15 @@ def run_experiment(
     extra_files
         Files (relative to ``out``) the caller writes there beside the experiment's, listed in
         ``experiment.json`` so that a later ``force`` removes them too.
+    labels
+        The configurations' names, distinct (default: ``TrainConfig.label``, which names the
+        algorithm, the elimination start and every non-default setting): the ``config`` column,
+        the file names, what resume compares.
+    groups
+        A group number per configuration: each group is summarized on its own, and a variant's
+        baseline is the baseline of its group (a sweep's grid points that share their other
+        settings). Default: one group, whose summary is in Table 1's order; with groups, the
+        summary keeps the configurations' order.
 
     The output folder is used by one process at a time (:class:`ose_marl.folder.FolderLock`).
 
@@ -126,13 +136,14 @@ def run_experiment(
         Ctrl-C; finished configurations are on disk.
     """
     configs = list(configs)
-    _check_arguments(configs, runs, workers, engine, resume, force)
+    labels = [config.label for config in configs] if labels is None else list(labels)
+    _check_arguments(configs, labels, groups, runs, workers, engine, resume, force)
     if keep_eliminations and resume:
         raise ValueError("keep_eliminations needs every configuration run now: not with resume")
     backend = backend if backend is not None else LocalBackend(workers)
     settings = {
         "configs": [config.to_dict() for config in configs],
-        "labels": [config.label for config in configs],
+        "labels": labels,
         "runs": runs,
         "engine": engine,
         "rel_tol": rel_tol,
@@ -142,7 +153,10 @@ def run_experiment(
         "seeds": "run i of a configuration uses seed config.seed + i",
         "versions": package_versions(),
     }
-    folder = None if out is None else ExperimentFolder(out, configs, extra_files)
+    if groups is not None:
+        settings["groups"] = list(groups)
+    baselines = _baseline_labels(configs, labels, groups)
+    folder = None if out is None else ExperimentFolder(out, configs, extra_files, labels)
     with contextlib.nullcontext() if folder is None else folder.locked():
         done: dict[int, pl.DataFrame] = {}
         if folder is not None:
@@ -154,7 +168,7 @@ def run_experiment(
         tasks = plan_tasks(
             configs, pending, runs, engine, workers_hint, keep_eliminations=keep_eliminations
         )
-        collect = _Collector(configs, tasks, folder, done)
+        collect = _Collector(configs, labels, baselines, tasks, folder, done)
         bar = tqdm(
             total=len(pending) * runs, unit="run", desc="runs", disable=None if progress else True,
             file=sys.stderr, dynamic_ncols=True,
@@ -168,9 +182,10 @@ def run_experiment(
             with bar:
                 backend.run(tasks, on_result, bar.set_description)
             table = pl.concat([done[index] for index in range(len(configs))])
-            summary = summarize(
-                table, rel_tol=rel_tol, abs_tol=abs_tol, window=window, confidence=confidence
-            )
+            summary = _summary(
+                table, labels, groups, rel_tol=rel_tol, abs_tol=abs_tol, window=window,
+                confidence=confidence,
+            )  # fmt: skip
             if folder is not None:
                 folder.save_tables(table, summary)
         except KeyboardInterrupt:
@@ -190,8 +205,41 @@ def run_experiment(
         summary,
         None if folder is None else folder.path,
         [] if folder is None else folder.notes,
-        {configs[index].label: array for index, array in collect.eliminated_at.items()},
+        {labels[index]: array for index, array in collect.eliminated_at.items()},
     )
+
+
+def _baseline_labels(
+    configs: list[TrainConfig], labels: list[str], groups: Sequence[int] | None
+) -> list[str]:
+    """Each configuration's baseline, by its label in this experiment: the configuration (of
+    the same group) without elimination whose settings are otherwise the same. Where the
+    experiment holds none, ``TrainConfig.baseline_label`` (which then pairs with nothing)."""
+    found = []
+    for index, config in enumerate(configs):
+        candidates = [
+            other_index
+            for other_index, other in enumerate(configs)
+            if not other.elimination.enabled
+            and other.label == config.baseline_label
+            and (groups is None or groups[other_index] == groups[index])
+        ]
+        found.append(labels[candidates[0]] if candidates else config.baseline_label)
+    return found
+
+
+def _summary(
+    table: pl.DataFrame, labels: list[str], groups: Sequence[int] | None, **options: Any
+) -> pl.DataFrame:
+    """:func:`summarize` of the whole table, or of each group, rows in configuration order."""
+    if groups is None:
+        return summarize(table, **options)
+    parts = []
+    for group in dict.fromkeys(groups):
+        members = [label for label, g in zip(labels, groups, strict=True) if g == group]
+        parts.append(summarize(table.filter(pl.col("config").is_in(members)), **options))
+    order = pl.DataFrame({"config": labels, "_order": range(len(labels))})
+    return pl.concat(parts).join(order, on="config").sort("_order").drop("_order")
 
 
 def _saved(collect: _Collector, folder: ExperimentFolder | None) -> str:
@@ -211,8 +259,12 @@ def _interrupted(collect: _Collector, folder: ExperimentFolder | None) -> str:
 class _Collector:
     """Gathers task results; a configuration is assembled (and saved) when its last chunk is in."""
 
-    def __init__(self, configs, tasks, folder, done: dict[int, pl.DataFrame]) -> None:
+    def __init__(
+        self, configs, labels, baselines, tasks, folder, done: dict[int, pl.DataFrame]
+    ) -> None:
         self.configs = configs
+        self.labels = labels
+        self.baselines = baselines
         self.folder = folder
         self.done = done
         self.saved = len(done)
@@ -230,17 +282,21 @@ class _Collector:
             return
         chunks = self.chunks.pop(index)
         parts = [chunks[first] for first in sorted(chunks)]
-        config = self.configs[index]
-        self.done[index] = _config_frame(config, [part.table for part in parts])
+        self.done[index] = _config_frame(
+            self.configs[index], self.labels[index], self.baselines[index],
+            [part.table for part in parts],
+        )  # fmt: skip
         if parts[0].eliminated_at is not None:
             self.eliminated_at[index] = np.concatenate([part.eliminated_at for part in parts])
         if self.folder is not None:
-            self.folder.save_config(config, self.done[index])
+            self.folder.save_config(index, self.done[index])
             self.saved += 1  # only once the atomic write has finished
 
 
 def _check_arguments(
     configs: list[TrainConfig],
+    labels: list[str],
+    groups: Sequence[int] | None,
     runs: int,
     workers: int | None,
     engine: str,
@@ -259,25 +315,40 @@ def _check_arguments(
         raise ValueError(f"engine={engine!r} is unknown: must be one of {', '.join(ENGINES)}")
     if resume and force:
         raise ValueError("resume and force exclude each other: resume continues, force starts over")
-    labels = [config.label for config in configs]
+    if len(labels) != len(configs) or not all(isinstance(label, str) for label in labels):
+        raise ValueError(f"labels: {len(configs)} strings needed, one per configuration")
+    if groups is not None and len(groups) != len(configs):
+        raise ValueError(f"groups: {len(configs)} group numbers needed, one per configuration")
     repeated = sorted({label for label in labels if labels.count(label) > 1})
     if repeated:
         raise ValueError(
-            f"configurations must have distinct labels (algorithm and elimination start); "
-            f"repeated: {', '.join(repeated)}"
+            f"configurations must have distinct labels (TrainConfig.label names the algorithm, "
+            f"the elimination start and every non-default setting); repeated: "
+            f"{', '.join(repeated)}"
+        )
+    slugs = [label_slug(label) for label in labels]
+    clashing = sorted(
+        {label for label, slug in zip(labels, slugs, strict=True) if slugs.count(slug) > 1}
+    )
+    if clashing:
+        raise ValueError(
+            f"labels {', '.join(map(repr, clashing))} give the same file name; make them differ "
+            "in letters or digits"
         )
 
 
-def _config_frame(config: TrainConfig, chunks: list[pl.DataFrame]) -> pl.DataFrame:
+def _config_frame(
+    config: TrainConfig, label: str, baseline: str, chunks: list[pl.DataFrame]
+) -> pl.DataFrame:
     """One configuration's rows in the experiment's columns, sorted by run, episode, robot."""
     start = config.elimination.start if config.elimination.enabled else None
     lengths = shortest_paths(config.map)
     robots = [f"robot_{i}" for i in range(config.map.n_robots)]
     frame = pl.concat(chunks).select(
-        pl.lit(config.label, pl.String).alias("config"),
+        pl.lit(label, pl.String).alias("config"),
         pl.lit(config.learner.algorithm, pl.String).alias("algorithm"),
         pl.lit(start, pl.Int64).alias("elimination_start"),
-        pl.lit(config.baseline_label, pl.String).alias("baseline"),
+        pl.lit(baseline, pl.String).alias("baseline"),
         pl.all(),
         pl.col("robot")
         .replace_strict(robots, lengths.tolist(), return_dtype=pl.Int64)

@@ -55,9 +55,14 @@ LOCK_FILE = ".ose-marl.lock"
 NO_FLOCK = (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS)
 
 
-def config_slug(config: TrainConfig) -> str:
+def label_slug(label: str) -> str:
     """A configuration's file stem, from its label: ``OSE-Q(lambda) p=5`` -> ``ose-q-lambda-p5``."""
-    return re.sub(r"[^a-z0-9]+", "-", config.label.lower().replace("p=", "p")).strip("-")
+    return re.sub(r"[^a-z0-9]+", "-", label.lower().replace("p=", "p")).strip("-")
+
+
+def config_slug(config: TrainConfig) -> str:
+    """The file stem of a configuration labelled by ``TrainConfig.label``."""
+    return label_slug(config.label)
 
 
 class FolderInUseError(OSError):
@@ -201,8 +206,9 @@ class ExperimentFolder:
     ``settings`` is what identifies the experiment (configurations, runs, ...): it is stored in
     ``experiment.json`` and compared on resume. ``extra_files`` are files a caller writes into
     the folder beside the experiment's own (``run_table1``'s report), listed with them so that a
-    later ``force`` removes them too. ``notes`` collects what a user should be told (a corrupt
-    file that will be re-run, a killed process's lock taken over).
+    later ``force`` removes them too. ``labels`` name the configurations (default:
+    ``TrainConfig.label``): the ``config`` column and the file names. ``notes`` collects what a
+    user should be told (a corrupt file that will be re-run, a killed process's lock taken over).
     """
 
     def __init__(
@@ -210,19 +216,21 @@ class ExperimentFolder:
         path: str | os.PathLike[str],
         configs: list[TrainConfig],
         extra_files: Sequence[str] = (),
+        labels: Sequence[str] | None = None,
     ) -> None:
         self.path = Path(path)
         self.configs = configs
         self.extra_files = list(extra_files)
+        self.labels = [config.label for config in configs] if labels is None else list(labels)
         self.notes: list[str] = []
 
-    def config_path(self, config: TrainConfig) -> Path:
-        return self.path / CONFIGS_DIR / f"{config_slug(config)}.parquet"
+    def config_path(self, index: int) -> Path:
+        return self.path / CONFIGS_DIR / f"{label_slug(self.labels[index])}.parquet"
 
     @property
     def own_files(self) -> list[str]:
         """Every file (relative to the folder) this experiment writes."""
-        configs = [f"{CONFIGS_DIR}/{config_slug(config)}.parquet" for config in self.configs]
+        configs = [f"{CONFIGS_DIR}/{label_slug(label)}.parquet" for label in self.labels]
         return [EXPERIMENT_FILE, EPISODES_FILE, SUMMARY_FILE, *configs, *self.extra_files]
 
     @contextlib.contextmanager
@@ -265,8 +273,8 @@ class ExperimentFolder:
     def finished(self, runs: int) -> dict[int, pl.DataFrame]:
         """The configurations already on disk, by index; a corrupt file is noted and re-run."""
         done = {}
-        for index, config in enumerate(self.configs):
-            path = self.config_path(config)
+        for index, (config, label) in enumerate(zip(self.configs, self.labels, strict=True)):
+            path = self.config_path(index)
             if not path.exists():
                 continue
             try:
@@ -274,15 +282,16 @@ class ExperimentFolder:
             except Exception as error:  # whatever makes it unreadable, it is re-run
                 problem = f"unreadable ({type(error).__name__})"
             else:
-                problem = _config_file_problem(frame, config, runs)
+                problem = _config_file_problem(frame, config, label, runs)
             if problem is None:
                 done[index] = frame
             else:
-                self.notes.append(f"{path} is {problem}: re-running {config.label!r}")
+                self.notes.append(f"{path} is {problem}: re-running {label!r}")
         return done
 
-    def save_config(self, config: TrainConfig, frame: pl.DataFrame) -> Path:
-        return write_parquet_atomic(frame, self.config_path(config))
+    def save_config(self, index: int, frame: pl.DataFrame) -> Path:
+        """Write configuration number ``index``'s rows (atomically)."""
+        return write_parquet_atomic(frame, self.config_path(index))
 
     def save_tables(self, table: pl.DataFrame, summary: pl.DataFrame) -> None:
         write_parquet_atomic(table, self.path / EPISODES_FILE)
@@ -341,15 +350,17 @@ class ExperimentFolder:
                 path.unlink()
 
 
-def _config_file_problem(frame: pl.DataFrame, config: TrainConfig, runs: int) -> str | None:
+def _config_file_problem(
+    frame: pl.DataFrame, config: TrainConfig, label: str, runs: int
+) -> str | None:
     """What is wrong with a configuration's stored rows, or None if they are what it writes."""
     if dict(frame.schema) != EXPERIMENT_SCHEMA:
         return "not a configuration's table (other columns)"
     expected = runs * config.episodes * config.map.n_robots
     if frame.height != expected:
         return f"incomplete ({frame.height} rows where {runs} runs have {expected})"
-    if frame["config"].unique().to_list() != [config.label]:
-        return f"not the rows of {config.label!r}"
+    if frame["config"].unique().to_list() != [label]:
+        return f"not the rows of {label!r}"
     run_seeds = frame.select("run", "seed").unique().sort("run")
     if run_seeds.rows() != [(run, config.seed + run) for run in range(runs)]:
         return f"not runs 0..{runs - 1} with seeds {config.seed}..{config.seed + runs - 1}"
