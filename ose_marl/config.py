@@ -352,7 +352,11 @@ def _reject_unknown(
     data: dict[str, Any], cls: type, where: str, exclude: tuple[str, ...] = ()
 ) -> None:
     known = {f.name for f in fields(cls)} - set(exclude)
-    unknown = sorted(str(key) for key in set(data) - known)
+    # A key that is not a plain name (empty, spaces, newlines) is shown quoted, on one line.
+    unknown = sorted(
+        key if isinstance(key, str) and key.isidentifier() else repr(key)
+        for key in set(data) - known
+    )
     if unknown:
         prefix = f"{where} " if where else ""
         raise ValueError(

@@ -122,9 +122,14 @@ class FolderLock:
             "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]])[:300],
         }
         data = (json.dumps(record) + "\n").encode()
-        os.ftruncate(descriptor, 0)
-        os.pwrite(descriptor, data, 0)
-        os.fsync(descriptor)
+        try:
+            os.ftruncate(descriptor, 0)
+            os.pwrite(descriptor, data, 0)
+            os.fsync(descriptor)
+        except OSError as error:  # a full disk, say: name the file, and leave no empty lock
+            self.path.unlink(missing_ok=True)
+            os.close(descriptor)
+            raise OSError(error.errno, error.strerror, str(self.path)) from None
         self._descriptor = descriptor
 
     def release(self) -> None:
