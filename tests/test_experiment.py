@@ -11,7 +11,7 @@ import pytest
 from ose_marl import backends
 from ose_marl.config import EliminationConfig, TrainConfig
 from ose_marl.experiment import ExperimentInterrupted, run_experiment
-from ose_marl.folder import config_slug
+from ose_marl.folder import LOCK_FILE, config_slug
 from ose_marl.tables import EXPERIMENT_SCHEMA, SUMMARY_SCHEMA
 from ose_marl.training import train
 
@@ -95,9 +95,9 @@ def test_slugs_name_the_algorithm_and_start():
 
 def test_non_empty_folder_is_refused_without_resume_or_force(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
-    with pytest.raises(FileExistsError, match="is not empty; pass --resume .* --force"):
+    with pytest.raises(FileExistsError, match=r"is not empty; pass --resume .* --force"):
         quiet(out=tmp_path)
-    with pytest.raises(ValueError, match="holds no experiment.json"):
+    with pytest.raises(ValueError, match=r"holds no experiment.json"):
         quiet(out=tmp_path, resume=True)
 
 
@@ -116,7 +116,7 @@ def test_resume_refuses_a_different_experiment(tmp_path):
     quiet(out=tmp_path)
     with pytest.raises(ValueError, match=r"different experiment \(runs: 3 there, 4 now\)"):
         quiet(runs=4, out=tmp_path, resume=True)
-    with pytest.raises(ValueError, match="different experiment .labels"):
+    with pytest.raises(ValueError, match=r"different experiment .labels"):
         quiet(configs=[OSE_3], out=tmp_path, resume=True)
 
 
@@ -170,5 +170,28 @@ def test_bad_arguments_are_refused_before_running(arguments, message):
 
 
 def test_a_bad_map_is_refused_when_the_config_is_built():
-    with pytest.raises(ValueError, match="unknown map '0x.G'"):
+    with pytest.raises(ValueError, match=r"unknown map '0x.G'"):
         replace(OSE_3, map="0x.G")
+
+
+class WatchingBackend:
+    """Runs tasks in this process and notes, at every result, whether the folder is locked."""
+
+    workers = 1
+
+    def __init__(self, out) -> None:
+        self.out = out
+        self.locked: list[bool] = []
+
+    def run(self, tasks, on_result, on_status):
+        for task in tasks:
+            self.locked.append((self.out / LOCK_FILE).is_file())
+            on_result(backends.run_task(task))
+
+
+def test_the_folder_is_locked_while_the_experiment_runs_and_only_then(tmp_path, reference):
+    backend = WatchingBackend(tmp_path)
+    result = quiet(out=tmp_path, backend=backend)
+    assert backend.locked and all(backend.locked)
+    assert not (tmp_path / LOCK_FILE).exists()
+    assert result.table.equals(reference.table)
