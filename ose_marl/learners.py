@@ -118,8 +118,8 @@ class Learner:
         self._action = int(
             protocol.begin_episode(
                 self.q, self._e, self._trace, self._trace_len, self._in_trace, self.allowed,
-                self._last_visit, self._tally, self._cell, self.episode, self.epsilon,
-                self.rng_state,
+                self.protected, self._last_visit, self._tally, self._cell, self.episode,
+                self.epsilon, self.rng_state, self._ose,
             )
         )  # fmt: skip
         return self._action
@@ -153,7 +153,7 @@ class Learner:
         return self._action
 
     def end_episode(self) -> int:
-        """After the robot's last step: the OSE sweep if k >= p; returns the newly eliminated count."""
+        """After the robot's last step: the OSE sweep if k >= p; returns how many states went."""
         if self._cell >= 0:
             raise RuntimeError(
                 "Learner.end_episode called while the robot's episode goes on; pass "
