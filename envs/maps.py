@@ -340,22 +340,6 @@ def reachable_from_goal(obstacle: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return goal_distances(np.asarray(obstacle, dtype=np.bool_), np.asarray(goal, np.bool_)) >= 0
 
 
-def goal_distances(obstacle: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    """Steps from every cell to the nearest goal through free cells: ``(H, W)`` int64, -1 where
-    no goal can be reached. Robots are ignored (they move), as in :func:`reachable_from_goal`."""
-    height, width = obstacle.shape
-    distance = np.full((height, width), -1, dtype=np.int64)
-    distance[goal] = 0
-    queue = deque(map(tuple, np.argwhere(goal).tolist()))
-    while queue:
-        row, col = queue.popleft()
-        for r, c in ((row - 1, col), (row + 1, col), (row, col - 1), (row, col + 1)):
-            if 0 <= r < height and 0 <= c < width and distance[r, c] < 0 and not obstacle[r, c]:
-                distance[r, c] = distance[row, col] + 1
-                queue.append((r, c))
-    return distance
-
-
 def shortest_paths(world: GridMap) -> np.ndarray:
     """L_r: each robot's shortest path length from its start to a goal, ``(n_robots,)`` int64.
 
