@@ -122,6 +122,11 @@ class LearnerConfig:
     traces: str = _field(
         "accumulating (e += 1) or replacing (e = 1) eligibility traces", default="accumulating"
     )
+    trace_cutoff: float = _field(
+        "a (state, action) pair leaves the eligibility trace once its trace decays below this, "
+        "in [0, 1]; 0 keeps every pair (docs/scaling.md)",
+        default=1e-6,
+    )
 
     def __post_init__(self) -> None:
         owner = "learner"
@@ -133,6 +138,7 @@ class LearnerConfig:
         _check_choice(owner, "epsilon_schedule", self.epsilon_schedule, EPSILON_SCHEDULES)
         _check_number(owner, "epsilon_decay", self.epsilon_decay, low=0, high=1, open_low=True)
         _check_choice(owner, "traces", self.traces, TRACES)
+        _check_number(owner, "trace_cutoff", self.trace_cutoff, low=0, high=1)
 
     def epsilon(self, episode: int) -> float:
         """The exploration rate of episode ``episode`` (1-based)."""

@@ -28,9 +28,9 @@ import ose_marl.elimination
 import ose_marl.episode
 import ose_marl.rng
 import ose_marl.td
+from envs.core import NO_ROBOT, resolve_moves_into, step_reward
 from envs.core import action_targets as make_action_targets
 from envs.core import neighbours as make_neighbours
-from envs.core import resolve_moves_into, step_reward
 from ose_marl.config import TrainConfig
 from ose_marl.elimination import ose_params
 from ose_marl.episode import (
@@ -48,7 +48,7 @@ from ose_marl.episode import (
 )
 from ose_marl.rng import robot_states
 from ose_marl.tables import RUN_SCHEMA
-from ose_marl.td import td_params
+from ose_marl.td import td_params, trace_capacity
 
 #: The modules whose compiled functions the engine's loop inlines (see :func:`kernel_fingerprint`).
 INLINED_MODULES = (envs.core, ose_marl.rng, ose_marl.td, ose_marl.elimination, ose_marl.episode)
@@ -75,7 +75,7 @@ class BatchResult:
     q: np.ndarray | None  # (n_runs, n_robots, n_states, n_actions), final; None unless kept
     eliminated_at: np.ndarray | None
     """(n_runs, n_robots, n_states) int64: the episode after which each state was eliminated, 0
-    if never; None unless kept."""
+    if never; None unless kept (``keep_tables`` or ``keep_eliminations``)."""
 
     @property
     def steps(self) -> np.ndarray:
@@ -134,31 +134,31 @@ def _compile_run_batch(fingerprint: str):
     @numba.njit(cache=True, error_model="numpy", parallel=True)
     def run_batch_kernel(
         obstacle, goal, starts, action_targets, neighbours, rewards, max_cycles, epsilons,
-        active, thresholds, td, ose, rng_states, keep_tables,
+        active, thresholds, td, ose, rng_states, trace_capacity, keep_q, keep_eliminations,
     ):  # fmt: skip
         assert len(fingerprint) > 0  # in numba's cache key: a changed kernel source recompiles
         n_runs, n_robots = rng_states.shape[0], rng_states.shape[1]
         n_episodes = epsilons.shape[0]
         n_states, n_actions = action_targets.shape
-        n_kept = n_runs if keep_tables else 0
         move_reward, goal_reward, bump_reward = rewards[0], rewards[1], rewards[2]
 
         out_tally = np.zeros((n_runs, n_episodes, n_robots, TALLY_SIZE))
-        out_q = np.zeros((n_kept, n_robots, n_states, n_actions))
-        out_eliminated_at = np.zeros((n_kept, n_robots, n_states), dtype=np.int64)
+        out_q = np.zeros((n_runs if keep_q else 0, n_robots, n_states, n_actions))
+        out_eliminated_at = np.zeros(
+            (n_runs if keep_eliminations else 0, n_robots, n_states), dtype=np.int64
+        )
 
         for run in numba.prange(n_runs):
             q = np.zeros((n_robots, n_states, n_actions))
-            e = np.zeros((n_robots, n_states, n_actions))
-            trace = np.zeros((n_robots, n_states * n_actions, 2), dtype=np.int64)
+            e = np.zeros((n_robots, trace_capacity))
+            trace = np.zeros((n_robots, trace_capacity, 2), dtype=np.int64)
             trace_len = np.zeros((n_robots, 1), dtype=np.int64)
-            in_trace = np.zeros((n_robots, n_states, n_actions), dtype=np.bool_)
             insignificance = np.zeros((n_robots, n_states))
             eliminated = np.zeros((n_robots, n_states), dtype=np.bool_)
             protected = np.zeros((n_robots, n_states), dtype=np.bool_)
             allowed = np.ones((n_robots, n_states, n_actions), dtype=np.bool_)
             last_visit = np.zeros((n_robots, n_states), dtype=np.int64)
-            eliminated_at = np.zeros((n_robots, n_states), dtype=np.int64)
+            eliminated_at = np.zeros((n_robots if keep_eliminations else 0, n_states), np.int64)
             tally = np.zeros((n_robots, TALLY_SIZE))
             states = rng_states[run].copy()
             cells = np.empty(n_robots, dtype=np.int64)
@@ -169,6 +169,7 @@ def _compile_run_batch(fingerprint: str):
             reached = np.empty(n_robots, dtype=np.bool_)
             target = np.empty(n_robots, dtype=np.int64)
             flags = np.empty((2, n_robots), dtype=np.bool_)
+            claim = np.full(n_states, NO_ROBOT, dtype=np.int64)
 
             for k in range(n_episodes):
                 episode = k + 1
@@ -177,16 +178,15 @@ def _compile_run_batch(fingerprint: str):
                     cells[i] = starts[i]
                     live[i] = True
                     actions[i] = begin_episode(
-                        q[i], e[i], trace[i], trace_len[i], in_trace[i], allowed[i],
-                        protected[i], last_visit[i], tally[i], cells[i], episode, epsilon,
-                        states[i], ose,
+                        q[i], trace_len[i], allowed[i], protected[i], last_visit[i], tally[i],
+                        cells[i], episode, epsilon, states[i], ose,
                     )  # fmt: skip
                 t = 0
                 n_live = n_robots
                 while n_live > 0:
                     resolve_moves_into(
                         cells, actions, live, obstacle, goal, new_cells, bumped, reached, target,
-                        flags,
+                        flags, claim,
                     )  # fmt: skip
                     t += 1
                     for i in range(n_robots):
@@ -197,10 +197,10 @@ def _compile_run_batch(fingerprint: str):
                         )
                         # The env's episode end: the goal terminates, max_cycles truncates.
                         action = transition(
-                            q[i], e[i], trace[i], trace_len[i], in_trace[i], allowed[i],
-                            protected[i], last_visit[i], tally[i], cells[i], actions[i], reward,
-                            new_cells[i], bumped[i], reached[i], t >= max_cycles, episode,
-                            epsilon, states[i], td,
+                            q[i], e[i], trace[i], trace_len[i], allowed[i], protected[i],
+                            last_visit[i], tally[i], cells[i], actions[i], reward, new_cells[i],
+                            bumped[i], reached[i], t >= max_cycles, episode, epsilon, states[i],
+                            td,
                         )  # fmt: skip
                         cells[i] = new_cells[i]
                         if action == DONE:
@@ -214,13 +214,14 @@ def _compile_run_batch(fingerprint: str):
                         last_visit[i], neighbours, action_targets, episode, active[k],
                         thresholds[k], ose, tally[i],
                     )  # fmt: skip
-                    if newly > 0 and keep_tables:
+                    if newly > 0 and keep_eliminations:
                         for s in range(n_states):
                             if eliminated[i, s] and eliminated_at[i, s] == 0:
                                 eliminated_at[i, s] = episode
                     out_tally[run, k, i] = tally[i]
-            if keep_tables:
+            if keep_q:
                 out_q[run] = q
+            if keep_eliminations:
                 out_eliminated_at[run] = eliminated_at
         return out_tally, out_q, out_eliminated_at
 
@@ -231,13 +232,24 @@ _run_batch = _compile_run_batch(kernel_fingerprint())
 
 
 def run_batch(
-    config: TrainConfig, seeds, *, threads: int | None = None, keep_tables: bool = True
+    config: TrainConfig,
+    seeds,
+    *,
+    threads: int | None = None,
+    keep_tables: bool = True,
+    keep_eliminations: bool = False,
 ) -> BatchResult:
     """Run ``config`` once per seed (run i is exactly ``train(config.with_seed(seeds[i]))``).
 
     Runs are spread over ``threads`` threads (default: numba's, all cores); they are independent,
     so the result does not depend on the thread count. ``keep_tables=False`` leaves out the final
-    Q tables and elimination episodes, whose size grows with runs x robots x states.
+    Q tables and elimination episodes, whose size grows with runs x robots x states;
+    ``keep_eliminations=True`` keeps the elimination episodes all the same (a fifth of the Q
+    tables' size), for callers that need the eliminated sets but not the values.
+
+    Memory besides the outputs: every run being computed (one per thread) holds its robots' Q
+    tables and masks, and an eligibility trace of :func:`ose_marl.td.trace_capacity` entries
+    per robot, which pruning keeps independent of the world's size.
     """
     if threads is not None and (
         not isinstance(threads, int) or isinstance(threads, bool) or threads < 1
@@ -259,6 +271,8 @@ def run_batch(
     epsilons = np.array([config.learner.epsilon(k) for k in episodes], dtype=np.float64)
     active = np.array([elimination.active(k) for k in episodes], dtype=np.bool_)
     thresholds = np.array([elimination.threshold(k) for k in episodes], dtype=np.float64)
+    td = td_params(config.learner)
+    keep_eliminations = keep_eliminations or keep_tables
     previous_threads = numba.get_num_threads()
     if threads is not None:
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
@@ -274,10 +288,12 @@ def run_batch(
             epsilons,
             active,
             thresholds,
-            td_params(config.learner),
+            td,
             ose_params(elimination),
             rng_states,
+            trace_capacity(height * width, targets.shape[1], td),
             keep_tables,
+            keep_eliminations,
         )
     finally:
         numba.set_num_threads(previous_threads)
@@ -290,5 +306,5 @@ def run_batch(
         epsilons,
         thresholds,
         q if keep_tables else None,
-        eliminated_at if keep_tables else None,
+        eliminated_at if keep_eliminations else None,
     )

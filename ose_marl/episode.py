@@ -10,11 +10,11 @@ reading of OSE or a new trace rule is written here, once::
         action = transition(..., terminated, truncated)   # count, learn, protect; DONE at the end
     end_episode(..., active, threshold)              # the OSE sweep (if active), final counts
 
-Shapes of one robot's arrays: ``q, e: (n_states, n_actions)`` float64; ``trace, trace_len,
-in_trace`` as in :mod:`ose_marl.td`; ``allowed: (n_states, n_actions)`` bool; ``insignificance:
-(n_states,)`` float64; ``eliminated, protected: (n_states,)`` bool; ``last_visit: (n_states,)``
-int64, the last episode in which the robot was in each state (0: never); ``tally:
-(TALLY_SIZE,)`` float64, the counters below; ``rng: (4,)`` uint64.
+Shapes of one robot's arrays: ``q: (n_states, n_actions)`` float64; ``e, trace, trace_len`` the
+eligibility trace's list, as in :mod:`ose_marl.td`; ``allowed: (n_states, n_actions)`` bool;
+``insignificance: (n_states,)`` float64; ``eliminated, protected: (n_states,)`` bool;
+``last_visit: (n_states,)`` int64, the last episode in which the robot was in each state (0:
+never); ``tally: (TALLY_SIZE,)`` float64, the counters below; ``rng: (4,)`` uint64.
 """
 
 from __future__ import annotations
@@ -35,14 +35,13 @@ DONE = -1
 
 @numba.njit(cache=True, inline="always")
 def begin_episode(
-    q, e, trace, trace_len, in_trace, allowed, protected, last_visit, tally, cell, episode,
-    epsilon, rng, ose,
-):  # fmt: skip
+    q, trace_len, allowed, protected, last_visit, tally, cell, episode, epsilon, rng, ose
+):
     """Start episode ``episode`` (1-based) in ``cell``: clear traces and counts, pick a (SPEC 2).
 
     With ``ose.protect_starts`` the start cell is protected from elimination.
     """
-    clear_traces(e, trace, trace_len, in_trace)
+    clear_traces(trace_len)
     for k in range(REACHED + 1):
         tally[k] = 0.0
     last_visit[cell] = episode
@@ -53,7 +52,7 @@ def begin_episode(
 
 @numba.njit(cache=True, inline="always")
 def transition(
-    q, e, trace, trace_len, in_trace, allowed, protected, last_visit, tally, cell, action,
+    q, e, trace, trace_len, allowed, protected, last_visit, tally, cell, action,
     reward, next_cell, bumped, terminated, truncated, episode, epsilon, rng, td,
 ):  # fmt: skip
     """One step of one robot, ``(cell, action) -> (reward, next_cell)``; returns a' or DONE.
@@ -69,16 +68,13 @@ def transition(
         tally[BUMPS] += 1.0
     last_visit[next_cell] = episode
     if terminated:
-        td_update(
-            q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, 0, True, allowed, td
-        )
+        td_update(q, e, trace, trace_len, cell, action, reward, next_cell, 0, True, allowed, td)
         protected[next_cell] = True
         tally[REACHED] = 1.0
         return DONE
     next_action = td_step(
-        q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, allowed, epsilon, rng,
-        td,
-    )  # fmt: skip
+        q, e, trace, trace_len, cell, action, reward, next_cell, allowed, epsilon, rng, td
+    )
     return DONE if truncated else next_action
 
 

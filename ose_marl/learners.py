@@ -21,7 +21,7 @@ import numpy as np
 from ose_marl import episode as protocol
 from ose_marl.config import EliminationConfig, LearnerConfig
 from ose_marl.elimination import ose_params
-from ose_marl.td import td_params
+from ose_marl.td import td_params, trace_arrays
 
 
 class Learner:
@@ -78,10 +78,7 @@ class Learner:
         self.epsilon = config.epsilon0
         self._td = td_params(config)
         self._ose = ose_params(elimination)
-        self._e = np.zeros((n_states, n_actions))
-        self._trace = np.zeros((n_states * n_actions, 2), dtype=np.int64)
-        self._trace_len = np.zeros(1, dtype=np.int64)
-        self._in_trace = np.zeros((n_states, n_actions), dtype=np.bool_)
+        self._e, self._trace, self._trace_len = trace_arrays(n_states, n_actions, self._td)
         self._last_visit = np.zeros(n_states, dtype=np.int64)
         self._tally = np.zeros(protocol.TALLY_SIZE)
         self._cell = -1
@@ -117,9 +114,8 @@ class Learner:
         self._cell = int(obs)
         self._action = int(
             protocol.begin_episode(
-                self.q, self._e, self._trace, self._trace_len, self._in_trace, self.allowed,
-                self.protected, self._last_visit, self._tally, self._cell, self.episode,
-                self.epsilon, self.rng_state, self._ose,
+                self.q, self._trace_len, self.allowed, self.protected, self._last_visit,
+                self._tally, self._cell, self.episode, self.epsilon, self.rng_state, self._ose,
             )
         )  # fmt: skip
         return self._action
@@ -141,10 +137,10 @@ class Learner:
             )
         next_cell = int(obs)
         action = protocol.transition(
-            self.q, self._e, self._trace, self._trace_len, self._in_trace, self.allowed,
-            self.protected, self._last_visit, self._tally, self._cell, self._action,
-            float(reward), next_cell, bool(bumped), bool(terminated), bool(truncated),
-            self.episode, self.epsilon, self.rng_state, self._td,
+            self.q, self._e, self._trace, self._trace_len, self.allowed, self.protected,
+            self._last_visit, self._tally, self._cell, self._action, float(reward), next_cell,
+            bool(bumped), bool(terminated), bool(truncated), self.episode, self.epsilon,
+            self.rng_state, self._td,
         )  # fmt: skip
         if action == protocol.DONE:
             self._cell = -1

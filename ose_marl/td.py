@@ -4,14 +4,25 @@ These compiled functions are the learning rule. :class:`ose_marl.learners.Learne
 step at a time through the PettingZoo loop; the fast engine calls the very same functions inside
 its compiled loop, so both paths compute bit-identical tables.
 
-Shapes: ``q, e: (n_states, n_actions)``; ``allowed, in_trace: (n_states, n_actions)`` bool;
-``trace: (n_states * n_actions, 2)`` int64 (state, action) pairs with a live trace, of which the
-first ``trace_len[0]`` are in use and marked in ``in_trace``. Keeping that list makes the update
-of every pair with a non-zero trace (paper eq. 11) exact and cheap.
+Shapes: ``q: (n_states, n_actions)``; ``allowed: (n_states, n_actions)`` bool. The eligibility
+trace is a list of the (state, action) pairs whose trace is live: ``trace: (capacity, 2)`` int64
+pairs and ``e: (capacity,)`` float64 their traces, of which the first ``trace_len[0]`` are in
+use. Every update (paper eq. 11) walks this list, not the whole table.
+
+**Pruning.** After its decay, an entry whose trace has fallen below ``trace_cutoff`` is dropped
+from the list (its trace becomes 0); SPEC section 2 has no cutoff, so ``trace_cutoff = 0`` keeps
+every entry and is the update as written, bit for bit. With ``gamma * lambda < 1`` and a cutoff
+above 0, a trace that was last incremented ``m`` steps ago is at most ``E (gamma lambda)^(m+1)``
+(``E = 1`` for replacing traces and ``1 / (1 - gamma lambda)`` for accumulating ones, the sum of
+a geometric series), so only the pairs of the last ``M = log(cutoff / E) / log(gamma lambda)``
+steps can be live: the list never holds more than ``M`` entries whatever the world's size, and a
+step costs O(M), not O(pairs visited since the episode began). :func:`trace_capacity` sizes the
+list from this bound (or to every pair when nothing decays), so it never overflows.
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numba
@@ -35,6 +46,8 @@ class TDParams(NamedTuple):
     trace_decay: float
     replacing: bool
     """Replacing (e = 1) rather than accumulating (e += 1) traces."""
+    trace_cutoff: float
+    """A trace below this after its decay is dropped (0: never)."""
 
 
 def td_params(config) -> TDParams:
@@ -45,6 +58,54 @@ def td_params(config) -> TDParams:
         float(config.gamma),
         float(config.trace_decay),
         config.traces == "replacing",
+        float(config.trace_cutoff),
+    )
+
+
+#: Entries :func:`trace_capacity` adds to the bound, for the rounding of the computed traces.
+TRACE_MARGIN = 2
+#: A bound of this many entries or more is not trusted to the margin: the list holds every pair.
+UNTRUSTED_BOUND = 10**8
+
+
+def trace_capacity(n_states: int, n_actions: int, params: TDParams) -> int:
+    """The length of a trace list that never overflows (see the module docstring).
+
+    At most ``M = floor(log(cutoff / E) / log(gamma lambda))`` entries are live after a step,
+    so the list has ``M +`` :data:`TRACE_MARGIN` entries, or one per pair when nothing is pruned
+    (cutoff 0, or gamma lambda = 1, where no trace decays) or when that is fewer. The margin
+    covers the rounding of the computed traces, a relative error of about ``2 M u`` (u = 2^-53)
+    against the ``(gamma lambda)^-2`` it allows for: enough unless ``M`` reaches about 10^8
+    (:data:`UNTRUSTED_BOUND`), where the list holds every pair instead.
+
+    Examples
+    --------
+    >>> params = TDParams(WATKINS, 0.3, 0.95, 0.5, False, 1e-6)
+    >>> trace_capacity(100, 5, params)  # M = floor(log(1e-6 * 0.525) / log(0.475)) = 19
+    21
+    >>> trace_capacity(100, 5, params._replace(trace_cutoff=0.0))
+    500
+    """
+    pairs = n_states * n_actions
+    decay = params.gamma * params.trace_decay
+    if decay == 0.0:
+        return 1  # every update empties the list: at most the one pair being written
+    if params.trace_cutoff == 0.0 or decay == 1.0:
+        return pairs
+    largest = 1.0 if params.replacing else 1.0 / (1.0 - decay)
+    live = max(0, math.floor(math.log(params.trace_cutoff / largest) / math.log(decay)))
+    if live >= UNTRUSTED_BOUND:
+        return pairs
+    return min(pairs, live + TRACE_MARGIN)
+
+
+def trace_arrays(n_states: int, n_actions: int, params: TDParams):
+    """An empty trace: ``(e, trace, trace_len)`` of :func:`trace_capacity` entries."""
+    capacity = trace_capacity(n_states, n_actions, params)
+    return (
+        np.zeros(capacity),
+        np.zeros((capacity, 2), dtype=np.int64),
+        np.zeros(1, dtype=np.int64),
     )
 
 
@@ -98,19 +159,15 @@ def greedy_value(q_row, allowed_row):
 
 
 @numba.njit(cache=True, inline="always")
-def clear_traces(e, trace, trace_len, in_trace):
-    """Set every trace to zero (episode start, Watkins' cut)."""
-    for k in range(trace_len[0]):
-        s, a = trace[k, 0], trace[k, 1]
-        e[s, a] = 0.0
-        in_trace[s, a] = False
+def clear_traces(trace_len):
+    """Set every trace to zero (episode start): empty the list."""
     trace_len[0] = 0
 
 
 @numba.njit(cache=True, inline="always")
 def td_update(
-    q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, next_action, terminal,
-    allowed, params,
+    q, e, trace, trace_len, cell, action, reward, next_cell, next_action, terminal, allowed,
+    params,
 ):  # fmt: skip
     """One TD(lambda) update for the transition (s, a, r, s', a') and the trace decay after it.
 
@@ -118,6 +175,9 @@ def td_update(
     Watkins Q(lambda): delta = r + gamma max_b Q(s', b) - Q(s, a) (eq. 10), max over the allowed
     actions; traces are cut when a' is exploratory, Q(s', a') < max (a tie is greedy, SPEC 2).
     Terminal transitions do not bootstrap (Q(s', .) = 0).
+
+    Then e(s, a) += 1 (or = 1), Q += alpha delta e over the list, e *= gamma lambda, and the
+    entries below the cutoff are dropped, in one pass that keeps the survivors in order.
     """
     exploratory = False
     if terminal:
@@ -129,41 +189,43 @@ def td_update(
         exploratory = q[next_cell, next_action] < best_next
     else:
         target = reward + params.gamma * q[next_cell, next_action]
-    delta = target - q[cell, action]
-
-    if not in_trace[cell, action]:
-        in_trace[cell, action] = True
-        trace[trace_len[0], 0] = cell
-        trace[trace_len[0], 1] = action
-        trace_len[0] += 1
-    if params.replacing:
-        e[cell, action] = 1.0
-    else:
-        e[cell, action] += 1.0
-
-    step = params.alpha * delta
+    step = params.alpha * (target - q[cell, action])
     decay = params.gamma * params.trace_decay
-    if terminal or exploratory or decay == 0.0:
-        for k in range(trace_len[0]):
-            s, a = trace[k, 0], trace[k, 1]
-            q[s, a] += step * e[s, a]
-        clear_traces(e, trace, trace_len, in_trace)
-    else:
-        for k in range(trace_len[0]):
-            s, a = trace[k, 0], trace[k, 1]
-            q[s, a] += step * e[s, a]
-            e[s, a] *= decay
+    cutoff = params.trace_cutoff
+
+    kept = 0
+    listed = False
+    for k in range(trace_len[0]):
+        s, a = trace[k, 0], trace[k, 1]
+        eligibility = e[k]
+        if s == cell and a == action:
+            listed = True
+            eligibility = 1.0 if params.replacing else eligibility + 1.0
+        q[s, a] += step * eligibility
+        eligibility *= decay
+        if eligibility >= cutoff:
+            trace[kept, 0] = s
+            trace[kept, 1] = a
+            e[kept] = eligibility
+            kept += 1
+    if not listed:
+        q[cell, action] += step
+        if decay >= cutoff:
+            trace[kept, 0] = cell
+            trace[kept, 1] = action
+            e[kept] = decay
+            kept += 1
+    # The episode's end and Watkins' cut clear every trace; so does lambda = 0 (one-step TD).
+    trace_len[0] = 0 if terminal or exploratory or decay == 0.0 else kept
 
 
 @numba.njit(cache=True, inline="always")
 def td_step(
-    q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, allowed, epsilon, state,
-    params,
-):  # fmt: skip
+    q, e, trace, trace_len, cell, action, reward, next_cell, allowed, epsilon, state, params
+):
     """A non-terminal step: choose a' in s' (epsilon-greedy), update, return a'."""
     next_action = select_action(q[next_cell], allowed[next_cell], epsilon, state)
     td_update(
-        q, e, trace, trace_len, in_trace, cell, action, reward, next_cell, next_action, False,
-        allowed, params,
-    )  # fmt: skip
+        q, e, trace, trace_len, cell, action, reward, next_cell, next_action, False, allowed, params
+    )
     return next_action

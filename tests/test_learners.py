@@ -8,7 +8,7 @@ import pytest
 from ose_marl.config import EliminationConfig, LearnerConfig
 from ose_marl.learners import Learner
 from ose_marl.rng import next_double, robot_states
-from ose_marl.td import SARSA, WATKINS, TDParams, select_action, td_update
+from ose_marl.td import SARSA, WATKINS, TDParams, select_action, td_update, trace_arrays
 
 NO_OSE = EliminationConfig(enabled=False)
 
@@ -93,91 +93,39 @@ def test_terminal_state_is_protected_only_on_termination():
     assert learner.protected.tolist() == [False, False, True]
 
 
-def _trace_arrays(n_states, n_actions):
-    return (
-        np.zeros((n_states, n_actions)),
-        np.zeros((n_states * n_actions, 2), dtype=np.int64),
-        np.zeros(1, dtype=np.int64),
-        np.zeros((n_states, n_actions), dtype=np.bool_),
-    )
-
-
-def _watkins_step(q, next_action):
-    e, trace, trace_len, in_trace = _trace_arrays(*q.shape)
-    allowed = np.ones(q.shape, dtype=np.bool_)
-    td_update(
-        q,
-        e,
-        trace,
-        trace_len,
-        in_trace,
-        0,
-        0,
-        0.0,
-        1,
-        next_action,
-        False,
-        allowed,
-        TDParams(WATKINS, 0.5, 0.9, 0.5, False),
-    )
-    return e
+def _one_update(q, next_action, algorithm, allowed=None):
+    """One td_update of (s=0, a=0, r=0, s'=1, a') from an empty trace; returns the live traces."""
+    params = TDParams(algorithm, 0.5, 0.9, 0.5, False, 0.0)
+    e, trace, trace_len = trace_arrays(*q.shape, params)
+    allowed = np.ones(q.shape, dtype=np.bool_) if allowed is None else allowed
+    td_update(q, e, trace, trace_len, 0, 0, 0.0, 1, next_action, False, allowed, params)
+    n = int(trace_len[0])
+    return {(int(s), int(a)): float(value) for (s, a), value in zip(trace[:n], e[:n], strict=True)}
 
 
 def test_watkins_cuts_traces_after_an_exploratory_action():
     q = np.array([[0.0, 0.0], [1.0, 3.0]])
-    e = _watkins_step(q, next_action=0)  # Q(s', 0) = 1 < max 3: exploratory
-    assert not e.any()
+    traces = _one_update(q, 0, WATKINS)  # Q(s', 0) = 1 < max 3: exploratory
+    assert traces == {}
 
 
 def test_watkins_keeps_traces_after_a_tied_greedy_action():
     q = np.array([[0.0, 0.0], [3.0, 3.0]])
-    e = _watkins_step(q, next_action=0)  # ties the max: greedy (SPEC 2)
-    assert e[0, 0] == pytest.approx(0.9 * 0.5)
+    traces = _one_update(q, 0, WATKINS)  # ties the max: greedy (SPEC 2)
+    assert traces == {(0, 0): pytest.approx(0.9 * 0.5)}
 
 
 def test_sarsa_keeps_traces_after_an_exploratory_action():
     q = np.array([[0.0, 0.0], [1.0, 3.0]])
-    e, trace, trace_len, in_trace = _trace_arrays(2, 2)
-    allowed = np.ones((2, 2), dtype=np.bool_)
-    td_update(
-        q,
-        e,
-        trace,
-        trace_len,
-        in_trace,
-        0,
-        0,
-        0.0,
-        1,
-        0,
-        False,
-        allowed,
-        TDParams(SARSA, 0.5, 0.9, 0.5, False),
-    )
-    assert e[0, 0] == pytest.approx(0.45)
+    traces = _one_update(q, 0, SARSA)
+    assert traces == {(0, 0): pytest.approx(0.45)}
     # delta = 0 + 0.9 * Q(s', a'=0) - 0 = 0.9 for SARSA, not the max.
     assert q[0, 0] == pytest.approx(0.45)
 
 
 def test_watkins_target_uses_the_max_over_allowed_actions():
     q = np.array([[0.0, 0.0], [1.0, 3.0]])
-    e, trace, trace_len, in_trace = _trace_arrays(2, 2)
-    allowed = np.array([[True, True], [True, False]])
-    td_update(
-        q,
-        e,
-        trace,
-        trace_len,
-        in_trace,
-        0,
-        0,
-        0.0,
-        1,
-        0,
-        False,
-        allowed,
-        TDParams(WATKINS, 0.5, 0.9, 0.5, False),
-    )
+    _one_update(q, 0, WATKINS, allowed=np.array([[True, True], [True, False]]))
     assert q[0, 0] == pytest.approx(0.5 * 0.9 * 1.0)
 
 
