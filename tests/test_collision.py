@@ -303,10 +303,16 @@ def test_the_linear_rule_equals_the_former_pairwise_rule(
         assert resolve_moves(cells, actions, live, obstacle, goal)[0].tolist() == (
             expected[0].tolist()
         )
+        in_place = cells.copy()
+        resolve_moves_into(
+            in_place, actions, live, obstacle, goal, in_place, *outputs[1:], *scratch
+        )
+        assert in_place.tolist() == expected[0].tolist()
         cells = outputs[0].copy()
         live = live & ~outputs[2]
 
 
+@pytest.mark.slow  # compiles the three variants afresh
 def test_collision_benchmark_runs_and_names_the_machine(tmp_path: Path) -> None:
     script = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_collision.py"
     completed = subprocess.run(
