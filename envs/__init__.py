@@ -7,6 +7,9 @@ Importing this package registers the environment with PettingZoo's registry::
 
     par_env = pettingzoo.make("parallel", "ose/GridNavigation-v0", map="paper")
     aec_env = pettingzoo.make("aec", "ose/GridNavigation-v0", max_cycles=100)
+    vec_ready = pettingzoo.make(
+        "parallel", "ose/GridNavigation-v0", obs_type="one_hot", finished="absorb"
+    )
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import pettingzoo
 
 from envs import grid_navigation_v0
 from envs.core import ACTION_DELTAS, N_ACTIONS, Action, action_targets, neighbours
+from envs.grid_navigation_v0 import FINISHED_MODES, OBS_TYPES
 from envs.maps import MAPS, GridMap, generate_random_map, load_map, parse_map
 
 ENV_ID = "ose/GridNavigation-v0"
@@ -22,8 +26,10 @@ ENV_ID = "ose/GridNavigation-v0"
 __all__ = [
     "ACTION_DELTAS",
     "ENV_ID",
+    "FINISHED_MODES",
     "MAPS",
     "N_ACTIONS",
+    "OBS_TYPES",
     "Action",
     "GridMap",
     "action_targets",

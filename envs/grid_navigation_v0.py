@@ -9,8 +9,8 @@
 | Agents             | 3 on `paper`, 2 on `corridor`, 4 on `rooms`                     |
 | Action Shape       | ()                                                              |
 | Action Values      | Discrete(5): 0 N, 1 S, 2 W, 3 E, 4 STAY                         |
-| Observation Shape  | ()                                                              |
-| Observation Values | Discrete(H * W): the robot's own cell `row * W + col`           |
+| Observation Shape  | () `cell`, (H * W,) `one_hot`, (3, 5, 5) `local`                |
+| Observation Values | the robot's cell; its one-hot; an egocentric window             |
 | State Shape        | (H, W) int8                                                     |
 | State Values       | 0 free, 1 obstacle, 2 goal, 3 + i robot i                       |
 | Registered as      | `pettingzoo.make("parallel", "ose/GridNavigation-v0")`          |
@@ -23,11 +23,14 @@ source of truth for it.
 from __future__ import annotations
 
 import operator
+import os
 from typing import Any
 
 import gymnasium
+import numba
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec, wrappers
 
@@ -40,15 +43,30 @@ from envs.core import (
     resolve_moves,
     step_rewards,
 )
-from envs.maps import GridMap, load_map
+from envs.maps import GridMap, load_map, reachable_from_goal
 from envs.palette import FREE_COLOUR, GOAL_COLOUR, OBSTACLE_COLOUR, robot_colour
 
 #: Side of one grid cell in ``rgb_array`` frames, in pixels.
 CELL_PIXELS = 16
+#: Largest side of one grid cell in the ``human`` window, and the window's largest side.
+HUMAN_CELL_PIXELS = 48
+HUMAN_WINDOW_PIXELS = 768
+
+#: What a robot observes (``obs_type=``): its cell index, that cell one-hot, or a local window.
+OBS_TYPES = ("cell", "one_hot", "local")
+#: What happens to a robot that reached the goal (``finished=``).
+FINISHED_MODES = ("remove", "absorb")
+
+#: The ``local`` window reaches this many cells from the robot in each direction: 5 x 5 cells.
+LOCAL_RADIUS = 2
+LOCAL_SIDE = 2 * LOCAL_RADIUS + 1
+#: Channels of the ``local`` window, in order.
+LOCAL_CHANNELS = ("blocked", "robots", "goal")
+BLOCKED_CHANNEL, ROBOTS_CHANNEL, GOAL_CHANNEL = range(len(LOCAL_CHANNELS))
 
 metadata = {
     "name": "grid_navigation_v0",
-    "render_modes": ["ansi", "rgb_array"],
+    "render_modes": ["ansi", "rgb_array", "human"],
     "is_parallelizable": True,
     "render_fps": 4,
 }
@@ -66,6 +84,60 @@ def env(**kwargs: Any) -> wrappers.OrderEnforcingWrapper:
     bad action surfaces when the last live robot of the cycle has acted.
     """
     return wrappers.OrderEnforcingWrapper(parallel_to_aec(raw_env(**kwargs)))
+
+
+def padded_static_channels(grid_map: GridMap) -> np.ndarray:
+    """The map's ``blocked`` and ``goal`` channels, padded by the window's radius.
+
+    Shape ``(2, H + 4, W + 4)`` float32. Cells off the grid are blocked, so a window near the
+    edge sees the edge as a wall.
+    """
+    radius = LOCAL_RADIUS
+    height, width = grid_map.height, grid_map.width
+    padded = np.zeros((2, height + 2 * radius, width + 2 * radius), dtype=np.float32)
+    padded[0] = 1.0
+    padded[0, radius : radius + height, radius : radius + width] = grid_map.obstacle
+    padded[1, radius : radius + height, radius : radius + width] = grid_map.goal
+    return padded
+
+
+@numba.njit(cache=True)
+def local_windows(cells, robots, on_grid, width, static):
+    """The ``local`` observation of each robot in ``robots``: ``(len(robots), 3, 5, 5)`` float32.
+
+    ``cells``: (n_robots,) int64 every robot's cell; ``robots``: (k,) int64 which robots to
+    observe; ``on_grid``: (n_robots,) bool robots standing on the grid; ``static``: the
+    :func:`padded_static_channels`. A robot on the grid sees the edge, obstacles, the goal and
+    the other robots on the grid around it; a robot off the grid (it reached the goal) sees the
+    window around its goal cell with no robots in it, which no robot on the grid ever sees.
+    """
+    side = LOCAL_SIDE
+    windows = np.zeros((robots.shape[0], len(LOCAL_CHANNELS), side, side), dtype=np.float32)
+    for k in range(robots.shape[0]):
+        i = robots[k]
+        row, col = cells[i] // width, cells[i] % width
+        # Window cell (d_row, d_col) is grid cell (row + d_row - r, col + d_col - r), which is
+        # (row + d_row, col + d_col) in the padded channels.
+        for d_row in range(side):
+            for d_col in range(side):
+                windows[k, BLOCKED_CHANNEL, d_row, d_col] = static[0, row + d_row, col + d_col]
+                windows[k, GOAL_CHANNEL, d_row, d_col] = static[1, row + d_row, col + d_col]
+        if not on_grid[i]:
+            continue
+        for j in range(cells.shape[0]):
+            if j == i or not on_grid[j]:
+                continue
+            d_row = cells[j] // width - row + LOCAL_RADIUS
+            d_col = cells[j] % width - col + LOCAL_RADIUS
+            if 0 <= d_row < side and 0 <= d_col < side:
+                windows[k, ROBOTS_CHANNEL, d_row, d_col] = 1.0
+    return windows
+
+
+def _start_candidates(grid_map: GridMap) -> np.ndarray:
+    """Free cells from which a goal can be reached: where ``random_starts`` may put a robot."""
+    reachable = reachable_from_goal(grid_map.obstacle, grid_map.goal)
+    return np.flatnonzero(reachable & ~grid_map.goal & ~grid_map.obstacle)
 
 
 class raw_env(ParallelEnv):
@@ -94,38 +166,69 @@ class raw_env(ParallelEnv):
     2 W (col - 1), 3 E (col + 1), 4 STAY. Actions are Python or numpy integers.
 
     ## Observation Space
-    ``Discrete(H * W)``: the robot's own cell ``row * W + col`` as a numpy ``int64`` scalar
-    (the paper's S = {p_agent}). A robot does not observe the others.
+    Chosen with ``obs_type``; every type is a deterministic function of the robots' cells:
+
+    - ``"cell"`` (default, the paper's S = {p_agent}): ``Discrete(H * W)``, the robot's own cell
+      ``row * W + col`` as a numpy ``int64`` scalar. The robot does not see the others.
+    - ``"one_hot"``: ``Box(0, 1, (H * W,), float32)``, that cell one-hot, for neural networks.
+    - ``"local"``: ``Box(0, 1, (3, 5, 5), float32)``, channels first, a 5 x 5 window centred on
+      the robot (window cell ``[r, c]`` is grid cell ``(row + r - 2, col + c - 2)``) with the
+      channels ``blocked`` (an obstacle or off the grid), ``robots`` (another robot on the grid)
+      and ``goal``. The robot itself is not drawn (it is always at the centre).
+
+    A robot that has reached the goal observes its goal cell: ``cell`` and ``one_hot`` encode
+    that cell, ``local`` is the window around it with no robots. No robot on the grid ever
+    stands on a goal, so this observation marks a finished robot.
 
     ## State
     ``state()`` is the whole grid, ``(H, W)`` int8: 0 free, 1 obstacle, 2 goal, 3 + i robot i
     (finished robots are gone). ``state_space`` is the matching ``Box(0, 2 + n_robots)``.
 
     ## Starting State
-    Every robot on its start cell as the map's digits say. Nothing is random: ``reset(seed=...)``
-    is accepted for the API and changes nothing, because the dynamics are deterministic.
+    Every robot on its start cell as the map's digits say, and nothing is random:
+    ``reset(seed=...)`` then changes nothing. With ``random_starts=True`` the start cells are
+    drawn, all different, from the free cells that can reach a goal, by a generator that
+    ``reset(seed=...)`` seeds (``reset()`` without a seed continues its stream).
 
     ## Rewards
     Paper eq. 19, per robot and step, configurable with ``rewards=(move, goal, bump)``:
     ``goal`` (+10) for entering a goal, ``bump`` (-2) for a move that is blocked by the edge, an
-    obstacle or another robot, ``move`` (-1) for any other move and for STAY.
+    obstacle or another robot, ``move`` (-1) for any other move and for STAY. A finished robot
+    kept by ``finished="absorb"`` gets 0.
 
     ## Episode End
-    - Termination: a robot that enters a goal is terminated; its last observation is the goal
-      cell, then it leaves the grid (its tile is free from the next step on) and ``agents``.
-      The others go on.
-    - Truncation: when the episode's step count reaches ``max_cycles``, every live robot is
-      truncated (a robot that reaches the goal on that very step is terminated, not truncated).
+    - ``finished="remove"`` (default, PettingZoo's convention): a robot that enters a goal is
+      terminated; then it leaves the grid (its tile is free from the next step on) and
+      ``agents``. The others go on.
+    - ``finished="absorb"``: a robot that enters a goal leaves the grid but stays in ``agents``
+      until the episode ends: its actions are ignored (and may be left out), its reward is 0,
+      its observation is the finished one. Nobody is terminated or truncated before the
+      episode ends; then every robot is, at once: the ones that reached a goal terminated, the
+      others truncated. The episode ends when every robot has reached a goal or at
+      ``max_cycles``.
+    - Truncation: when the episode's step count reaches ``max_cycles``, every robot still on
+      the grid is truncated (a robot that reaches the goal on that very step is terminated).
 
-    After the last robot is done ``agents`` is empty; call ``reset()`` for a new episode.
+    After the episode ``agents`` is empty; call ``reset()`` for a new one.
+
+    ## Infos
+    Per robot and step: ``position`` ``(row, col)`` of its cell (its goal cell once finished),
+    ``bumped`` (its move was blocked), ``reached_goal`` (it entered a goal in this step) and
+    ``active`` (it is on the grid after this step, so its next action counts; False from the
+    step it reaches a goal, and for everyone at the episode's end).
 
     ## Arguments
     - ``map="paper"``: a built-in name (``envs.maps.MAPS``: ``paper``, ``corridor``,
       ``rooms``), a path to a map text file, the map text itself, or an ``envs.maps.GridMap``.
     - ``max_cycles=500``: steps per episode before truncation (the paper's 500).
     - ``rewards=(-1.0, 10.0, -2.0)``: ``(move, goal, bump)``.
-    - ``render_mode=None``: ``"ansi"`` (the map text with robots as digits) or ``"rgb_array"``
-      (``(H * 16, W * 16, 3)`` uint8; free, obstacle, goal and each robot in its own colour).
+    - ``obs_type="cell"``: ``"cell"``, ``"one_hot"`` or ``"local"`` (see Observation Space).
+    - ``finished="remove"``: ``"remove"`` or ``"absorb"`` (see Episode End).
+    - ``random_starts=False``: draw the start cells at every reset (see Starting State).
+    - ``render_mode=None``: ``"ansi"`` (the map text with robots as digits), ``"rgb_array"``
+      (``(H * 16, W * 16, 3)`` uint8; free, obstacle, goal and each robot in its own colour)
+      or ``"human"`` (the same picture in a pygame window, drawn at every reset and step and
+      shown at ``metadata["render_fps"]`` frames per second; needs ``pygame``).
 
     ## Collision rule
     Each step every live robot proposes the cell its action aims at (SPEC section 1):
@@ -143,10 +246,12 @@ class raw_env(ParallelEnv):
     ## Geometry for learners
     ``grid_shape``, ``action_targets`` (``(H * W, 5)``: the cell each action aims at, clamped at
     the border) and ``neighbours(connectivity)`` describe the grid, not its obstacles or goals;
-    ``cells`` maps each live robot to its cell. Through the AEC wrappers use ``env.unwrapped``.
+    ``cells`` maps each robot on the grid to its cell. Through the AEC wrappers use
+    ``env.unwrapped``.
 
     ## Version History
-    - v0: initial version.
+    - v0: initial version; ``obs_type``, ``finished``, ``random_starts``, ``render_mode="human"``
+      and the ``active`` info were added without changing the defaults.
     """
 
     metadata = metadata
@@ -157,6 +262,9 @@ class raw_env(ParallelEnv):
         max_cycles: int = 500,
         rewards: tuple[float, float, float] = (-1.0, 10.0, -2.0),
         render_mode: str | None = None,
+        obs_type: str = "cell",
+        finished: str = "remove",
+        random_starts: bool = False,
     ) -> None:
         self.grid_map = load_map(map)
         if isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)):
@@ -170,17 +278,37 @@ class raw_env(ParallelEnv):
                 f"unknown render_mode {render_mode!r} (use one of "
                 f"{self.metadata['render_modes']} or None)"
             )
+        if obs_type not in OBS_TYPES:
+            raise ValueError(f"unknown obs_type {obs_type!r} (use one of {list(OBS_TYPES)})")
+        if finished not in FINISHED_MODES:
+            raise ValueError(
+                f"unknown finished {finished!r} (use 'remove' to take a finished robot out of "
+                f"env.agents, or 'absorb' to keep it until the episode ends)"
+            )
+        if not isinstance(random_starts, (bool, np.bool_)):
+            raise TypeError(f"random_starts must be True or False, got {random_starts!r}")
+        grid = self.grid_map
+        height, width, n_robots = grid.height, grid.width, grid.n_robots
+        self._start_candidates = _start_candidates(grid)
+        if random_starts and self._start_candidates.size < n_robots:
+            raise ValueError(
+                f"random_starts: map {grid.name!r} has {self._start_candidates.size} free "
+                f"cells that reach a goal, too few for {n_robots} robots (use a larger map)"
+            )
+        if render_mode == "human":
+            _require_pygame()
         self.max_cycles = int(max_cycles)
         # (move, goal, bump), paper eq. 19.
         self.reward_values = tuple(float(r) for r in rewards)
         self.render_mode = render_mode
+        self.obs_type = obs_type
+        self.finished = finished
+        self.random_starts = bool(random_starts)
 
-        grid = self.grid_map
-        height, width, n_robots = grid.height, grid.width, grid.n_robots
         self.possible_agents = [f"robot_{i}" for i in range(n_robots)]
         self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
         self._observation_spaces = {
-            a: spaces.Discrete(height * width) for a in self.possible_agents
+            a: self._make_observation_space(height, width) for a in self.possible_agents
         }
         self._action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
         self.state_space = spaces.Box(
@@ -191,17 +319,32 @@ class raw_env(ParallelEnv):
         # Per-cell values handed out every step, built once so that a step allocates little.
         self._cell_obs = [np.int64(cell) for cell in range(height * width)]
         self._cell_position = [divmod(cell, width) for cell in range(height * width)]
+        self._static_channels = padded_static_channels(grid) if obs_type == "local" else None
 
         self.agents: list[str] = []
         self._cells = grid.starts.copy()
+        # Robots on the grid (they act), and robots in env.agents (live or absorbed).
         self._live = np.zeros(n_robots, dtype=np.bool_)
+        self._in_episode = np.zeros(n_robots, dtype=np.bool_)
+        self._n_live = 0
         self._actions = np.full(n_robots, Action.STAY, dtype=np.int64)
         self._steps = 0
         self._has_reset = False
+        self._np_random: np.random.Generator | None = None
+        self._window = None
+        self._clock = None
+
+    def _make_observation_space(self, height: int, width: int) -> spaces.Space:
+        if self.obs_type == "cell":
+            return spaces.Discrete(height * width)
+        if self.obs_type == "one_hot":
+            return spaces.Box(0.0, 1.0, shape=(height * width,), dtype=np.float32)
+        shape = (len(LOCAL_CHANNELS), LOCAL_SIDE, LOCAL_SIDE)
+        return spaces.Box(0.0, 1.0, shape=shape, dtype=np.float32)
 
     # -- spaces -------------------------------------------------------------------------------
 
-    def observation_space(self, agent: str) -> spaces.Discrete:
+    def observation_space(self, agent: str) -> spaces.Space:
         # One object per agent, like functools.lru_cache but without keeping the env alive.
         try:
             return self._observation_spaces[agent]
@@ -232,33 +375,55 @@ class raw_env(ParallelEnv):
 
     @property
     def cells(self) -> dict[str, int]:
-        """The current cell of every live robot."""
-        return {agent: int(self._cells[self._index[agent]]) for agent in self.agents}
+        """The current cell of every robot on the grid."""
+        return {
+            agent: int(self._cells[i])
+            for i, agent in enumerate(self.possible_agents)
+            if self._live[i]
+        }
 
     # -- the episode --------------------------------------------------------------------------
 
     def reset(
         self, seed: int | None = None, options: dict | None = None
-    ) -> tuple[dict[str, np.int64], dict[str, dict]]:
-        """Put every robot on its start cell. ``seed`` and ``options`` change nothing."""
+    ) -> tuple[dict[str, Any], dict[str, dict]]:
+        """Put every robot on its start cell; ``seed`` seeds ``random_starts``' generator.
+
+        ``options`` is accepted for the API and changes nothing.
+        """
+        if self.random_starts:
+            if seed is not None or self._np_random is None:
+                self._np_random, _ = seeding.np_random(seed)
+            n_robots = self.grid_map.n_robots
+            self._cells = self._np_random.choice(
+                self._start_candidates, size=n_robots, replace=False
+            ).astype(np.int64)
+        else:
+            self._cells = self.grid_map.starts.copy()
         self.agents = self.possible_agents[:]
-        self._cells = self.grid_map.starts.copy()
         self._live[:] = True
+        self._in_episode[:] = True
+        self._n_live = len(self.agents)
         self._steps = 0
         self._has_reset = True
-        observations = {}
+        observations = self._observe(self.agents, self._cells, self._live)
         infos = {}
         for agent, cell in zip(self.agents, self._cells.tolist(), strict=True):
-            observations[agent] = self._cell_obs[cell]
             infos[agent] = {
                 "position": self._cell_position[cell],
                 "bumped": False,
                 "reached_goal": False,
+                "active": True,
             }
+        if self.render_mode == "human":
+            self.render()
         return observations, infos
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
-        """Move every live robot at once; ``actions`` holds one action per live robot."""
+        """Move every robot on the grid at once; ``actions`` holds one action per such robot.
+
+        With ``finished="absorb"`` an action for a finished robot is checked and ignored.
+        """
         if not self.agents:
             if not self._has_reset:
                 raise RuntimeError("step() called before reset() (call env.reset() first)")
@@ -269,9 +434,11 @@ class raw_env(ParallelEnv):
         index = self._index
         chosen = self._actions
         live = self._live
+        in_episode = self._in_episode
+        n_chosen = 0
         for agent, action in actions.items():
             i = index.get(agent)
-            if i is None or not live[i]:
+            if i is None or not in_episode[i]:
                 raise ValueError(self._not_live(agent))
             if type(action) is not int:
                 action = self._as_action(agent, action)
@@ -280,46 +447,93 @@ class raw_env(ParallelEnv):
                     f"action {action} for {agent} is outside Discrete({N_ACTIONS}) "
                     f"(use 0 N, 1 S, 2 W, 3 E or 4 STAY)"
                 )
-            chosen[i] = action
-        if len(actions) != len(self.agents):
-            missing = [agent for agent in self.agents if agent not in actions]
+            if live[i]:
+                chosen[i] = action
+                n_chosen += 1
+        if n_chosen != self._n_live:
+            missing = [a for a in self.agents if live[index[a]] and a not in actions]
             raise ValueError(
                 f"no action for live robot(s) {missing} (give every robot in env.agents an "
                 f"action, e.g. {int(Action.STAY)} STAY)"
             )
 
         grid = self.grid_map
+        # Finished robots are passed as not live: they hold no tile and block nobody.
         cells, bumped, reached = resolve_moves(self._cells, chosen, live, grid.obstacle, grid.goal)
         reward_array = step_rewards(bumped, reached, *self.reward_values)
         self._cells = cells
         self._steps += 1
         truncate = self._steps >= self.max_cycles
-
-        observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
         cell_list, bumped_list = cells.tolist(), bumped.tolist()
         reached_list, reward_list = reached.tolist(), reward_array.tolist()
-        cell_obs, cell_position = self._cell_obs, self._cell_position
-        still_live = []
-        for agent in self.agents:
+        was_live = live.tolist()
+        if True in reached_list:
+            # Rule 5: a robot on the goal leaves the grid at once.
+            for i, done in enumerate(reached_list):
+                if done:
+                    live[i] = False
+                    self._n_live -= 1
+        on_grid = live.tolist()
+        episode_over = truncate or self._n_live == 0
+        absorb = self.finished == "absorb"
+
+        reported = self.agents
+        # Cell observations are filled in below; the array ones are built in one go.
+        by_cell = self.obs_type == "cell"
+        cell_obs = self._cell_obs
+        observations = {} if by_cell else self._observe(reported, cells, live)
+        rewards, terminations, truncations, infos = {}, {}, {}, {}
+        cell_position = self._cell_position
+        for agent in reported:
             i = index[agent]
-            cell, done = cell_list[i], reached_list[i]
-            observations[agent] = cell_obs[cell]
-            rewards[agent] = reward_list[i]
+            cell = cell_list[i]
+            if absorb:
+                # Everyone's episode ends together; until then nobody is done.
+                done = episode_over and not on_grid[i]
+                cut = episode_over and on_grid[i]
+            else:
+                done = reached_list[i]
+                cut = truncate and not done
+            if by_cell:
+                observations[agent] = cell_obs[cell]
+            rewards[agent] = reward_list[i] if was_live[i] else 0.0
             terminations[agent] = done
-            truncations[agent] = truncate and not done
+            truncations[agent] = cut
             infos[agent] = {
                 "position": cell_position[cell],
                 "bumped": bumped_list[i],
-                "reached_goal": done,
+                "reached_goal": reached_list[i],
+                "active": on_grid[i] and not episode_over,
             }
-            if done:
-                live[i] = False
-            elif not truncate:
-                still_live.append(agent)
-        if truncate:
+        if episode_over:
             live[:] = False
-        self.agents = still_live
+            in_episode[:] = False
+            self._n_live = 0
+            self.agents = []
+        elif not absorb and self._n_live != len(reported):
+            in_episode[:] = live
+            self.agents = [agent for agent in reported if on_grid[index[agent]]]
+        if self.render_mode == "human":
+            self.render()
         return observations, rewards, terminations, truncations, infos
+
+    def _observe(self, agents: list[str], cells: np.ndarray, on_grid: np.ndarray) -> dict:
+        """Every robot in ``agents``' observation; ``on_grid``: (n_robots,) bool."""
+        index = self._index
+        if self.obs_type == "cell":
+            cell_obs = self._cell_obs
+            cell_list = cells.tolist()
+            return {agent: cell_obs[cell_list[index[agent]]] for agent in agents}
+        robots = np.fromiter((index[agent] for agent in agents), dtype=np.int64, count=len(agents))
+        if self.obs_type == "one_hot":
+            # One fresh block per step: every robot gets its own row, safe to keep or modify.
+            block = np.zeros((robots.size, self.grid_map.height * self.grid_map.width), np.float32)
+            block[np.arange(robots.size), cells[robots]] = 1.0
+        else:
+            block = local_windows(
+                cells, robots, on_grid, self.grid_map.width, self._static_channels
+            )
+        return {agent: block[k] for k, agent in enumerate(agents)}
 
     def state(self) -> np.ndarray:
         """The whole grid, ``(H, W)`` int8: 0 free, 1 obstacle, 2 goal, 3 + i robot i."""
@@ -333,26 +547,53 @@ class raw_env(ParallelEnv):
     # -- rendering ----------------------------------------------------------------------------
 
     def render(self) -> str | np.ndarray | None:
-        """The current grid as map text (``ansi``) or an RGB image (``rgb_array``)."""
+        """The grid as map text (``ansi``), an RGB image (``rgb_array``) or a window frame."""
         if self.render_mode is None:
             gymnasium.logger.warn(
-                "render() called without a render mode; pass render_mode='ansi' or "
-                "'rgb_array' to the env"
+                "render() called without a render mode; pass render_mode='ansi', "
+                "'rgb_array' or 'human' to the env"
             )
             return None
         self._require_reset("render")
         if self.render_mode == "ansi":
             return self.grid_map.to_text(np.where(self._live, self._cells, -1))
-        return self._rgb_frame()
+        if self.render_mode == "rgb_array":
+            return self._rgb_frame(CELL_PIXELS)
+        self._show_frame()
+        return None
 
-    def _rgb_frame(self) -> np.ndarray:
+    def _rgb_frame(self, cell_pixels: int) -> np.ndarray:
         robots = [robot_colour(i) for i in range(self.grid_map.n_robots)]
         palette = np.array((FREE_COLOUR, OBSTACLE_COLOUR, GOAL_COLOUR, *robots), dtype=np.uint8)
         frame = palette[self.state()]
-        return np.repeat(np.repeat(frame, CELL_PIXELS, axis=0), CELL_PIXELS, axis=1)
+        return np.repeat(np.repeat(frame, cell_pixels, axis=0), cell_pixels, axis=1)
+
+    def _show_frame(self) -> None:
+        # As PettingZoo's own envs do: one pygame window, pumped and ticked at render_fps.
+        import pygame
+
+        height, width = self.grid_shape
+        cell_pixels = max(1, min(HUMAN_CELL_PIXELS, HUMAN_WINDOW_PIXELS // max(height, width)))
+        if self._window is None:
+            pygame.display.init()
+            pygame.display.set_caption(f"grid_navigation_v0: {self.grid_map.name}")
+            self._window = pygame.display.set_mode((width * cell_pixels, height * cell_pixels))
+            self._clock = pygame.time.Clock()
+        # pygame surfaces are indexed (x, y): columns first.
+        frame = self._rgb_frame(cell_pixels).transpose(1, 0, 2)
+        pygame.surfarray.blit_array(self._window, frame)
+        pygame.event.pump()
+        pygame.display.flip()
+        self._clock.tick(self.metadata["render_fps"])
 
     def close(self) -> None:
-        """Nothing to release; present for the PettingZoo API."""
+        """Close the ``human`` window, if one is open."""
+        if self._window is not None:
+            import pygame
+
+            pygame.display.quit()
+            self._window = None
+            self._clock = None
 
     # -- errors -------------------------------------------------------------------------------
 
@@ -382,3 +623,15 @@ class raw_env(ParallelEnv):
                 f"action for {agent} must be an integer 0..4, got {action!r} of type "
                 f"{type(action).__name__} (cast it with int())"
             ) from None
+
+
+def _require_pygame() -> None:
+    # pygame greets on stdout at import unless told not to.
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    try:
+        import pygame  # noqa: F401
+    except ModuleNotFoundError:
+        raise ModuleNotFoundError(
+            "render_mode='human' draws in a pygame window, and pygame is not installed "
+            "(pip install 'ose-marl[human]', or pip install pygame)"
+        ) from None

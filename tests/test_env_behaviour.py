@@ -26,7 +26,12 @@ def test_reset_puts_robots_on_their_starts() -> None:
     assert env.agents is not env.possible_agents
     assert observations == {"robot_0": 0, "robot_1": 9, "robot_2": 99}
     assert all(type(obs) is np.int64 for obs in observations.values())
-    assert infos["robot_2"] == {"position": (9, 9), "bumped": False, "reached_goal": False}
+    assert infos["robot_2"] == {
+        "position": (9, 9),
+        "bumped": False,
+        "reached_goal": False,
+        "active": True,
+    }
     assert env.cells == {"robot_0": 0, "robot_1": 9, "robot_2": 99}
 
 
@@ -49,7 +54,13 @@ def test_a_robot_on_the_goal_terminates_leaves_and_the_others_go_on() -> None:
     assert rewards == {"robot_0": GOAL, "robot_1": MOVE}
     assert terminations == {"robot_0": True, "robot_1": False}
     assert truncations == {"robot_0": False, "robot_1": False}
-    assert infos["robot_0"] == {"position": (0, 0), "bumped": False, "reached_goal": True}
+    assert infos["robot_0"] == {
+        "position": (0, 0),
+        "bumped": False,
+        "reached_goal": True,
+        "active": False,
+    }
+    assert infos["robot_1"]["active"] is True
     assert env.agents == ["robot_1"]
     assert env.cells == {"robot_1": 2}
     assert env.state().tolist() == [[2, 0, 4, 0]]
@@ -185,9 +196,10 @@ def test_calls_before_reset_are_refused() -> None:
 def test_bad_arguments_are_refused() -> None:
     with pytest.raises(
         ValueError,
-        match=r"unknown render_mode 'human' \(use one of \['ansi', 'rgb_array'\] or None\)",
+        match=r"unknown render_mode 'window' \(use one of \['ansi', 'rgb_array', 'human'\] or "
+        r"None\)",
     ):
-        grid_navigation_v0.parallel_env(render_mode="human")
+        grid_navigation_v0.parallel_env(render_mode="window")
     with pytest.raises(
         ValueError, match=r"unknown map 'maze' \(built-in maps: paper, corridor, rooms"
     ):
