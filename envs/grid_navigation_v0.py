@@ -289,12 +289,8 @@ class raw_env(ParallelEnv):
             raise TypeError(f"random_starts must be True or False, got {random_starts!r}")
         grid = self.grid_map
         height, width, n_robots = grid.height, grid.width, grid.n_robots
+        # Never fewer than the robots: every robot's own start is one of them.
         self._start_candidates = _start_candidates(grid)
-        if random_starts and self._start_candidates.size < n_robots:
-            raise ValueError(
-                f"random_starts: map {grid.name!r} has {self._start_candidates.size} free "
-                f"cells that reach a goal, too few for {n_robots} robots (use a larger map)"
-            )
         if render_mode == "human":
             _require_pygame()
         self.max_cycles = int(max_cycles)
