@@ -21,8 +21,6 @@ from short_run import SHORT
 from envs.core import Cell
 from ose_marl.config import TrainConfig
 from ose_marl.recording import RunInfo
-
-FREE, OBSTACLE, GOAL = Cell.FREE, Cell.OBSTACLE, Cell.GOAL
 from ose_marl.training import train
 from viz import (
     RecordingError,
@@ -41,6 +39,8 @@ from viz.recorder import (
     mask_image,
     value_range,
 )
+
+FREE, OBSTACLE, GOAL = Cell.FREE, Cell.OBSTACLE, Cell.GOAL
 
 REPO = Path(__file__).resolve().parents[1]
 RERUN = Path(sys.executable).parent / "rerun"
@@ -188,7 +188,9 @@ def test_positions_are_sent_per_step_and_end_when_a_robot_leaves(tmp_path: Path)
         if chunk.entity_path == "/world/robots/robot_1" and not chunk.is_static:
             batch = chunk.to_record_batch()
             rows += zip(
-                batch.column("step").to_pylist(), batch.column("Points2D:positions").to_pylist()
+                batch.column("step").to_pylist(),
+                batch.column("Points2D:positions").to_pylist(),
+                strict=False,
             )
     # reset at step 0, then steps 1-2 on the grid, gone (empty) at step 3
     assert [(step, len(points)) for step, points in rows] == [(0, 1), (1, 1), (2, 1), (3, 0)]

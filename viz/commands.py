@@ -1,4 +1,4 @@
-"""What ``ose-marl inspect`` and ``ose-marl view`` do (the CLI only parses arguments and calls these)."""
+"""What ``ose-marl inspect`` and ``ose-marl view`` do (the CLI parses arguments and calls these)."""
 
 from __future__ import annotations
 
@@ -58,7 +58,7 @@ def elimination_summary(recording: Recording) -> list[str]:
         lines.append(f"{robot}:")
         before = np.zeros(recording.grid.shape, dtype=bool)
         changed = False
-        for episode, mask in zip(recording.episodes, classes):
+        for episode, mask in zip(recording.episodes, classes, strict=False):
             gone = np.isin(mask, (ELIMINATED, ELIMINATED_OBSTACLE))
             new = gone & ~before
             before = gone
@@ -79,7 +79,7 @@ def elimination_summary(recording: Recording) -> list[str]:
 
 
 def inspect_recording(path: str | os.PathLike[str]) -> str:
-    """The text ``ose-marl inspect FILE.rrd`` prints: the run's config and its elimination history."""
+    """What ``ose-marl inspect FILE.rrd`` prints: the run's config and its elimination history."""
     recording = load_recording(path)
     height, width = recording.grid.shape
     lines = [
@@ -97,7 +97,7 @@ def inspect_recording(path: str | os.PathLike[str]) -> str:
 
 
 def rerun_executable() -> str:
-    """The ``rerun`` CLI of this environment (next to the Python interpreter), else the one on PATH."""
+    """The ``rerun`` CLI of this environment (beside the Python interpreter), else that on PATH."""
     beside = Path(sys.executable).parent / ("rerun.exe" if os.name == "nt" else "rerun")
     if beside.is_file():
         return str(beside)
@@ -172,7 +172,8 @@ def view_recordings(
             print(f"Web viewer at {web_viewer_url(port, grpc_port)} (Ctrl-C stops it)", flush=True)
         return_code = process.wait()
         print(
-            f"the rerun web viewer exited early (status {return_code}); is port {port} or {grpc_port} taken?"
+            f"the rerun web viewer exited early (status {return_code}); "
+            f"is port {port} or {grpc_port} taken?"
         )
         return return_code or 1
     except KeyboardInterrupt:

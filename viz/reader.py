@@ -63,7 +63,8 @@ class Recording:
     """Finished episodes, ascending: every robot's metrics and images are on disk."""
     metrics: pl.DataFrame
     images: dict[str, dict[str, np.ndarray]] = field(repr=False)
-    """layer -> robot -> ``(n_episodes, H, W)``, layers ``value``, ``insignificance``, ``eliminated``
+    """layer -> robot -> ``(n_episodes, H, W)``; layers ``value``, ``insignificance``,
+    ``eliminated``
     (the last as mask classes)."""
     completed: bool | None
     """True/False as the run ended (``on_run_end``); None when the writer never got there."""
@@ -158,7 +159,8 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
                 continue
             elif kind == "metrics" and "Scalars:scalars" in columns:
                 episodes = batch.column(TIMELINE_EPISODE).to_pylist()
-                for episode, values in zip(episodes, batch.column("Scalars:scalars").to_pylist()):
+                values_column = batch.column("Scalars:scalars").to_pylist()
+                for episode, values in zip(episodes, values_column, strict=True):
                     if values:
                         scalars[entity][episode] = float(values[0])
             elif kind == "robots":
@@ -166,7 +168,8 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
                 if layer in _IMAGE_LAYERS and f"{_IMAGE_LAYERS[layer][0]}:buffer" in columns:
                     archetype, dtype = _IMAGE_LAYERS[layer]
                     episodes = batch.column(TIMELINE_EPISODE).to_pylist()
-                    for episode, image in zip(episodes, _decode_images(batch, archetype, dtype)):
+                    decoded = _decode_images(batch, archetype, dtype)
+                    for episode, image in zip(episodes, decoded, strict=True):
                         images[entity][episode] = image
     except (RuntimeError, ValueError) as error:
         raise _unreadable(path, str(error)) from None
@@ -211,7 +214,7 @@ def _decode_images(batch: Any, archetype: str, dtype: type) -> list[np.ndarray]:
     buffers = batch.column(f"{archetype}:buffer").to_pylist()
     formats = batch.column(f"{archetype}:format").to_pylist()
     images = []
-    for buffer, image_format in zip(buffers, formats):
+    for buffer, image_format in zip(buffers, formats, strict=False):
         shape = (image_format[0]["height"], image_format[0]["width"])
         images.append(np.frombuffer(bytes(buffer[0]), dtype=dtype).reshape(shape))
     return images
@@ -236,7 +239,7 @@ def _metrics_frame(
 
 
 def read_metrics(path: str | os.PathLike[str]) -> pl.DataFrame:
-    """One row per finished (episode, robot): the columns of the training table (:data:`RUN_SCHEMA`)."""
+    """One row per finished (episode, robot), the training table's columns (:data:`RUN_SCHEMA`)."""
     return load_recording(path).metrics
 
 

@@ -34,7 +34,7 @@ TIMELINE_STEP = "step"
 # Entity paths (the documented contract).
 MAP = "world/map"
 RUN_PROPERTY = "run"
-"""Recording property ``/__properties/run``: ``run_name``, ``robots``, the config as JSON (``config``)."""
+"""Recording property ``/__properties/run``: ``run_name``, ``robots``, the config (JSON)."""
 OUTCOME_PROPERTY = "outcome"
 """Recording property ``/__properties/outcome``: ``completed``, written when the run ends."""
 
@@ -124,7 +124,7 @@ def mask_image(grid: np.ndarray, eliminated: np.ndarray) -> np.ndarray:
 
 
 def cell_centres(cells: np.ndarray, width: int) -> np.ndarray:
-    """``(n, 2)`` float32 pixel-space ``(x, y)`` centres of flat cell indices (image coordinates)."""
+    """``(n, 2)`` float32 pixel-space ``(x, y)`` centres of flat cell indices (image space)."""
     rows, cols = np.divmod(cells, width)
     return np.stack([cols + 0.5, rows + 0.5], axis=1).astype(np.float32)
 
