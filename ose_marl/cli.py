@@ -14,7 +14,6 @@ background job); a closed output pipe (``| head``) ends the command quietly.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import shlex
 import shutil
@@ -245,36 +244,42 @@ class _GuardedRecording:
         self.path = path
 
     def on_run_start(self, info) -> None:
-        with self._guard():
+        try:
             self.recorder.on_run_start(info)
+        except (RuntimeError, OSError) as error:  # what rerun raises when its file sink fails
+            raise self._failed(error) from None
 
     def on_episode_start(self, episode, cells) -> None:
-        with self._guard():
+        try:
             self.recorder.on_episode_start(episode, cells)
+        except (RuntimeError, OSError) as error:
+            raise self._failed(error) from None
 
     def on_step(self, step, cells) -> None:
-        with self._guard():
+        try:
             self.recorder.on_step(step, cells)
+        except (RuntimeError, OSError) as error:
+            raise self._failed(error) from None
 
     def on_episode_end(self, episode, learners, rows) -> None:
-        with self._guard():
+        try:
             self.recorder.on_episode_end(episode, learners, rows)
+        except (RuntimeError, OSError) as error:
+            raise self._failed(error) from None
 
     def on_run_end(self, completed) -> None:
-        with self._guard():
-            self.recorder.on_run_end(completed)
-
-    @contextlib.contextmanager
-    def _guard(self):
         try:
-            yield
-        except (RuntimeError, OSError) as error:  # what rerun raises when its file sink fails
-            reason = error.strerror if isinstance(error, OSError) and error.strerror else error
-            free = shutil.disk_usage(self.path.parent).free
-            raise OSError(
-                f"cannot write the recording {self.path}: {reason} ({free // 1024} kB free on "
-                "its file system; --no-record trains without a recording)"
-            ) from None
+            self.recorder.on_run_end(completed)
+        except (RuntimeError, OSError) as error:
+            raise self._failed(error) from None
+
+    def _failed(self, error: Exception) -> OSError:
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else error
+        free = shutil.disk_usage(self.path.parent).free
+        return OSError(
+            f"cannot write the recording {self.path}: {reason} ({free // 1024} kB free on its "
+            "file system; --no-record trains without a recording)"
+        )
 
 
 def command_train(args: argparse.Namespace) -> int:

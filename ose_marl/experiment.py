@@ -84,8 +84,8 @@ def run_experiment(
         Output folder (see :mod:`ose_marl.folder`), or None to keep the results in memory only.
     backend, workers
         Where tasks run: a :class:`ose_marl.backends.Backend`, by default a
-        :class:`~ose_marl.backends.LocalBackend` of ``workers`` processes (default: every core;
-        1 runs in this process).
+        :class:`~ose_marl.backends.LocalBackend` of ``workers`` processes (default, and at
+        most: every core this process may use; 1 runs in this process).
     engine
         ``fast`` (:func:`ose_marl.engine.run_batch`) or ``pettingzoo``
         (:func:`ose_marl.training.train` per run); both give the same tables.

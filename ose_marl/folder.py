@@ -119,7 +119,7 @@ class FolderLock:
             "start_time": process_start_time(os.getpid()),
             "host": socket.gethostname(),
             "since": time.strftime("%Y-%m-%d %H:%M:%S"),
-            "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]])[:300],
+            "command": _command_line()[:300],
         }
         data = (json.dumps(record) + "\n").encode()
         try:
@@ -176,6 +176,13 @@ def folder_lock(folder: str | os.PathLike[str]) -> Iterator[FolderLock]:
     finally:
         del _HELD[key]
         lock.release()
+
+
+def _command_line() -> str:
+    """This process's command line as its user typed it (``python -m ose_marl`` as ose_marl)."""
+    program = Path(sys.argv[0])
+    name = program.parent.name if program.name == "__main__.py" else program.name
+    return " ".join([name, *sys.argv[1:]])
 
 
 def _read_record(descriptor: int) -> dict[str, Any] | None:

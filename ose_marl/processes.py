@@ -68,9 +68,9 @@ def is_running(pid: int, start_time: int | None = None) -> bool:
 
 
 class DeferredInterrupt:
-    """Within ``with DeferredInterrupt() as interrupt:``, Ctrl-C (SIGINT) only sets a flag;
-    :meth:`check` raises KeyboardInterrupt at a point of the caller's choosing, and leaving the
-    block raises it if Ctrl-C came after the last check.
+    """Within ``with DeferredInterrupt() as interrupt:``, Ctrl-C (SIGINT) only sets a flag, and
+    :meth:`check` raises KeyboardInterrupt at the points of the caller's choosing. A Ctrl-C after
+    the last check is dropped: the work it came during has finished.
 
     Nothing is deferred outside the main thread (signals are only delivered there) or when
     SIGINT has no Python handler (ignored, or the system default): then Ctrl-C acts as usual.
@@ -97,8 +97,6 @@ class DeferredInterrupt:
         if self._previous is not None:
             signal.signal(signal.SIGINT, self._previous)
             self._previous = None
-        if kind is None:
-            self.check()
 
     def check(self) -> None:
         """Raise KeyboardInterrupt if Ctrl-C came while deferred (once)."""
