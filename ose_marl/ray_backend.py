@@ -116,6 +116,7 @@ def parse_address(address: str) -> tuple[str, int]:
 
 
 def is_loopback(host: str) -> bool:
+    """Whether ``host`` (a name or an address) is this machine's loopback interface."""
     try:
         return socket.getaddrinfo(host, None)[0][4][0].startswith(("127.", "::1"))
     except OSError:
