@@ -38,8 +38,9 @@ SCREENSHOT = REPO / "docs" / "dashboard.png"
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.slow,
+    # Outside CI a missing browser skips; in CI (CI=true) it is a failure, never a silent skip.
     pytest.mark.skipif(
-        not CHROMIUM.exists(),
+        not CHROMIUM.exists() and os.environ.get("CI") != "true",
         reason=f"Chromium is not installed at {CHROMIUM} (apt-get install chromium)",
     ),
 ]
