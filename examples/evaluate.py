@@ -66,7 +66,7 @@ def evaluate(
 
 
 class LearningCurve:
-    """Evaluations in order, timed from construction, written as CSV at the end."""
+    """Evaluations in order, timed from construction, written as CSV after each one."""
 
     def __init__(self, path: Path, *, force: bool = False) -> None:
         if path.exists() and not force:
@@ -86,6 +86,7 @@ class LearningCurve:
             mean_steps,
         )
         self.points.append(point)
+        self.save()  # after every point, so a run stopped early keeps its curve
         print(
             f"{agent_steps:>9,} robot-steps  {point.wall_seconds:7.1f} s "
             f"({point.cpu_seconds:7.1f} s CPU)  "
@@ -104,9 +105,15 @@ class LearningCurve:
 
 
 def read_curve(path: Path) -> list[Evaluation]:
-    """A curve written by :meth:`LearningCurve.save`."""
+    """A curve written by :meth:`LearningCurve.save` (``cpu_seconds`` NaN where not recorded)."""
     with path.open(newline="") as file:
         return [
-            Evaluation(int(row["agent_steps"]), *(float(row[k]) for k in list(row)[1:]))
+            Evaluation(
+                agent_steps=int(row["agent_steps"]),
+                wall_seconds=float(row["wall_seconds"]),
+                cpu_seconds=float(row.get("cpu_seconds", "nan")),
+                reached=float(row["reached"]),
+                mean_steps=float(row["mean_steps"]),
+            )
             for row in csv.DictReader(file)
         ]

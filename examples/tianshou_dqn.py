@@ -41,6 +41,9 @@ def main() -> None:
         "--eval-every", type=int, default=20_000, help="robot-steps between evaluations"
     )
     parser.add_argument("--envs", type=int, default=4, help="env copies collected in parallel")
+    parser.add_argument(
+        "--explore", type=int, default=60_000, help="robot-steps over which epsilon falls 1 -> 0.05"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("results/examples/tianshou_dqn.csv"))
     parser.add_argument("--force", action="store_true", help="overwrite --out")
@@ -58,7 +61,9 @@ def main() -> None:
             model=net,
             action_space=env.action_space,
             observation_space=env.observation_space,
-            eps_training=0.1,
+            # Tianshou 2.1 flags only the multi-agent policy as training, never the robots'
+            # own: they explore with eps_inference, so that is the exploration rate here.
+            eps_inference=1.0,
         )
         return DQN(
             policy=policy,
@@ -66,7 +71,7 @@ def main() -> None:
             # In the AEC cycle a robot's reward and its next observation arrive n_robots
             # transitions after its own: an n_robots-step return spans exactly one cycle.
             n_step_return_horizon=len(env.agents),
-            target_update_freq=500,
+            target_update_freq=100,  # gradient steps between target-network syncs
         )
 
     algorithm = MultiAgentOffPolicyAlgorithm(algorithms=[robot_dqn() for _ in env.agents], env=env)
@@ -89,9 +94,12 @@ def main() -> None:
     curve.add(0, policy, **ENV_OPTIONS)
     steps = 0
     while steps < args.steps:
-        # Collect with the training epsilon, then one gradient step per 10 robot-steps.
+        # Collect with a falling epsilon, then one gradient step per 10 robot-steps.
         with policy_within_training_step(algorithm.policy):
             for _ in range(args.eval_every // 1_000):
+                epsilon = max(0.05, 1.0 - 0.95 * steps / args.explore)
+                for agent in env.agents:
+                    algorithm.get_algorithm(agent).policy.set_eps_inference(epsilon)
                 # One AEC step is one robot's move, so collected steps are robot-steps.
                 stats = collector.collect(n_step=1_000)
                 steps += stats.n_collected_steps
