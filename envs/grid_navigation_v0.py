@@ -102,6 +102,18 @@ def padded_static_channels(grid_map: GridMap) -> np.ndarray:
 
 
 @numba.njit(cache=True)
+def one_hot_rows(cells, robots, n_cells):
+    """The ``one_hot`` observation of each robot in ``robots``: ``(len(robots), n_cells)`` float32.
+
+    ``cells``: (n_robots,) int64 every robot's cell; ``robots``: (k,) int64 which to observe.
+    """
+    rows = np.zeros((robots.shape[0], n_cells), dtype=np.float32)
+    for k in range(robots.shape[0]):
+        rows[k, cells[robots[k]]] = 1.0
+    return rows
+
+
+@numba.njit(cache=True)
 def local_windows(cells, robots, on_grid, width, static):
     """The ``local`` observation of each robot in ``robots``: ``(len(robots), 3, 5, 5)`` float32.
 
@@ -136,8 +148,21 @@ def local_windows(cells, robots, on_grid, width, static):
 
 def _start_candidates(grid_map: GridMap) -> np.ndarray:
     """Free cells from which a goal can be reached: where ``random_starts`` may put a robot."""
+    # Cells that reach a goal are never obstacles; the goals themselves are left out.
     reachable = reachable_from_goal(grid_map.obstacle, grid_map.goal)
-    return np.flatnonzero(reachable & ~grid_map.goal & ~grid_map.obstacle)
+    return np.flatnonzero(reachable & ~grid_map.goal)
+
+
+def _require_pygame() -> None:
+    # pygame greets on stdout at import unless told not to.
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    try:
+        import pygame  # noqa: F401
+    except ModuleNotFoundError:
+        raise ModuleNotFoundError(
+            "render_mode='human' draws in a pygame window, and pygame is not installed "
+            "(pip install 'ose-marl[human]', or pip install pygame)"
+        ) from None
 
 
 class raw_env(ParallelEnv):
@@ -302,6 +327,7 @@ class raw_env(ParallelEnv):
         self.random_starts = bool(random_starts)
 
         self.possible_agents = [f"robot_{i}" for i in range(n_robots)]
+        self._every_robot = np.arange(n_robots, dtype=np.int64)
         self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
         self._observation_spaces = {
             a: self._make_observation_space(height, width) for a in self.possible_agents
@@ -520,11 +546,13 @@ class raw_env(ParallelEnv):
             cell_obs = self._cell_obs
             cell_list = cells.tolist()
             return {agent: cell_obs[cell_list[index[agent]]] for agent in agents}
-        robots = np.fromiter((index[agent] for agent in agents), dtype=np.int64, count=len(agents))
+        if len(agents) == len(self.possible_agents):
+            robots = self._every_robot
+        else:
+            robots = np.array([index[agent] for agent in agents], dtype=np.int64)
+        # One fresh block per step: every robot gets its own row, safe to keep or modify.
         if self.obs_type == "one_hot":
-            # One fresh block per step: every robot gets its own row, safe to keep or modify.
-            block = np.zeros((robots.size, self.grid_map.height * self.grid_map.width), np.float32)
-            block[np.arange(robots.size), cells[robots]] = 1.0
+            block = one_hot_rows(cells, robots, self.grid_map.height * self.grid_map.width)
         else:
             block = local_windows(
                 cells, robots, on_grid, self.grid_map.width, self._static_channels
@@ -619,15 +647,3 @@ class raw_env(ParallelEnv):
                 f"action for {agent} must be an integer 0..4, got {action!r} of type "
                 f"{type(action).__name__} (cast it with int())"
             ) from None
-
-
-def _require_pygame() -> None:
-    # pygame greets on stdout at import unless told not to.
-    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-    try:
-        import pygame  # noqa: F401
-    except ModuleNotFoundError:
-        raise ModuleNotFoundError(
-            "render_mode='human' draws in a pygame window, and pygame is not installed "
-            "(pip install 'ose-marl[human]', or pip install pygame)"
-        ) from None
