@@ -1,4 +1,5 @@
-"""``inspect`` and ``view``: what they print, what they refuse, where the web viewer listens."""
+"""``inspect``, ``compare`` and ``view``: what they print, what they refuse, where viewers listen,
+and that SIGINT and SIGTERM stop them without leaving rerun behind."""
 
 from __future__ import annotations
 
@@ -8,15 +9,19 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.error
+import urllib.request
 from pathlib import Path
+from urllib.parse import parse_qs, urlsplit
 
 import pytest
 from short_run import SHORT
 
-from viz import RecordingError, commands
-from viz.commands import inspect_recording, view_recordings, web_viewer_url
+from viz import RecordingError, commands, read_comparison, viewer
+from viz.commands import compare_runs, inspect_recording, view_recordings, web_viewer_url
 
 REPO = Path(__file__).resolve().parents[1]
+STOP_SECONDS = 15
 
 
 @pytest.fixture
@@ -34,26 +39,12 @@ def bad_files(tmp_path: Path, recorded) -> dict[str, Path]:
     return files
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
-def listening_addresses(port: int) -> set[str]:
-    """Local addresses with a listening TCP socket on ``port``, from /proc/net/tcp and tcp6."""
-    found = set()
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        with open(table) as lines:
-            for line in list(lines)[1:]:
-                local, state = line.split()[1], line.split()[3]
-                address, hex_port = local.split(":")
-                if state == "0A" and int(hex_port, 16) == port:
-                    if len(address) == 8:
-                        found.add(socket.inet_ntoa(bytes.fromhex(address)[::-1]))
-                    else:
-                        found.add(f"ipv6:{address}")
-    return found
+@pytest.fixture
+def nothing_starts(monkeypatch):
+    """Fail the test if a view starts any process."""
+    monkeypatch.setattr(
+        commands.viewer, "start_group", lambda *a, **k: pytest.fail("a viewer was started")
+    )
 
 
 def test_inspect_prints_config_and_elimination_history(recorded):
@@ -74,6 +65,32 @@ def test_inspect_prints_config_and_elimination_history(recorded):
             assert "no state eliminated" in section
 
 
+def test_inspect_a_comparison_lists_each_run(comparison, recorded):
+    text = inspect_recording(comparison)
+    assert "comparison of 2 runs, each under runs/<label>:" in text
+    assert f"  p2: run {SHORT.run_name} from {recorded[0]}: 12 of 12 episodes finished" in text
+    assert "  pnone: run paper__q_lambda__pnone__seed0" in text
+    assert "\np2:\nrun paper__q_lambda__p2__seed0" in text
+
+
+def test_inspect_an_experiment_lists_runs_and_failures(experiment):
+    text = inspect_recording(experiment)
+    assert "experiment: 2 configurations, 4 episodes, robots robot_0, robot_1" in text
+    assert "  Q(lambda): 3 runs, 0 failed (0.0%)" in text
+    assert "  OSE-Q(lambda) p=2: 3 runs, 1 failed (33.3%)" in text
+
+
+def test_compare_writes_the_comparison_and_says_how_to_open_it(
+    recorded, recorded_baseline, tmp_path
+):
+    out = tmp_path / "cmp.rrd"
+    text = compare_runs([recorded[0], recorded_baseline[0]], out=out)
+    assert text == (
+        f"wrote {out}: 2 runs side by side (p2, pnone)\nopen it with: ose-marl view {out}"
+    )
+    assert read_comparison(out).labels == ("p2", "pnone")
+
+
 @pytest.mark.parametrize(
     ("kind", "reason"),
     [
@@ -83,9 +100,9 @@ def test_inspect_prints_config_and_elimination_history(recorded):
         ("truncated", "truncated"),
     ],
 )
-def test_view_and_inspect_refuse_bad_files(bad_files, kind, reason):
+def test_view_and_inspect_refuse_bad_files(bad_files, kind, reason, nothing_starts):
     path = bad_files[kind]
-    for call in (lambda: view_recordings([path]), lambda: inspect_recording(path)):
+    for call in (lambda: view_recordings([path], web=True), lambda: inspect_recording(path)):
         with pytest.raises(RecordingError) as caught:
             call()
         message = str(caught.value)
@@ -93,27 +110,74 @@ def test_view_and_inspect_refuse_bad_files(bad_files, kind, reason):
         assert "\n" not in message and ";" in message  # one line: what, then the fix
 
 
-def test_view_checks_every_file_before_starting_anything(bad_files, recorded, monkeypatch):
-    monkeypatch.setattr(commands.subprocess, "run", lambda *a, **k: pytest.fail("viewer started"))
-    with pytest.raises(RecordingError, match="garbage.rrd"):
-        view_recordings([recorded[0], bad_files["garbage"]])
+def test_view_checks_every_file_before_starting_anything(bad_files, recorded, nothing_starts):
+    with pytest.raises(RecordingError, match=r"garbage\.rrd"):
+        view_recordings([recorded[0], bad_files["garbage"]], web=True)
 
 
-def test_native_view_opens_the_files_in_the_venvs_rerun(recorded, monkeypatch):
-    calls = []
-    monkeypatch.setattr(
-        commands.subprocess,
-        "run",
-        lambda command, **k: calls.append(command) or subprocess.CompletedProcess(command, 0),
-    )
-    assert view_recordings([recorded[0]]) == 0
-    assert calls == [[str(Path(sys.executable).parent / "rerun"), str(recorded[0])]]
+@pytest.mark.parametrize(
+    ("ports", "message"),
+    [
+        ({"port": 70000}, "--port 70000 is out of range: a TCP port is 1-65535"),
+        ({"port": 0}, "--port 0 is out of range"),
+        ({"grpc_port": 65536}, "--grpc-port 65536 is out of range"),
+        ({"port": True}, "--port True is out of range"),
+    ],
+)
+def test_view_refuses_impossible_ports_up_front(recorded, nothing_starts, ports, message):
+    with pytest.raises(ValueError, match=message):
+        view_recordings([recorded[0]], web=True, **ports)
 
 
-def start_web_view(path: Path, port: int, grpc_port: int) -> subprocess.Popen:
+def test_view_refuses_a_taken_port(recorded, nothing_starts):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(ValueError, match=f"--port {port}: 127.0.0.1:{port} is already in use"):
+            view_recordings([recorded[0]], web=True, port=port)
+
+
+def test_native_view_without_a_display_says_use_web(recorded, monkeypatch, nothing_starts):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(ValueError, match=r"^no display: .* use --web"):
+        view_recordings([recorded[0]])
+
+
+def test_compare_view_needs_two_recordings(recorded, nothing_starts):
+    with pytest.raises(RecordingError, match="--compare needs two or more recordings"):
+        view_recordings([recorded[0]], web=True, compare=True)
+
+
+def test_native_view_binds_localhost_on_a_free_port(recorded, monkeypatch, capsys):
+    started = []
+
+    def start_group(command, **kwargs):
+        started.append(command)
+        exits_3 = [sys.executable, "-c", "raise SystemExit(3)"]
+        return subprocess.Popen(exits_3, start_new_session=True)
+
+    monkeypatch.setenv("DISPLAY", ":fake")
+    monkeypatch.setattr(commands.viewer, "start_group", start_group)
+    assert view_recordings([recorded[0]]) == 3
+    [command] = started
+    rerun = str(Path(sys.executable).parent / "rerun")
+    assert command[:4] == [rerun, "--bind", "127.0.0.1", "--port"]
+    assert command[5:] == [str(recorded[0])]
+    port = int(command[4])
+    output = capsys.readouterr().out
+    assert f"rerun viewer on 127.0.0.1:{port}" in output
+    assert f"ose-marl train --connect rerun+http://127.0.0.1:{port}/proxy" in output
+    assert "the rerun viewer exited with status 3" in output
+
+
+def start_web_view(paths: list[Path], **ports) -> subprocess.Popen:
+    arguments = ", ".join(f"{name}={value}" for name, value in ports.items())
+    files = [str(path) for path in paths]
     script = (
         "import sys; from viz.commands import view_recordings; "
-        f"sys.exit(view_recordings([{str(path)!r}], web=True, port={port}, grpc_port={grpc_port}))"
+        f"sys.exit(view_recordings({files!r}, web=True{', ' if arguments else ''}{arguments}))"
     )
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     return subprocess.Popen(
@@ -128,32 +192,87 @@ def wait_for_url(server: subprocess.Popen) -> str:
     return line.split()[3]
 
 
-def test_web_view_listens_on_localhost_only_and_stops_on_sigint(recorded):
-    port, grpc_port = free_port(), free_port()
-    server = start_web_view(recorded[0], port, grpc_port)
+def ports_of(url: str) -> tuple[int, list[str]]:
+    """The web viewer's port and the data URLs it was given."""
+    parts = urlsplit(url)
+    return parts.port, parse_qs(parts.query)["url"]
+
+
+def finish(server: subprocess.Popen) -> str:
+    """The server's output; killed first if a failed test left it running."""
+    if server.poll() is None:
+        server.kill()
+        server.wait()
+    output = server.stdout.read()
+    server.stdout.close()
+    return output
+
+
+def wait_closed(listening, ports: list[int]) -> None:
+    deadline = time.monotonic() + STOP_SECONDS
+    while any(listening(port) for port in ports) and time.monotonic() < deadline:
+        time.sleep(0.1)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_web_view_listens_on_localhost_only_and_stops_on_a_signal(recorded, listening, signum):
+    port, grpc_port = viewer.free_port(), viewer.free_port()
+    server = start_web_view([recorded[0]], port=port, grpc_port=grpc_port)
     try:
         url = wait_for_url(server)
-        assert url == web_viewer_url(port, grpc_port)
-        assert url.startswith(
-            f"http://127.0.0.1:{port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}"
-        )
+        web, sources = ports_of(url)
+        [source] = sources
+        files = urlsplit(source).port
+        assert web == port
+        assert source.startswith("http://127.0.0.1:") and source.endswith("/short.rrd")
+        assert url == web_viewer_url(port, [source])
         deadline = time.monotonic() + 10
-        while listening_addresses(grpc_port) != {"127.0.0.1"} and time.monotonic() < deadline:
+        while listening(grpc_port) != {"127.0.0.1"} and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert listening_addresses(port) == {"127.0.0.1"}
-        assert listening_addresses(grpc_port) == {"127.0.0.1"}
+        for each in (port, grpc_port, files):
+            assert listening(each) == {"127.0.0.1"}, each
+        with urllib.request.urlopen(source) as response:  # the viewer's page fetches this
+            assert response.read() == recorded[0].read_bytes()
+            assert response.headers["Access-Control-Allow-Origin"] == f"http://127.0.0.1:{port}"
+        with pytest.raises(urllib.error.HTTPError, match="404"):
+            urllib.request.urlopen(source.rsplit("/", 2)[0] + "/../etc/passwd")
+        server.send_signal(signum)
+        assert server.wait(timeout=30) == 0
+    finally:
+        output = finish(server)
+    assert "web viewer stopped" in output
+    wait_closed(listening, [port, grpc_port, files])
+    assert [listening(each) for each in (port, grpc_port, files)] == [set(), set(), set()]
+
+
+def test_two_web_viewers_run_at_once_on_free_ports(recorded, listening):
+    servers = [start_web_view([recorded[0]]) for _ in range(2)]
+    try:
+        ports = [ports_of(wait_for_url(server))[0] for server in servers]
+        assert ports[0] != ports[1]
+        assert all(listening(port) == {"127.0.0.1"} for port in ports)
+        for server in servers:
+            server.send_signal(signal.SIGTERM)
+        assert [server.wait(timeout=30) for server in servers] == [0, 0]
+    finally:
+        outputs = [finish(server) for server in servers]
+    assert all("web viewer stopped" in output for output in outputs)
+    wait_closed(listening, ports)
+
+
+def test_web_view_without_files_waits_for_a_live_run(listening):
+    grpc_port = viewer.free_port()
+    server = start_web_view([], grpc_port=grpc_port)
+    try:
+        _, sources = ports_of(wait_for_url(server))
+        live = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+        assert sources == [live]
+        assert server.stdout.readline().strip() == (
+            f"stream a training run into it with: ose-marl train --connect {live}"
+        )
+        assert viewer.is_listening("127.0.0.1", grpc_port)
         server.send_signal(signal.SIGINT)
         assert server.wait(timeout=30) == 0
     finally:
-        if server.poll() is None:
-            server.kill()
-            server.wait()
-        output = server.stdout.read()
-        server.stdout.close()
-    assert "web viewer stopped" in output
-    deadline = time.monotonic() + 10
-    while (
-        listening_addresses(port) or listening_addresses(grpc_port)
-    ) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert listening_addresses(port) == set() and listening_addresses(grpc_port) == set()
+        finish(server)
+    wait_closed(listening, [grpc_port])

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -20,35 +21,58 @@ from short_run import SHORT
 from envs.core import Cell
 from ose_marl.config import TrainConfig
 from ose_marl.recording import RunInfo
-
-FREE, OBSTACLE, GOAL = Cell.FREE, Cell.OBSTACLE, Cell.GOAL
 from ose_marl.training import train
 from viz import (
     RecordingError,
     RunRecorder,
     load_recording,
+    paths,
     read_masks,
     read_metrics,
     read_run_config,
     read_values,
+    style,
 )
-from viz.recorder import (
-    APPLICATION_ID,
-    ELIMINATED,
-    ELIMINATED_OBSTACLE,
-    insignificance_range,
-    mask_image,
-    value_range,
-)
+from viz.recorder import finished_ranges
 
+FREE, OBSTACLE, GOAL = Cell.FREE, Cell.OBSTACLE, Cell.GOAL
 REPO = Path(__file__).resolve().parents[1]
 RERUN = Path(sys.executable).parent / "rerun"
 
 
-def verify(path: Path) -> subprocess.CompletedProcess:
+def rerun_rrd(command: str, path: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, check=False
+        [str(RERUN), "rrd", command, str(path)], capture_output=True, text=True, check=False
     )
+
+
+def static_columns(path: Path, entity: str) -> dict:
+    """The last static value of every column of ``entity`` (``/...``) in the recording."""
+    found = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == entity and chunk.is_static:
+            batch = chunk.to_record_batch()
+            names = [name for name in batch.schema.names if ":" in name]
+            found |= {name: batch.column(name)[-1].as_py() for name in names}
+    return found
+
+
+def blueprint_parts(path: Path) -> tuple[dict[str, str], dict[str, list[float]], dict]:
+    """The finished recording's blueprint: view name -> class, view name -> y range, time panel."""
+    reader = RrdReader(path)
+    names, ranges, panel = {}, {}, {}
+    by_id = {}
+    for chunk in reader.stream(store=reader.blueprints()[-1]):
+        batch = chunk.to_record_batch()
+        columns = {n: batch.column(n)[-1].as_py() for n in batch.schema.names if ":" in n}
+        if chunk.entity_path == "/time_panel":
+            panel |= {name.split(":")[1]: value[0] for name, value in columns.items()}
+        elif "ViewBlueprint:display_name" in columns:
+            by_id[chunk.entity_path] = columns["ViewBlueprint:display_name"][0]
+            names[by_id[chunk.entity_path]] = columns["ViewBlueprint:class_identifier"][0]
+        elif "ScalarAxis:range" in columns:
+            ranges[chunk.entity_path.rsplit("/", 1)[0]] = columns["ScalarAxis:range"][0]
+    return names, {by_id[view]: value for view, value in ranges.items()}, panel
 
 
 # --- a hand-made 3 x 4 world driven through the hooks -------------------------------------------
@@ -60,40 +84,49 @@ GRID = np.array(
 CONFIG = SHORT.to_dict()
 
 
-def fake_info(run_name: str = "fake__q_lambda__p2__seed0") -> RunInfo:
-    return RunInfo(
-        run_name=run_name,
-        config=CONFIG,
-        agents=("robot_0", "robot_1"),
-        grid=GRID,
-        start_cells={"robot_0": 0, "robot_1": 3},
-        map_text="0..1\n.##.\n...G\n",
-    )
+@dataclass(frozen=True)
+class InfoWithThresholdMax(RunInfo):
+    """``RunInfo`` as the lead will extend it: the largest I(k) of the run."""
+
+    threshold_max: float | None = None
 
 
-def fake_learner(eliminated: list[int], value: float) -> SimpleNamespace:
+def fake_info(run_name: str = "fake__q_lambda__p2__seed0", **extra) -> RunInfo:
+    fields = {
+        "run_name": run_name,
+        "config": CONFIG,
+        "agents": ("robot_0", "robot_1"),
+        "grid": GRID,
+        "start_cells": {"robot_0": 0, "robot_1": 3},
+        "map_text": "0..1\n.##.\n...G\n",
+    }
+    return InfoWithThresholdMax(**fields, **extra) if extra else RunInfo(**fields)
+
+
+def fake_learner(eliminated: list[int], value: float, insignificance: float = 4.0):
     mask = np.zeros(12, dtype=bool)
     mask[eliminated] = True
     values = np.full(12, value)
     return SimpleNamespace(
         values=lambda: values,
-        insignificance=mask.astype(float) * 4.0,
+        insignificance=mask.astype(float) * insignificance,
         eliminated=mask,
         protected=np.zeros(12, dtype=bool),
-        threshold=3.5,
-        epsilon=0.25,
     )
 
 
-def fake_row(episode: int, robot: str, steps: int) -> dict:
+def fake_row(episode: int, robot: str, steps: int, threshold: float | None = 3.5) -> dict:
     return {
-        "episode": episode, "robot": robot, "steps": steps, "return": -float(steps), "reached_goal": steps < 5,
-        "bumps": 1, "epsilon": 0.25, "threshold": 3.5, "eliminated": episode - 1, "insignificant": episode,
+        "episode": episode, "robot": robot, "steps": steps, "return": -float(steps),
+        "reached_goal": steps < 5, "bumps": 1, "epsilon": 0.25, "threshold": threshold,
+        "eliminated": episode - 1, "insignificant": episode,
     }  # fmt: skip
 
 
-def drive_fake_run(recorder: RunRecorder, *, episodes: int = 3) -> None:
-    recorder.on_run_start(fake_info())
+def drive_fake_run(
+    recorder: RunRecorder, *, episodes: int = 3, info: RunInfo | None = None, thresholds=None
+) -> None:
+    recorder.on_run_start(info or fake_info())
     step = 0
     for k in range(1, episodes + 1):
         recorder.on_episode_start(k, {"robot_0": 0, "robot_1": 3})
@@ -104,7 +137,8 @@ def drive_fake_run(recorder: RunRecorder, *, episodes: int = 3) -> None:
             "robot_0": fake_learner(list(range(k - 1)), -k),
             "robot_1": fake_learner([5], k),
         }
-        rows = [fake_row(k, "robot_0", 3), fake_row(k, "robot_1", 2)]
+        threshold = 3.5 if thresholds is None else thresholds[k - 1]
+        rows = [fake_row(k, "robot_0", 3, threshold), fake_row(k, "robot_1", 2, threshold)]
         recorder.on_episode_end(k, learners, rows)
     recorder.on_run_end(True)
 
@@ -112,17 +146,65 @@ def drive_fake_run(recorder: RunRecorder, *, episodes: int = 3) -> None:
 def test_mask_tells_eliminated_free_cells_from_eliminated_obstacles():
     eliminated = np.zeros(12, dtype=bool)
     eliminated[[0, 5, 11]] = True  # a free cell, an obstacle, the goal cell
-    classes = mask_image(GRID, eliminated)
-    assert classes[0, 0] == ELIMINATED
-    assert classes[1, 1] == ELIMINATED_OBSTACLE
+    classes = style.mask_image(GRID, eliminated)
+    assert classes[0, 0] == style.ELIMINATED
+    assert classes[1, 1] == style.ELIMINATED_OBSTACLE
     assert classes[1, 2] == OBSTACLE
-    assert classes[2, 3] == ELIMINATED
+    assert classes[2, 3] == style.ELIMINATED
     assert classes[0, 1] == FREE
 
 
-def test_colour_ranges_follow_the_config():
-    assert value_range(CONFIG) == pytest.approx((-1.0 * (1 - 0.95**500) / 0.05, 10.0))
-    assert insignificance_range(CONFIG) == pytest.approx((0.0, 3.0 * np.exp(1.0 / 2)))
+def test_value_range_follows_the_config():
+    assert style.value_range(CONFIG) == pytest.approx((-1.0 * (1 - 0.95**500) / 0.05, 10.0))
+
+
+def test_insignificance_range_is_the_largest_threshold_seen_so_far(tmp_path: Path):
+    path = tmp_path / "thresholds.rrd"
+    recorder = RunRecorder(path)
+    recorder.on_run_start(fake_info())
+    entity = "/" + paths.image_entity("robot_0", paths.INSIGNIFICANCE)
+    for k, threshold in enumerate([5.0, 4.0], start=1):
+        learners = {"robot_0": fake_learner([1], -1.0), "robot_1": fake_learner([], 0.0)}
+        rows = [fake_row(k, "robot_0", 3, threshold), fake_row(k, "robot_1", 3, threshold)]
+        recorder.on_episode_end(k, learners, rows)
+    recorder.on_run_end(True)
+    assert static_columns(path, entity)["DepthImage:depth_range"] == [[0.0, 5.0]]
+    ticks = static_columns(path, "/" + paths.scale_entity(paths.INSIGNIFICANCE) + "/ticks")
+    assert ticks["Points2D:labels"] == ["5", "0"]
+
+
+def test_insignificance_range_is_threshold_max_when_run_info_has_it(tmp_path: Path):
+    path = tmp_path / "threshold_max.rrd"
+    drive_fake_run(RunRecorder(path), info=fake_info(threshold_max=7.0), thresholds=[9.0, 3.0, 3.0])
+    entity = "/" + paths.image_entity("robot_1", paths.INSIGNIFICANCE)
+    # threshold_max is the run's own largest I(k): a larger row value would be a bug upstream,
+    # so the range follows the rows from then on; without one, it starts at threshold_max.
+    assert static_columns(path, entity)["DepthImage:depth_range"] == [[0.0, 9.0]]
+    drive_fake_run(RunRecorder(tmp_path / "b.rrd"), info=fake_info(threshold_max=7.0))
+    assert static_columns(tmp_path / "b.rrd", entity)["DepthImage:depth_range"] == [[0.0, 7.0]]
+
+
+def test_value_scale_labels_its_ends_and_zero():
+    parts = style.colour_scale(-20.0, 10.0, style.VALUE_COLORMAP, (10, 10))
+    ticks = parts["ticks"][0]
+    assert [label for label in ticks.labels.as_arrow_array().to_pylist()] == ["10", "0", "-20"]
+    ramp = parts["ramp"][1]
+    assert ramp.depth_range.as_arrow_array().to_pylist() == [[-20.0, 10.0]]
+
+
+def test_insignificance_labels_name_the_counters_between_zero_and_the_top():
+    image = np.array([[0.0, 1.0, 32.0], [3.0, 0.0, 40.0]], dtype=np.float32)
+    labels = style.cell_labels(image, top=32.0)
+    assert labels.labels.as_arrow_array().to_pylist() == ["1", "3"]
+    positions = np.array(labels.positions.as_arrow_array().to_pylist())
+    lift = style.LABEL_LIFT
+    np.testing.assert_allclose(positions, [[1.5, 0.5 - lift], [0.5, 1.5 - lift]], rtol=1e-6)
+
+
+def test_paths_of_robots_are_drawn_side_by_side():
+    offsets = [style.path_offset(i, 3) for i in range(3)]
+    assert offsets == pytest.approx([-0.2, 0.0, 0.2])
+    assert style.path_offset(0, 1) == 0.0
 
 
 def test_fake_run_reads_back_row_for_row(tmp_path: Path):
@@ -130,7 +212,7 @@ def test_fake_run_reads_back_row_for_row(tmp_path: Path):
     recorder = RunRecorder(path)
     drive_fake_run(recorder)
     assert recorder.path == path
-    assert verify(path).returncode == 0
+    assert rerun_rrd("verify", path).returncode == 0
     metrics = read_metrics(path)
     assert metrics.height == 6
     assert metrics.select("episode", "robot", "steps", "eliminated").rows() == [
@@ -146,6 +228,44 @@ def test_fake_run_reads_back_row_for_row(tmp_path: Path):
     assert values["robot_0"][:, 0, 0].tolist() == [-1.0, -2.0, -3.0]
     assert load_recording(path).grid.tolist() == GRID.tolist()
     assert read_run_config(path) == CONFIG
+
+
+def test_finished_file_is_compacted_and_opens_paused_on_the_last_episode(tmp_path: Path):
+    path = tmp_path / "fake.rrd"
+    drive_fake_run(RunRecorder(path), episodes=5)
+    stats = rerun_rrd("stats", path)
+    assert stats.returncode == 0 and "excess:" in stats.stdout
+    assert "unoptimized" not in stats.stdout + stats.stderr
+    views, ranges, panel = blueprint_parts(path)
+    # Playing with looping off ends paused on the last episode once the file is read.
+    assert panel["play_state"] == 2 and panel["loop_mode"] == 1  # Playing, Off
+    assert panel["timeline"] == "episode" and panel["fps"] == 10.0
+    assert ranges["steps per episode"] == pytest.approx([0.0, 3.15])
+    assert ranges["return"] == pytest.approx([-3.05, -1.95])
+    assert {"threshold I(k)", "epsilon", "eliminated states"} <= set(views)
+
+
+def test_finished_ranges_hold_every_value_with_a_margin():
+    rows = [{"steps": 500, "return": -560.0}, {"steps": 20, "return": -20.0}]
+    ranges = finished_ranges(rows)
+    assert ranges["steps"] == pytest.approx((0.0, 525.0))
+    assert ranges["return"] == pytest.approx((-587.0, 7.0))
+    assert finished_ranges([{"steps": 4, "return": -4.0}])["return"] == (-5.0, -3.0)
+
+
+def test_a_run_without_elimination_has_no_empty_panels(recorded_baseline):
+    path, result = recorded_baseline
+    temporal = {c.entity_path for c in RrdReader(path).stream() if not c.is_static}
+    assert "/robots/robot_0/value" in temporal
+    images = {e for e in temporal if e.startswith("/robots/")}
+    assert images == {f"/robots/robot_{i}/value" for i in range(3)}
+    views, _, _ = blueprint_parts(path)
+    robot_views = sorted(name for name in views if name.startswith("robot_"))
+    assert robot_views == ["robot_0: V(s)", "robot_1: V(s)", "robot_2: V(s)"]
+    assert "threshold I(k)" not in views and "eliminated states" not in views
+    masks = read_masks(path)
+    assert all(mask.shape == (SHORT.episodes, 10, 10) and not mask.any() for mask in masks.values())
+    assert_frame_equal(read_metrics(path), result.episodes)
 
 
 def test_default_path_is_the_run_name_in_the_out_dir(tmp_path: Path):
@@ -183,7 +303,9 @@ def test_positions_are_sent_per_step_and_end_when_a_robot_leaves(tmp_path: Path)
         if chunk.entity_path == "/world/robots/robot_1" and not chunk.is_static:
             batch = chunk.to_record_batch()
             rows += zip(
-                batch.column("step").to_pylist(), batch.column("Points2D:positions").to_pylist()
+                batch.column("step").to_pylist(),
+                batch.column("Points2D:positions").to_pylist(),
+                strict=True,
             )
     # reset at step 0, then steps 1-2 on the grid, gone (empty) at step 3
     assert [(step, len(points)) for step, points in rows] == [(0, 1), (1, 1), (2, 1), (3, 0)]
@@ -199,13 +321,26 @@ def test_record_steps_off_sends_no_positions(tmp_path: Path):
     assert read_metrics(path).height == 4
 
 
+@pytest.mark.parametrize(
+    ("live", "message"),
+    [
+        ("http://127.0.0.1:9876/proxy", "malformed"),
+        ("rerun+http://127.0.0.1:9876/other", "malformed"),
+        ("rerun+http://127.0.0.1/proxy", "no valid port"),
+        (9876, "pass None, 'spawn' or a viewer URL"),
+    ],
+)
+def test_a_bad_live_address_is_refused_before_training(live, message):
+    with pytest.raises(ValueError, match=message):
+        RunRecorder("x.rrd", live=live)
+
+
 # --- a real short training run -----------------------------------------------------------------
 
 
 def test_recording_verifies(recorded):
     path, _ = recorded
-    assert path.exists()
-    check = verify(path)
+    check = rerun_rrd("verify", path)
     assert check.returncode == 0, check.stderr
 
 
@@ -232,18 +367,21 @@ def test_masks_grow_and_end_as_the_learners_masks(recorded):
         assert history.reshape(SHORT.episodes, -1).sum(axis=1).tolist() == per_episode
 
 
-def test_values_end_as_the_learners_values(recorded):
+def test_values_and_insignificance_end_as_the_learners(recorded):
     path, result = recorded
-    values = read_values(path)
+    recording = load_recording(path)
     for robot, learner in result.learners.items():
-        np.testing.assert_allclose(values[robot][-1].ravel(), learner.values(), rtol=1e-6)
+        final = recording.images[paths.VALUE][robot][-1].ravel()
+        np.testing.assert_allclose(final, learner.values(), rtol=1e-6)
+        iota = recording.images[paths.INSIGNIFICANCE][robot][-1].ravel()
+        np.testing.assert_array_equal(iota, np.asarray(learner.insignificance, dtype=np.float32))
 
 
 def test_config_and_blueprint_are_embedded(recorded):
     path, _ = recorded
     assert read_run_config(path) == SHORT.to_dict()
     reader = RrdReader(path)
-    assert [entry.application_id for entry in reader.blueprints()] == [APPLICATION_ID]
+    assert [entry.application_id for entry in reader.blueprints()] == [paths.APPLICATION_ID]
     blueprint = {chunk.entity_path for chunk in reader.stream(store=reader.blueprints()[0])}
     assert "/viewport" in blueprint
     assert "/time_panel" in blueprint

@@ -1,32 +1,59 @@
-"""The rerun dashboard of ose-marl: record training runs, read recordings back, view them.
+"""The rerun dashboard of ose-marl: record training runs, compare them, record experiments, read
+recordings back, view them.
 
 >>> from viz import RunRecorder                     # doctest: +SKIP
 >>> train(config, recorder=RunRecorder())           # doctest: +SKIP
 >>> read_metrics("recordings/paper__q_lambda__p5__seed0.rrd")   # doctest: +SKIP
 
-The entity paths of a recording are a stable contract, documented in ``docs/dashboard.md``.
+The entity paths of every recording (:mod:`viz.paths`) are a stable contract, documented in
+``docs/dashboard.md``.
 """
 
-from viz.blueprint import dashboard_blueprint
+from viz import paths, viewer
+from viz.blueprint import comparison_blueprint, experiment_blueprint, run_blueprint
+from viz.compare import compare_recordings
+from viz.experiment import record_experiment
 from viz.reader import (
+    Comparison,
+    ExperimentRecording,
     Recording,
     RecordingError,
     load_recording,
+    read_comparison,
+    read_elimination_frequency,
+    read_experiment,
+    read_learning_curves,
     read_masks,
     read_metrics,
     read_run_config,
     read_values,
+    recording_kind,
 )
-from viz.recorder import RunRecorder
+from viz.recorder import DEFAULT_VIEWER_URL, SPAWN, RunRecorder
 
 __all__ = [
+    "DEFAULT_VIEWER_URL",
+    "SPAWN",
+    "Comparison",
+    "ExperimentRecording",
     "Recording",
     "RecordingError",
     "RunRecorder",
-    "dashboard_blueprint",
+    "compare_recordings",
+    "comparison_blueprint",
+    "experiment_blueprint",
     "load_recording",
+    "paths",
+    "read_comparison",
+    "read_elimination_frequency",
+    "read_experiment",
+    "read_learning_curves",
     "read_masks",
     "read_metrics",
     "read_run_config",
     "read_values",
+    "record_experiment",
+    "recording_kind",
+    "run_blueprint",
+    "viewer",
 ]

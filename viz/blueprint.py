@@ -1,85 +1,368 @@
-"""The default dashboard layout embedded in every recording, one small function per part.
+"""The layouts embedded in ose-marl recordings, one small function per part.
 
-Layout (robots top to bottom on the left, shared panels on the right)::
+A run (:func:`run_blueprint`), robots top to bottom on the left, shared panels on the right::
 
     +--------------------------------------------+--------------------------+
     | robot_0: V(s) | insignificance | eliminated | map & paths | run       |
     | robot_1: ...                               +--------------------------+
-    | robot_2: ...                               | steps | return | elim.  |
+    | robot_2: ...                               | steps | return | ...     |
     +--------------------------------------------+--------------------------+
 
-Each robot view draws its image over the map's pixel grid and overlays that robot's position.
-The blueprint only refers to the entity paths documented in ``docs/dashboard.md``.
+Without elimination a robot's row is its V(s) alone (the other two would stay empty). A comparison
+(:func:`comparison_blueprint`) puts one column of V(s) and masks per run side by side above the
+overlaid learning curves; an experiment (:func:`experiment_blueprint`) has one tab with every
+configuration's curves, then one tab per configuration with elimination (its heatmaps, its curve
+with the interval band, its success rate and its summary).
+
+While a run streams in, the time panel follows the newest episode; a finished recording replays
+its episodes in about a second and then pauses on the last one (the time panel blueprint has no
+cursor position, and a file opened "paused" would sit on episode 1). Only the entity paths of
+:mod:`viz.paths` appear here.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import rerun.blueprint as rrb
 
-#: The per-robot curves of the time-series panel, in tab order.
+from viz import paths
+
+#: The per-robot curves of a run's time-series panel: metric, title, where the legend sits (the
+#: corner the curve leaves empty: steps fall, returns rise, eliminated states start at 0).
 PLOTTED_METRICS = (
-    ("steps", "steps per episode"),
-    ("return", "return"),
-    ("eliminated", "eliminated states"),
+    ("steps", "steps per episode", "RightTop"),
+    ("return", "return", "RightBottom"),
+    ("eliminated", "eliminated states", "LeftTop"),
 )
+#: The overlaid curves of a comparison: metric, title, legend corner.
+COMPARED_PLOTS = (
+    ("steps", "steps per episode (mean over robots)", "RightTop"),
+    ("return", "return (mean over robots)", "RightBottom"),
+    ("eliminated", "eliminated states (mean over robots)", "LeftTop"),
+    ("reached_goal", "robots at the goal (fraction)", "RightBottom"),
+)
+#: Room right of a map (in cells) for its colour scale: a gap, the ramp, the tick labels.
+SCALE_GAP, SCALE_WIDTH, SCALE_LABELS = 0.3, 0.5, 2.0
+SCALE_ROOM = SCALE_GAP + SCALE_WIDTH + SCALE_LABELS
+#: Space (in cells) between an experiment's heatmaps, room for their titles.
+PANEL_GAP = 1.5
+#: Replaying a finished recording takes about a second at this many episodes per second.
+MIN_REPLAY_FPS = 10.0
+
+#: Headroom of a finished recording's plots around its data, as a fraction of the data's span.
+PLOT_MARGIN = 0.05
+
+Range = tuple[float, float]
 
 
-def robot_image_view(robot: str, layer: str, title: str) -> rrb.Spatial2DView:
-    """One of a robot's images (``robots/<robot>/<layer>``) with its position on top."""
+def padded(low: float, high: float) -> Range:
+    """``[low, high]`` widened by :data:`PLOT_MARGIN` of its span on both sides (1 if flat)."""
+    margin = (high - low) * PLOT_MARGIN or 1.0
+    return low - margin, high + margin
+
+
+def time_panel(episodes: int | None) -> rrb.TimePanel:
+    """Follow the newest data (``episodes=None``, a live run), or replay and pause on the last."""
+    if episodes is None:
+        return rrb.TimePanel(
+            timeline=paths.TIMELINE_EPISODE, state="collapsed", play_state="following"
+        )
+    # Playing with looping off stops, paused, at the end once the source has no more data.
+    return rrb.TimePanel(
+        timeline=paths.TIMELINE_EPISODE,
+        state="collapsed",
+        play_state="playing",
+        loop_mode="off",
+        fps=max(float(episodes), MIN_REPLAY_FPS),
+    )
+
+
+def map_bounds(shape: tuple[int, int], *, scale: bool) -> rrb.VisualBounds2D:
+    """The map's pixel grid, plus room on its right for a colour scale."""
+    height, width = shape
+    return rrb.VisualBounds2D(
+        x_range=[0.0, width + (SCALE_ROOM if scale else 0.0)], y_range=[0.0, float(height)]
+    )
+
+
+def plot(
+    contents: Sequence[str], name: str, corner: str, value_range: Range | None = None
+) -> rrb.TimeSeriesView:
+    """A time series of ``contents`` (absolute entity paths) with its legend in ``corner``."""
+    return rrb.TimeSeriesView(
+        origin="/",
+        contents=list(contents),
+        name=name,
+        axis_y=rrb.ScalarAxis(range=value_range) if value_range is not None else None,
+        plot_legend=rrb.PlotLegend(corner=corner),
+    )
+
+
+def robot_image_view(
+    robot: str, layer: str, title: str, shape: tuple[int, int], root: str = "", label: str = ""
+) -> rrb.Spatial2DView:
+    """One of a robot's images, its labels and colour scale, with the robot's position on top."""
+    scaled = layer != paths.MASK
+    contents = [
+        paths.query(paths.image_entity(robot, layer, root), recursive=True),
+        paths.query(paths.robot_entity(robot, root), recursive=True),
+    ]
+    if scaled:
+        contents.append(paths.query(paths.scale_entity(layer, root), recursive=True))
     return rrb.Spatial2DView(
         origin="/",
-        contents=[f"/robots/{robot}/{layer}", f"/world/robots/{robot}/**"],
-        name=f"{robot}: {title}",
+        contents=contents,
+        name=f"{label + ': ' if label else ''}{robot}: {title}",
+        visual_bounds=map_bounds(shape, scale=scaled),
     )
 
 
-def robot_row(robot: str) -> rrb.Horizontal:
-    """Value map, insignificance counters and eliminated mask of one robot, side by side."""
-    return rrb.Horizontal(
-        robot_image_view(robot, "value", "V(s)"),
-        robot_image_view(robot, "insignificance", "insignificance"),
-        robot_image_view(robot, "eliminated", "eliminated"),
-    )
+def robot_row(
+    robot: str, shape: tuple[int, int], *, elimination: bool, root: str = "", label: str = ""
+) -> rrb.Horizontal:
+    """V(s), and with elimination the insignificance counters and the eliminated mask."""
+    views = [robot_image_view(robot, paths.VALUE, "V(s)", shape, root, label)]
+    if elimination:
+        views += [
+            robot_image_view(robot, paths.INSIGNIFICANCE, "insignificance", shape, root, label),
+            robot_image_view(robot, paths.MASK, "eliminated", shape, root, label),
+        ]
+    return rrb.Horizontal(*views)
 
 
-def metric_view(metric: str, title: str, robots: Sequence[str]) -> rrb.TimeSeriesView:
-    """One metric of every robot over the episodes."""
-    return rrb.TimeSeriesView(
-        origin="/metrics",
-        contents=[f"/metrics/{robot}/{metric}" for robot in robots],
-        name=title,
-    )
-
-
-def metrics_panel(robots: Sequence[str]) -> rrb.Tabs:
-    """Steps, return and eliminated-state count per robot, plus the shared schedules."""
-    schedules = rrb.TimeSeriesView(
-        origin="/metrics",
-        contents=["/metrics/threshold", "/metrics/epsilon"],
-        name="threshold & epsilon",
-    )
-    return rrb.Tabs(*(metric_view(m, t, robots) for m, t in PLOTTED_METRICS), schedules)
+def metrics_panel(
+    robots: Sequence[str], *, elimination: bool, ranges: dict[str, Range] | None = None
+) -> rrb.Tabs:
+    """Per-robot curves, then the threshold I(k) and epsilon, each on its own axis."""
+    ranges = ranges or {}
+    views = [
+        plot(
+            [paths.query(paths.metric_entity(robot, metric)) for robot in robots],
+            title,
+            corner,
+            ranges.get(metric),
+        )
+        for metric, title, corner in PLOTTED_METRICS
+        if elimination or metric != "eliminated"
+    ]
+    if elimination:
+        threshold = paths.query(paths.metric_entity(None, "threshold"))
+        views.append(plot([threshold], "threshold I(k)", "RightTop"))
+    views.append(plot([paths.query(paths.metric_entity(None, "epsilon"))], "epsilon", "RightTop"))
+    return rrb.Tabs(*views)
 
 
 def map_panel() -> rrb.Tabs:
     """The map with every robot's position and episode path, next to the run's description."""
     return rrb.Tabs(
-        rrb.Spatial2DView(origin="/world", contents=["/world/**"], name="map & paths"),
-        rrb.TextDocumentView(origin="/world/map", contents=["/world/map"], name="run"),
+        rrb.Spatial2DView(
+            origin="/world", contents=[paths.query("world", recursive=True)], name="map & paths"
+        ),
+        rrb.TextDocumentView(
+            origin=paths.query(paths.MAP), contents=[paths.query(paths.MAP)], name="run"
+        ),
     )
 
 
-def dashboard_blueprint(robots: Sequence[str]) -> rrb.Blueprint:
-    """The whole dashboard; the time panel follows the ``episode`` timeline."""
+def run_blueprint(
+    robots: Sequence[str],
+    shape: tuple[int, int],
+    *,
+    elimination: bool,
+    episodes: int | None = None,
+    ranges: dict[str, Range] | None = None,
+) -> rrb.Blueprint:
+    """The dashboard of one run: live (``episodes=None``) or finished after ``episodes``.
+
+    ``ranges`` fixes a plot's y range (metric -> (low, high)), e.g. from the finished run's data.
+    """
+    rows = [robot_row(robot, shape, elimination=elimination) for robot in robots]
+    metrics = metrics_panel(robots, elimination=elimination, ranges=ranges)
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(*(robot_row(robot) for robot in robots)),
-            rrb.Vertical(map_panel(), metrics_panel(robots)),
-            column_shares=[3, 2],
+            rrb.Vertical(*rows),
+            rrb.Vertical(map_panel(), metrics),
+            column_shares=[3, 2] if elimination else [1, 2],
         ),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(timeline="episode", state="collapsed", play_state="following"),
+        time_panel(episodes),
+    )
+
+
+@dataclass(frozen=True)
+class ComparedRun:
+    """What the comparison layout needs to know of one compared run."""
+
+    label: str
+    robots: tuple[str, ...]
+    shape: tuple[int, int]
+    elimination: bool
+
+
+def run_column(run: ComparedRun) -> rrb.Vertical:
+    """One compared run: per robot its V(s) and (with elimination) its eliminated mask."""
+    root = paths.run_root(run.label)
+    rows = []
+    for robot in run.robots:
+        views = [robot_image_view(robot, paths.VALUE, "V(s)", run.shape, root, run.label)]
+        if run.elimination:
+            views.append(
+                robot_image_view(robot, paths.MASK, "eliminated", run.shape, root, run.label)
+            )
+        rows.append(rrb.Horizontal(*views))
+    return rrb.Vertical(*rows, name=run.label)
+
+
+def comparison_blueprint(
+    runs: Sequence[ComparedRun], episodes: int, ranges: dict[str, Range] | None = None
+) -> rrb.Blueprint:
+    """Compared runs side by side above their overlaid curves (run names in the legends)."""
+    ranges = ranges or {}
+    labels = [run.label for run in runs]
+    curves = [
+        plot(
+            [paths.query(paths.comparison_entity(metric, label)) for label in labels],
+            title,
+            corner,
+            ranges.get(metric),
+        )
+        for metric, title, corner in COMPARED_PLOTS
+    ]
+    # A run without elimination shows one image per robot, a run with it two.
+    shares = [2.0 if run.elimination else 1.0 for run in runs]
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(*(run_column(run) for run in runs), column_shares=shares),
+            rrb.Horizontal(*curves),
+            row_shares=[5, 2],
+        ),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        time_panel(episodes),
+    )
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """What the experiment layout needs to know of one configuration."""
+
+    label: str
+    slug: str
+    algorithm: str
+    elimination: bool
+    runs: int
+    failed: int
+
+
+def panel_origin(row: int, column: int, shape: tuple[int, int]) -> tuple[float, float]:
+    """Where the heatmap of robot ``row`` over the runs of layer ``column`` starts."""
+    height, width = shape
+    return column * (width + PANEL_GAP), row * (height + PANEL_GAP) + PANEL_GAP
+
+
+def heatmaps_shape(robots: int, shape: tuple[int, int]) -> tuple[float, float]:
+    """Height and width of a configuration's grid of heatmaps, titles included."""
+    height, width = shape
+    columns = len(paths.FREQUENCY_LAYERS)
+    return robots * (height + PANEL_GAP), columns * width + (columns - 1) * PANEL_GAP
+
+
+def heatmap_view(
+    config: ExperimentConfig, robots: int, shape: tuple[int, int]
+) -> rrb.Spatial2DView:
+    """One view with a configuration's heatmaps: a row per robot, a column per runs layer (all,
+    failed, successful), the map's obstacles and goal on top, and the shared colour scale.
+
+    One view, not one per heatmap: a blueprint of a hundred views stalls the web viewer.
+    """
+    height, width = heatmaps_shape(robots, shape)
+    return rrb.Spatial2DView(
+        origin="/",
+        contents=[
+            paths.query(paths.heatmaps_entity(config.slug), recursive=True),
+            paths.query(paths.titles_entity(config.slug)),
+            paths.query(paths.scale_entity("frequency"), recursive=True),
+        ],
+        name=f"{config.label}: where it eliminated by episode k",
+        visual_bounds=rrb.VisualBounds2D(x_range=[0.0, width + SCALE_ROOM], y_range=[0.0, height]),
+    )
+
+
+def config_tab(
+    config: ExperimentConfig, robots: Sequence[str], shape: tuple[int, int]
+) -> rrb.Horizontal:
+    """Where one configuration eliminates, in all, failed and successful runs, and how it learns."""
+    curves = rrb.Vertical(
+        plot(
+            [
+                paths.query(paths.learning_curve_entity(config.slug)),
+                paths.query(paths.interval_entity(config.slug)),
+            ],
+            "steps per episode: mean over runs, 90% interval",
+            "RightTop",
+        ),
+        rrb.TextDocumentView(
+            origin="/",
+            contents=[paths.query(paths.summary_entity(config.slug))],
+            name="failed vs successful runs",
+        ),
+    )
+    return rrb.Horizontal(
+        heatmap_view(config, len(robots), shape), curves, column_shares=[3, 2], name=config.label
+    )
+
+
+def overview_tab(configs: Sequence[ExperimentConfig]) -> rrb.Vertical:
+    """Every configuration's mean learning curve and success rate, one plot per algorithm."""
+    algorithms = list(dict.fromkeys(config.algorithm for config in configs))
+    curves, success = [], []
+    for algorithm in algorithms:
+        group = [config for config in configs if config.algorithm == algorithm]
+        curves.append(
+            plot(
+                [paths.query(paths.learning_curve_entity(c.slug)) for c in group],
+                f"{algorithm}: steps per episode (mean over runs)",
+                "RightTop",
+            )
+        )
+        success.append(
+            plot(
+                [paths.query(paths.success_entity(c.slug)) for c in group],
+                f"{algorithm}: successful runs",
+                "RightBottom",
+            )
+        )
+    description = rrb.TextDocumentView(
+        origin="/", contents=[paths.query(paths.EXPERIMENT_MAP)], name="configurations"
+    )
+    return rrb.Vertical(
+        rrb.Horizontal(*curves),
+        rrb.Horizontal(*success, description),
+        name="all configurations",
+    )
+
+
+def experiment_blueprint(
+    configs: Sequence[ExperimentConfig],
+    robots: Sequence[str],
+    shape: tuple[int, int],
+    episodes: int,
+) -> rrb.Blueprint:
+    """The overview tab, then one tab per configuration with elimination.
+
+    The tab shown first is the configuration with the most failed runs (where the question "which
+    cuts kill a run" has answers), else the overview.
+    """
+    eliminating = [config for config in configs if config.elimination]
+    tabs = [overview_tab(configs), *(config_tab(c, robots, shape) for c in eliminating)]
+    worst = max(eliminating, key=lambda config: config.failed, default=None)
+    active = 0 if worst is None or worst.failed == 0 else 1 + eliminating.index(worst)
+    return rrb.Blueprint(
+        rrb.Tabs(*tabs, active_tab=active),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        time_panel(episodes),
     )

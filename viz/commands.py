@@ -1,28 +1,45 @@
-"""What ``ose-marl inspect`` and ``ose-marl view`` do (the CLI only parses arguments and calls these)."""
+"""What ``ose-marl inspect``, ``compare`` and ``view`` do (the CLI parses arguments, calls these).
+
+``view`` starts one rerun process and stays with it: the native viewer, or with ``web=True`` the
+web viewer's server. Both listen on 127.0.0.1 only, on free ports unless given (two viewers can
+run at once). SIGINT (Ctrl-C) and SIGTERM both stop the rerun process's whole group, so no
+viewer binary is left holding its ports. With ``web=True`` the recordings are served to the
+browser over HTTP by this process (also on 127.0.0.1), not streamed by rerun's gRPC server: a
+viewer reading a file it can finish replays the episodes and pauses on the last one, while a
+never-ending gRPC stream would keep it "playing". Without recordings, ``view`` opens an empty
+viewer and prints the address ``ose-marl train --connect`` streams a run into.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
-import shutil
 import signal
-import socket
 import subprocess
-import sys
-import time
-from collections.abc import Sequence
+import tempfile
+import threading
+from collections.abc import Iterator, Sequence
+from functools import partial
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import quote
 
 import numpy as np
 
-from viz.reader import Recording, RecordingError, load_recording, open_reader
-from viz.recorder import ELIMINATED, ELIMINATED_OBSTACLE
+from viz import viewer
+from viz.compare import compare_recordings
+from viz.reader import (
+    Recording,
+    RecordingError,
+    load_recording,
+    open_reader,
+    read_comparison,
+    read_experiment,
+    recording_kind,
+)
+from viz.style import ELIMINATED, ELIMINATED_OBSTACLE
 
-#: The web viewer and its data server listen here only (rerun's own default is every interface).
-LOCALHOST = "127.0.0.1"
-SERVER_START_SECONDS = 30.0
-SERVER_STOP_SECONDS = 10.0
+STREAM_HINT = "stream a training run into it with: ose-marl train --connect {url}"
 
 
 def _flatten(config: dict, prefix: str = "") -> list[tuple[str, object]]:
@@ -58,7 +75,7 @@ def elimination_summary(recording: Recording) -> list[str]:
         lines.append(f"{robot}:")
         before = np.zeros(recording.grid.shape, dtype=bool)
         changed = False
-        for episode, mask in zip(recording.episodes, classes):
+        for episode, mask in zip(recording.episodes, classes, strict=True):
             gone = np.isin(mask, (ELIMINATED, ELIMINATED_OBSTACLE))
             new = gone & ~before
             before = gone
@@ -78,12 +95,9 @@ def elimination_summary(recording: Recording) -> list[str]:
     return lines
 
 
-def inspect_recording(path: str | os.PathLike[str]) -> str:
-    """The text ``ose-marl inspect FILE.rrd`` prints: the run's config and its elimination history."""
-    recording = load_recording(path)
+def _inspect_run(recording: Recording) -> list[str]:
     height, width = recording.grid.shape
-    lines = [
-        f"recording {recording.path}",
+    return [
         f"run {recording.run_name}: {_status(recording)}",
         f"map {height} x {width}, robots {', '.join(recording.robots)}",
         "",
@@ -93,113 +107,239 @@ def inspect_recording(path: str | os.PathLike[str]) -> str:
         "elimination (after each episode that eliminated something; cells as (row, col)):",
         *elimination_summary(recording),
     ]
-    return "\n".join(lines)
 
 
-def rerun_executable() -> str:
-    """The ``rerun`` CLI of this environment (next to the Python interpreter), else the one on PATH."""
-    beside = Path(sys.executable).parent / ("rerun.exe" if os.name == "nt" else "rerun")
-    if beside.is_file():
-        return str(beside)
-    found = shutil.which("rerun")
-    if found is None:
-        raise FileNotFoundError("the `rerun` viewer is not installed; pip install rerun-sdk")
-    return found
+def _inspect_comparison(path: Path) -> list[str]:
+    comparison = read_comparison(path)
+    lines = [f"comparison of {len(comparison.labels)} runs, each under runs/<label>:"]
+    for label, source in zip(comparison.labels, comparison.sources, strict=True):
+        run = comparison.runs[label]
+        lines.append(f"  {label}: run {run.run_name} from {source}: {_status(run)}")
+    for label in comparison.labels:
+        lines += ["", f"{label}:", *_inspect_run(comparison.runs[label])]
+    return lines
 
 
-def web_viewer_url(port: int, grpc_port: int) -> str:
-    """The address that opens the served recordings in a browser."""
-    data = quote(f"rerun+http://{LOCALHOST}:{grpc_port}/proxy", safe="")
-    return f"http://{LOCALHOST}:{port}/?url={data}"
+def _inspect_experiment(path: Path) -> list[str]:
+    experiment = read_experiment(path)
+    final = experiment.success.filter(experiment.success["episode"] == experiment.episodes)
+    success = dict(zip(final["config"], final["success"], strict=True))
+    lines = [
+        f"experiment: {len(experiment.configs)} configurations, {experiment.episodes} episodes, "
+        f"robots {', '.join(experiment.robots)}",
+        "",
+        "configuration: runs, failed runs (some robot missed the goal in the final episode)",
+    ]
+    lines += [
+        f"  {label}: {experiment.runs[label]} runs, {experiment.failed[label]} failed "
+        f"({1 - success[label]:.1%})"
+        for label in experiment.configs
+    ]
+    return lines
 
 
-def _wait_listening(port: int, process: subprocess.Popen, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and process.poll() is None:
-        with socket.socket() as probe:
-            if probe.connect_ex((LOCALHOST, port)) == 0:
-                return True
-        time.sleep(0.1)
-    return False
+def inspect_recording(path: str | os.PathLike[str]) -> str:
+    """What ``ose-marl inspect FILE.rrd`` prints: for a run its config and elimination history,
+    for a comparison each run's, for an experiment each configuration's runs and failures."""
+    path = Path(path)
+    kind = recording_kind(path)
+    if kind == "comparison":
+        body = _inspect_comparison(path)
+    elif kind == "experiment":
+        body = _inspect_experiment(path)
+    else:
+        body = _inspect_run(load_recording(path))
+    return "\n".join([f"recording {path}", *body])
 
 
-def _signal_group(process: subprocess.Popen, signum: int) -> None:
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(process.pid, signum)
+def compare_runs(paths: Sequence[str | os.PathLike[str]], *, out: str | os.PathLike[str]) -> str:
+    """What ``ose-marl compare A.rrd B.rrd [...] -o OUT.rrd`` does; returns what it prints."""
+    written = compare_recordings(paths, out)
+    labels = ", ".join(read_comparison(written).labels)
+    return (
+        f"wrote {written}: {len(paths)} runs side by side ({labels})\n"
+        f"open it with: ose-marl view {written}"
+    )
 
 
-def _group_alive(process: subprocess.Popen) -> bool:
+def web_viewer_url(port: int, sources: Sequence[str]) -> str:
+    """The address that opens ``sources`` (file or gRPC URLs) in the web viewer on ``port``."""
+    query = "&".join(f"url={quote(source, safe='')}" for source in sources)
+    return f"http://{viewer.LOCALHOST}:{port}/?{query}"
+
+
+class _FileHandler(BaseHTTPRequestHandler):
+    """Serves exactly the given files, ``/<index>/<name>``, to the web viewer's page."""
+
+    def __init__(self, *args, files: dict[str, Path], origin: str, **kwargs) -> None:
+        self.files = files
+        self.origin = origin
+        super().__init__(*args, **kwargs)
+
+    def do_GET(self) -> None:
+        path = self.files.get(self.path)
+        if path is None:
+            self.send_error(404)
+            return
+        data = path.read_bytes()
+        self.send_response(200)
+        self.send_header("Content-Type", "application/octet-stream")
+        self.send_header("Content-Length", str(len(data)))
+        self.send_header("Access-Control-Allow-Origin", self.origin)
+        self.end_headers()
+        self.wfile.write(data)
+
+    def log_message(self, format: str, *args) -> None:
+        """Quiet: the terminal shows the viewer's address, not every request."""
+
+
+@contextlib.contextmanager
+def serve_files(files: Sequence[Path], origin: str) -> Iterator[list[str]]:
+    """Serve ``files`` over HTTP on a free port of 127.0.0.1 while inside; yields their URLs."""
+    routes = {f"/{index}/{quote(path.name)}": path for index, path in enumerate(files)}
+    handler = partial(_FileHandler, files=routes, origin=origin)
+    server = ThreadingHTTPServer((viewer.LOCALHOST, 0), handler)
+    port = server.server_address[1]
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
     try:
-        os.killpg(process.pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
+        yield [f"http://{viewer.LOCALHOST}:{port}{route}" for route in routes]
+    finally:
+        server.shutdown()
+        server.server_close()
+        thread.join()
+
+
+def _raise_interrupt(signum: int, frame) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _stops_on_signals() -> Iterator[None]:
+    """SIGINT and SIGTERM raise KeyboardInterrupt inside (a shell starts background jobs with
+    SIGINT ignored; ``kill`` sends SIGTERM): either way the viewer gets stopped, not orphaned."""
+    previous = {
+        signum: signal.signal(signum, _raise_interrupt)
+        for signum in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+@contextlib.contextmanager
+def _running(command: list[str]) -> Iterator[subprocess.Popen]:
+    """``command`` in its own process group while inside; its whole group is stopped on the way
+    out, however we leave (exit, error, Ctrl-C, SIGTERM)."""
+    process = viewer.start_group(command)
+    try:
+        yield process
+    finally:
+        if viewer.group_alive(process):
+            viewer.stop_group(process)
+
+
+def _exit_status(what: str, return_code: int) -> int:
+    if return_code:
+        print(f"the {what} exited with status {return_code}", flush=True)
+    return return_code
+
+
+def _distinct_ports(port: int | None, grpc_port: int | None) -> tuple[int, int]:
+    web = viewer.choose_port(port, "--port")
+    grpc = viewer.choose_port(grpc_port, "--grpc-port")
+    while grpc == web:
+        grpc = viewer.choose_port(None, "--grpc-port")
+    return web, grpc
 
 
 def view_recordings(
     paths: Sequence[str | os.PathLike[str]],
     *,
     web: bool = False,
-    port: int = 9090,
-    grpc_port: int = 9876,
+    port: int | None = None,
+    grpc_port: int | None = None,
+    compare: bool = False,
 ) -> int:
-    """Open recordings in the native viewer, or with ``web=True`` serve the web viewer on 127.0.0.1.
+    """Open recordings in the native viewer, or with ``web=True`` serve the web viewer.
 
-    Every file is validated first (:class:`RecordingError`). The web server runs until Ctrl-C
-    (SIGINT), then shuts down; the return value is the exit status for the CLI.
+    Parameters
+    ----------
+    paths
+        ``.rrd`` recordings, each checked first (:class:`RecordingError`); none opens an empty
+        viewer that ``ose-marl train --connect`` can stream into (its address is printed).
+    web
+        Serve the web viewer on 127.0.0.1 (``--web``) instead of opening the native one, which
+        needs a display (ValueError "no display: use --web" without one).
+    port
+        The web viewer's HTTP port (``--port``); default a free one.
+    grpc_port
+        The viewer's gRPC port (``--grpc-port``), where ``--connect`` streams to; default free.
+    compare
+        Show the recordings side by side (``--compare``): one comparison recording, built in a
+        temporary folder, as ``ose-marl compare`` writes it.
+
+    Runs until the viewer exits (window closed), Ctrl-C or SIGTERM; returns the exit status.
     """
-    if not paths:
-        raise RecordingError("no recording given; pass one or more .rrd files")
-    for path in paths:
+    for value, flag in ((port, "--port"), (grpc_port, "--grpc-port")):
+        if value is not None:
+            viewer.check_port(value, flag)
+    files = [Path(path) for path in paths]
+    for path in files:
         open_reader(path)
-    files = [str(path) for path in paths]
-    if not web:
-        return subprocess.run([rerun_executable(), *files], check=False).returncode
-    command = [
-        rerun_executable(),
-        "--serve-web",
-        "--bind", LOCALHOST,
-        "--web-viewer-port", str(port),
-        "--port", str(grpc_port),
-        *files,
-    ]  # fmt: skip
-    # Its own session: Ctrl-C reaches only us, and we stop the server (no race with its own exit).
-    process = subprocess.Popen(command, start_new_session=True)
-    # A shell starts background jobs with SIGINT ignored; Ctrl-C must still stop the server.
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    if compare and len(files) < 2:
+        raise RecordingError("--compare needs two or more recordings; pass their .rrd files")
+    if not web and not viewer.has_display():
+        raise ValueError(viewer.NO_DISPLAY)
+    with tempfile.TemporaryDirectory(prefix="ose-marl-compare-") as folder:
+        if compare:
+            files = [compare_recordings(files, Path(folder) / "comparison.rrd")]
+        if web:
+            return _serve_web(files, port, grpc_port)
+        return _open_native(files, grpc_port)
+
+
+def _open_native(files: list[Path], grpc_port: int | None) -> int:
+    grpc = viewer.choose_port(grpc_port, "--grpc-port")
+    command = viewer.native_viewer_command(grpc, [str(path) for path in files])
     try:
-        if _wait_listening(port, process, SERVER_START_SECONDS):
-            print(f"Web viewer at {web_viewer_url(port, grpc_port)} (Ctrl-C stops it)", flush=True)
-        return_code = process.wait()
-        print(
-            f"the rerun web viewer exited early (status {return_code}); is port {port} or {grpc_port} taken?"
-        )
-        return return_code or 1
+        with _stops_on_signals(), _running(command) as process:
+            print(f"rerun viewer on {viewer.LOCALHOST}:{grpc} (Ctrl-C stops it)", flush=True)
+            print(STREAM_HINT.format(url=viewer.proxy_url(grpc)), flush=True)
+            return_code = process.wait()
     except KeyboardInterrupt:
-        return _stop(process)
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        if process.poll() is None:
-            _stop(process)
+        print("rerun viewer stopped", flush=True)
+        return 0
+    return _exit_status("rerun viewer", return_code)
 
 
-def _stop(process: subprocess.Popen) -> int:
-    """Stop the server: SIGINT (what Ctrl-C sends), then SIGKILL if it does not exit in time.
-
-    The signals go to the server's whole process group: the venv's ``rerun`` is a Python wrapper
-    around the viewer binary, and signalling only the wrapper would orphan the binary.
-    """
-    _signal_group(process, signal.SIGINT)
+def _serve_web(files: list[Path], port: int | None, grpc_port: int | None) -> int:
+    web, grpc = _distinct_ports(port, grpc_port)
+    command = [
+        viewer.rerun_executable(),
+        "--serve-web",
+        "--bind", viewer.LOCALHOST,
+        "--web-viewer-port", str(web),
+        "--port", str(grpc),
+    ]  # fmt: skip
+    origin = f"http://{viewer.LOCALHOST}:{web}"
     try:
-        process.wait(timeout=SERVER_STOP_SECONDS)
-    except subprocess.TimeoutExpired:
-        _signal_group(process, signal.SIGKILL)
-        process.wait()
-    # The wrapper may exit before the binary: give the binary time to finish, then make sure.
-    deadline = time.monotonic() + SERVER_STOP_SECONDS
-    while _group_alive(process) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    if _group_alive(process):
-        _signal_group(process, signal.SIGKILL)
-    print("web viewer stopped", flush=True)
-    return 0
+        with (
+            _stops_on_signals(),
+            serve_files(files, origin) as sources,
+            _running(command) as process,
+        ):
+            if not viewer.wait_listening(web, process):
+                return _exit_status("rerun web viewer", process.wait() or 1)
+            live = viewer.proxy_url(grpc)
+            url = web_viewer_url(web, sources or [live])
+            print(f"Web viewer at {url} (Ctrl-C stops it)", flush=True)
+            if not files:
+                print(STREAM_HINT.format(url=live), flush=True)
+            return_code = process.wait()
+    except KeyboardInterrupt:
+        print("web viewer stopped", flush=True)
+        return 0
+    return _exit_status("web viewer", return_code)

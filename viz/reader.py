@@ -1,9 +1,14 @@
-"""Read an ose-marl recording back into polars and numpy (for analysis, ``inspect`` and tests).
+"""Read ose-marl recordings back into polars and numpy (for analysis, ``inspect`` and tests).
 
-Everything goes through ``rerun.chunk.RrdReader``, which also reads a recording whose writer was
-killed (no footer): only the episodes whose data all reached the disk count as *finished* and are
-returned. A file that is missing, empty, cut inside a message, not rerun's, or not an ose-marl run
-raises :class:`RecordingError` with one line saying what, which file and the fix.
+Every kind has its readers: a run (:func:`load_recording`, :func:`read_metrics`,
+:func:`read_masks`, :func:`read_values`, :func:`read_run_config`), a comparison
+(:func:`read_comparison`) and an experiment (:func:`read_experiment`,
+:func:`read_elimination_frequency`, :func:`read_learning_curves`); :func:`recording_kind` tells
+them apart. Everything goes through ``rerun.chunk.RrdReader``, which also reads a recording whose
+writer was killed (no footer): only the episodes whose data all reached the disk count as
+*finished* and are returned. A file that is missing, empty, cut inside a message, not rerun's, or
+not an ose-marl recording of the asked kind raises :class:`RecordingError` with one line saying
+what, which file and the fix.
 """
 
 from __future__ import annotations
@@ -22,27 +27,37 @@ from rerun.chunk import RrdReader
 from rerun.error_utils import RerunWarning
 
 from ose_marl.tables import RUN_SCHEMA
-from viz.recorder import (
-    ELIMINATED,
-    ELIMINATED_OBSTACLE,
-    MAP,
-    OUTCOME_PROPERTY,
-    ROBOT_METRICS,
-    RUN_METRICS,
-    RUN_PROPERTY,
-    TIMELINE_EPISODE,
-)
+from viz import paths
+from viz.style import ELIMINATED, ELIMINATED_OBSTACLE
 
-# Per-episode images of every robot: layer -> (archetype, numpy dtype of the pixels).
-_IMAGE_LAYERS = {
-    "value": ("DepthImage", np.float32),
-    "insignificance": ("DepthImage", np.float32),
-    "eliminated": ("SegmentationImage", np.uint8),
+#: Per-episode images of a robot: layer -> (archetype, numpy dtype of the pixels).
+IMAGE_ARCHETYPES = {
+    paths.VALUE: ("DepthImage", np.float32),
+    paths.INSIGNIFICANCE: ("DepthImage", np.float32),
+    paths.MASK: ("SegmentationImage", np.uint8),
 }
-
-
+#: The pixels' dtype of every image archetype the recordings log per episode.
+IMAGE_DTYPES = {"DepthImage": np.float32, "SegmentationImage": np.uint8}
+#: Columns of an experiment's learning curves.
+CURVE_SCHEMA = {
+    "config": pl.String(),
+    "episode": pl.Int64(),
+    "mean": pl.Float64(),
+    "low": pl.Float64(),
+    "high": pl.Float64(),
+}
 #: Every .rrd file starts with these bytes (then a version digit).
 RRD_MAGIC = b"RRF"
+ARTICLED = {
+    paths.RUN_PROPERTY: "a run",
+    paths.COMPARISON_PROPERTY: "a comparison",
+    paths.EXPERIMENT_PROPERTY: "an experiment",
+}
+WRITTEN_BY = {
+    paths.RUN_PROPERTY: "`ose-marl train`",
+    paths.COMPARISON_PROPERTY: "`ose-marl compare`",
+    paths.EXPERIMENT_PROPERTY: "`ose-marl experiment --record`",
+}
 
 
 class RecordingError(ValueError):
@@ -51,7 +66,7 @@ class RecordingError(ValueError):
 
 @dataclass
 class Recording:
-    """An ose-marl recording, loaded: the finished episodes of every robot."""
+    """An ose-marl run, loaded: the finished episodes of every robot."""
 
     path: Path
     run_name: str
@@ -63,11 +78,61 @@ class Recording:
     """Finished episodes, ascending: every robot's metrics and images are on disk."""
     metrics: pl.DataFrame
     images: dict[str, dict[str, np.ndarray]] = field(repr=False)
-    """layer -> robot -> ``(n_episodes, H, W)``, layers ``value``, ``insignificance``, ``eliminated``
-    (the last as mask classes)."""
+    """layer -> robot -> ``(n_episodes, H, W)``: ``value``, ``insignificance``, ``eliminated``
+    (mask classes). Without elimination the last two are zeros and the map's own classes."""
     completed: bool | None
     """True/False as the run ended (``on_run_end``); None when the writer never got there."""
     has_footer: bool
+
+
+@dataclass
+class Comparison:
+    """A comparison recording: each compared run under its label, and their overlaid curves."""
+
+    path: Path
+    labels: tuple[str, ...]
+    sources: tuple[str, ...]
+    """The compared files, as given to ``compare``."""
+    runs: dict[str, Recording] = field(repr=False)
+    curves: pl.DataFrame
+    """One row per (label, episode): the mean over the run's robots of :data:`COMPARED_METRICS`."""
+
+
+@dataclass
+class ExperimentRecording:
+    """An experiment recording: per configuration, what many runs did."""
+
+    path: Path
+    configs: tuple[str, ...]
+    """Configuration labels, e.g. ``OSE-Q(lambda) p=5``, in the experiment's order."""
+    robots: tuple[str, ...]
+    grid: np.ndarray
+    episodes: int
+    runs: dict[str, int]
+    failed: dict[str, int]
+    """Runs in which some robot missed the goal in the final episode, per configuration."""
+    frequency: dict[str, dict[str, dict[str, np.ndarray]]] = field(repr=False)
+    """runs (``all``, ``failed``, ``successful``) -> configuration -> robot -> ``(K, H, W)``
+    float32: the fraction of those runs in which the robot had eliminated the cell by episode k.
+    Only configurations with elimination."""
+    learning_curves: pl.DataFrame
+    """``config, episode, mean, low, high``: steps per episode (mean over robots), mean over runs
+    and its 90% bootstrap interval."""
+    success: pl.DataFrame
+    """``config, episode, success``: fraction of runs in which every robot reached the goal."""
+
+
+@dataclass
+class _Store:
+    """What the readers use of a recording, gathered in one pass over its chunks."""
+
+    properties: dict[str, dict[str, Any]] = field(default_factory=lambda: defaultdict(dict))
+    """property -> field -> its last value (a list, as logged)."""
+    static: dict[str, dict[str, Any]] = field(default_factory=lambda: defaultdict(dict))
+    """entity -> column -> its last static value."""
+    scalars: dict[str, dict[int, list[float]]] = field(default_factory=lambda: defaultdict(dict))
+    """entity -> episode -> the row's scalars (a later row of an episode replaces an earlier)."""
+    images: dict[str, dict[int, np.ndarray]] = field(default_factory=lambda: defaultdict(dict))
 
 
 def _fail(path: Path, what: str, fix: str) -> RecordingError:
@@ -124,110 +189,114 @@ def _unreadable(path: Path, message: str) -> RecordingError:
     return _fail(path, f"unreadable recording ({message.splitlines()[0]})", "record the run again")
 
 
-def _first(values: list[Any] | None) -> Any:
-    return None if not values else values[0]
+def _first(values: Any) -> Any:
+    return values[0] if isinstance(values, list) and values else values
 
 
-def load_recording(path: str | os.PathLike[str]) -> Recording:
-    """Load the run's config, map, and the finished episodes' metrics and images."""
-    path = Path(path)
-    reader, has_footer = open_reader(path)
-    run: dict[str, Any] | None = None
-    completed: bool | None = None
-    grid: np.ndarray | None = None
-    # entity -> episode -> value (a later row of the same episode replaces an earlier one)
-    scalars: dict[str, dict[int, float]] = defaultdict(dict)
-    images: dict[str, dict[int, np.ndarray]] = defaultdict(dict)
-    try:
-        for chunk in reader.stream():
-            entity = chunk.entity_path.lstrip("/")
-            kind = entity.split("/", 1)[0]
-            if kind not in ("metrics", "robots", "world", "__properties"):
-                continue
-            batch = chunk.to_record_batch()
-            columns = batch.schema.names
-            if entity == f"__properties/{RUN_PROPERTY}":
-                row = batch.to_pylist()[-1]
-                if all(row.get(name) for name in ("run_name", "config", "robots")):
-                    run = row
-            elif entity == f"__properties/{OUTCOME_PROPERTY}":
-                completed = bool(_first(batch.to_pylist()[-1]["completed"]))
-            elif entity == MAP and "SegmentationImage:buffer" in columns:
-                grid = _decode_images(batch, "SegmentationImage", np.uint8)[0]
-            elif chunk.is_static or TIMELINE_EPISODE not in columns:
-                continue
-            elif kind == "metrics" and "Scalars:scalars" in columns:
-                episodes = batch.column(TIMELINE_EPISODE).to_pylist()
-                for episode, values in zip(episodes, batch.column("Scalars:scalars").to_pylist()):
-                    if values:
-                        scalars[entity][episode] = float(values[0])
-            elif kind == "robots":
-                layer = entity.rsplit("/", 1)[-1]
-                if layer in _IMAGE_LAYERS and f"{_IMAGE_LAYERS[layer][0]}:buffer" in columns:
-                    archetype, dtype = _IMAGE_LAYERS[layer]
-                    episodes = batch.column(TIMELINE_EPISODE).to_pylist()
-                    for episode, image in zip(episodes, _decode_images(batch, archetype, dtype)):
-                        images[entity][episode] = image
-    except (RuntimeError, ValueError) as error:
-        raise _unreadable(path, str(error)) from None
-    if run is None or grid is None:
-        raise _fail(
-            path,
-            "a rerun recording, but not of an ose-marl run (no run property or map)",
-            "pass a recording written by `ose-marl train`",
-        )
-    robots = tuple(run["robots"])
-    config = json.loads(_first(run["config"]))
-    per_episode = [f"metrics/{robot}/{name}" for robot in robots for name in ROBOT_METRICS]
-    per_episode += [f"robots/{robot}/{layer}" for robot in robots for layer in _IMAGE_LAYERS]
-    found = [set(scalars[e]) if e.startswith("metrics") else set(images[e]) for e in per_episode]
-    finished = sorted(set.intersection(*found) & set(scalars["metrics/epsilon"]))
-    metrics = _metrics_frame(finished, robots, scalars)
-    stacked = {
-        layer: {
-            robot: np.stack([images[f"robots/{robot}/{layer}"][k] for k in finished])
-            if finished
-            else np.zeros((0, *grid.shape), dtype=_IMAGE_LAYERS[layer][1])
-            for robot in robots
-        }
-        for layer in _IMAGE_LAYERS
-    }
-    return Recording(
-        path=path,
-        run_name=_first(run["run_name"]),
-        config=config,
-        robots=robots,
-        grid=grid,
-        episodes=finished,
-        metrics=metrics,
-        images=stacked,
-        completed=completed,
-        has_footer=has_footer,
-    )
-
-
-def _decode_images(batch: Any, archetype: str, dtype: type) -> list[np.ndarray]:
-    """The ``(H, W)`` images of every row of an image chunk."""
-    buffers = batch.column(f"{archetype}:buffer").to_pylist()
+def _decode_images(batch: Any, archetype: str, dtype: type) -> list[np.ndarray | None]:
+    """The ``(H, W)`` image of every row of an image chunk (None where the row has none)."""
+    buffers = batch.column(f"{archetype}:buffer")
     formats = batch.column(f"{archetype}:format").to_pylist()
-    images = []
-    for buffer, image_format in zip(buffers, formats):
+    blobs = buffers.flatten()  # one blob per row that has one
+    data = blobs.flatten().to_numpy(zero_copy_only=False)
+    offsets = blobs.offsets.to_numpy()
+    images: list[np.ndarray | None] = []
+    blob = 0
+    for row, image_format in enumerate(formats):
+        if not buffers[row].is_valid or not len(buffers[row]):
+            images.append(None)
+            continue
         shape = (image_format[0]["height"], image_format[0]["width"])
-        images.append(np.frombuffer(bytes(buffer[0]), dtype=dtype).reshape(shape))
+        start, end = offsets[blob], offsets[blob + 1]
+        images.append(np.frombuffer(data[start:end].tobytes(), dtype=dtype).reshape(shape))
+        blob += 1
     return images
 
 
+def _collect(path: Path) -> tuple[_Store, bool]:
+    """Properties, static columns, per-episode scalars and images of every entity of ``path``."""
+    reader, has_footer = open_reader(path)
+    store = _Store()
+    try:
+        for chunk in reader.stream():
+            entity = chunk.entity_path.lstrip("/")
+            batch = chunk.to_record_batch()
+            columns = batch.schema.names
+            if entity.startswith(paths.PROPERTIES + "/"):
+                name = entity.split("/", 1)[1]
+                for column in columns:
+                    if column != "rerun.controls.RowId":
+                        store.properties[name][column] = batch.column(column)[-1].as_py()
+            elif chunk.is_static:
+                for column in columns:
+                    store.static[entity][column] = batch.column(column)[-1].as_py()
+            elif paths.TIMELINE_EPISODE not in columns:
+                continue
+            elif "Scalars:scalars" in columns:
+                episodes = batch.column(paths.TIMELINE_EPISODE).to_pylist()
+                values = batch.column("Scalars:scalars").to_pylist()
+                for episode, row in zip(episodes, values, strict=True):
+                    if row:
+                        store.scalars[entity][episode] = [float(v) for v in row]
+            else:
+                for archetype, dtype in IMAGE_DTYPES.items():
+                    if f"{archetype}:buffer" in columns:
+                        episodes = batch.column(paths.TIMELINE_EPISODE).to_pylist()
+                        images = _decode_images(batch, archetype, dtype)
+                        for episode, image in zip(episodes, images, strict=True):
+                            if image is not None:
+                                store.images[entity][episode] = image
+    except (RuntimeError, ValueError) as error:
+        raise _unreadable(path, str(error)) from None
+    return store, has_footer
+
+
+def _kind(store: _Store) -> str | None:
+    for kind in paths.KINDS:
+        if store.properties.get(kind):
+            return kind
+    return None
+
+
+def _expect(path: Path, store: _Store, kind: str) -> dict[str, Any]:
+    """The recording's property of ``kind``; RecordingError naming the kind it is instead."""
+    found = _kind(store)
+    if found == kind:
+        return store.properties[kind]
+    if found is None:
+        what = "a rerun recording, but not one of ose-marl (no run, comparison or experiment)"
+    else:
+        reader = {
+            paths.RUN_PROPERTY: "viz.load_recording",
+            paths.COMPARISON_PROPERTY: "viz.read_comparison",
+            paths.EXPERIMENT_PROPERTY: "viz.read_experiment",
+        }[found]
+        what = f"a recording of {ARTICLED[found]}, not of {ARTICLED[kind]} (read it with {reader})"
+    raise _fail(path, what, f"pass a recording written by {WRITTEN_BY[kind]}")
+
+
+def _static_image(store: _Store, entity: str) -> np.ndarray | None:
+    columns = store.static.get(entity, {})
+    buffer = columns.get("SegmentationImage:buffer")
+    image_format = columns.get("SegmentationImage:format")
+    if not buffer or not image_format:
+        return None
+    shape = (image_format[0]["height"], image_format[0]["width"])
+    return np.asarray(buffer[0], dtype=np.uint8).reshape(shape)
+
+
 def _metrics_frame(
-    episodes: list[int], robots: tuple[str, ...], scalars: dict[str, dict[int, float]]
+    episodes: list[int], robots: tuple[str, ...], store: _Store, root: str
 ) -> pl.DataFrame:
     rows = []
     for episode in episodes:
         for robot in robots:
             row: dict[str, Any] = {"episode": episode, "robot": robot}
-            for name in ROBOT_METRICS:
-                row[name] = scalars[f"metrics/{robot}/{name}"][episode]
-            for name in RUN_METRICS:
-                row[name] = scalars[f"metrics/{name}"].get(episode)
+            for name in paths.ROBOT_METRICS:
+                row[name] = store.scalars[paths.metric_entity(robot, name, root)][episode][0]
+            for name in paths.RUN_METRICS:
+                value = store.scalars[paths.metric_entity(None, name, root)].get(episode)
+                row[name] = None if value is None else value[0]
             rows.append(row)
     frame = pl.DataFrame(
         rows, schema={name: pl.Float64() for name in RUN_SCHEMA} | {"robot": pl.String()}
@@ -235,14 +304,95 @@ def _metrics_frame(
     return frame.select(pl.col(name).cast(dtype) for name, dtype in RUN_SCHEMA.items())
 
 
+def _run(
+    path: Path,
+    store: _Store,
+    *,
+    root: str,
+    run_name: str,
+    config: dict[str, Any],
+    robots: tuple[str, ...],
+    completed: bool | None,
+    has_footer: bool,
+) -> Recording:
+    """The run whose entities live under ``root`` of ``store``."""
+    grid = _static_image(store, paths.under(root, paths.MAP))
+    if grid is None:
+        raise _fail(path, "the run's map is missing", "record the run again")
+    elimination = bool(config["elimination"]["enabled"])
+    layers = [
+        layer
+        for layer in paths.IMAGE_LAYERS
+        if elimination
+        or layer not in paths.ELIMINATION_LAYERS
+        # recordings made before the layers were left out without elimination
+        or store.images.get(paths.image_entity(robots[0], layer, root))
+    ]
+    found = [
+        set(store.scalars[paths.metric_entity(robot, name, root)])
+        for robot in robots
+        for name in paths.ROBOT_METRICS
+    ]
+    found += [
+        set(store.images[paths.image_entity(robot, layer, root)])
+        for robot in robots
+        for layer in layers
+    ]
+    found.append(set(store.scalars[paths.metric_entity(None, "epsilon", root)]))
+    finished = sorted(set.intersection(*found))
+    images: dict[str, dict[str, np.ndarray]] = {}
+    for layer, (_, dtype) in IMAGE_ARCHETYPES.items():
+        images[layer] = {}
+        for robot in robots:
+            if layer in layers and finished:
+                entity = store.images[paths.image_entity(robot, layer, root)]
+                images[layer][robot] = np.stack([entity[k] for k in finished])
+            elif layer == paths.MASK:
+                images[layer][robot] = np.repeat(grid[None], len(finished), axis=0)
+            else:
+                images[layer][robot] = np.zeros((len(finished), *grid.shape), dtype=dtype)
+    return Recording(
+        path=path,
+        run_name=run_name,
+        config=config,
+        robots=robots,
+        grid=grid,
+        episodes=finished,
+        metrics=_metrics_frame(finished, robots, store, root),
+        images=images,
+        completed=completed,
+        has_footer=has_footer,
+    )
+
+
+def load_recording(path: str | os.PathLike[str]) -> Recording:
+    """Load a run's config, map, and the finished episodes' metrics and images."""
+    path = Path(path)
+    store, has_footer = _collect(path)
+    run = _expect(path, store, paths.RUN_PROPERTY)
+    if not all(run.get(name) for name in ("run_name", "config", "robots")):
+        raise _fail(path, "the run property is incomplete", "record the run again")
+    outcome = store.properties.get(paths.OUTCOME_PROPERTY, {}).get("completed")
+    return _run(
+        path,
+        store,
+        root="",
+        run_name=_first(run["run_name"]),
+        config=json.loads(_first(run["config"])),
+        robots=tuple(run["robots"]),
+        completed=None if outcome is None else bool(_first(outcome)),
+        has_footer=has_footer,
+    )
+
+
 def read_metrics(path: str | os.PathLike[str]) -> pl.DataFrame:
-    """One row per finished (episode, robot): the columns of the training table (:data:`RUN_SCHEMA`)."""
+    """One row per finished (episode, robot) of a run: the training table's columns."""
     return load_recording(path).metrics
 
 
 def read_masks(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """robot -> ``(n_episodes, H, W)`` bool: the states eliminated after each finished episode."""
-    masks = load_recording(path).images["eliminated"]
+    masks = load_recording(path).images[paths.MASK]
     return {
         robot: np.isin(classes, (ELIMINATED, ELIMINATED_OBSTACLE))
         for robot, classes in masks.items()
@@ -251,9 +401,129 @@ def read_masks(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
 
 def read_values(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """robot -> ``(n_episodes, H, W)`` float32: V(s) after each finished episode."""
-    return load_recording(path).images["value"]
+    return load_recording(path).images[paths.VALUE]
 
 
 def read_run_config(path: str | os.PathLike[str]) -> dict[str, Any]:
     """The run's configuration as recorded (``TrainConfig.to_dict()``)."""
     return load_recording(path).config
+
+
+def read_comparison(path: str | os.PathLike[str]) -> Comparison:
+    """Every compared run (as :func:`load_recording` gives it) and the overlaid curves."""
+    path = Path(path)
+    store, has_footer = _collect(path)
+    comparison = _expect(path, store, paths.COMPARISON_PROPERTY)
+    labels = tuple(comparison["labels"])
+    runs = {}
+    for label, text in zip(labels, comparison["recordings"], strict=True):
+        run = json.loads(text)
+        runs[label] = _run(
+            path,
+            store,
+            root=paths.run_root(label),
+            run_name=run["run_name"],
+            config=run["config"],
+            robots=tuple(run["robots"]),
+            completed=run["completed"],
+            has_footer=has_footer,
+        )
+    rows = []
+    for label in labels:
+        episodes = sorted(store.scalars[paths.comparison_entity("steps", label)])
+        for episode in episodes:
+            row: dict[str, Any] = {"label": label, "episode": episode}
+            for metric in paths.COMPARED_METRICS:
+                row[metric] = store.scalars[paths.comparison_entity(metric, label)][episode][0]
+            rows.append(row)
+    schema = {"label": pl.String(), "episode": pl.Int64()}
+    schema |= {metric: pl.Float64() for metric in paths.COMPARED_METRICS}
+    return Comparison(
+        path=path,
+        labels=labels,
+        sources=tuple(comparison["sources"]),
+        runs=runs,
+        curves=pl.DataFrame(rows, schema=schema),
+    )
+
+
+def read_experiment(path: str | os.PathLike[str]) -> ExperimentRecording:
+    """Everything an experiment recording holds, per configuration."""
+    path = Path(path)
+    store, _ = _collect(path)
+    experiment = _expect(path, store, paths.EXPERIMENT_PROPERTY)
+    configs = tuple(experiment["configs"])
+    slugs = dict(zip(configs, experiment["slugs"], strict=True))
+    robots = tuple(experiment["robots"])
+    episodes = int(_first(experiment["episodes"]))
+    grid = _static_image(store, paths.EXPERIMENT_MAP)
+    if grid is None:
+        raise _fail(path, "the experiment's map is missing", "record the experiment again")
+    eliminating = [
+        label for label, flag in zip(configs, experiment["elimination"], strict=True) if flag
+    ]
+    frequency: dict[str, dict[str, dict[str, np.ndarray]]] = {}
+    for runs in paths.FREQUENCY_LAYERS:
+        frequency[runs] = {}
+        for label in eliminating:
+            frequency[runs][label] = {}
+            for robot in robots:
+                entity = store.images[paths.frequency_entity(slugs[label], robot, runs)]
+                frequency[runs][label][robot] = np.stack(
+                    [entity[k] for k in range(1, episodes + 1)]
+                )
+    curves, success = [], []
+    for label in configs:
+        means = store.scalars[paths.learning_curve_entity(slugs[label])]
+        bounds = store.scalars[paths.interval_entity(slugs[label])]
+        rates = store.scalars[paths.success_entity(slugs[label])]
+        for k in range(1, episodes + 1):
+            curves.append((label, k, means[k][0], bounds[k][0], bounds[k][1]))
+            success.append((label, k, rates[k][0]))
+    return ExperimentRecording(
+        path=path,
+        configs=configs,
+        robots=robots,
+        grid=grid,
+        episodes=episodes,
+        runs=dict(zip(configs, experiment["runs"], strict=True)),
+        failed=dict(zip(configs, experiment["failed"], strict=True)),
+        frequency=frequency,
+        learning_curves=pl.DataFrame(curves, schema=CURVE_SCHEMA, orient="row"),
+        success=pl.DataFrame(
+            success,
+            schema={"config": pl.String(), "episode": pl.Int64(), "success": pl.Float64()},
+            orient="row",
+        ),
+    )
+
+
+def read_elimination_frequency(
+    path: str | os.PathLike[str], runs: str = "all"
+) -> dict[str, dict[str, np.ndarray]]:
+    """configuration -> robot -> ``(K, H, W)``: how often the cell was eliminated by episode k.
+
+    ``runs``: over ``all`` runs, the ``failed`` ones, or the ``successful`` ones.
+    """
+    if runs not in paths.FREQUENCY_LAYERS:
+        raise ValueError(f"runs={runs!r}: must be one of {', '.join(paths.FREQUENCY_LAYERS)}")
+    return read_experiment(path).frequency[runs]
+
+
+def read_learning_curves(path: str | os.PathLike[str]) -> pl.DataFrame:
+    """``config, episode, mean, low, high`` of an experiment recording."""
+    return read_experiment(path).learning_curves
+
+
+def recording_kind(path: str | os.PathLike[str]) -> str:
+    """``run``, ``comparison`` or ``experiment``; RecordingError for anything else."""
+    path = Path(path)
+    store, _ = _collect(path)
+    kind = _kind(store)
+    if kind is None:
+        raise _fail(
+            path,
+            "a rerun recording, but not one of ose-marl (no run, comparison or experiment)",
+            "pass a recording written by `ose-marl train`, `compare` or `experiment --record`",
+        )
+    return kind

@@ -1,135 +1,56 @@
-"""Stream one training run into one rerun ``.rrd`` recording.
+"""Stream one training run into one rerun ``.rrd`` recording, and optionally into a live viewer.
 
 :class:`RunRecorder` implements the hooks of :mod:`ose_marl.recording`; ``train(config,
-recorder=RunRecorder())`` writes ``recordings/<run_name>.rrd``. The entity paths below are a stable
-contract (``docs/dashboard.md``): readers in :mod:`viz.reader`, the default blueprint in
-:mod:`viz.blueprint`, and users' own queries rely on them.
+recorder=RunRecorder())`` writes ``recordings/<run_name>.rrd``. The entity paths are those of
+:mod:`viz.paths` (the documented contract); everything logged at the end of episode k is at
+``episode=k`` and at the episode's last ``step``.
 
-Timelines: ``episode`` (sequence, 1-based) and ``step`` (global step count, 0 before the first
-step). Everything logged at the end of episode k is at ``episode=k`` and at the episode's last step.
+While the run goes, the file is written as it goes (a killed run keeps its finished episodes) and,
+with ``live``, the same stream goes to a viewer. When the run ends the file is rewritten once,
+atomically: compacted into few large chunks and given the finished run's layout (y ranges from
+its data, the time panel pausing on the last episode).
 """
 
 from __future__ import annotations
 
 import json
-import math
+import os
 import uuid
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import rerun as rr
+from rerun.chunk import OptimizationProfile, RrdReader
 
-from envs.core import Cell
-from envs.palette import FREE_COLOUR, GOAL_COLOUR, OBSTACLE_COLOUR, robot_colour
+from envs.palette import robot_colour
 from ose_marl.recording import RunInfo
-from viz.blueprint import dashboard_blueprint
+from viz import paths, style, viewer
+from viz.blueprint import padded, run_blueprint
 
 if TYPE_CHECKING:
+    import subprocess
+
     from ose_marl.learners import Learner
 
-APPLICATION_ID = "ose_marl"
-TIMELINE_EPISODE = "episode"
-TIMELINE_STEP = "step"
-
-# Entity paths (the documented contract).
-MAP = "world/map"
-RUN_PROPERTY = "run"
-"""Recording property ``/__properties/run``: ``run_name``, ``robots``, the config as JSON (``config``)."""
-OUTCOME_PROPERTY = "outcome"
-"""Recording property ``/__properties/outcome``: ``completed``, written when the run ends."""
-
-
-def robot_entity(robot: str) -> str:
-    return f"world/robots/{robot}"
-
-
-def path_entity(robot: str) -> str:
-    return f"world/robots/{robot}/path"
-
-
-def value_entity(robot: str) -> str:
-    return f"robots/{robot}/value"
-
-
-def insignificance_entity(robot: str) -> str:
-    return f"robots/{robot}/insignificance"
-
-
-def mask_entity(robot: str) -> str:
-    return f"robots/{robot}/eliminated"
-
-
-def metric_entity(robot: str | None, name: str) -> str:
-    return f"metrics/{name}" if robot is None else f"metrics/{robot}/{name}"
-
-
-#: Per-robot metrics, each ``metrics/<robot>/<name>``: the columns of the training table.
-ROBOT_METRICS = ("steps", "return", "eliminated", "reached_goal", "bumps", "insignificant")
-#: Metrics shared by every robot (the same schedule), each ``metrics/<name>``.
-RUN_METRICS = ("threshold", "epsilon")
-
-# Classes of the per-robot eliminated mask (SPEC 3.7: an "eliminated" obstacle changes nothing but
-# must be told apart from an eliminated free cell). 0..2 are the map's own classes.
-ELIMINATED = 3
-ELIMINATED_OBSTACLE = 4
-
-MAP_CLASSES = (
-    (Cell.FREE, "free", FREE_COLOUR),
-    (Cell.OBSTACLE, "obstacle", OBSTACLE_COLOUR),
-    (Cell.GOAL, "goal", GOAL_COLOUR),
-)
-MASK_CLASSES = (
-    *MAP_CLASSES,
-    (ELIMINATED, "eliminated", (220, 40, 40)),
-    (ELIMINATED_OBSTACLE, "eliminated-but-obstacle", (120, 30, 110)),
-)
+SPAWN = "spawn"
+"""``live=SPAWN``: start a native viewer on a free port of 127.0.0.1 and stream into it."""
+DEFAULT_VIEWER_URL = viewer.proxy_url(9876)
+"""Where ``--connect`` without an address streams to (rerun's default viewer port)."""
 
 #: The batcher writes logged data to the file at least this often. Flushing at every episode instead
 #: would cut one chunk per entity per episode (each with its own schema) and triple the file size.
 FLUSH_SECONDS = 0.5
 
-VALUE_COLORMAP = rr.components.Colormap.Viridis
-INSIGNIFICANCE_COLORMAP = rr.components.Colormap.Magma
 
-
-def value_range(config: dict[str, Any]) -> tuple[float, float]:
-    """A fixed colour range for V(s) that holds for the whole run.
-
-    Low end: the discounted value of moving for ``max_cycles`` steps without reaching the goal,
-    ``r_move * (1 - gamma^T) / (1 - gamma)`` (-20 for the paper's parameters); only states a robot
-    keeps bumping from go lower, and they are clamped. High end: ``r_goal`` (the best one step can
-    give). Unvisited states stay at V = 0, inside the range.
-    """
-    r_move, r_goal, _ = config["rewards"]
-    gamma = config["learner"]["gamma"]
-    horizon = config["max_cycles"]
-    discounted = horizon if gamma == 1 else (1 - gamma**horizon) / (1 - gamma)
-    return min(0.0, r_move * discounted), max(0.0, r_goal)
-
-
-def insignificance_range(config: dict[str, Any]) -> tuple[float, float]:
-    """``[0, I(p)]``: iota(s) of a state not yet eliminated stays below I(k) <= I(p) (eq. 17)."""
-    elimination = config["elimination"]
-    if not elimination["enabled"]:
-        return 0.0, 1.0
-    top = elimination["initial_threshold"] * math.exp(elimination["h"] / elimination["start"])
-    return 0.0, top
-
-
-def mask_image(grid: np.ndarray, eliminated: np.ndarray) -> np.ndarray:
-    """``(H, W)`` uint8 mask classes from the map ``grid`` and a flat ``(H*W,)`` eliminated mask."""
-    classes = grid.astype(np.uint8)
-    gone = eliminated.reshape(grid.shape)
-    classes[gone & (grid == Cell.OBSTACLE)] = ELIMINATED_OBSTACLE
-    classes[gone & (grid != Cell.OBSTACLE)] = ELIMINATED
-    return classes
-
-
-def cell_centres(cells: np.ndarray, width: int) -> np.ndarray:
-    """``(n, 2)`` float32 pixel-space ``(x, y)`` centres of flat cell indices (image coordinates)."""
-    rows, cols = np.divmod(cells, width)
-    return np.stack([cols + 0.5, rows + 0.5], axis=1).astype(np.float32)
+def check_live(live: str | None) -> str | None:
+    """``live`` if it is None, :data:`SPAWN` or a viewer URL ``rerun+http://HOST:PORT/proxy``."""
+    if live is None or live == SPAWN:
+        return live
+    if not isinstance(live, str):
+        raise ValueError(f"live={live!r}: pass None, {SPAWN!r} or a viewer URL")
+    viewer.viewer_address(live)
+    return live
 
 
 def describe_run(info: RunInfo) -> str:
@@ -144,6 +65,37 @@ def describe_run(info: RunInfo) -> str:
     )
 
 
+def finished_ranges(rows: list[dict[str, Any]]) -> dict[str, tuple[float, float]]:
+    """Y ranges of a finished run's plots that hold every value (steps from 0)."""
+    if not rows:
+        return {}
+    steps = max(row["steps"] for row in rows)
+    returns = [row["return"] for row in rows]
+    return {"steps": (0.0, padded(0.0, steps)[1]), "return": padded(min(returns), max(returns))}
+
+
+def rewrite_compacted(path: Path, blueprint: rr.blueprint.Blueprint) -> None:
+    """Rewrite a closed recording in few large chunks with ``blueprint``, atomically.
+
+    The recording keeps its application and recording ids (a viewer that watched it live sees
+    the same recording).
+    """
+    reader = RrdReader(path)
+    recording_id = reader.recordings()[0].recording_id
+    store = reader.stream().collect(optimize=OptimizationProfile.OBJECT_STORE)
+    partial = path.with_name(f".{path.name}.{os.getpid()}.compact")
+    try:
+        stream = rr.RecordingStream(paths.APPLICATION_ID, recording_id=recording_id)
+        stream.save(partial)
+        stream.send_blueprint(blueprint)
+        stream.send_chunks(store)
+        stream.flush()
+        stream.disconnect()
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
+
+
 class RunRecorder:
     """Record one training run into one ``.rrd`` file (the hooks of ``ose_marl.recording``).
 
@@ -156,7 +108,14 @@ class RunRecorder:
         Folder of the default path.
     record_steps
         Also record every robot's position at every step (``world/robots/<robot>``), sent in bulk
-        once per episode.
+        once per episode, and its path.
+    live
+        Also stream the run to a viewer while it trains: ``None`` (file only), :data:`SPAWN`
+        (``ose-marl train --spawn``: start a native viewer on a free port of 127.0.0.1; needs a
+        display) or a viewer's URL ``rerun+http://HOST:PORT/proxy`` (``--connect [URL]``, default
+        :data:`DEFAULT_VIEWER_URL`; ``ose-marl view`` prints the URL of the viewer it opens). A
+        malformed URL, ``--spawn`` without a display, or no viewer at the URL when the run starts
+        is a ValueError.
     """
 
     def __init__(
@@ -165,15 +124,26 @@ class RunRecorder:
         *,
         out_dir: str | Path = "recordings",
         record_steps: bool = True,
+        live: str | None = None,
     ) -> None:
         self._path = Path(path) if path is not None else None
         self._out_dir = Path(out_dir)
         self.record_steps = record_steps
+        self.live = check_live(live)
+        if self.live == SPAWN:
+            viewer.require_spawn_display()  # before training starts, not after
+        self.viewer_url: str | None = None
+        """The live viewer's URL once the run started (None without ``live``)."""
+        self.viewer_process: subprocess.Popen | None = None
+        """The viewer ``live=SPAWN`` started; it outlives the run (its window closes it)."""
         self._stream: rr.RecordingStream | None = None
         self._info: RunInfo | None = None
+        self._elimination = False
+        self._insignificance_top = 0.0
         self._last_step = 0
         self._steps: list[int] = []
         self._cells: list[tuple[int, ...]] = []
+        self._rows: list[dict[str, Any]] = []
 
     @property
     def path(self) -> Path | None:
@@ -186,21 +156,27 @@ class RunRecorder:
             raise FileExistsError(
                 f"recording {path} already exists; delete it, pass --force, or choose another --out"
             )
+        sinks: list[Any] = [rr.FileSink(str(path))]
+        if self.live is not None:
+            sinks.append(rr.GrpcSink(self._open_viewer()))
         path.parent.mkdir(parents=True, exist_ok=True)
         self._path = path
         self._info = info
+        self._elimination = bool(info.config["elimination"]["enabled"])
         stream = rr.RecordingStream(
-            APPLICATION_ID,
+            paths.APPLICATION_ID,
             recording_id=uuid.uuid4(),
             batcher_config=rr.ChunkBatcherConfig(flush_tick=FLUSH_SECONDS),
         )
         stream.set_log_tick_enabled(False)
         stream.set_log_time_enabled(False)
-        stream.save(path)
-        stream.send_blueprint(dashboard_blueprint(info.agents))
+        stream.set_sinks(*sinks)
+        stream.send_blueprint(
+            run_blueprint(info.agents, info.grid.shape, elimination=self._elimination)
+        )
         stream.send_recording_name(info.run_name)
         stream.send_property(
-            RUN_PROPERTY,
+            paths.RUN_PROPERTY,
             rr.AnyValues(
                 run_name=info.run_name,
                 config=json.dumps(info.config, sort_keys=True),
@@ -211,58 +187,99 @@ class RunRecorder:
         self._log_static(info)
         stream.flush()
 
+    def _open_viewer(self) -> str:
+        """The URL to stream to: a spawned viewer's, or the given one if a viewer answers there."""
+        if self.live == SPAWN:
+            self.viewer_url, self.viewer_process = viewer.spawn_viewer()
+            return self.viewer_url
+        assert self.live is not None
+        host, port = viewer.viewer_address(self.live)
+        if not viewer.is_listening(host, port):
+            raise ValueError(
+                f"--connect {self.live}: no rerun viewer listens at {host}:{port}; open one first "
+                "(`ose-marl view --web` or `ose-marl view` print their address) or use --spawn"
+            )
+        self.viewer_url = self.live
+        return self.live
+
     def _log_static(self, info: RunInfo) -> None:
         stream = self._stream
         assert stream is not None
-        stream.log(MAP, rr.AnnotationContext(MAP_CLASSES), static=True)
-        stream.log(MAP, rr.SegmentationImage(info.grid.astype(np.uint8), opacity=1.0), static=True)
+        stream.log(paths.MAP, rr.AnnotationContext(style.MAP_CLASSES), static=True)
         stream.log(
-            MAP, rr.TextDocument(describe_run(info), media_type="text/markdown"), static=True
+            paths.MAP, rr.SegmentationImage(info.grid.astype(np.uint8), opacity=1.0), static=True
         )
-        stream.log("robots", rr.AnnotationContext(MASK_CLASSES), static=True)
-        low, high = value_range(info.config)
-        iota_low, iota_high = insignificance_range(info.config)
+        stream.log(
+            paths.MAP, rr.TextDocument(describe_run(info), media_type="text/markdown"), static=True
+        )
+        stream.log(paths.ROBOTS, rr.AnnotationContext(style.MASK_CLASSES), static=True)
+        low, high = style.value_range(info.config)
+        self._log_scale(paths.VALUE, low, high, style.VALUE_COLORMAP)
+        threshold_max = getattr(info, "threshold_max", None)
+        if threshold_max is not None:
+            self._set_insignificance_top(float(threshold_max))
         for index, robot in enumerate(info.agents):
             color = robot_colour(index)
             stream.log(
-                robot_entity(robot),
+                paths.robot_entity(robot),
                 rr.Points2D.from_fields(colors=[color], radii=[0.3]),
                 static=True,
             )
             stream.log(
-                path_entity(robot),
+                paths.path_entity(robot),
                 rr.LineStrips2D.from_fields(colors=[color], radii=[0.08]),
                 static=True,
             )
             stream.log(
-                value_entity(robot),
+                paths.image_entity(robot, paths.VALUE),
                 rr.DepthImage.from_fields(
-                    colormap=VALUE_COLORMAP, depth_range=[low, high], meter=1.0
+                    colormap=style.VALUE_COLORMAP, depth_range=[low, high], meter=1.0
                 ),
                 static=True,
             )
-            stream.log(
-                insignificance_entity(robot),
-                rr.DepthImage.from_fields(
-                    colormap=INSIGNIFICANCE_COLORMAP, depth_range=[iota_low, iota_high], meter=1.0
-                ),
-                static=True,
-            )
-            stream.log(
-                mask_entity(robot), rr.SegmentationImage.from_fields(opacity=1.0), static=True
-            )
-            for name in ROBOT_METRICS:
+            if self._elimination:
                 stream.log(
-                    metric_entity(robot, name),
+                    paths.image_entity(robot, paths.MASK),
+                    rr.SegmentationImage.from_fields(opacity=1.0),
+                    static=True,
+                )
+            for name in paths.ROBOT_METRICS:
+                stream.log(
+                    paths.metric_entity(robot, name),
                     rr.SeriesLines(colors=[color], names=[robot]),
                     static=True,
                 )
-        for name in RUN_METRICS:
+        names = {"threshold": "I(k)", "epsilon": "epsilon"}
+        for name in paths.RUN_METRICS:
             stream.log(
-                metric_entity(None, name),
-                rr.SeriesLines(colors=[(90, 90, 90)], names=[name]),
+                paths.metric_entity(None, name),
+                rr.SeriesLines(colors=[style.SHARED_SERIES_COLOUR], names=[names[name]]),
                 static=True,
             )
+
+    def _log_scale(self, layer: str, low: float, high: float, colormap) -> None:
+        assert self._stream is not None and self._info is not None
+        parts = style.colour_scale(low, high, colormap, self._info.grid.shape)
+        for part, archetypes in parts.items():
+            for archetype in archetypes:
+                self._stream.log(f"{paths.scale_entity(layer)}/{part}", archetype, static=True)
+
+    def _set_insignificance_top(self, top: float) -> None:
+        """Colour iota(s) over ``[0, top]``: ``top`` is the largest threshold I(k) of the run (a
+        state not yet eliminated stays below it, eq. 17), or the largest seen so far."""
+        assert self._stream is not None and self._info is not None
+        if top <= self._insignificance_top:
+            return
+        self._insignificance_top = top
+        for robot in self._info.agents:
+            self._stream.log(
+                paths.image_entity(robot, paths.INSIGNIFICANCE),
+                rr.DepthImage.from_fields(
+                    colormap=style.INSIGNIFICANCE_COLORMAP, depth_range=[0.0, top], meter=1.0
+                ),
+                static=True,
+            )
+        self._log_scale(paths.INSIGNIFICANCE, 0.0, top, style.INSIGNIFICANCE_COLORMAP)
 
     def on_episode_start(self, episode: int, cells: dict[str, int]) -> None:
         if not self.record_steps:
@@ -282,31 +299,38 @@ class RunRecorder:
     ) -> None:
         stream, info = self._stream, self._info
         assert stream is not None and info is not None
-        stream.set_time(TIMELINE_EPISODE, sequence=episode)
-        stream.set_time(TIMELINE_STEP, sequence=self._last_step)
+        stream.set_time(paths.TIMELINE_EPISODE, sequence=episode)
+        stream.set_time(paths.TIMELINE_STEP, sequence=self._last_step)
         if self.record_steps:
             self._send_positions(episode)
-        shape = (info.height, info.width)
+        first = rows[0]
+        if self._elimination and first["threshold"] is not None:
+            self._set_insignificance_top(float(first["threshold"]))
+        shape = info.grid.shape
         for row in rows:
             robot = row["robot"]
             learner = learners[robot]
             stream.log(
-                value_entity(robot),
+                paths.image_entity(robot, paths.VALUE),
                 rr.DepthImage(learner.values().reshape(shape).astype(np.float32)),
             )
-            stream.log(
-                insignificance_entity(robot),
-                rr.DepthImage(np.asarray(learner.insignificance, dtype=np.float32).reshape(shape)),
-            )
-            stream.log(
-                mask_entity(robot), rr.SegmentationImage(mask_image(info.grid, learner.eliminated))
-            )
-            for name in ROBOT_METRICS:
-                stream.log(metric_entity(robot, name), rr.Scalars(float(row[name])))
-        first = rows[0]
-        for name in RUN_METRICS:
+            if self._elimination:
+                iota = np.asarray(learner.insignificance, dtype=np.float32).reshape(shape)
+                stream.log(paths.image_entity(robot, paths.INSIGNIFICANCE), rr.DepthImage(iota))
+                stream.log(
+                    paths.labels_entity(robot, paths.INSIGNIFICANCE),
+                    style.cell_labels(iota, self._insignificance_top),
+                )
+                stream.log(
+                    paths.image_entity(robot, paths.MASK),
+                    rr.SegmentationImage(style.mask_image(info.grid, learner.eliminated)),
+                )
+            for name in paths.ROBOT_METRICS:
+                stream.log(paths.metric_entity(robot, name), rr.Scalars(float(row[name])))
+        for name in paths.RUN_METRICS:
             if first[name] is not None:
-                stream.log(metric_entity(None, name), rr.Scalars(float(first[name])))
+                stream.log(paths.metric_entity(None, name), rr.Scalars(float(first[name])))
+        self._rows.extend(rows)
 
     def _send_positions(self, episode: int) -> None:
         """Send the episode's buffered positions: one row per step, empty once a robot has left."""
@@ -314,27 +338,40 @@ class RunRecorder:
         assert stream is not None and info is not None
         cells = np.array(self._cells, dtype=np.int64).reshape(len(self._steps), len(info.agents))
         indexes = [
-            rr.TimeColumn(TIMELINE_STEP, sequence=np.array(self._steps, dtype=np.int64)),
+            rr.TimeColumn(paths.TIMELINE_STEP, sequence=np.array(self._steps, dtype=np.int64)),
             rr.TimeColumn(
-                TIMELINE_EPISODE, sequence=np.full(len(self._steps), episode, dtype=np.int64)
+                paths.TIMELINE_EPISODE, sequence=np.full(len(self._steps), episode, dtype=np.int64)
             ),
         ]
         for index, robot in enumerate(info.agents):
             present = cells[:, index] >= 0
-            centres = cell_centres(cells[present, index], info.width)
+            centres = style.cell_centres(cells[present, index], info.width)
             stream.send_columns(
-                robot_entity(robot),
+                paths.robot_entity(robot),
                 indexes=indexes,
                 columns=rr.Points2D.columns(positions=centres).partition(present.astype(np.int64)),
             )
-            stream.log(path_entity(robot), rr.LineStrips2D([centres]))
+            offset = style.path_offset(index, len(info.agents))
+            stream.log(paths.path_entity(robot), rr.LineStrips2D([centres + offset]))
         self._steps, self._cells = [], []
 
     def on_run_end(self, completed: bool) -> None:
-        stream = self._stream
-        if stream is None:
+        stream, info = self._stream, self._info
+        if stream is None or info is None:
             return
-        stream.send_property(OUTCOME_PROPERTY, rr.AnyValues(completed=completed))
-        stream.flush()
-        stream.disconnect()
         self._stream = None
+        stream.send_property(paths.OUTCOME_PROPERTY, rr.AnyValues(completed=completed))
+        stream.flush()  # returns at once for a live viewer that went away (checked)
+        stream.disconnect()
+        assert self._path is not None
+        episodes = max((row["episode"] for row in self._rows), default=0)
+        rewrite_compacted(
+            self._path,
+            run_blueprint(
+                info.agents,
+                info.grid.shape,
+                elimination=self._elimination,
+                episodes=episodes,
+                ranges=finished_ranges(self._rows),
+            ),
+        )

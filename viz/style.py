@@ -1,0 +1,158 @@
+"""How recordings look: mask classes, colormaps and their ranges, colour scales, cell labels.
+
+Colours come from ``envs.palette`` (the env's frames and the dashboard draw the same world); the
+two classes only the dashboard has (an eliminated cell, an eliminated obstacle) are defined here.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import rerun as rr
+
+from envs.core import Cell
+from envs.palette import FREE_COLOUR, GOAL_COLOUR, OBSTACLE_COLOUR
+from viz.blueprint import SCALE_GAP, SCALE_LABELS, SCALE_WIDTH
+
+# Classes of the per-robot eliminated mask (SPEC 3.7: an "eliminated" obstacle changes nothing but
+# must be told apart from an eliminated free cell). 0..2 are the map's own classes.
+ELIMINATED = 3
+ELIMINATED_OBSTACLE = 4
+ELIMINATED_COLOUR = (220, 40, 40)
+ELIMINATED_OBSTACLE_COLOUR = (120, 30, 110)
+
+MAP_CLASSES = (
+    (Cell.FREE, "free", FREE_COLOUR),
+    (Cell.OBSTACLE, "obstacle", OBSTACLE_COLOUR),
+    (Cell.GOAL, "goal", GOAL_COLOUR),
+)
+MASK_CLASSES = (
+    *MAP_CLASSES,
+    (ELIMINATED, "eliminated", ELIMINATED_COLOUR),
+    (ELIMINATED_OBSTACLE, "eliminated-but-obstacle", ELIMINATED_OBSTACLE_COLOUR),
+)
+#: The map drawn over a heatmap: free cells transparent, obstacles and the goal opaque.
+OVERLAY_CLASSES = (
+    (Cell.FREE, "free", (*FREE_COLOUR, 0)),
+    (Cell.OBSTACLE, "obstacle", OBSTACLE_COLOUR),
+    (Cell.GOAL, "goal", GOAL_COLOUR),
+)
+
+VALUE_COLORMAP = rr.components.Colormap.Viridis
+# Plasma starts at deep blue, not black: a counter of 0 stands out from the view's black
+# background, and the labels give every non-zero counter's value.
+INSIGNIFICANCE_COLORMAP = rr.components.Colormap.Plasma
+FREQUENCY_COLORMAP = rr.components.Colormap.Inferno
+#: The neutral colour of curves shared by all robots (threshold, epsilon).
+SHARED_SERIES_COLOUR = OBSTACLE_COLOUR
+#: How far above a cell's centre its label's point sits (the label hangs below its point).
+LABEL_LIFT = 0.4
+#: Rows of a colour scale's ramp.
+SCALE_STEPS = 64
+
+
+def value_range(config: dict[str, Any]) -> tuple[float, float]:
+    """A fixed colour range for V(s) that holds for the whole run.
+
+    Low end: the discounted value of moving for ``max_cycles`` steps without reaching the goal,
+    ``r_move * (1 - gamma^T) / (1 - gamma)`` (-20 for the paper's parameters); only states a robot
+    keeps bumping from go lower, and they are clamped. High end: ``r_goal`` (the best one step can
+    give). Unvisited states stay at V = 0, inside the range.
+    """
+    r_move, r_goal, _ = config["rewards"]
+    gamma = config["learner"]["gamma"]
+    horizon = config["max_cycles"]
+    discounted = horizon if gamma == 1 else (1 - gamma**horizon) / (1 - gamma)
+    return min(0.0, r_move * discounted), max(0.0, r_goal)
+
+
+def mask_image(grid: np.ndarray, eliminated: np.ndarray) -> np.ndarray:
+    """``(H, W)`` uint8 mask classes from the map ``grid`` and a flat ``(H*W,)`` eliminated mask."""
+    classes = grid.astype(np.uint8)
+    gone = np.asarray(eliminated, dtype=bool).reshape(grid.shape)
+    classes[gone & (grid == Cell.OBSTACLE)] = ELIMINATED_OBSTACLE
+    classes[gone & (grid != Cell.OBSTACLE)] = ELIMINATED
+    return classes
+
+
+def cell_centres(cells: np.ndarray, width: int) -> np.ndarray:
+    """``(n, 2)`` float32 ``(x, y)`` centres of flat cell indices, in the map's pixel space."""
+    rows, cols = np.divmod(np.asarray(cells, dtype=np.int64), width)
+    return np.stack([cols + 0.5, rows + 0.5], axis=1).astype(np.float32)
+
+
+def path_offset(index: int, n_robots: int) -> float:
+    """How far robot ``index``'s path is shifted (in cells, along x and y) off the cell centres,
+    so that robots walking the same cells draw side by side, not on top of each other."""
+    spread = min(0.2, 0.6 / max(n_robots, 1))
+    return (index - (n_robots - 1) / 2) * spread
+
+
+def scale_ticks(low: float, high: float) -> list[float]:
+    """The values a colour scale labels: its ends, and 0 when it lies strictly inside."""
+    ticks = [high, low]
+    if low < 0 < high:
+        ticks.insert(1, 0.0)
+    return ticks
+
+
+def colour_scale(
+    low: float,
+    high: float,
+    colormap: rr.components.Colormap,
+    shape: tuple[int, int],
+    top: float = 0.0,
+) -> dict[str, Any]:
+    """The archetypes of a colour scale beside an ``(H, W)`` map whose top edge is at ``top``,
+    by sub-entity (log them static).
+
+    ``ramp``: a column of ``SCALE_STEPS`` values from ``high`` (top) to ``low`` stretched to the
+    map's height just right of it; ``ticks``: the values of :func:`scale_ticks` as labels.
+    """
+    height, width = shape
+    ramp = np.linspace(high, low, SCALE_STEPS, dtype=np.float32).reshape(SCALE_STEPS, 1)
+    span = (high - low) or 1.0
+    ticks = scale_ticks(low, high)
+    # A label hangs below its point: lift the points, and keep the end labels inside the view.
+    heights = [
+        min(max((high - t) / span * height - LABEL_LIFT, 0.05), height - 2 * LABEL_LIFT)
+        for t in ticks
+    ]
+    x = width + SCALE_GAP + SCALE_WIDTH + SCALE_LABELS / 2
+    return {
+        "ramp": [
+            rr.Transform3D(
+                translation=[width + SCALE_GAP, top, 0.0],
+                scale=[SCALE_WIDTH, height / SCALE_STEPS, 1.0],
+            ),
+            rr.DepthImage(ramp, colormap=colormap, depth_range=[low, high], meter=1.0),
+        ],
+        "ticks": [
+            rr.Points2D(
+                [[x, top + y] for y in heights],
+                radii=0.01,
+                labels=[f"{t:.3g}" for t in ticks],
+                show_labels=True,
+            )
+        ],
+    }
+
+
+def cell_labels(image: np.ndarray, top: float) -> rr.Points2D:
+    """The value of every cell strictly between 0 and ``top`` as a text label inside the cell.
+
+    Those are the values a colormap shows badly (low ones look like 0); a cell at ``top`` has the
+    scale's brightest colour.
+    """
+    values = image.ravel()
+    cells = np.flatnonzero((values > 0) & (values < top))
+    # The viewer draws a label below its point: lift the point so the label sits in the cell.
+    centres = cell_centres(cells, image.shape[1]) - np.array([0.0, LABEL_LIFT], dtype=np.float32)
+    values = values[cells]
+    return rr.Points2D(
+        centres,
+        radii=0.01,
+        labels=[f"{value:.3g}" for value in values],
+        show_labels=True,
+    )
