@@ -51,7 +51,7 @@ def test_each_run_reads_back_under_its_label(comparison, recorded, recorded_base
         original = load_recording(path)
         assert run.run_name == original.run_name and run.config == original.config
         assert run.completed is True
-        assert_frame_equal(run.metrics, result.episodes)
+        assert_frame_equal(run.metrics, result.table)
         for layer, images in original.images.items():
             for robot, stack in images.items():
                 np.testing.assert_array_equal(run.images[layer][robot], stack)
@@ -59,7 +59,7 @@ def test_each_run_reads_back_under_its_label(comparison, recorded, recorded_base
 
 def test_overlaid_curves_are_the_mean_over_robots(comparison, recorded):
     curves = read_comparison(comparison).curves.filter(pl.col("label") == "p2")
-    table = recorded[1].episodes
+    table = recorded[1].table
     expected = table.group_by("episode").agg(
         pl.col("steps").mean(), pl.col("eliminated").mean(), pl.col("reached_goal").mean()
     )

@@ -100,10 +100,10 @@ def test_a_run_streams_every_episode_to_a_viewer_on_localhost(receiver, tmp_path
     assert recorder.viewer_url == url
     assert recorder.seen_while_running >= 6, "the viewer got nothing while the run was going"
     assert wait_for_episodes(saved, SHORT.episodes) == SHORT.episodes
-    assert_frame_equal(read_metrics(saved), result.episodes)
+    assert_frame_equal(read_metrics(saved), result.table)
     assert load_recording(saved).completed is True
     # the file is written too, the same recording
-    assert_frame_equal(read_metrics(tmp_path / "run.rrd"), result.episodes)
+    assert_frame_equal(read_metrics(tmp_path / "run.rrd"), result.table)
 
 
 def test_connect_without_a_viewer_there_is_refused(tmp_path: Path):
@@ -135,7 +135,7 @@ def test_spawn_starts_a_viewer_on_a_free_localhost_port(tmp_path, monkeypatch, l
         assert host == "127.0.0.1" and listening(port) == {"127.0.0.1"}
         assert recorder.viewer_process.poll() is None, "the viewer must outlive the run"
         assert wait_for_episodes(saved, SHORT.episodes) == SHORT.episodes
-        assert_frame_equal(read_metrics(saved), result.episodes)
+        assert_frame_equal(read_metrics(saved), result.table)
     finally:
         if recorder.viewer_process is not None:
             stop(recorder.viewer_process)

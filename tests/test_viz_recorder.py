@@ -265,7 +265,7 @@ def test_a_run_without_elimination_has_no_empty_panels(recorded_baseline):
     assert "threshold I(k)" not in views and "eliminated states" not in views
     masks = read_masks(path)
     assert all(mask.shape == (SHORT.episodes, 10, 10) and not mask.any() for mask in masks.values())
-    assert_frame_equal(read_metrics(path), result.episodes)
+    assert_frame_equal(read_metrics(path), result.table)
 
 
 def test_default_path_is_the_run_name_in_the_out_dir(tmp_path: Path):
@@ -349,7 +349,7 @@ def test_metrics_equal_the_training_table(recorded):
     metrics = read_metrics(path)
     assert metrics.group_by("episode", "robot").len()["len"].max() == 1
     assert metrics.height == SHORT.episodes * len(result.learners)
-    assert_frame_equal(metrics, result.episodes)
+    assert_frame_equal(metrics, result.table)
 
 
 def test_masks_grow_and_end_as_the_learners_masks(recorded):
@@ -414,6 +414,6 @@ def test_killed_run_keeps_its_finished_episodes(tmp_path: Path):
     finished = recording.episodes
     assert len(finished) >= seen
     assert finished == list(range(1, len(finished) + 1))
-    expected = train(TrainConfig(episodes=len(finished))).episodes
+    expected = train(TrainConfig(episodes=len(finished))).table
     assert_frame_equal(recording.metrics, expected)
     assert all(mask.shape == (len(finished), 10, 10) for mask in read_masks(path).values())
