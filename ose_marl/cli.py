@@ -78,6 +78,8 @@ SYNTAX_NOTES = {
         "rewards",
     ): "; write them as --rewards=-1,10,-2 (with '=', as they start with '-')",
 }
+#: ``--connect`` without a URL: rerun's default viewer address (resolved when recording).
+CONNECT_DEFAULT = "default"
 #: Largest sensible --workers: more processes than cores only add start-up and memory.
 MAX_WORKERS = 256
 
@@ -314,9 +316,14 @@ def command_train(args: argparse.Namespace) -> int:
         os.environ.setdefault("RUST_LOG", "off")
         import viz  # lazily: rerun is only needed when recording
 
+        live = viz.SPAWN if args.spawn else args.connect
+        if live == CONNECT_DEFAULT:
+            live = viz.DEFAULT_VIEWER_URL
         dashboard = _GuardedRecording(
-            viz.RunRecorder(partial, record_steps=args.record_steps), files.recording
+            viz.RunRecorder(partial, record_steps=args.record_steps, live=live), files.recording
         )
+    elif args.spawn or args.connect:
+        raise ValueError("--spawn and --connect stream the recording: drop --no-record")
     try:
         # Ctrl-C takes effect at the end of an episode, never inside compiled code; once the
         # last episode is done the run is saved whatever.
@@ -385,9 +392,12 @@ def command_experiment(args: argparse.Namespace) -> int:
     ]
     out = args.out or f"results/experiment-{time.strftime('%Y%m%d-%H%M%S')}"
     result = run_experiment(
-        configs, args.runs, out=out, force=args.force, **_experiment_options(args)
-    )
+        configs, args.runs, out=out, force=args.force, keep_eliminations=args.record,
+        **_experiment_options(args),
+    )  # fmt: skip
     _print_notes(result.notes)
+    if args.record:
+        _record_experiment(result, configs, Path(out) / "experiment.rrd")
     print(summary_table(result.summary, episodes=base.episodes))
     print(
         f"\n{len(configs)} configurations x {args.runs} runs (run i: seed {base.seed} + i) "
@@ -405,9 +415,15 @@ def command_table1(args: argparse.Namespace) -> int:
         rel_tol=args.rel_tol,
         abs_tol=args.abs_tol,
         force=args.force,
+        keep_eliminations=args.record,
         **_experiment_options(args),
     )
     _print_notes(result.experiment.notes)
+    if args.record:
+        base = build_config(args)
+        from ose_marl.paper import paper_protocol
+
+        _record_experiment(result.experiment, paper_protocol(base), Path(args.out) / "table1.rrd")
     print(result.markdown)
     print(
         f"wrote {args.out}/: episodes.parquet, summary.parquet, table1.md, figure6.png, "
@@ -501,7 +517,32 @@ def command_inspect(args: argparse.Namespace) -> int:
 def command_view(args: argparse.Namespace) -> int:
     from viz.commands import view_recordings
 
-    return view_recordings(args.recordings, web=args.web, port=args.port)
+    return view_recordings(
+        args.recordings, web=args.web, port=args.port, grpc_port=args.grpc_port,
+        compare=args.compare,
+    )  # fmt: skip
+
+
+def command_compare(args: argparse.Namespace) -> int:
+    from viz.commands import compare_runs
+
+    print(compare_runs(args.recordings, out=args.output))
+    return 0
+
+
+def _record_experiment(result, configs: list[TrainConfig], path: Path) -> None:
+    """The experiment recording (``--record``): elimination across runs, per configuration."""
+    import viz
+
+    world = configs[0].map
+    viz.record_experiment(
+        path=path,
+        grid=world.cell_grid(),
+        agents=tuple(f"robot_{i}" for i in range(world.n_robots)),
+        table=result.table,
+        eliminated_at=result.eliminated_at,
+    )
+    print(f"wrote the experiment recording {path}; open it with: {PROG} view {path}")
 
 
 # -- the parser -------------------------------------------------------------------------------
@@ -592,6 +633,16 @@ def _add_experiment_flags(
     )
 
 
+def _add_record_flag(parser: argparse.ArgumentParser, name: str) -> None:
+    parser.add_argument(
+        "--record",
+        action="store_true",
+        help=f"also write {name} into --out: per configuration and robot, how often each cell "
+        "is eliminated by each episode across runs, the mean curve with its interval, success "
+        "by episode, and the cells eliminated in failed against successful runs (rerun)",
+    )
+
+
 def build_parser() -> ArgumentParser:
     parser = ArgumentParser(
         prog=PROG,
@@ -617,6 +668,21 @@ def build_parser() -> ArgumentParser:
     )
     output.add_argument(
         "--no-record", dest="record", action="store_false", help="do not write the .rrd recording"
+    )
+    live = output.add_mutually_exclusive_group()
+    live.add_argument(
+        "--spawn",
+        action="store_true",
+        help="also stream the run live into a new rerun viewer (on a free 127.0.0.1 port)",
+    )
+    live.add_argument(
+        "--connect",
+        nargs="?",
+        const=CONNECT_DEFAULT,
+        default=None,
+        metavar="URL",
+        help="also stream the run live into a viewer already open (default URL: "
+        "rerun+http://127.0.0.1:9876/proxy; `ose-marl view` with no file opens one)",
     )
     output.add_argument(
         "--record-steps",
@@ -656,6 +722,7 @@ def build_parser() -> ArgumentParser:
         out_help="output folder (default: a new folder results/experiment-<timestamp>)",
     )
     add_backend_flags(experiment)
+    _add_record_flag(experiment, "experiment.rrd")
     add_config_flags(experiment, per_config=False)
     experiment.set_defaults(handler=command_experiment)
 
@@ -681,6 +748,7 @@ def build_parser() -> ArgumentParser:
         default=1.0,
         help="absolute band of the convergence episode, in steps (default: 1.0)",
     )
+    _add_record_flag(table1, "table1.rrd")
     add_config_flags(table1, per_config=False)
     table1.set_defaults(handler=command_table1, out="results/table1")
 
@@ -793,12 +861,38 @@ def build_parser() -> ArgumentParser:
         description="Open .rrd recordings in the native rerun viewer, or serve the web viewer "
         "on 127.0.0.1 with --web.",
     )
-    view.add_argument("recordings", nargs="+", metavar="FILE.rrd")
+    view.add_argument(
+        "recordings", nargs="*", metavar="FILE.rrd", help="none: an empty viewer to --connect to"
+    )
     view.add_argument("--web", action="store_true", help="serve the web viewer instead")
     view.add_argument(
-        "--port", type=_bounded_int(1, 65535), default=9090, help="web viewer port (default: 9090)"
+        "--compare", action="store_true", help="show the runs side by side in one recording"
+    )
+    view.add_argument(
+        "--port",
+        type=_bounded_int(1, 65535),
+        default=None,
+        help="web viewer port (default: a free one)",
+    )
+    view.add_argument(
+        "--grpc-port",
+        type=_bounded_int(1, 65535),
+        default=None,
+        help="the viewer's data port (default: a free one; 9876 is what --connect expects)",
     )
     view.set_defaults(handler=command_view)
+
+    compare = commands.add_parser(
+        "compare",
+        help="put two or more recorded runs side by side in one recording",
+        description="Build one recording with each run under its own root and a blueprint that "
+        "shows them side by side on a shared episode timeline.",
+    )
+    compare.add_argument("recordings", nargs="+", metavar="FILE.rrd")
+    compare.add_argument(
+        "-o", "--output", metavar="OUT.rrd", required=True, help="the comparison to write"
+    )
+    compare.set_defaults(handler=command_compare)
     return parser
 
 

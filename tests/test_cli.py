@@ -493,3 +493,23 @@ def test_maps_generate_prints_what_the_name_gives(tmp_path, capsys):
     assert status == 2 and "needs a KIND" in err
     status, _, err = run(["maps", "generate", "maze", "--size", "5by5"], capsys)
     assert status == 2 and "is not a size HxW" in err
+
+
+def test_experiment_record_writes_an_experiment_recording(tmp_path, capsys):
+    from viz import read_experiment
+
+    out = tmp_path / "exp"
+    argv = ["experiment", "--runs", "3", "--episodes", "6", "--algorithms", "q_lambda",
+            "--elimination-starts", "none,2", "--initial-threshold", "2", "--workers", "1",
+            "--out", out, "--record"]  # fmt: skip
+    status, stdout, err = run(argv, capsys)
+    assert status == 0, err
+    assert f"wrote the experiment recording {out / 'experiment.rrd'}" in stdout
+    recording = read_experiment(out / "experiment.rrd")
+    assert recording.episodes == 6 and len(recording.configs) == 2
+
+
+def test_live_streaming_needs_a_recording(tmp_path, capsys):
+    status, _, err = run(["train", *TINY, "--out", tmp_path, "--no-record", "--spawn"], capsys)
+    assert status == 2 and "drop --no-record" in err
+    assert list(tmp_path.iterdir()) == []
