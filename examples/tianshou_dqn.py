@@ -6,7 +6,7 @@ collector from ending the episode when the first robot reaches the goal, and ``o
 its ``Net`` a vector to take::
 
     pip install torch==2.13.0 && pip install -e '.[tianshou]'
-    python examples/tianshou_dqn.py --steps 300000 --out results/examples/tianshou_dqn.csv
+    python examples/tianshou_dqn.py --steps 90000 --out results/examples/tianshou_dqn.csv
 """
 
 from __future__ import annotations
@@ -36,13 +36,13 @@ def make_env() -> PettingZooEnv:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--steps", type=int, default=300_000, help="robot-steps to train")
+    parser.add_argument("--steps", type=int, default=90_000, help="robot-steps to train")
     parser.add_argument(
-        "--eval-every", type=int, default=20_000, help="robot-steps between evaluations"
+        "--eval-every", type=int, default=10_000, help="robot-steps between evaluations"
     )
     parser.add_argument("--envs", type=int, default=4, help="env copies collected in parallel")
     parser.add_argument(
-        "--explore", type=int, default=60_000, help="robot-steps over which epsilon falls 1 -> 0.05"
+        "--explore", type=int, default=40_000, help="robot-steps over which epsilon falls 1 -> 0.05"
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("results/examples/tianshou_dqn.csv"))
