@@ -109,7 +109,8 @@ class BatchResult:
                 "run": run.astype(np.int64),
                 "seed": self.seeds[run].astype(np.int64),
                 "episode": episode.astype(np.int64),
-                "robot": pl.Series(np.array(self.agents)[robot], dtype=pl.String),
+                # Gathered from the robots' names: far cheaper than converting a numpy str array.
+                "robot": pl.Series(self.agents, dtype=pl.String).gather(robot),
                 "steps": tally[:, STEPS].astype(np.int64),
                 "return": tally[:, RETURN],
                 "reached_goal": tally[:, REACHED] > 0,
