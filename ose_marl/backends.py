@@ -59,15 +59,17 @@ class TaskResult:
 
 
 def run_task(task: Task) -> TaskResult:
-    """Run one task in this process. Run ``i`` uses the seed ``config.seed + i``."""
+    """Run one task in this process. Run ``i`` uses the seed ``config.seed + i``; the fast
+    engine spreads the task's runs over numba's threads (``numba.set_num_threads``)."""
     # Imported here so that a worker loads (and compiles) only the engine it runs.
     config = task.config
     seeds = [config.seed + run for run in range(task.first_run, task.first_run + task.n_runs)]
     if task.engine == "fast":
         from ose_marl.engine import run_batch
 
-        # One thread per task: the workers are the parallelism here.
-        batch = run_batch(config, seeds, threads=1, keep_tables=task.keep_eliminations)
+        batch = run_batch(
+            config, seeds, keep_tables=False, keep_eliminations=task.keep_eliminations
+        )
         table = batch.table().with_columns(pl.col("run") + task.first_run)
         return TaskResult(task, table, batch.eliminated_at)
     from ose_marl.training import train
@@ -143,7 +145,9 @@ class Backend(Protocol):
 
 
 class LocalBackend:
-    """A pool of ``workers`` fresh worker processes on this machine; 1 runs in this process."""
+    """``workers`` cores of this machine: the fast engine's tasks run in this process on
+    ``workers`` threads, PettingZoo tasks in a pool of ``workers`` fresh worker processes (1
+    runs them in this process)."""
 
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or os.cpu_count() or 1
@@ -154,6 +158,19 @@ class LocalBackend:
         on_result: Callable[[TaskResult], None],
         on_status: Callable[[str], None] = lambda message: None,
     ) -> None:
+        if all(task.engine == "fast" for task in tasks):
+            # The compiled kernel is parallel itself: its threads here start no interpreter and
+            # load the kernel once, where every worker process paid for both again.
+            import numba
+
+            previous = numba.get_num_threads()
+            numba.set_num_threads(min(self.workers, numba.config.NUMBA_NUM_THREADS))
+            try:
+                for task in tasks:
+                    on_result(run_task(task))
+            finally:
+                numba.set_num_threads(previous)
+            return
         if self.workers == 1 or len(tasks) <= 1:
             for task in tasks:
                 on_result(run_task(task))

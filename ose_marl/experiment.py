@@ -239,7 +239,8 @@ def _check_arguments(
 
 
 def _config_frame(config: TrainConfig, chunks: list[pl.DataFrame]) -> pl.DataFrame:
-    """One configuration's rows in the experiment's columns, sorted by run, episode, robot."""
+    """One configuration's rows in the experiment's columns, sorted by run and episode, robots in
+    their order (robot_0, robot_1, ..., robot_10: as the engines give them, numbered)."""
     start = config.elimination.start if config.elimination.enabled else None
     lengths = shortest_paths(config.map)
     robots = [f"robot_{i}" for i in range(config.map.n_robots)]
@@ -254,7 +255,9 @@ def _config_frame(config: TrainConfig, chunks: list[pl.DataFrame]) -> pl.DataFra
         .alias("shortest_path"),
     )
     return (
-        frame.sort("run", "episode", "robot")
+        # A stable sort on the two integer keys: robots keep their order, and the string key
+        # would have cost four times as much.
+        frame.sort("run", "episode", maintain_order=True)
         .cast(EXPERIMENT_SCHEMA)
         .select(list(EXPERIMENT_SCHEMA))
     )
