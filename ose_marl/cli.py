@@ -1,9 +1,10 @@
 """The ``ose-marl`` command line: parse, build configurations, call the library, print.
 
 Commands: ``train`` (one run, the main job), ``experiment`` (many runs of several configurations),
-``table1`` (the paper's protocol), ``maps``, ``inspect`` and ``view`` (recordings). The flags of
-every configuration field are generated from the dataclasses of :mod:`ose_marl.config`, their help
-from the fields' ``help`` metadata, and the paper's symbol of a field is an alias (``--h``).
+``table1`` (the paper's protocol), ``ablation``, ``scaling`` (the studies), ``maps``, ``inspect``
+and ``view`` (recordings). The flags of every configuration field are generated from the
+dataclasses of :mod:`ose_marl.config`, their help from the fields' ``help`` metadata, and the
+paper's symbol of a field is an alias (``--h``).
 
 A user mistake prints one line ``ose-marl: error: <message>`` to stderr and exits with status 2.
 """
@@ -341,6 +342,26 @@ def command_ablation(args: argparse.Namespace) -> int:
     return 0
 
 
+def command_scaling(args: argparse.Namespace) -> int:
+    from ose_marl.scaling import READINGS, parse_reading, run_scaling
+
+    readings = dict(parse_reading(text) for text in args.reading) if args.reading else READINGS
+    result = run_scaling(
+        args.ladder,
+        args.runs,
+        out=args.out,
+        readings=readings,
+        base=TrainConfig(seed=args.seed),
+        force=args.force,
+        confidence=args.confidence,
+        workers=args.workers,
+        engine=args.engine,
+    )
+    print(result.markdown)
+    print(f"wrote {args.out}/: scaling.parquet, scaling.md, scaling.png ({result.seconds:.0f} s)")
+    return 0
+
+
 def command_maps(args: argparse.Namespace) -> int:
     if args.name is not None:
         print(load_map(args.name).to_text(), end="")
@@ -567,6 +588,63 @@ def build_parser() -> ArgumentParser:
     )
     add_config_flags(ablation, per_config=False)
     ablation.set_defaults(handler=command_ablation, out="results/ablation")
+
+    from ose_marl import scaling
+
+    study_parser = commands.add_parser(
+        "scaling",
+        help="the scaling study: baseline and OSE on worlds from 10 x 10 up to 100 x 100",
+        description="On every map of --ladder, both algorithms as baseline and with OSE in each "
+        "--reading, --runs runs each, episodes and max_cycles by the rule in "
+        "ose_marl/scaling.py; writes scaling.parquet, scaling.md and scaling.png into --out.",
+    )
+    study_parser.add_argument(
+        "--ladder",
+        type=_comma_list(str),
+        default=list(scaling.LADDER),
+        metavar="LIST",
+        help=f"comma-separated maps, smallest first (default: {','.join(scaling.LADDER)})",
+    )
+    study_parser.add_argument(
+        "--runs",
+        type=_bounded_int(2, 1_000_000),
+        default=scaling.RUNS,
+        help="runs per configuration and map; run i uses seed --seed + i (default: "
+        f"{scaling.RUNS})",
+    )
+    study_parser.add_argument(
+        "--reading",
+        action="append",
+        metavar="READING",
+        help="a reading of OSE: a name of the ablation's readings (e.g. visited+protect-starts) "
+        "or FIELD=VALUE,... of the elimination settings; repeat for several (default: spec, "
+        "the SPEC's reading)",
+    )
+    study_parser.add_argument(
+        "--seed", type=_bounded_int(0, 2**62), default=0, help="seed of run 0 (default: 0)"
+    )
+    study_parser.add_argument(
+        "--confidence",
+        type=_confidence,
+        default=CONFIDENCE,
+        help=f"confidence level of every interval (default: {CONFIDENCE})",
+    )
+    study_parser.add_argument(
+        "--out", metavar="DIR", default="results/scaling", help="default: results/scaling"
+    )
+    study_parser.add_argument(
+        "--workers",
+        type=_bounded_int(1, MAX_WORKERS),
+        default=None,
+        help="cores to use (default: every core)",
+    )
+    study_parser.add_argument(
+        "--engine", choices=ENGINES, default="fast", help="fast or pettingzoo (default: fast)"
+    )
+    study_parser.add_argument(
+        "--force", action="store_true", help="replace a scaling study already in --out"
+    )
+    study_parser.set_defaults(handler=command_scaling)
 
     maps = commands.add_parser(
         "maps",

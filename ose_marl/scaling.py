@@ -1,0 +1,500 @@
+"""The scaling study: does OSE help more as the world grows, as the paper's closing claim says?
+
+The paper ends on "generally applicable ... with large scale state space", but measures one
+10 x 10 world. This study runs the same comparison on a ladder of worlds, from the paper's map up
+to 100 x 100 cells with 32 robots, and on each rung measures, for both algorithms, the baseline
+and OSE in each of the given readings:
+
+- success: the fraction of runs in which every robot reached the goal in the final episode, with
+  its Wilson interval;
+- the paired excess difference (SPEC 4.1): OSE's run excess minus the baseline's on the same
+  seeds, with its bootstrap interval, and the same relative to the baseline's excess (the
+  figure's y), bootstrapped as a ratio of paired means;
+- the fraction of the free cells that a robot eliminated by the end of its run;
+- the configuration's wall time and robot-steps.
+
+**The scaling rule** (:func:`rung_config`): every rung keeps the paper's K = 100 episodes and
+the excess window W = 50, and truncates episodes after ``max_cycles = 5 x H x W`` steps, the
+paper's 500 on its 10 x 10 grid. A robot in a bigger world needs more steps per episode (its
+first episodes explore most of the world before they find the goal) but not more episodes:
+with this rule the baseline of either algorithm reached the goal with every robot in the final
+episode of every run we ran on every rung of the default ladder, its steps per episode falling
+10- to 40-fold from the first episode to the last. A tighter ``max_cycles`` (50 x the side) left
+half the robots of the 100 x 100 rung short of the goal after 100 episodes.
+
+**The default ladder** (:data:`LADDER`) alternates two generated kinds, ``random`` (20% obstacle
+cells) and ``rooms`` (7 x 7 rooms joined by doors), after the paper's map, with
+``round(0.32 x side)`` robots (the paper's 3 on 10 x 10, 32 on 100 x 100). Mazes are left out:
+one-cell corridors jam when robots meet head on, and the baseline itself does not learn there
+(at 30 x 30 with 8 robots, a quarter of Q(lambda)'s runs ended with every robot at the goal).
+
+Readings are :class:`ose_marl.config.EliminationConfig` overrides, by name; the default is the
+SPEC's reading (``{"spec": {}}``), and a better one, once the ablation (:mod:`ose_marl.ablation`)
+has confirmed it, is passed beside it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from envs.maps import GridMap, load_map, reachable_from_goal
+from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
+from ose_marl.experiment import run_experiment
+from ose_marl.io import ensure_folder, write_atomic_text, write_parquet_atomic
+from ose_marl.metrics import CONFIDENCE, bootstrap_interval, run_excess, summarize
+
+#: The worlds, smallest first: the paper's map, then random and rooms maps growing to 100 x 100.
+LADDER = (
+    "paper",
+    "random-20x20-r6-s1",
+    "rooms-30x30-r10-s1",
+    "random-50x50-r16-s1",
+    "rooms-70x70-r22-s1",
+    "random-100x100-r32-s1",
+)
+#: Runs per configuration and rung.
+RUNS = 10
+#: The scaling rule (module docstring): episodes, excess window, steps per cell of max_cycles.
+EPISODES = 100
+WINDOW = 50
+CYCLES_PER_CELL = 5
+#: The readings compared by default: the SPEC's (no overrides).
+READINGS: dict[str, dict[str, Any]] = {"spec": {}}
+#: What the study writes into its folder.
+FILES = ("scaling.parquet", "scaling.md", "scaling.png")
+
+#: scaling.parquet: one row per (rung, configuration).
+SCALING_SCHEMA: dict[str, pl.DataType] = {
+    "rung": pl.Int64(),  # 0 for the smallest world
+    "map": pl.String(),
+    "height": pl.Int64(),
+    "width": pl.Int64(),
+    "free_cells": pl.Int64(),  # cells from which the goal can be reached
+    "robots": pl.Int64(),
+    "episodes": pl.Int64(),
+    "max_cycles": pl.Int64(),
+    "config": pl.String(),  # TrainConfig.label
+    "algorithm": pl.String(),
+    "reading": pl.String(),  # null for the baseline
+    "runs": pl.Int64(),
+    "success_rate": pl.Float64(),
+    "success_low": pl.Float64(),
+    "success_high": pl.Float64(),
+    "excess_steps": pl.Float64(),
+    "excess_steps_low": pl.Float64(),
+    "excess_steps_high": pl.Float64(),
+    "delta_excess": pl.Float64(),  # null for the baseline
+    "delta_excess_low": pl.Float64(),
+    "delta_excess_high": pl.Float64(),
+    "relative_delta": pl.Float64(),  # delta_excess / the baseline's excess_steps
+    "relative_delta_low": pl.Float64(),
+    "relative_delta_high": pl.Float64(),
+    "eliminated_fraction": pl.Float64(),  # of free_cells, mean over runs and robots; null: baseline
+    "final_steps": pl.Float64(),
+    "robot_steps": pl.Int64(),
+    "wall_seconds": pl.Float64(),
+}
+
+
+def rung_config(world: GridMap, base: TrainConfig) -> TrainConfig:
+    """``base`` on ``world`` with the scaling rule's episodes and ``max_cycles``.
+
+    Examples
+    --------
+    >>> config = rung_config(load_map("paper"), TrainConfig())
+    >>> config.episodes, config.max_cycles
+    (100, 500)
+    """
+    cycles = CYCLES_PER_CELL * world.height * world.width
+    return replace(base, map=world, episodes=EPISODES, max_cycles=cycles)
+
+
+def rung_configs(
+    world: GridMap, base: TrainConfig, readings: Mapping[str, Mapping[str, Any]]
+) -> list[tuple[TrainConfig, str | None]]:
+    """Per algorithm its baseline, then OSE in each reading: ``(config, reading name)``."""
+    config = rung_config(world, base)
+    configs: list[tuple[TrainConfig, str | None]] = []
+    for algorithm in ALGORITHMS:
+        learner = replace(config.learner, algorithm=algorithm)
+        baseline = replace(config.elimination, enabled=False)
+        configs.append((replace(config, learner=learner, elimination=baseline), None))
+        for name, overrides in readings.items():
+            elimination = replace(config.elimination, **{**overrides, "enabled": True})
+            configs.append((replace(config, learner=learner, elimination=elimination), name))
+    return configs
+
+
+def parse_reading(text: str) -> tuple[str, dict[str, Any]]:
+    """A reading from the command line: a name of :data:`ose_marl.ablation.READINGS` or
+    ``field=value[,field=value...]`` of :class:`~ose_marl.config.EliminationConfig`.
+
+    Examples
+    --------
+    >>> parse_reading("visited+protect-starts")
+    ('visited+protect-starts', {'counters': 'visited', 'protect_starts': True})
+    >>> parse_reading("initial_threshold=16,counters=visited")
+    ('initial_threshold=16,counters=visited', {'initial_threshold': 16.0, 'counters': 'visited'})
+    """
+    from ose_marl.ablation import READINGS as NAMED
+
+    text = text.strip()
+    if text in NAMED:
+        return text, dict(NAMED[text])
+    if "=" not in text:
+        raise ValueError(
+            f"reading {text!r} is neither a named reading ({', '.join(NAMED)}) nor "
+            "field=value pairs (e.g. counters=visited,initial_threshold=16)"
+        )
+    kinds = {item.name: item.type for item in fields(EliminationConfig) if item.name != "enabled"}
+    overrides: dict[str, Any] = {}
+    for pair in text.split(","):
+        name, _, value = (part.strip() for part in pair.partition("="))
+        if name not in kinds:
+            raise ValueError(
+                f"reading {text!r}: unknown setting {name!r} (known: {', '.join(kinds)})"
+            )
+        overrides[name] = _setting_value(text, name, value, kinds[name])
+    try:
+        EliminationConfig(**overrides)  # every value checked, with the config's own messages
+    except ValueError as error:
+        raise ValueError(f"reading {text!r}: {error}") from None
+    return text, overrides
+
+
+def _setting_value(text: str, name: str, value: str, kind: str) -> Any:
+    try:
+        if kind == "bool":
+            if value.lower() not in ("true", "false"):
+                raise ValueError
+            return value.lower() == "true"
+        if kind == "int":
+            return int(value)
+        if kind == "float":
+            return float(value)
+    except ValueError:
+        raise ValueError(f"reading {text!r}: {name}={value!r} is not a {kind}") from None
+    return value
+
+
+@dataclass
+class ScalingResult:
+    """The study's table (:data:`SCALING_SCHEMA`), its report and where both were written."""
+
+    table: pl.DataFrame
+    markdown: str
+    out: Path
+    seconds: float
+
+
+def run_scaling(
+    ladder: Sequence[str | GridMap] = LADDER,
+    runs: int = RUNS,
+    *,
+    out: str | os.PathLike[str] = "results/scaling",
+    readings: Mapping[str, Mapping[str, Any]] | None = None,
+    base: TrainConfig | None = None,
+    force: bool = False,
+    confidence: float = CONFIDENCE,
+    **options: Any,
+) -> ScalingResult:
+    """Run the study (module docstring) and write :data:`FILES` into ``out``.
+
+    Every configuration is one :func:`ose_marl.experiment.run_experiment` (timed on its own);
+    run i of every configuration on every rung uses the seed ``base.seed + i``, so OSE and its
+    baseline are paired. ``options`` go to ``run_experiment`` (``backend``, ``workers``,
+    ``engine``, ``progress``). Nothing is written until every rung has run; an existing study
+    in ``out`` is refused unless ``force``.
+    """
+    began = time.perf_counter()
+    base = TrainConfig() if base is None else base
+    readings = dict(READINGS if readings is None else readings)
+    worlds = [load_map(world) for world in ladder]
+    _check_arguments(worlds, runs, readings)
+    out = Path(out)
+    existing = [name for name in FILES if (out / name).exists()]
+    if existing and not force:
+        raise FileExistsError(
+            f"{out} already holds a scaling study ({', '.join(existing)}); pass --force to "
+            "replace it, or choose another --out"
+        )
+    rows = []
+    for rung, world in enumerate(worlds):
+        rows += _run_rung(rung, world, base, readings, runs, confidence, options)
+    table = pl.DataFrame(rows, schema=SCALING_SCHEMA, orient="row")
+    seconds = time.perf_counter() - began
+    markdown = scaling_markdown(
+        table, runs=runs, seed=base.seed, readings=readings, confidence=confidence,
+        seconds=seconds,
+    )  # fmt: skip
+    ensure_folder(out)
+    write_parquet_atomic(table, out / "scaling.parquet")
+    plot_scaling(table, out / "scaling.png", confidence=confidence)
+    write_atomic_text(out / "scaling.md", markdown)
+    return ScalingResult(table, markdown, out, seconds)
+
+
+def _check_arguments(worlds: list[GridMap], runs: int, readings: dict) -> None:
+    if not worlds:
+        raise ValueError("the ladder is empty: give at least one map")
+    if not isinstance(runs, int) or isinstance(runs, bool) or runs < 2:
+        raise ValueError(f"runs={runs!r} is out of range: the intervals need an integer >= 2")
+    if not readings:
+        raise ValueError("no reading of OSE given: pass at least one (e.g. spec)")
+    names = [world.name for world in worlds]
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise ValueError(f"the ladder names a map twice: {', '.join(repeated)}")
+    settings = [replace(EliminationConfig(), **overrides) for overrides in readings.values()]
+    if len(set(settings)) < len(settings):
+        raise ValueError("two readings give the same OSE settings; give each one once")
+
+
+def _run_rung(rung, world, base, readings, runs, confidence, options) -> list[dict[str, Any]]:
+    """One rung: every configuration's runs, then their summary and the study's columns."""
+    free = reachable_from_goal(world.obstacle, world.goal).reshape(-1)
+    tables, walls, eliminated, reading_of = [], {}, {}, {}
+    for config, reading in rung_configs(world, base, readings):
+        started = time.perf_counter()
+        result = run_experiment(
+            [config], runs, out=None, window=WINDOW, confidence=confidence,
+            keep_eliminations=config.elimination.enabled, **options,
+        )  # fmt: skip
+        walls[config.label] = time.perf_counter() - started
+        tables.append(result.table)
+        reading_of[config.label] = reading
+        if config.elimination.enabled:
+            # (runs, robots, states) -> each robot's share of the free cells, then the mean.
+            mask = result.eliminated_at[config.label][..., free] > 0
+            eliminated[config.label] = float(mask.sum(axis=-1).mean() / free.sum())
+    episodes = pl.concat(tables)
+    summary = summarize(episodes, window=WINDOW, confidence=confidence)
+    config = rung_config(world, base)
+    rows = []
+    for row in summary.iter_rows(named=True):
+        label = row["config"]
+        part = episodes.filter(pl.col("config") == label)
+        baseline = part["baseline"][0]
+        relative = (None, None, None)
+        if label != baseline:
+            reference = episodes.filter(pl.col("config") == baseline)
+            relative = relative_delta(part, reference, confidence=confidence)
+        rows.append(
+            {
+                "rung": rung,
+                "map": world.name,
+                "height": world.height,
+                "width": world.width,
+                "free_cells": int(free.sum()),
+                "robots": world.n_robots,
+                "episodes": config.episodes,
+                "max_cycles": config.max_cycles,
+                "config": label,
+                "algorithm": row["algorithm"],
+                "reading": reading_of[label],
+                "runs": row["runs"],
+                "success_rate": row["success_rate"],
+                "success_low": row["success_low"],
+                "success_high": row["success_high"],
+                "excess_steps": row["excess_steps"],
+                "excess_steps_low": row["excess_steps_low"],
+                "excess_steps_high": row["excess_steps_high"],
+                "delta_excess": row["delta_excess"],
+                "delta_excess_low": row["delta_excess_low"],
+                "delta_excess_high": row["delta_excess_high"],
+                "relative_delta": relative[0],
+                "relative_delta_low": relative[1],
+                "relative_delta_high": relative[2],
+                "eliminated_fraction": eliminated.get(label),
+                "final_steps": row["final_steps"],
+                "robot_steps": int(part["steps"].sum()),
+                "wall_seconds": walls[label],
+            }
+        )
+    return rows
+
+
+def relative_delta(
+    variant: pl.DataFrame, baseline: pl.DataFrame, *, confidence: float = CONFIDENCE
+) -> tuple[float, float | None, float | None]:
+    """The paired excess difference relative to the baseline's excess, mean(v - b) / mean(b)
+    over runs, with its percentile-bootstrap interval (run indices resampled jointly).
+
+    ``variant``, ``baseline``: one configuration's rows each (``run, seed, episode, steps,
+    shortest_path``), with the same seeds.
+
+    Examples
+    --------
+    >>> rows = {"run": [0, 1], "seed": [0, 1], "episode": [1, 1], "robot": ["robot_0"] * 2,
+    ...         "shortest_path": [2, 2]}
+    >>> base = pl.DataFrame({**rows, "steps": [6, 10]})    # excess 4 and 8: mean 6
+    >>> ose = pl.DataFrame({**rows, "steps": [5, 8]})      # excess 3 and 6: 1.5 fewer
+    >>> relative_delta(ose, base)[0]
+    -0.25
+    """
+    ours, theirs = run_excess(variant, window=WINDOW), run_excess(baseline, window=WINDOW)
+    if ours["seed"].to_list() != theirs["seed"].to_list():
+        raise ValueError("relative_delta: the variant's runs and the baseline's have other seeds")
+    x, y = ours["excess"].to_numpy(), theirs["excess"].to_numpy()
+
+    def ratio(x, y, axis=-1):
+        return np.mean(x - y, axis=axis) / np.mean(y, axis=axis)
+
+    low, high = bootstrap_interval((x, y), ratio, paired=True, confidence=confidence)
+    return float(ratio(x, y)), low, high
+
+
+def _interval(value: float | None, low: float | None, high: float | None, fmt: str) -> str:
+    """``value [low, high]`` in ``fmt``; a dash without a value, no bracket without bounds."""
+    if value is None:
+        return "—"
+    if low is None or high is None:
+        return format(value, fmt)
+    return f"{format(value, fmt)} [{format(low, fmt)}, {format(high, fmt)}]"
+
+
+def _columns(row: dict[str, Any], name: str) -> tuple[Any, Any, Any]:
+    return row[name], row[f"{name}_low"], row[f"{name}_high"]
+
+
+def _verdict(rows: pl.DataFrame) -> str:
+    """Where OSE's paired difference is below 0, above it, or neither (the interval's side)."""
+    better = rows.filter(pl.col("delta_excess_high") < 0)["map"].to_list()
+    worse = rows.filter(pl.col("delta_excess_low") > 0)["map"].to_list()
+    unclear = rows.filter(~(pl.col("delta_excess_high") < 0) & ~(pl.col("delta_excess_low") > 0))[
+        "map"
+    ].to_list()
+    parts = []
+    for words, maps in (("fewer wasted steps on", better), ("more on", worse)):
+        if maps:
+            parts.append(f"{words} {', '.join(maps)}")
+    if unclear:
+        parts.append(f"no evidence either way on {', '.join(unclear)}")
+    return "; ".join(parts)
+
+
+def scaling_markdown(
+    table: pl.DataFrame,
+    *,
+    runs: int,
+    seed: int,
+    readings: Mapping[str, Mapping[str, Any]],
+    confidence: float,
+    seconds: float,
+) -> str:
+    """The report: the rule, one table per algorithm, and where OSE helped or hurt."""
+    from ose_marl.report import greek, text_table
+
+    worlds = table.select("rung", "map", "height", "width", "free_cells", "robots", "max_cycles")
+    worlds = worlds.unique().sort("rung")
+    described = ", ".join(
+        f"{row['map']} ({row['free_cells']} free cells, {row['robots']} robots)"
+        for row in worlds.iter_rows(named=True)
+    )
+    shown = "; ".join(
+        f"{name}: {', '.join(f'{k}={v}' for k, v in overrides.items()) or 'the SPEC defaults'}"
+        for name, overrides in readings.items()
+    )
+    lines = [
+        "# Scaling study: OSE as the world grows",
+        "",
+        f"Rungs: {described}. {runs} runs per configuration (run i: seed {seed} + i, the same "
+        f"for OSE and its baseline); K = {EPISODES} episodes, excess window W = {WINDOW}, "
+        f"max_cycles = {CYCLES_PER_CELL} x H x W; {confidence:.0%} intervals (Wilson for the "
+        f"success rate, percentile bootstrap for the rest). Readings of OSE: {shown}. "
+        f"{seconds:.0f} s wall in all.",
+        "",
+        "Δ excess: OSE's excess steps per robot and episode (episodes 1..W) minus its "
+        "baseline's on the same seeds; relative: divided by the baseline's excess (negative: "
+        "OSE wastes fewer steps). Eliminated: the share of the free cells a robot had "
+        "eliminated at the end of its run.",
+        "",
+        "![Relative paired excess difference over the number of free cells](scaling.png)",
+        "",
+    ]
+    headers = ["map", "configuration", "Sp", "excess", "Δ excess", "relative", "eliminated"]
+    headers += ["wall s"]
+    for algorithm, name in ALGORITHMS.items():
+        part = table.filter(pl.col("algorithm") == algorithm).sort("rung", "reading")
+        if part.is_empty():
+            continue
+        body = [
+            [
+                row["map"],
+                row["config"],
+                _interval(row["success_rate"], row["success_low"], row["success_high"], ".0%"),
+                _interval(*_columns(row, "excess_steps"), ".1f"),
+                _interval(*_columns(row, "delta_excess"), "+.1f"),
+                _interval(*_columns(row, "relative_delta"), "+.0%"),
+                "—" if row["reading"] is None else f"{row['eliminated_fraction']:.1%}",
+                f"{row['wall_seconds']:.0f}",
+            ]
+            for row in part.iter_rows(named=True)
+        ]
+        lines += [f"## {greek(name)}", "", "```", text_table(headers, body), "```", ""]
+        for reading in readings:
+            rows = part.filter(pl.col("reading") == reading).sort("rung")
+            lines.append(f"- OSE ({reading}): {_verdict(rows)}.")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot_scaling(
+    table: pl.DataFrame, path: str | os.PathLike[str], *, confidence: float, dpi: int = 120
+) -> Path:
+    """Left: OSE's paired excess difference relative to its baseline's excess, with intervals,
+    over the number of free cells (log); one line per reading and algorithm. Right: the success
+    rate of every configuration with its Wilson interval."""
+    from matplotlib.figure import Figure
+
+    from ose_marl.report import greek, save_png
+
+    figure = Figure(figsize=(12, 4.5), dpi=dpi, layout="constrained")
+    relative_axes, success_axes = figure.subplots(1, 2)
+    colours = {algorithm: f"C{i}" for i, algorithm in enumerate(ALGORITHMS)}
+    readings = [r for r in table["reading"].unique(maintain_order=True).to_list() if r]
+    styles = dict(zip(readings, ("-", "--", ":", "-."), strict=False))
+    for (algorithm, reading), rows in table.sort("rung").group_by(
+        "algorithm", "reading", maintain_order=True
+    ):
+        x = rows["free_cells"].to_numpy()
+        name = greek(ALGORITHMS[algorithm])
+        label = f"{name}, {'baseline' if reading is None else f'OSE ({reading})'}"
+        style = styles.get(reading, "-")
+        if reading is not None:
+            y = 100 * rows["relative_delta"].to_numpy()
+            low = 100 * rows["relative_delta_low"].fill_null(math.nan).to_numpy()
+            high = 100 * rows["relative_delta_high"].fill_null(math.nan).to_numpy()
+            relative_axes.errorbar(
+                x, y, yerr=[y - low, high - y], color=colours[algorithm], linestyle=style,
+                marker="o", capsize=3, label=f"{name}, OSE ({reading})",
+            )  # fmt: skip
+        rate = 100 * rows["success_rate"].to_numpy()
+        low = 100 * rows["success_low"].to_numpy()
+        high = 100 * rows["success_high"].to_numpy()
+        success_axes.errorbar(
+            x, rate, yerr=[rate - low, high - rate], color=colours[algorithm],
+            linestyle=":" if reading is None else style, marker="s" if reading is None else "o",
+            capsize=3, label=label, alpha=0.7 if reading is None else 1.0,
+        )  # fmt: skip
+    relative_axes.axhline(0.0, color="black", linewidth=1)
+    relative_axes.set_ylabel(f"Δ excess / baseline excess, % ({confidence:.0%} interval)")
+    relative_axes.set_title("OSE minus baseline (below 0: fewer wasted steps)", loc="left")
+    success_axes.set_ylabel(f"runs with every robot at the goal, % ({confidence:.0%} Wilson)")
+    success_axes.set_ylim(-5, 105)
+    success_axes.set_title("Success in the final episode", loc="left")
+    for axes in (relative_axes, success_axes):
+        axes.set_xscale("log")
+        axes.set_xlabel("free cells (log scale)")
+        axes.grid(True, alpha=0.3)
+        axes.legend(fontsize="small")
+    return save_png(figure, path, dpi=dpi)
