@@ -54,3 +54,22 @@ def test_calibration_sweep_smoke(tmp_path):
 def test_failure_analysis_smoke(tmp_path):
     out = run_script("failure_analysis.py", "--runs", "3", tmp_path=tmp_path)
     assert out.count("failing robots") == 6 and "of 9 robot-runs" in out
+
+
+@pytest.mark.slow
+def test_scaling_benchmark_smoke(tmp_path):
+    out = run_script("bench_scaling.py", "--smoke", "--repeats", "1", tmp_path=tmp_path)
+    assert out.count("(target >= 0.5)") == 2  # both algorithms
+    assert "    10 | " in out and "10 x 10: cutoff 0 " in out
+
+
+@pytest.mark.slow
+def test_protocol_benchmark_smoke(tmp_path):
+    out = run_script("bench_protocol.py", "--smoke", tmp_path=tmp_path)
+    assert "14 configurations x 4 runs" in out and "end to end / kernel: " in out
+
+
+@pytest.mark.slow
+def test_pruning_check_smoke(tmp_path):
+    out = run_script("pruning_check.py", "--runs", "3", tmp_path=tmp_path)
+    assert out.count("| OSE-") == 12 and "pruned figures lie outside" in out
