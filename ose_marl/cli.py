@@ -1,12 +1,17 @@
 """The ``ose-marl`` command line: parse, build configurations, call the library, print.
 
 Commands: ``train`` (one run, the main job), ``experiment`` (many runs of several configurations),
-``table1`` (the paper's protocol), ``ablation``, ``scaling`` (the studies), ``maps``, ``inspect``
-and ``view`` (recordings). The flags of every configuration field are generated from the
-dataclasses of :mod:`ose_marl.config`, their help from the fields' ``help`` metadata, and the
-paper's symbol of a field is an alias (``--h``).
+``table1`` (the paper's protocol), ``sweep`` (a grid of configurations from a file), ``ablation``
+and ``scaling`` (the studies), ``maps``, ``inspect`` and ``view`` (recordings). Every command that
+runs an experiment takes the backend flags of :func:`add_backend_flags` (``--backend local|ray``,
+``--address``). The flags of every configuration field are generated from the dataclasses of
+:mod:`ose_marl.config`, their help from the fields' ``help`` metadata, and the paper's symbol of a
+field is an alias (``--h``).
 
-A user mistake prints one line ``ose-marl: error: <message>`` to stderr and exits with status 2.
+A user mistake prints one line ``ose-marl: error: <message>`` to stderr and exits with status 2;
+so does a file that cannot be written (named, with the system's reason). Ctrl-C prints what was
+kept and exits with 130, also when the shell started the command with Ctrl-C ignored (a
+background job); a closed output pipe (``| head``) ends the command quietly.
 """
 
 from __future__ import annotations
@@ -14,27 +19,40 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
+import shutil
+import signal
 import sys
 import time
 import typing
 from collections.abc import Callable, Sequence
 from dataclasses import fields, replace
+from pathlib import Path
 from typing import Any
 
-from envs.maps import MAPS, load_map
-from ose_marl.backends import ENGINES
-from ose_marl.config import ALGORITHMS, EliminationConfig, LearnerConfig, TrainConfig
+from envs.maps import GENERATOR_KINDS, MAPS, generate_map, load_map
+from ose_marl.backends import BACKENDS, ENGINES, Backend, LocalBackend, make_backend
+from ose_marl.config import (
+    ALGORITHMS,
+    MAX_EPISODES,
+    EliminationConfig,
+    LearnerConfig,
+    TrainConfig,
+)
 from ose_marl.experiment import run_experiment, run_table1
+from ose_marl.io import write_atomic_text
 from ose_marl.metrics import CONFIDENCE, WINDOW
 from ose_marl.paper import PAPER_STARTS, variant
+from ose_marl.processes import DeferredInterrupt
 from ose_marl.recording import EpisodeCounter, FanOut
 from ose_marl.report import summary_table, text_table, train_summary
 from ose_marl.runs import check_run_files, run_files, save_run
+from ose_marl.sweep import DEFAULT_RUNS, read_sweep, run_sweep
 from ose_marl.training import train
 
 PROG = "ose-marl"
-#: Exit status of a user mistake (argparse's own) and of Ctrl-C (128 + SIGINT).
-USAGE_ERROR, INTERRUPTED = 2, 130
+#: Exit status of a user mistake (argparse's own), of Ctrl-C (128 + SIGINT) and of a closed
+#: output pipe (128 + SIGPIPE, as if the pipe's signal had ended the command).
+USAGE_ERROR, INTERRUPTED, BROKEN_PIPE = 2, 130, 141
 
 #: The configuration sections: (name, dataclass); "training" is TrainConfig's own fields.
 SECTIONS: tuple[tuple[str, type], ...] = (
@@ -174,11 +192,15 @@ def _start(text: str) -> int | None:
     if text.lower() == "none":
         return None
     try:
-        return int(text)
+        value = int(text)
     except ValueError:
+        value = 0
+    if not 1 <= value <= MAX_EPISODES:
         raise argparse.ArgumentTypeError(
-            f"{text!r} is neither 'none' (the baseline) nor an episode number"
-        ) from None
+            f"{text!r} is neither 'none' (the baseline) nor an episode number in "
+            f"[1, {MAX_EPISODES}]"
+        )
+    return value
 
 
 def _bounded_int(low: int, high: int) -> Callable[[str], int]:
@@ -233,24 +255,82 @@ def _progress_bar(total: int, unit: str):
 # -- commands ---------------------------------------------------------------------------------
 
 
+class _GuardedRecording:
+    """The dashboard recorder, whose writer's failure (a full disk, say) becomes one ``OSError``
+    naming the recording instead of the recording library's traceback."""
+
+    def __init__(self, recorder, path: Path) -> None:
+        self.recorder = recorder
+        self.path = path
+
+    def on_run_start(self, info) -> None:
+        try:
+            self.recorder.on_run_start(info)
+        except (RuntimeError, OSError) as error:  # what rerun raises when its file sink fails
+            raise self._failed(error) from None
+
+    def on_episode_start(self, episode, cells) -> None:
+        try:
+            self.recorder.on_episode_start(episode, cells)
+        except (RuntimeError, OSError) as error:
+            raise self._failed(error) from None
+
+    def on_step(self, step, cells) -> None:
+        try:
+            self.recorder.on_step(step, cells)
+        except (RuntimeError, OSError) as error:
+            raise self._failed(error) from None
+
+    def on_episode_end(self, episode, learners, rows) -> None:
+        try:
+            self.recorder.on_episode_end(episode, learners, rows)
+        except (RuntimeError, OSError) as error:
+            raise self._failed(error) from None
+
+    def on_run_end(self, completed) -> None:
+        try:
+            self.recorder.on_run_end(completed)
+        except (RuntimeError, OSError) as error:
+            raise self._failed(error) from None
+
+    def _failed(self, error: Exception) -> OSError:
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else error
+        free = shutil.disk_usage(self.path.parent).free
+        return OSError(
+            f"cannot write the recording {self.path}: {reason} ({free // 1024} kB free on its "
+            "file system; --no-record trains without a recording)"
+        )
+
+
 def command_train(args: argparse.Namespace) -> int:
     config = build_config(args)
     files = run_files(config, args.out)
-    check_run_files(files, force=args.force)
+    removed = check_run_files(files, force=args.force)
+    _print_notes([f"removed {path}, left half-written by a killed run" for path in removed])
     # The recording is written under a hidden name and published whole when the run is saved.
-    partial = files.recording.with_name(f".{files.recording.name}.{os.getpid()}.partial")
+    partial = files.partial_recording()
     dashboard = None
     if args.record:
+        # rerun logs its writer's errors on stderr itself; the one-line error below says them.
+        os.environ.setdefault("RUST_LOG", "off")
         import viz  # lazily: rerun is only needed when recording
 
-        dashboard = viz.RunRecorder(partial, record_steps=args.record_steps)
+        dashboard = _GuardedRecording(
+            viz.RunRecorder(partial, record_steps=args.record_steps), files.recording
+        )
     try:
-        with _progress_bar(config.episodes, "episode") as bar:
-            counter = EpisodeCounter(lambda episode: bar.update(1))
-            result = train(config, recorder=FanOut(counter, dashboard))
-        save_run(result, files, recorded=args.record)
-        if args.record:
-            os.replace(partial, files.recording)
+        # Ctrl-C takes effect at the end of an episode, never inside compiled code; once the
+        # last episode is done the run is saved whatever.
+        with DeferredInterrupt() as interrupt, _progress_bar(config.episodes, "episode") as bar:
+
+            def episode_done(episode: int) -> None:
+                bar.update(1)
+                interrupt.check()
+
+            result = train(config, recorder=FanOut(EpisodeCounter(episode_done), dashboard))
+            save_run(result, files, recorded=args.record)
+            if args.record:
+                os.replace(partial, files.recording)
     except KeyboardInterrupt:
         raise KeyboardInterrupt("interrupted: training stopped, nothing written") from None
     finally:
@@ -267,8 +347,23 @@ def command_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def backend_from_args(args: argparse.Namespace) -> Backend:
+    """The backend that :func:`add_backend_flags`' flags (and ``--workers``) choose."""
+    return make_backend(args.backend, workers=args.workers, address=args.address)
+
+
 def _experiment_options(args: argparse.Namespace) -> dict[str, Any]:
+    backend = backend_from_args(args)
+    if isinstance(backend, LocalBackend) and args.workers and backend.workers < args.workers:
+        _print_notes(
+            [
+                f"--workers {args.workers} is more than the {backend.workers} cores this "
+                f"process may use: running {backend.workers} (more processes than cores only "
+                "add start-up time and a few hundred MB of memory each)"
+            ]
+        )
     return {
+        "backend": backend,
         "workers": args.workers,
         "engine": args.engine,
         "resume": args.resume,
@@ -339,6 +434,21 @@ def command_ablation(args: argparse.Namespace) -> int:
     print(result.markdown)
     print(f"wrote {args.out}/: ablation.parquet, ablation.md, ablation.png (and selection/, "
           "confirmation/)")  # fmt: skip
+
+
+def command_sweep(args: argparse.Namespace) -> int:
+    sweep = read_sweep(args.grid)
+    runs = args.runs or sweep.runs or DEFAULT_RUNS
+    out = args.out or f"results/sweep-{time.strftime('%Y%m%d-%H%M%S')}"
+    result = run_sweep(sweep, runs, out=out, force=args.force, **_experiment_options(args))
+    _print_notes(result.notes)
+    print(summary_table(result.summary, episodes=max(c.episodes for c in sweep.configs)))
+    groups = len(set(sweep.groups))
+    print(
+        f"\n{len(sweep.points)} grid points ({groups} group{'s' * (groups > 1)} sharing a "
+        f"baseline) x {runs} runs written to {out}/: episodes.parquet ({result.table.height} "
+        "rows), summary.parquet, experiment.json, configs/"
+    )
     return 0
 
 
@@ -354,6 +464,7 @@ def command_scaling(args: argparse.Namespace) -> int:
         base=TrainConfig(seed=args.seed),
         force=args.force,
         confidence=args.confidence,
+        backend=backend_from_args(args),
         workers=args.workers,
         engine=args.engine,
     )
@@ -363,6 +474,10 @@ def command_scaling(args: argparse.Namespace) -> int:
 
 
 def command_maps(args: argparse.Namespace) -> int:
+    if args.name == "generate":
+        return _generate_map(args)
+    if args.kind is not None:
+        raise ValueError(f"maps takes one NAME, got {args.name!r} and {args.kind!r}")
     if args.name is not None:
         print(load_map(args.name).to_text(), end="")
         return 0
@@ -373,6 +488,29 @@ def command_maps(args: argparse.Namespace) -> int:
     print(text_table(["map", "size", "robots"], rows))
     print(f"\nprint one with: {PROG} maps NAME (its text is a valid map file)")
     return 0
+
+
+def _generate_map(args: argparse.Namespace) -> int:
+    if args.kind is None:
+        raise ValueError(f"maps generate needs a KIND: one of {', '.join(GENERATOR_KINDS)}")
+    height, width = args.size
+    world = generate_map(args.kind, height, width, args.robots, args.seed)
+    if args.out is None:
+        print(world.to_text(), end="")
+        return 0
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise FileExistsError(f"{out} already exists; pass --force to overwrite it")
+    write_atomic_text(out, world.to_text())
+    print(f"wrote {world.name} ({height} x {width}, {world.n_robots} robots) to {out}")
+    return 0
+
+
+def _size(text: str) -> tuple[int, int]:
+    height, x, width = text.lower().partition("x")
+    if not (x and height.isdigit() and width.isdigit()):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a size HxW (e.g. 50x50)")
+    return int(height), int(width)
 
 
 def command_inspect(args: argparse.Namespace) -> int:
@@ -400,20 +538,48 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
-def _add_experiment_flags(parser: argparse.ArgumentParser, *, runs: int, out_help: str) -> None:
+def add_backend_flags(parser: argparse.ArgumentParser) -> None:
+    """``--backend local|ray`` and ``--address``, for every command that runs an experiment
+    (with ``--workers``, which :func:`_add_experiment_flags` adds); see
+    :func:`backend_from_args`."""
+    group = parser.add_argument_group("where the runs happen")
+    group.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="local: a pool of processes on this machine; ray: a Ray cluster, a private one on "
+        "this machine unless --address is given (needs pip install 'ose-marl[ray]'); both give "
+        "identical files (default: local)",
+    )
+    group.add_argument(
+        "--address",
+        metavar="HOST:PORT",
+        default=None,
+        help="with --backend ray: join the running cluster whose head node is there (port 6379 "
+        "unless `ray start --port` said otherwise), or 'auto' for the one started on this "
+        "machine; the cluster keeps running afterwards",
+    )
+
+
+def _add_experiment_flags(
+    parser: argparse.ArgumentParser, *, runs: int | None, out_help: str, runs_help: str = ""
+) -> None:
     group = parser.add_argument_group("experiment")
     group.add_argument(
         "--runs",
         type=_bounded_int(1, 1_000_000),
         default=runs,
-        help=f"independent runs per configuration; run i uses seed --seed + i (default: {runs})",
+        help="independent runs per configuration; run i uses seed --seed + i "
+        f"(default: {runs_help or runs})",
     )
     group.add_argument("--out", metavar="DIR", default=None, help=out_help)
     group.add_argument(
         "--workers",
         type=_bounded_int(1, MAX_WORKERS),
         default=None,
-        help="worker processes (default: every core); 1 runs in this process",
+        help="worker processes (default: every core; 1 runs in this process); with --backend "
+        "ray the CPUs of the private instance, or with --address the most tasks at once "
+        "(default: every CPU of the cluster)",
     )
     group.add_argument(
         "--engine",
@@ -511,6 +677,7 @@ def build_parser() -> ArgumentParser:
         runs=20,
         out_help="output folder (default: a new folder results/experiment-<timestamp>)",
     )
+    add_backend_flags(experiment)
     add_config_flags(experiment, per_config=False)
     experiment.set_defaults(handler=command_experiment)
 
@@ -522,6 +689,7 @@ def build_parser() -> ArgumentParser:
         "summary.parquet, table1.md, figure6.png and config.json into --out.",
     )
     _add_experiment_flags(table1, runs=400, out_help="output folder (default: results/table1)")
+    add_backend_flags(table1)
     tolerance = table1.add_argument_group("convergence (SPEC section 4)")
     tolerance.add_argument(
         "--rel-tol",
@@ -588,6 +756,26 @@ def build_parser() -> ArgumentParser:
     )
     add_config_flags(ablation, per_config=False)
     ablation.set_defaults(handler=command_ablation, out="results/ablation")
+    add_backend_flags(ablation)
+
+    sweep = commands.add_parser(
+        "sweep",
+        help="a base configuration and a grid of overrides from a file, run as one experiment",
+        description="Run every grid point of GRID.toml (a [base] configuration, a [grid] of "
+        "field = [values] and/or a list of [[points]]) --runs times and print one summary row "
+        "per grid point; each grid point's acceleration is relative to the baseline "
+        "(elimination.enabled = false) that shares its other settings. See docs/distributed.md "
+        "and ose_marl/sweep.py for the file's format.",
+    )
+    sweep.add_argument("grid", metavar="GRID.toml", help="the sweep file")
+    _add_experiment_flags(
+        sweep,
+        runs=None,
+        runs_help=f"the sweep file's runs, else {DEFAULT_RUNS}",
+        out_help="output folder (default: a new folder results/sweep-<timestamp>)",
+    )
+    add_backend_flags(sweep)
+    sweep.set_defaults(handler=command_sweep)
 
     from ose_marl import scaling
 
@@ -636,7 +824,7 @@ def build_parser() -> ArgumentParser:
         "--workers",
         type=_bounded_int(1, MAX_WORKERS),
         default=None,
-        help="cores to use (default: every core)",
+        help="cores to use (default: every core); with --backend ray as for experiment",
     )
     study_parser.add_argument(
         "--engine", choices=ENGINES, default="fast", help="fast or pettingzoo (default: fast)"
@@ -645,15 +833,30 @@ def build_parser() -> ArgumentParser:
         "--force", action="store_true", help="replace a scaling study already in --out"
     )
     study_parser.set_defaults(handler=command_scaling)
+    add_backend_flags(study_parser)
 
     maps = commands.add_parser(
         "maps",
-        help="list the built-in maps, or print one",
-        description="List the built-in maps; with NAME print that map as text.",
+        help="list the built-in maps, print one, or generate one",
+        description="List the built-in maps; with NAME print that map (a built-in, generated "
+        "or file map) as text; 'maps generate KIND --size HxW --robots N --seed S' prints (or "
+        "with --out writes) a generated map, the same text as the name "
+        "KIND-HxW-rN-sS gives everywhere a map is accepted.",
     )
     maps.add_argument(
-        "name", nargs="?", metavar="NAME", help="a built-in map name or a map file path"
+        "name", nargs="?", metavar="NAME", help="a map name or file path, or 'generate'"
     )
+    maps.add_argument(
+        "kind", nargs="?", metavar="KIND", help=f"with generate: {', '.join(GENERATOR_KINDS)}"
+    )
+    generator = maps.add_argument_group("generate")
+    generator.add_argument("--size", type=_size, default=(20, 20), help="HxW (default: 20x20)")
+    generator.add_argument(
+        "--robots", type=_bounded_int(1, 1_000_000), default=3, help="robots (default: 3)"
+    )
+    generator.add_argument("--seed", type=_bounded_int(0, 2**62), default=0, help="(default: 0)")
+    generator.add_argument("--out", metavar="FILE", default=None, help="write the map text here")
+    generator.add_argument("--force", action="store_true", help="overwrite --out")
     maps.set_defaults(handler=command_maps)
 
     inspect = commands.add_parser(
@@ -688,12 +891,22 @@ def _one_line(error: BaseException) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``ose-marl``; returns the exit status (2 for a user mistake, 130 for Ctrl-C)."""
     args = build_parser().parse_args(argv)
+    # A shell starts a background job (`ose-marl train &`) with SIGINT ignored, and Python then
+    # leaves it ignored: `kill -INT` must still stop the command.
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        return args.handler(args)
+        status = args.handler(args)
+        sys.stdout.flush()  # here, so that a closed pipe is met below, not at exit
+        return status
     except KeyboardInterrupt as interrupt:
         message = _one_line(interrupt) if str(interrupt) else "interrupted"
         print(f"{PROG}: {message}", file=sys.stderr)
         return INTERRUPTED
+    except BrokenPipeError:
+        # The reader went away (`| head`): stop quietly, and let nothing flush into the pipe.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return BROKEN_PIPE
     except (ValueError, OSError) as error:  # user mistakes: bad values, files, folders
         print(f"{PROG}: error: {_one_line(error)}", file=sys.stderr)
         return USAGE_ERROR

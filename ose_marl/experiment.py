@@ -13,6 +13,7 @@ metrics (:mod:`ose_marl.metrics`). :func:`run_table1` adds the paper's protocol
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -28,7 +29,7 @@ from tqdm import tqdm
 from envs.maps import shortest_paths
 from ose_marl.backends import ENGINES, Backend, LocalBackend, TaskResult, plan_tasks
 from ose_marl.config import TrainConfig
-from ose_marl.folder import ExperimentFolder, config_slug
+from ose_marl.folder import ExperimentFolder, config_slug, folder_lock, label_slug
 from ose_marl.io import package_versions, write_atomic_text
 from ose_marl.metrics import CONFIDENCE, WINDOW, summarize
 from ose_marl.tables import EXPERIMENT_SCHEMA
@@ -71,22 +72,24 @@ def run_experiment(
     window: int = WINDOW,
     confidence: float = CONFIDENCE,
     keep_eliminations: bool = False,
+    extra_files: Sequence[str] = (),
+    labels: Sequence[str] | None = None,
+    groups: Sequence[int] | None = None,
 ) -> ExperimentResult:
     """Run every configuration ``runs`` times (run i with seed ``config.seed + i``).
 
     Parameters
     ----------
     configs
-        The configurations, with distinct labels (``TrainConfig.label``: algorithm and elimination
-        start); the tables keep this order.
+        The configurations, with distinct labels; the tables keep this order.
     runs
         Independent runs per configuration, >= 1.
     out
         Output folder (see :mod:`ose_marl.folder`), or None to keep the results in memory only.
     backend, workers
         Where tasks run: a :class:`ose_marl.backends.Backend`, by default a
-        :class:`~ose_marl.backends.LocalBackend` of ``workers`` processes (default: every core;
-        1 runs in this process).
+        :class:`~ose_marl.backends.LocalBackend` of ``workers`` processes (default, and at
+        most: every core this process may use; 1 runs in this process).
     engine
         ``fast`` (:func:`ose_marl.engine.run_batch`) or ``pettingzoo``
         (:func:`ose_marl.training.train` per run); both give the same tables.
@@ -101,6 +104,20 @@ def run_experiment(
     keep_eliminations
         Also return when each state was eliminated (for experiment recordings); needs every
         configuration to run in this call (no ``resume``).
+    extra_files
+        Files (relative to ``out``) the caller writes there beside the experiment's, listed in
+        ``experiment.json`` so that a later ``force`` removes them too.
+    labels
+        The configurations' names, distinct (default: ``TrainConfig.label``, which names the
+        algorithm, the elimination start and every non-default setting): the ``config`` column,
+        the file names, what resume compares.
+    groups
+        A group number per configuration: each group is summarized on its own, and a variant's
+        baseline is the baseline of its group (a sweep's grid points that share their other
+        settings). Default: one group, whose summary is in Table 1's order; with groups, the
+        summary keeps the configurations' order.
+
+    The output folder is used by one process at a time (:class:`ose_marl.folder.FolderLock`).
 
     With worker processes the workers are fresh interpreters (``spawn``), so a script that calls
     this must guard its top level with ``if __name__ == "__main__":``.
@@ -111,17 +128,22 @@ def run_experiment(
         Bad arguments, or ``resume`` into a folder that holds a different experiment.
     FileExistsError
         ``out`` holds files and neither ``resume`` nor ``force`` was given.
+    ose_marl.folder.FolderInUseError
+        Another running process uses ``out``.
+    OSError
+        A file could not be written (it is named; finished configurations are on disk).
     ExperimentInterrupted
         Ctrl-C; finished configurations are on disk.
     """
     configs = list(configs)
-    _check_arguments(configs, runs, workers, engine, resume, force)
+    labels = [config.label for config in configs] if labels is None else list(labels)
+    _check_arguments(configs, labels, groups, runs, workers, engine, resume, force)
     if keep_eliminations and resume:
         raise ValueError("keep_eliminations needs every configuration run now: not with resume")
     backend = backend if backend is not None else LocalBackend(workers)
     settings = {
         "configs": [config.to_dict() for config in configs],
-        "labels": [config.label for config in configs],
+        "labels": labels,
         "runs": runs,
         "engine": engine,
         "rel_tol": rel_tol,
@@ -131,58 +153,118 @@ def run_experiment(
         "seeds": "run i of a configuration uses seed config.seed + i",
         "versions": package_versions(),
     }
-    folder = None if out is None else ExperimentFolder(out, configs)
-    done: dict[int, pl.DataFrame] = {}
-    if folder is not None:
-        folder.prepare(settings, resume=resume, force=force)
-        if resume:
-            done = folder.finished(runs)
-    pending = [index for index in range(len(configs)) if index not in done]
-    workers_hint = getattr(backend, "workers", None) or 1
-    tasks = plan_tasks(
-        configs, pending, runs, engine, workers_hint, keep_eliminations=keep_eliminations
-    )
-    collect = _Collector(configs, tasks, folder, done)
-    bar = tqdm(
-        total=len(pending) * runs, unit="run", desc="runs", disable=None if progress else True,
-        file=sys.stderr, dynamic_ncols=True,
-    )  # fmt: skip
+    if groups is not None:
+        settings["groups"] = list(groups)
+    baselines = _baseline_labels(configs, labels, groups)
+    folder = None if out is None else ExperimentFolder(out, configs, extra_files, labels)
+    with contextlib.nullcontext() if folder is None else folder.locked():
+        done: dict[int, pl.DataFrame] = {}
+        if folder is not None:
+            folder.prepare(settings, resume=resume, force=force)
+            if resume:
+                done = folder.finished(runs)
+        pending = [index for index in range(len(configs)) if index not in done]
+        workers_hint = getattr(backend, "workers", None) or 1
+        tasks = plan_tasks(
+            configs, pending, runs, engine, workers_hint, keep_eliminations=keep_eliminations
+        )
+        collect = _Collector(configs, labels, baselines, tasks, folder, done)
+        bar = tqdm(
+            total=len(pending) * runs, unit="run", desc="runs", disable=None if progress else True,
+            file=sys.stderr, dynamic_ncols=True,
+        )  # fmt: skip
 
-    def on_result(result: TaskResult) -> None:
-        collect(result)
-        bar.update(result.task.n_runs)
+        def on_result(result: TaskResult) -> None:
+            collect(result)
+            bar.update(result.task.n_runs)
 
-    try:
-        with bar:
-            backend.run(tasks, on_result, bar.set_description)
-    except KeyboardInterrupt:
-        finished = f"interrupted: {collect.saved} of {len(configs)} configurations saved"
-        if folder is None:
-            raise ExperimentInterrupted(f"{finished}; nothing is kept (no output folder)") from None
-        raise ExperimentInterrupted(
-            f"{finished} in {folder.path}; run the same command again with --resume to finish "
-            "the rest"
-        ) from None
-    table = pl.concat([done[index] for index in range(len(configs))])
-    summary = summarize(
-        table, rel_tol=rel_tol, abs_tol=abs_tol, window=window, confidence=confidence
-    )
-    if folder is not None:
-        folder.save_tables(table, summary)
+        try:
+            with bar:
+                backend.run(tasks, on_result, bar.set_description)
+            table = pl.concat([done[index] for index in range(len(configs))])
+            summary = _summary(
+                table, labels, groups, rel_tol=rel_tol, abs_tol=abs_tol, window=window,
+                confidence=confidence,
+            )  # fmt: skip
+            if folder is not None:
+                folder.save_tables(table, summary)
+        except KeyboardInterrupt:
+            raise ExperimentInterrupted(_interrupted(collect, folder)) from None
+        except OSError as error:
+            if folder is None or error.errno is None:
+                raise
+            # A file the folder could not take (a full disk, say): what is saved stays usable.
+            raise OSError(
+                error.errno,
+                f"{error.strerror}; {_saved(collect, folder)}: fix that, then run the same "
+                "command again with --resume to finish the rest",
+                error.filename,
+            ) from None
     return ExperimentResult(
         table,
         summary,
         None if folder is None else folder.path,
         [] if folder is None else folder.notes,
-        {configs[index].label: array for index, array in collect.eliminated_at.items()},
+        {labels[index]: array for index, array in collect.eliminated_at.items()},
+    )
+
+
+def _baseline_labels(
+    configs: list[TrainConfig], labels: list[str], groups: Sequence[int] | None
+) -> list[str]:
+    """Each configuration's baseline, by its label in this experiment: the configuration (of
+    the same group) without elimination whose settings are otherwise the same. Where the
+    experiment holds none, ``TrainConfig.baseline_label`` (which then pairs with nothing)."""
+    found = []
+    for index, config in enumerate(configs):
+        candidates = [
+            other_index
+            for other_index, other in enumerate(configs)
+            if not other.elimination.enabled
+            and other.label == config.baseline_label
+            and (groups is None or groups[other_index] == groups[index])
+        ]
+        found.append(labels[candidates[0]] if candidates else config.baseline_label)
+    return found
+
+
+def _summary(
+    table: pl.DataFrame, labels: list[str], groups: Sequence[int] | None, **options: Any
+) -> pl.DataFrame:
+    """:func:`summarize` of the whole table, or of each group, rows in configuration order."""
+    if groups is None:
+        return summarize(table, **options)
+    parts = []
+    for group in dict.fromkeys(groups):
+        members = [label for label, g in zip(labels, groups, strict=True) if g == group]
+        parts.append(summarize(table.filter(pl.col("config").is_in(members)), **options))
+    order = pl.DataFrame({"config": labels, "_order": range(len(labels))})
+    return pl.concat(parts).join(order, on="config").sort("_order").drop("_order")
+
+
+def _saved(collect: _Collector, folder: ExperimentFolder | None) -> str:
+    where = "" if folder is None else f" in {folder.path}"
+    return f"{collect.saved} of {len(collect.configs)} configurations saved{where}"
+
+
+def _interrupted(collect: _Collector, folder: ExperimentFolder | None) -> str:
+    if folder is None:
+        return f"interrupted: {_saved(collect, folder)}; nothing is kept (no output folder)"
+    return (
+        f"interrupted: {_saved(collect, folder)}; run the same command again with --resume to "
+        "finish the rest"
     )
 
 
 class _Collector:
     """Gathers task results; a configuration is assembled (and saved) when its last chunk is in."""
 
-    def __init__(self, configs, tasks, folder, done: dict[int, pl.DataFrame]) -> None:
+    def __init__(
+        self, configs, labels, baselines, tasks, folder, done: dict[int, pl.DataFrame]
+    ) -> None:
         self.configs = configs
+        self.labels = labels
+        self.baselines = baselines
         self.folder = folder
         self.done = done
         self.saved = len(done)
@@ -200,17 +282,21 @@ class _Collector:
             return
         chunks = self.chunks.pop(index)
         parts = [chunks[first] for first in sorted(chunks)]
-        config = self.configs[index]
-        self.done[index] = _config_frame(config, [part.table for part in parts])
+        self.done[index] = _config_frame(
+            self.configs[index], self.labels[index], self.baselines[index],
+            [part.table for part in parts],
+        )  # fmt: skip
         if parts[0].eliminated_at is not None:
             self.eliminated_at[index] = np.concatenate([part.eliminated_at for part in parts])
         if self.folder is not None:
-            self.folder.save_config(config, self.done[index])
+            self.folder.save_config(index, self.done[index])
             self.saved += 1  # only once the atomic write has finished
 
 
 def _check_arguments(
     configs: list[TrainConfig],
+    labels: list[str],
+    groups: Sequence[int] | None,
     runs: int,
     workers: int | None,
     engine: str,
@@ -229,26 +315,41 @@ def _check_arguments(
         raise ValueError(f"engine={engine!r} is unknown: must be one of {', '.join(ENGINES)}")
     if resume and force:
         raise ValueError("resume and force exclude each other: resume continues, force starts over")
-    labels = [config.label for config in configs]
+    if len(labels) != len(configs) or not all(isinstance(label, str) for label in labels):
+        raise ValueError(f"labels: {len(configs)} strings needed, one per configuration")
+    if groups is not None and len(groups) != len(configs):
+        raise ValueError(f"groups: {len(configs)} group numbers needed, one per configuration")
     repeated = sorted({label for label in labels if labels.count(label) > 1})
     if repeated:
         raise ValueError(
-            f"configurations must have distinct labels (algorithm and elimination start); "
-            f"repeated: {', '.join(repeated)}"
+            f"configurations must have distinct labels (TrainConfig.label names the algorithm, "
+            f"the elimination start and every non-default setting); repeated: "
+            f"{', '.join(repeated)}"
+        )
+    slugs = [label_slug(label) for label in labels]
+    clashing = sorted(
+        {label for label, slug in zip(labels, slugs, strict=True) if slugs.count(slug) > 1}
+    )
+    if clashing:
+        raise ValueError(
+            f"labels {', '.join(map(repr, clashing))} give the same file name; make them differ "
+            "in letters or digits"
         )
 
 
-def _config_frame(config: TrainConfig, chunks: list[pl.DataFrame]) -> pl.DataFrame:
+def _config_frame(
+    config: TrainConfig, label: str, baseline: str, chunks: list[pl.DataFrame]
+) -> pl.DataFrame:
     """One configuration's rows in the experiment's columns, sorted by run and episode, robots in
     their order (robot_0, robot_1, ..., robot_10: as the engines give them, numbered)."""
     start = config.elimination.start if config.elimination.enabled else None
     lengths = shortest_paths(config.map)
     robots = [f"robot_{i}" for i in range(config.map.n_robots)]
     frame = pl.concat(chunks).select(
-        pl.lit(config.label, pl.String).alias("config"),
+        pl.lit(label, pl.String).alias("config"),
         pl.lit(config.learner.algorithm, pl.String).alias("algorithm"),
         pl.lit(start, pl.Int64).alias("elimination_start"),
-        pl.lit(config.baseline_label, pl.String).alias("baseline"),
+        pl.lit(baseline, pl.String).alias("baseline"),
         pl.all(),
         pl.col("robot")
         .replace_strict(robots, lengths.tolist(), return_dtype=pl.Int64)
@@ -292,21 +393,9 @@ def run_table1(
 
     configs = paper_protocol(base)
     out = Path(out)
-    if force and out.is_dir():  # our own files only; run_experiment removes its own
-        for name in TABLE1_FILES:
-            (out / name).unlink(missing_ok=True)
     tolerances = {"rel_tol": rel_tol, "abs_tol": abs_tol}
     statistics = {"window": window, "confidence": confidence}
-    result = run_experiment(
-        configs, runs, out=out, force=force, **tolerances, **statistics, **options
-    )
     episodes = base.episodes
-    markdown = table1_markdown(
-        result.summary, runs=runs, episodes=episodes, **tolerances, **statistics
-    )
-    write_atomic_text(out / "table1.md", markdown)
-    plot_figure6(result.table, out / "figure6.png", **tolerances)
-    plot_delta(result.summary, out / "delta.png", confidence=confidence)
     document = {
         "protocol": "paper Table 1 (SPEC section 4): q_lambda and sarsa_lambda, each as baseline "
         "and with OSE for elimination start p in 1, 3, 5, 7, 9, 11",
@@ -328,5 +417,16 @@ def run_table1(
         ],
         "versions": package_versions(),
     }
-    write_atomic_text(out / "config.json", json.dumps(document, indent=2) + "\n")
+    with folder_lock(out):  # the report too is written while this process holds the folder
+        result = run_experiment(
+            configs, runs, out=out, force=force, extra_files=TABLE1_FILES, **tolerances,
+            **statistics, **options,
+        )  # fmt: skip
+        markdown = table1_markdown(
+            result.summary, runs=runs, episodes=episodes, **tolerances, **statistics
+        )
+        write_atomic_text(out / "table1.md", markdown)
+        plot_figure6(result.table, out / "figure6.png", **tolerances)
+        plot_delta(result.summary, out / "delta.png", confidence=confidence)
+        write_atomic_text(out / "config.json", json.dumps(document, indent=2) + "\n")
     return Table1Result(result, markdown)

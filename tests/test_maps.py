@@ -357,4 +357,4 @@ def test_docstring_examples_run() -> None:
     import envs.maps
 
     result = doctest.testmod(envs.maps)
-    assert (result.failed, result.attempted) == (0, 14)
+    assert (result.failed, result.attempted) == (0, 15)  # 14 + shortest_paths
