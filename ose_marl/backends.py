@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -54,6 +54,9 @@ class Task:
     engine: str
     keep_eliminations: bool = False
     """Also return, per run and robot, the episode each state was eliminated after."""
+    threads: int = 1
+    """Threads of the fast engine's kernel for these runs: 1 where a worker process or a
+    cluster task is one core, every core where the runs are this process's only work."""
 
 
 @dataclass
@@ -67,15 +70,21 @@ class TaskResult:
 
 
 def run_task(task: Task) -> TaskResult:
-    """Run one task in this process. Run ``i`` uses the seed ``config.seed + i``."""
+    """Run one task in this process. Run ``i`` uses the seed ``config.seed + i``; the fast
+    engine spreads the task's runs over ``task.threads`` threads."""
     # Imported here so that a worker loads (and compiles) only the engine it runs.
     config = task.config
     seeds = [config.seed + run for run in range(task.first_run, task.first_run + task.n_runs)]
     if task.engine == "fast":
         from ose_marl.engine import run_batch
 
-        # One thread per task: the workers are the parallelism here.
-        batch = run_batch(config, seeds, threads=1, keep_tables=task.keep_eliminations)
+        batch = run_batch(
+            config,
+            seeds,
+            threads=task.threads,
+            keep_tables=False,
+            keep_eliminations=task.keep_eliminations,
+        )
         table = batch.table().with_columns(pl.col("run") + task.first_run)
         return TaskResult(task, table, batch.eliminated_at)
     from ose_marl.training import train
@@ -158,7 +167,9 @@ def available_cores() -> int:
 
 
 class LocalBackend:
-    """A pool of ``workers`` fresh worker processes on this machine; 1 runs in this process.
+    """``workers`` cores of this machine: the fast engine's tasks run in this process on
+    ``workers`` threads of its compiled kernel, PettingZoo tasks in a pool of ``workers`` fresh
+    worker processes (1 runs them in this process).
 
     ``workers`` is capped at :func:`available_cores` (``requested`` keeps what was asked): the
     runs are CPU-bound, so more processes than cores only add start-up time and the memory of
@@ -178,7 +189,13 @@ class LocalBackend:
         on_result: Callable[[TaskResult], None],
         on_status: Callable[[str], None] = lambda message: None,
     ) -> None:
-        if self.workers == 1 or len(tasks) <= 1:
+        in_process = self.workers == 1 or len(tasks) <= 1
+        if all(task.engine == "fast" for task in tasks):
+            # The compiled kernel is parallel itself: its threads here start no interpreter and
+            # load the kernel once, where every worker process paid for both again.
+            tasks = [replace(task, threads=self.workers) for task in tasks]
+            in_process = True
+        if in_process:
             with DeferredInterrupt() as interrupt:
                 for task in tasks:
                     on_result(run_task(task))
