@@ -804,9 +804,9 @@ def build_parser() -> ArgumentParser:
         "--reading",
         action="append",
         metavar="READING",
-        help="a reading of OSE: a name of the ablation's readings (e.g. visited+protect-starts) "
-        "or FIELD=VALUE,... of the elimination settings; repeat for several (default: spec, "
-        "the SPEC's reading)",
+        help="a reading of OSE: spec, ablation-best, a name of the ablation's readings (e.g. "
+        "visited+protect-starts) or FIELD=VALUE,... of the elimination settings; repeat for "
+        "several (default: spec and ablation-best, see ose_marl/scaling.py)",
     )
     study_parser.add_argument(
         "--seed", type=_bounded_int(0, 2**62), default=0, help="seed of run 0 (default: 0)"

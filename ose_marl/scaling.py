@@ -28,9 +28,10 @@ cells) and ``rooms`` (7 x 7 rooms joined by doors), after the paper's map, with
 one-cell corridors jam when robots meet head on, and the baseline itself does not learn there
 (at 30 x 30 with 8 robots, a quarter of Q(lambda)'s runs ended with every robot at the goal).
 
-Readings are :class:`ose_marl.config.EliminationConfig` overrides, by name; the default is the
-SPEC's reading (``{"spec": {}}``), and a better one, once the ablation (:mod:`ose_marl.ablation`)
-has confirmed it, is passed beside it.
+Readings are :class:`ose_marl.config.EliminationConfig` overrides, by name (:data:`READINGS`):
+by default the SPEC's reading and the ablation's best setting on the paper map
+(:mod:`ose_marl.ablation`, docs/ablation.md), which was harmless there but not confirmed faster:
+the paper's claim would be that size is what it needs.
 """
 
 from __future__ import annotations
@@ -67,8 +68,13 @@ RUNS = 10
 EPISODES = 100
 WINDOW = 50
 CYCLES_PER_CELL = 5
-#: The readings compared by default: the SPEC's (no overrides).
-READINGS: dict[str, dict[str, Any]] = {"spec": {}}
+#: The readings compared by default: the SPEC's (no overrides), and the best setting of the
+#: ablation on the paper map (docs/ablation.md: Q(lambda)'s selection winner; harmless there, its
+#: speed-up not confirmed on held-out seeds), to see whether size is what it needs.
+READINGS: dict[str, dict[str, Any]] = {
+    "spec": {},
+    "ablation-best": {"counters": "visited", "connectivity": 8, "initial_threshold": 8.0},
+}
 #: What the study writes into its folder.
 FILES = ("scaling.parquet", "scaling.md", "scaling.png")
 
@@ -135,8 +141,9 @@ def rung_configs(
 
 
 def parse_reading(text: str) -> tuple[str, dict[str, Any]]:
-    """A reading from the command line: a name of :data:`ose_marl.ablation.READINGS` or
-    ``field=value[,field=value...]`` of :class:`~ose_marl.config.EliminationConfig`.
+    """A reading from the command line: a name of :data:`READINGS` or of
+    :data:`ose_marl.ablation.READINGS`, or ``field=value[,field=value...]`` of
+    :class:`~ose_marl.config.EliminationConfig`.
 
     Examples
     --------
@@ -148,11 +155,12 @@ def parse_reading(text: str) -> tuple[str, dict[str, Any]]:
     from ose_marl.ablation import READINGS as NAMED
 
     text = text.strip()
-    if text in NAMED:
-        return text, dict(NAMED[text])
+    named = {**NAMED, **READINGS}
+    if text in named:
+        return text, dict(named[text])
     if "=" not in text:
         raise ValueError(
-            f"reading {text!r} is neither a named reading ({', '.join(NAMED)}) nor "
+            f"reading {text!r} is neither a named reading ({', '.join(named)}) nor "
             "field=value pairs (e.g. counters=visited,initial_threshold=16)"
         )
     kinds = {item.name: item.type for item in fields(EliminationConfig) if item.name != "enabled"}

@@ -390,7 +390,9 @@ def test_a_corrupt_experiment_json_is_named_with_what_to_do(content, problem, tm
 @pytest.mark.slow
 @pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM], ids=["kill-9", "kill-TERM"])
 def test_workers_end_when_the_experiment_process_is_killed(how, tmp_path, processes):
-    main_process = processes.start([*CLI, *LONG, "--workers", "2", "--out", tmp_path / "X"])
+    # Worker processes run PettingZoo tasks (the fast engine runs on threads in this process).
+    command = [*CLI, *LONG, "--engine", "pettingzoo", "--workers", "2", "--out", tmp_path / "X"]
+    main_process = processes.start(command)
 
     def two_workers() -> bool:
         workers = []

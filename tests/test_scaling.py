@@ -12,6 +12,7 @@ from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.scaling import (
     FILES,
     LADDER,
+    READINGS,
     SCALING_SCHEMA,
     parse_reading,
     relative_delta,
@@ -23,12 +24,13 @@ from ose_marl.scaling import (
 # Two small worlds: the paper's, and a 6 x 6 open one (max_cycles 180) with two robots.
 SMALL_LADDER = ("paper", "open-6x6-r2-s0")
 RUNS = 3
+SPEC = {"spec": {}}
 
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("scaling")
-    return run_scaling(SMALL_LADDER, RUNS, out=out, workers=1, progress=False)
+    return run_scaling(SMALL_LADDER, RUNS, out=out, readings=SPEC, workers=1, progress=False)
 
 
 def test_the_rule_keeps_the_papers_episodes_and_scales_max_cycles_with_the_cells():
@@ -157,7 +159,8 @@ def test_the_report_shows_every_configuration_and_the_figure(study):
 
 
 def test_the_same_seeds_give_the_same_figures(study, tmp_path):
-    again = run_scaling(SMALL_LADDER, RUNS, out=tmp_path, workers=2, progress=False).table
+    again = run_scaling(SMALL_LADDER, RUNS, out=tmp_path, readings=SPEC, workers=2, progress=False)
+    again = again.table
     timing = ["wall_seconds"]
     assert again.drop(timing).equals(study.table.drop(timing))
 
@@ -165,7 +168,7 @@ def test_the_same_seeds_give_the_same_figures(study, tmp_path):
 def test_an_existing_study_is_not_overwritten_without_force(study):
     before = (study.out / "scaling.parquet").read_bytes()
     with pytest.raises(FileExistsError, match="already holds a scaling study .*--force"):
-        run_scaling(SMALL_LADDER, RUNS, out=study.out, workers=1, progress=False)
+        run_scaling(SMALL_LADDER, RUNS, out=study.out, readings=SPEC, workers=1, progress=False)
     assert (study.out / "scaling.parquet").read_bytes() == before
 
 
@@ -202,6 +205,9 @@ def test_the_command_runs_the_study_and_refuses_a_bad_reading(tmp_path, capsys):
     assert "already holds a scaling study" in capsys.readouterr().err
 
 
-def test_the_default_reading_is_the_specs():
+def test_the_default_readings_are_the_specs_and_the_ablations_best():
+    assert list(READINGS) == ["spec", "ablation-best"]
     assert parse_reading("spec") == ("spec", {})
     assert EliminationConfig(**parse_reading("spec")[1]) == EliminationConfig()
+    best = EliminationConfig(**parse_reading("ablation-best")[1])
+    assert (best.counters, best.connectivity, best.initial_threshold) == ("visited", 8, 8.0)
