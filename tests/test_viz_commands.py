@@ -199,10 +199,15 @@ def ports_of(url: str) -> tuple[int, list[str]]:
 
 
 def finish(server: subprocess.Popen) -> str:
-    """The server's output; killed first if a failed test left it running."""
+    """The server's output; stopped first if a failed test left it running (SIGINT, so that it
+    stops rerun's process group; then SIGKILL)."""
     if server.poll() is None:
-        server.kill()
-        server.wait()
+        server.send_signal(signal.SIGINT)
+        try:
+            server.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
     output = server.stdout.read()
     server.stdout.close()
     return output

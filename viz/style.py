@@ -116,7 +116,7 @@ def colour_scale(
     ticks = scale_ticks(low, high)
     # A label hangs below its point: lift the points, and keep the end labels inside the view.
     heights = [
-        min(max((high - t) / span * height - LABEL_LIFT, 0.05), height - 2 * LABEL_LIFT)
+        min(max((high - t) / span * height - LABEL_LIFT, 0.05), height - 3 * LABEL_LIFT)
         for t in ticks
     ]
     x = width + SCALE_GAP + SCALE_WIDTH + SCALE_LABELS / 2
