@@ -1,7 +1,13 @@
-"""End to end: serve a recording with the web viewer, open it in headless Chromium, screenshot it.
+"""End to end: each kind of recording served by ``view --web`` and opened in headless Chromium.
 
-The screenshot lands in the test's output folder; with ``OSE_MARL_UPDATE_SCREENSHOT=1`` it is also
-copied to ``docs/dashboard.png`` (the README's picture of the dashboard).
+For a run, a run without elimination, a comparison and an experiment, the test checks from the
+screenshots that the views are drawn (not blank, not a loading screen, no crash) and that the
+time panel opens paused on the last episode; for a run also that a click on the episode scrubber
+moves the cursor there and it stays. The browser may only reach 127.0.0.1.
+
+Screenshots land in the test's output folder; with ``OSE_MARL_UPDATE_SCREENSHOTS=1`` they are also
+copied into ``docs/`` (the pictures of ``docs/dashboard.md``). Without Chromium the test is
+skipped, saying so, unless ``CI=true``: then a missing browser fails it.
 """
 
 from __future__ import annotations
@@ -10,20 +16,23 @@ import io
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from ose_marl.config import TrainConfig
+from ose_marl.config import EliminationConfig, TrainConfig
 from ose_marl.training import train
 from viz import RunRecorder
 
 REPO = Path(__file__).resolve().parents[1]
+DOCS = REPO / "docs"
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
     "--use-gl=angle",
@@ -31,44 +40,88 @@ CHROMIUM_ARGS = [
     "--enable-unsafe-swiftshader",
     "--no-sandbox",
 ]
+#: Read before the conftest sets CI=true for rerun's sake: is this a CI run?
+IN_CI = os.environ.get("CI", "").lower() == "true"
+VIEWPORT = {"width": 1440, "height": 900}
+#: Where the metrics panel's tabs sit in the run dashboard at that size (for the docs' pictures).
+TAB_POSITIONS = {"return": (1048, 468), "threshold": (1268, 468)}
 CRASH_TEXTS = ("Rerun has crashed", "An error occurred during loading")
-LOAD_SECONDS = 150
-SCREENSHOT = REPO / "docs" / "dashboard.png"
+LOAD_SECONDS = 240
+SETTLE_SECONDS = 5
+#: A software-rendered frame of a busy dashboard can take long on a loaded machine.
+SCREENSHOT_SECONDS = 180
+TILE = 60
 
-pytestmark = [
-    pytest.mark.browser,
-    pytest.mark.slow,
-    pytest.mark.skipif(
-        not CHROMIUM.exists(),
-        reason=f"Chromium is not installed at {CHROMIUM} (apt-get install chromium)",
-    ),
-]
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
+@pytest.fixture(scope="module")
+def chromium() -> Path:
+    if not CHROMIUM.exists():
+        message = f"Chromium is not installed at {CHROMIUM} (apt-get install chromium)"
+        if IN_CI:
+            pytest.fail(f"{message}; CI=true, so the browser test must run")
+        pytest.skip(message)
+    return CHROMIUM
 
 
-def colours(png: bytes) -> int:
+def pixels(png: bytes) -> np.ndarray:
     from PIL import Image
 
-    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).reshape(-1, 3)
-    return len(np.unique(pixels, axis=0))
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(np.int64)
 
 
-def test_dashboard_renders_in_chromium(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
-    from playwright.sync_api import sync_playwright
+def colours(image: np.ndarray) -> int:
+    return len(np.unique(image.reshape(-1, 3), axis=0))
 
-    monkeypatch.setenv("CI", "true")
-    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "xdg"))
-    recording = tmp_path / "dashboard.rrd"
-    train(TrainConfig(episodes=100), recorder=RunRecorder(recording))
-    port, grpc_port = free_port(), free_port()
+
+def blank_fraction(image: np.ndarray) -> float:
+    """The share of the views' area (below the top bar, above the time panel) in blank tiles:
+    pure white, what a view with nothing to draw shows (images, maps and plots all draw on
+    their tiles: colours, grey cells, grid lines). A drawn dashboard has 2-20% (the margins
+    beside square maps), an empty or loading one over 60%."""
+    area = image[45:-50]
+    tiles = [
+        area[y : y + TILE, x : x + TILE]
+        for y in range(0, area.shape[0] - TILE + 1, TILE)
+        for x in range(0, area.shape[1] - TILE + 1, TILE)
+    ]
+    return sum(bool((tile == 255).all()) for tile in tiles) / len(tiles)
+
+
+def timeline_row(image: np.ndarray) -> int:
+    """The row of the timeline in the bottom 40 rows: the longest dark row right of a quarter."""
+    dark = image[-40:].mean(axis=2) < 90
+    return int(np.argmax(dark[:, image.shape[1] // 4 :].sum(axis=1)))
+
+
+def time_panel(image: np.ndarray) -> tuple[int, int, bool]:
+    """From the collapsed time panel at the bottom: the time cursor's x, the x where the
+    timeline ends, and whether the play button is lit (playing or following)."""
+    strip = image[-40:]
+    dark = strip.mean(axis=2) < 90
+    width = strip.shape[1]
+    line = timeline_row(image)
+    end = int(np.flatnonzero(dark[line, : width - 100])[-1])
+    # The cursor is a downward triangle (about 10 px wide) above the line: the widest dark run
+    # of at most 15 px in those rows (the wide bar of the loaded range is no cursor).
+    best, cursor = 0, -1
+    for row in range(max(line - 16, 0), line - 4):
+        runs = np.flatnonzero(np.diff(np.concatenate([[0], dark[row, width // 4 :], [0]])))
+        for start, stop in zip(runs[::2], runs[1::2], strict=True):
+            if best < stop - start <= 15:
+                best, cursor = stop - start, width // 4 + (start + stop) // 2
+    button = image[-30:-8, 12:42]
+    lit = int(((button[..., 2] > button[..., 0] + 60) & (button[..., 2] > 150)).sum()) > 20
+    return cursor, end, lit
+
+
+@contextmanager
+def web_view(files: list[Path]) -> Iterator[str]:
+    """``view --web`` of ``files`` in a child process; its URL. Stopped by SIGINT, or killed."""
     script = (
         "import sys; from viz.commands import view_recordings; "
-        f"sys.exit(view_recordings([{str(recording)!r}], web=True, port={port}, grpc_port={grpc_port}))"
+        f"sys.exit(view_recordings({[str(f) for f in files]!r}, web=True))"
     )
     server = subprocess.Popen(
         [sys.executable, "-c", script],
@@ -77,38 +130,240 @@ def test_dashboard_renders_in_chromium(tmp_path: Path, monkeypatch: pytest.Monke
         stdout=subprocess.PIPE,
         text=True,
     )
-    shot = tmp_path / "dashboard.png"
     try:
         line = server.stdout.readline()
         assert line.startswith("Web viewer at "), line
-        url = line.split()[3] + "&renderer=webgl"
-        with sync_playwright() as playwright:
-            browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.goto(url)
-            page.wait_for_function("document.title.length > 0")
-            # The software renderer takes tens of seconds to draw every view: wait until two
-            # screenshots a few seconds apart agree and the picture is rich, not a loading screen.
-            deadline = time.monotonic() + LOAD_SECONDS
-            previous = b""
-            while time.monotonic() < deadline:
-                time.sleep(5)
-                png = page.screenshot()
-                if png == previous and colours(png) > 500:
-                    break
-                previous = png
-            title, text = page.title(), page.inner_text("body")
-            shot.write_bytes(png)
-            browser.close()
+        yield line.split()[3] + "&renderer=webgl"
     finally:
+        # SIGINT lets `view` stop rerun's process group; killing it outright would orphan them.
         server.send_signal(signal.SIGINT)
-        server.wait(timeout=30)
+        try:
+            return_code = server.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            return_code = server.wait()
         server.stdout.close()
-    assert title == "Rerun Viewer"
-    assert not any(crash in text for crash in CRASH_TEXTS), text[:500]
-    assert colours(png) > 500, f"screenshot {shot} looks like a loading screen"
-    assert server.returncode == 0
-    assert shot.stat().st_size < 300_000
-    if os.environ.get("OSE_MARL_UPDATE_SCREENSHOT") == "1":
-        SCREENSHOT.parent.mkdir(exist_ok=True)
-        shutil.copyfile(shot, SCREENSHOT)
+    assert return_code == 0
+
+
+class Page:
+    """The viewer in headless Chromium, allowed to reach 127.0.0.1 only."""
+
+    def __init__(self, playwright, chromium: Path, url: str, folder: Path) -> None:
+        self.latest = folder / "latest.png"
+        """Every screenshot taken lands here too: the picture behind a failed check."""
+        self.browser = playwright.chromium.launch(executable_path=str(chromium), args=CHROMIUM_ARGS)
+        self.page = self.browser.new_page(viewport=VIEWPORT)
+        self.page.route(
+            "**/*",
+            lambda route: (
+                route.continue_()
+                if route.request.url.startswith(("http://127.0.0.1", "ws://127.0.0.1", "data:"))
+                else route.abort()
+            ),
+        )
+        self.page.goto(url)
+        self.page.wait_for_function("document.title.length > 0")
+
+    def settled(self, timeout: float = LOAD_SECONDS) -> np.ndarray:
+        """A screenshot once two taken a few seconds apart agree and the picture is rich (the
+        software renderer takes a while to draw every view; a loading screen is plain)."""
+        deadline = time.monotonic() + timeout
+        previous = b""
+        while time.monotonic() < deadline:
+            time.sleep(SETTLE_SECONDS)
+            png = self.page.screenshot(timeout=SCREENSHOT_SECONDS * 1000)
+            self.latest.write_bytes(png)
+            if png == previous and colours(pixels(png)) > 500:
+                break
+            previous = png
+        self.png = png
+        return pixels(png)
+
+    def paused_at_the_end(self, timeout: float = LOAD_SECONDS) -> np.ndarray:
+        """Wait until the finished recording's replay stops: paused, cursor on the last episode."""
+        deadline = time.monotonic() + timeout
+        image = self.settled(timeout)
+        while time.monotonic() < deadline:
+            cursor, end, lit = time_panel(image)
+            if not lit and abs(cursor - end) <= 6:
+                break
+            image = self.settled(timeout)
+        return image
+
+    def save(self, path: Path) -> None:
+        path.write_bytes(self.png)
+
+    def text(self) -> str:
+        return self.page.inner_text("body")
+
+
+def check_views_drawn(page: Page, image: np.ndarray, blank_allowed: float) -> None:
+    assert page.page.title() == "Rerun Viewer"
+    assert not any(crash in page.text() for crash in CRASH_TEXTS), page.text()[:500]
+    assert colours(image) > 500, "a loading screen, not the dashboard"
+    assert blank_fraction(image) <= blank_allowed, "views are empty"
+
+
+def check_paused_on_the_last_episode(image: np.ndarray) -> None:
+    cursor, end, lit = time_panel(image)
+    assert not lit, "the time panel is playing or following, not paused"
+    assert abs(cursor - end) <= 6, f"the time cursor is at x={cursor}, the last episode at {end}"
+
+
+def keep(page: Page, tmp_path: Path, name: str) -> None:
+    shot = tmp_path / name
+    page.save(shot)
+    assert shot.stat().st_size < 400_000, f"{name} is too large for the docs"
+    if os.environ.get("OSE_MARL_UPDATE_SCREENSHOTS") == "1":
+        shutil.copyfile(shot, DOCS / name)
+
+
+@pytest.fixture(scope="module")
+def playwright_instance():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        yield playwright
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory) -> Path:
+    """A 100-episode run on the paper map, recorded as ``ose-marl train`` records it."""
+    path = tmp_path_factory.mktemp("browser") / "paper.rrd"
+    train(TrainConfig(episodes=100), recorder=RunRecorder(path))
+    return path
+
+
+def test_run_opens_paused_on_the_last_episode_and_a_click_stays(
+    chromium, playwright_instance, full_run, tmp_path
+):
+    with web_view([full_run]) as url:
+        page = Page(playwright_instance, chromium, url, tmp_path)
+        image = page.paused_at_the_end()
+        check_views_drawn(page, image, blank_allowed=0.1)
+        check_paused_on_the_last_episode(image)
+        keep(page, tmp_path, "dashboard.png")
+        # The complaint: in follow mode a click on the scrubber jumped back to the end.
+        _, end, _ = time_panel(image)
+        height = VIEWPORT["height"]
+        target = end - (end - VIEWPORT["width"] // 4) // 2
+        page.page.mouse.click(target, height - 40 + timeline_row(image))
+        image = page.settled()
+        time.sleep(SETTLE_SECONDS)
+        image = page.settled()
+        cursor, end_after, lit = time_panel(image)
+        assert not lit and abs(cursor - target) <= 8 and abs(end_after - end) <= 2
+        # The metrics tabs, each on its own axis: return, then threshold I(k).
+        for tab in ("return", "threshold"):
+            page.page.mouse.click(*TAB_POSITIONS[tab])
+            check_views_drawn(page, page.settled(), blank_allowed=0.1)
+            keep(page, tmp_path, f"dashboard-{tab}.png")
+        page.browser.close()
+
+
+def test_run_without_elimination_fills_its_panels(chromium, playwright_instance, tmp_path):
+    path = tmp_path / "baseline.rrd"
+    config = TrainConfig(episodes=100, elimination=EliminationConfig(enabled=False))
+    train(config, recorder=RunRecorder(path))
+    with web_view([path]) as url:
+        page = Page(playwright_instance, chromium, url, tmp_path)
+        image = page.paused_at_the_end()
+        check_views_drawn(page, image, blank_allowed=0.3)  # margins beside the square maps
+        check_paused_on_the_last_episode(image)
+        keep(page, tmp_path, "dashboard-no-elimination.png")
+        page.browser.close()
+
+
+def test_comparison_shows_the_runs_side_by_side(chromium, playwright_instance, full_run, tmp_path):
+    from viz import compare_recordings
+
+    baseline = tmp_path / "baseline.rrd"
+    config = TrainConfig(episodes=100, elimination=EliminationConfig(enabled=False))
+    train(config, recorder=RunRecorder(baseline))
+    comparison = compare_recordings([baseline, full_run], tmp_path / "comparison.rrd")
+    with web_view([comparison]) as url:
+        page = Page(playwright_instance, chromium, url, tmp_path)
+        image = page.paused_at_the_end()
+        check_views_drawn(page, image, blank_allowed=0.3)  # margins beside the square maps
+        check_paused_on_the_last_episode(image)
+        keep(page, tmp_path, "dashboard-compare.png")
+        page.browser.close()
+
+
+class EliminationWatcher:
+    """A recorder that notes after which episode each robot first eliminated each state."""
+
+    def on_run_start(self, info) -> None:
+        self.grid, self.agents = info.grid, info.agents
+        self.eliminated_at = np.zeros((len(info.agents), info.grid.size), dtype=np.int64)
+
+    def on_episode_start(self, episode, cells) -> None:
+        pass
+
+    def on_step(self, step, cells) -> None:
+        pass
+
+    def on_episode_end(self, episode, learners, rows) -> None:
+        for index, robot in enumerate(self.agents):
+            new = learners[robot].eliminated & (self.eliminated_at[index] == 0)
+            self.eliminated_at[index][new] = episode
+
+    def on_run_end(self, completed) -> None:
+        pass
+
+
+def trained_experiment(configs: list[TrainConfig], runs: int):
+    """Real runs of ``configs`` through ``train``: ``(grid, agents, table, eliminated_at)``."""
+    import polars as pl
+
+    from ose_marl.tables import EXPERIMENT_SCHEMA
+
+    frames, eliminated_at = [], {}
+    for config in configs:
+        at = []
+        for run in range(runs):
+            watcher = EliminationWatcher()
+            result = train(config.with_seed(config.seed + run), recorder=watcher)
+            start = config.elimination.start if config.elimination.enabled else None
+            frames.append(
+                result.episodes.with_columns(
+                    pl.lit(config.label).alias("config"),
+                    pl.lit(config.learner.algorithm).alias("algorithm"),
+                    pl.lit(start, pl.Int64).alias("elimination_start"),
+                    pl.lit(run, pl.Int64).alias("run"),
+                    pl.lit(config.seed + run, pl.Int64).alias("seed"),
+                )
+            )
+            at.append(watcher.eliminated_at)
+        eliminated_at[config.label] = np.stack(at)
+    table = pl.concat(frames).select(EXPERIMENT_SCHEMA.keys()).cast(EXPERIMENT_SCHEMA)
+    return watcher.grid, watcher.agents, table, eliminated_at
+
+
+def test_experiment_shows_where_elimination_cuts(chromium, playwright_instance, tmp_path):
+    from viz import read_experiment, record_experiment
+
+    base = TrainConfig(episodes=60)
+    configs = [
+        replace(base, elimination=EliminationConfig(enabled=False)),
+        # low thresholds, so that some runs fail (7 of 30, and 1 of 30, with the fast engine)
+        replace(base, elimination=EliminationConfig(start=3, initial_threshold=16.0)),
+        replace(base, elimination=EliminationConfig(start=5, initial_threshold=20.0)),
+    ]
+    grid, agents, table, eliminated_at = trained_experiment(configs, runs=30)
+    path = record_experiment(
+        path=tmp_path / "experiment.rrd",
+        grid=grid,
+        agents=agents,
+        table=table,
+        eliminated_at=eliminated_at,
+    )
+    assert sum(read_experiment(path).failed.values()) > 0, "no failed run to show"
+    with web_view([path]) as url:
+        page = Page(playwright_instance, chromium, url, tmp_path)
+        image = page.paused_at_the_end()
+        check_views_drawn(page, image, blank_allowed=0.15)
+        check_paused_on_the_last_episode(image)
+        keep(page, tmp_path, "dashboard-experiment.png")
+        page.browser.close()
