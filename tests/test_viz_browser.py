@@ -317,6 +317,7 @@ def trained_experiment(configs: list[TrainConfig], runs: int):
     """Real runs of ``configs`` through ``train``: ``(grid, agents, table, eliminated_at)``."""
     import polars as pl
 
+    from envs.maps import shortest_paths
     from ose_marl.tables import EXPERIMENT_SCHEMA
 
     frames, eliminated_at = [], {}
@@ -333,6 +334,14 @@ def trained_experiment(configs: list[TrainConfig], runs: int):
                     pl.lit(start, pl.Int64).alias("elimination_start"),
                     pl.lit(run, pl.Int64).alias("run"),
                     pl.lit(config.seed + run, pl.Int64).alias("seed"),
+                    pl.lit(config.baseline_label).alias("baseline"),
+                    pl.col("robot")
+                    .replace_strict(
+                        [f"robot_{i}" for i in range(config.map.n_robots)],
+                        shortest_paths(config.map).tolist(),
+                        return_dtype=pl.Int64,
+                    )
+                    .alias("shortest_path"),
                 )
             )
             at.append(watcher.eliminated_at)
