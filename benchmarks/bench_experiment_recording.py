@@ -23,9 +23,9 @@ import polars as pl
 import rerun as rr
 from machine import describe_machine
 
-from envs.maps import load_map
-from ose_marl.config import ALGORITHM_LABELS, ALGORITHMS
-from ose_marl.experiment import PAPER_STARTS
+from envs.maps import load_map, shortest_paths
+from ose_marl.config import ALGORITHMS
+from ose_marl.paper import PAPER_STARTS
 from ose_marl.tables import EXPERIMENT_SCHEMA
 from viz import read_experiment, record_experiment
 
@@ -36,14 +36,15 @@ TARGET_MB = 50
 
 
 def label(algorithm: str, start: int | None) -> str:
-    name = ALGORITHM_LABELS[algorithm]
+    name = ALGORITHMS[algorithm]
     return name if start is None else f"OSE-{name} p={start}"
 
 
 def synthetic_protocol(runs: int, seed: int = 0):
     """``(grid, agents, table, eliminated_at)`` shaped like the protocol's experiment."""
     rng = np.random.default_rng(np.random.SeedSequence(seed))
-    grid = load_map("paper").cell_grid()
+    grid_map = load_map("paper")
+    grid, shortest = grid_map.cell_grid(), shortest_paths(grid_map)
     agents = tuple(f"robot_{i}" for i in range(ROBOTS))
     shape = (runs, EPISODES, ROBOTS)
     episode = np.arange(1, EPISODES + 1)
@@ -65,6 +66,7 @@ def synthetic_protocol(runs: int, seed: int = 0):
                         "config": pl.Series([name] * n),
                         "algorithm": pl.Series([algorithm] * n),
                         "elimination_start": pl.Series([start] * n, dtype=pl.Int64),
+                        "baseline": pl.Series([label(algorithm, None)] * n),
                         "run": run_index,
                         "seed": run_index,
                         "episode": episode_index,
@@ -79,6 +81,7 @@ def synthetic_protocol(runs: int, seed: int = 0):
                         ),
                         "eliminated": np.zeros(n, dtype=np.int64),
                         "insignificant": np.zeros(n, dtype=np.int64),
+                        "shortest_path": shortest[robot_index],
                     }
                 )
             )
