@@ -6,7 +6,7 @@ to 100 x 100 cells with 32 robots, and on each rung measures, for both algorithm
 and OSE in each of the given readings:
 
 - success: the fraction of runs in which every robot reached the goal in the final episode, with
-  its Wilson interval;
+  its Wilson interval, and the share of the robots that did;
 - the paired excess difference (SPEC 4.1): OSE's run excess minus the baseline's on the same
   seeds, with its bootstrap interval, and the same relative to the baseline's excess (the
   figure's y), bootstrapped as a ratio of paired means;
@@ -19,8 +19,8 @@ paper's 500 on its 10 x 10 grid. A robot in a bigger world needs more steps per 
 first episodes explore most of the world before they find the goal) but not more episodes:
 with this rule the baseline of either algorithm reached the goal with every robot in the final
 episode of every run we ran on every rung of the default ladder, its steps per episode falling
-10- to 40-fold from the first episode to the last. A tighter ``max_cycles`` (50 x the side) left
-half the robots of the 100 x 100 rung short of the goal after 100 episodes.
+about 10- to 45-fold from the first episode to the last. A tighter ``max_cycles`` (50 x the
+side) left half the robots of the 100 x 100 rung short of the goal after 100 episodes.
 
 **The default ladder** (:data:`LADDER`) alternates two generated kinds, ``random`` (20% obstacle
 cells) and ``rooms`` (7 x 7 rooms joined by doors), after the paper's map, with
@@ -95,6 +95,7 @@ SCALING_SCHEMA: dict[str, pl.DataType] = {
     "success_rate": pl.Float64(),
     "success_low": pl.Float64(),
     "success_high": pl.Float64(),
+    "robots_at_goal": pl.Float64(),  # share of the robots at the goal in the final episode
     "excess_steps": pl.Float64(),
     "excess_steps_low": pl.Float64(),
     "excess_steps_high": pl.Float64(),
@@ -286,7 +287,7 @@ def _run_rung(rung, world, base, readings, runs, confidence, options) -> list[di
             eliminated[config.label] = float(mask.sum(axis=-1).mean() / free.sum())
     episodes = pl.concat(tables)
     summary = summarize(episodes, window=WINDOW, confidence=confidence)
-    config = rung_config(world, base)
+    rule = rung_config(world, base)
     rows = []
     for row in summary.iter_rows(named=True):
         label = row["config"]
@@ -304,8 +305,8 @@ def _run_rung(rung, world, base, readings, runs, confidence, options) -> list[di
                 "width": world.width,
                 "free_cells": int(free.sum()),
                 "robots": world.n_robots,
-                "episodes": config.episodes,
-                "max_cycles": config.max_cycles,
+                "episodes": rule.episodes,
+                "max_cycles": rule.max_cycles,
                 "config": label,
                 "algorithm": row["algorithm"],
                 "reading": reading_of[label],
@@ -313,6 +314,9 @@ def _run_rung(rung, world, base, readings, runs, confidence, options) -> list[di
                 "success_rate": row["success_rate"],
                 "success_low": row["success_low"],
                 "success_high": row["success_high"],
+                "robots_at_goal": part.filter(pl.col("episode") == rule.episodes)["reached_goal"]
+                .cast(pl.Float64)
+                .mean(),
                 "excess_steps": row["excess_steps"],
                 "excess_steps_low": row["excess_steps_low"],
                 "excess_steps_high": row["excess_steps_high"],
@@ -421,7 +425,9 @@ def scaling_markdown(
         f"success rate, percentile bootstrap for the rest). Readings of OSE: {shown}. "
         f"{seconds:.0f} s wall in all.",
         "",
-        "Δ excess: OSE's excess steps per robot and episode (episodes 1..W) minus its "
+        "Sp: the runs in which every robot reached the goal in the final episode; robots: the "
+        "share of the robots that did. Δ excess: OSE's excess steps per robot and episode "
+        "(episodes 1..W) minus its "
         "baseline's on the same seeds; relative: divided by the baseline's excess (negative: "
         "OSE wastes fewer steps). Eliminated: the share of the free cells a robot had "
         "eliminated at the end of its run.",
@@ -429,8 +435,8 @@ def scaling_markdown(
         "![Relative paired excess difference over the number of free cells](scaling.png)",
         "",
     ]
-    headers = ["map", "configuration", "Sp", "excess", "Δ excess", "relative", "eliminated"]
-    headers += ["wall s"]
+    headers = ["map", "configuration", "Sp", "robots", "excess", "Δ excess", "relative"]
+    headers += ["eliminated", "wall s"]
     for algorithm, name in ALGORITHMS.items():
         part = table.filter(pl.col("algorithm") == algorithm).sort("rung", "reading")
         if part.is_empty():
@@ -440,6 +446,7 @@ def scaling_markdown(
                 row["map"],
                 row["config"],
                 _interval(row["success_rate"], row["success_low"], row["success_high"], ".0%"),
+                f"{row['robots_at_goal']:.0%}",
                 _interval(*_columns(row, "excess_steps"), ".1f"),
                 _interval(*_columns(row, "delta_excess"), "+.1f"),
                 _interval(*_columns(row, "relative_delta"), "+.0%"),

@@ -145,6 +145,8 @@ def test_baselines_have_no_difference_and_ose_rows_have_intervals(study):
         assert row["relative_delta_low"] <= row["relative_delta"] <= row["relative_delta_high"]
         assert 0 < row["eliminated_fraction"] < 1  # p = 5 eliminates within 100 episodes
         assert row["success_low"] <= row["success_rate"] <= row["success_high"]
+        # Every robot of a successful run is at the goal: the share is at least the success.
+        assert row["success_rate"] <= row["robots_at_goal"] <= 1
 
 
 def test_the_report_shows_every_configuration_and_the_figure(study):
