@@ -507,9 +507,17 @@ def plot_scaling(
     success_axes.set_ylabel(f"runs with every robot at the goal, % ({confidence:.0%} Wilson)")
     success_axes.set_ylim(-5, 105)
     success_axes.set_title("Success in the final episode", loc="left")
+    worlds = table.select("free_cells", "map", "height", "width").unique().sort("free_cells")
+    ticks = worlds["free_cells"].to_list()
+    names = [
+        f"{name.split('-')[0]}\n{height}x{width}\n{cells}"
+        for cells, name, height, width in worlds.iter_rows()
+    ]
     for axes in (relative_axes, success_axes):
         axes.set_xscale("log")
-        axes.set_xlabel("free cells (log scale)")
+        axes.set_xticks(ticks, names, fontsize="x-small")
+        axes.minorticks_off()
+        axes.set_xlabel("the world and its free cells (log scale)")
         axes.grid(True, alpha=0.3)
         axes.legend(fontsize="small")
     return save_png(figure, path, dpi=dpi)
