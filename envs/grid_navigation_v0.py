@@ -11,7 +11,7 @@
 | Action Values      | Discrete(5): 0 N, 1 S, 2 W, 3 E, 4 STAY                         |
 | Observation Shape  | () `cell`, (H * W,) `one_hot`, (3, 5, 5) `local`                |
 | Observation Values | the robot's cell; its one-hot; an egocentric window             |
-| State Shape        | (H, W) int8                                                     |
+| State Shape        | (H, W) int8 (int32 beyond 125 robots)                           |
 | State Values       | 0 free, 1 obstacle, 2 goal, 3 + i robot i                       |
 | Registered as      | `pettingzoo.make("parallel", "ose/GridNavigation-v0")`          |
 
@@ -36,6 +36,7 @@ from pettingzoo.utils import parallel_to_aec, wrappers
 
 from envs.core import (
     N_ACTIONS,
+    NO_ROBOT,
     Action,
     Cell,
     action_targets,
@@ -207,7 +208,8 @@ class raw_env(ParallelEnv):
 
     ## State
     ``state()`` is the whole grid, ``(H, W)`` int8: 0 free, 1 obstacle, 2 goal, 3 + i robot i
-    (finished robots are gone). ``state_space`` is the matching ``Box(0, 2 + n_robots)``.
+    (finished robots are gone); int32 from 126 robots on, where int8 would overflow.
+    ``state_space`` is the matching ``Box(0, 2 + n_robots)``.
 
     ## Starting State
     Every robot on its start cell as the map's digits say, and nothing is random:
@@ -333,10 +335,13 @@ class raw_env(ParallelEnv):
             a: self._make_observation_space(height, width) for a in self.possible_agents
         }
         self._action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
-        self.state_space = spaces.Box(
-            low=0, high=Cell.ROBOT + n_robots - 1, shape=(height, width), dtype=np.int8
-        )
-        self._base_state = grid.cell_grid()
+        top = Cell.ROBOT + n_robots - 1
+        state_dtype = np.int8 if top <= np.iinfo(np.int8).max else np.int32
+        self.state_space = spaces.Box(low=0, high=top, shape=(height, width), dtype=state_dtype)
+        self._base_state = grid.cell_grid().astype(state_dtype)
+        # The collision rule's per-cell scratch, kept so that a step allocates none of the grid's
+        # size (envs.core.resolve_moves_into leaves it all NO_ROBOT again).
+        self._claim = np.full(height * width, NO_ROBOT, dtype=np.int64)
         self._action_targets = action_targets(height, width)
         # Per-cell values handed out every step, built once so that a step allocates little.
         self._cell_obs = [np.int64(cell) for cell in range(height * width)]
@@ -481,7 +486,9 @@ class raw_env(ParallelEnv):
 
         grid = self.grid_map
         # Finished robots are passed as not live: they hold no tile and block nobody.
-        cells, bumped, reached = resolve_moves(self._cells, chosen, live, grid.obstacle, grid.goal)
+        cells, bumped, reached = resolve_moves(
+            self._cells, chosen, live, grid.obstacle, grid.goal, self._claim
+        )
         reward_array = step_rewards(bumped, reached, *self.reward_values)
         self._cells = cells
         self._steps += 1
@@ -560,7 +567,8 @@ class raw_env(ParallelEnv):
         return {agent: block[k] for k, agent in enumerate(agents)}
 
     def state(self) -> np.ndarray:
-        """The whole grid, ``(H, W)`` int8: 0 free, 1 obstacle, 2 goal, 3 + i robot i."""
+        """The whole grid, ``(H, W)`` int8 (int32 beyond 125 robots, as ``state_space`` says): 0
+        free, 1 obstacle, 2 goal, 3 + i robot i."""
         self._require_reset("state")
         grid = self._base_state.copy()
         flat = grid.reshape(-1)

@@ -38,7 +38,7 @@ BACKENDS = ("local", "ray")
 #: Tasks per worker the runs are split into, so that no worker idles while another finishes.
 TASKS_PER_WORKER = 4
 #: Largest chunk of runs in one fast-engine task (keeps the progress bar moving).
-MAX_FAST_CHUNK = 50
+MAX_FAST_CHUNK = 200
 #: How often a worker checks that its parent still runs.
 ORPHAN_CHECK_SECONDS = 0.25
 

@@ -8,6 +8,8 @@ both, in every process. (numpy's own Generators cannot be held in arrays inside 
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numba
 import numpy as np
 
@@ -22,9 +24,20 @@ _TWO_POW_MINUS_53 = 1.0 / 9007199254740992.0
 
 
 def robot_states(seed: int, n_robots: int) -> np.ndarray:
-    """The generator states of a run's robots: ``(n_robots, 4)`` uint64, robot i's in row i."""
+    """The generator states of a run's robots: ``(n_robots, 4)`` uint64, robot i's in row i.
+
+    A fresh array each call (drawing advances a state in place); an experiment asks for the same
+    seeds once per configuration, so the derivation is cached.
+    """
+    return _derived_states(seed, n_robots).copy()
+
+
+@lru_cache(maxsize=1 << 14)
+def _derived_states(seed: int, n_robots: int) -> np.ndarray:
     children = np.random.SeedSequence(seed).spawn(n_robots)
-    return np.stack([child.generate_state(4, np.uint64) for child in children])
+    states = np.stack([child.generate_state(4, np.uint64) for child in children])
+    states.flags.writeable = False
+    return states
 
 
 @numba.njit(cache=True, inline="always")

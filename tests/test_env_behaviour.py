@@ -287,6 +287,26 @@ def test_state_is_the_grid_with_robots() -> None:
     assert (env.state_space.low.min(), env.state_space.high.max()) == (0, 4)
 
 
+@pytest.mark.parametrize(("robots", "dtype"), [(125, np.int8), (126, np.int32), (200, np.int32)])
+def test_state_holds_every_robot_beyond_int8(robots: int, dtype) -> None:
+    # One row of starts "@@@...", the goal at the far end of an open corridor below it: robot i
+    # starts at column i of row 0, so its code 3 + i is there (125 robots: codes up to 127, the
+    # most int8 holds).
+    text = "@" * robots + "\n" + "." * (robots - 1) + "G\n"
+    env = grid_navigation_v0.parallel_env(map=text)
+    env.reset()
+    state = env.state()
+    assert state.dtype == dtype == env.state_space.dtype
+    assert state[0].tolist() == [3 + i for i in range(robots)]
+    assert env.state_space.contains(state)
+    assert env.state_space.high.max() == 2 + robots
+    # Everyone moves south: robot i lands on row 1, column i (the last one on the goal, gone).
+    env.step({agent: int(Action.S) for agent in env.agents})
+    state = env.state()
+    assert state[0].tolist() == [0] * robots
+    assert state[1].tolist() == [3 + i for i in range(robots - 1)] + [2]
+
+
 def test_geometry_for_learners_matches_core_and_survives_the_aec_wrappers() -> None:
     aec = grid_navigation_v0.env(map="rooms")
     geometry = aec.unwrapped
