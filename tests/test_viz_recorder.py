@@ -7,7 +7,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -27,6 +27,7 @@ from viz import (
     RunRecorder,
     load_recording,
     paths,
+    read_aggregates,
     read_masks,
     read_metrics,
     read_run_config,
@@ -141,6 +142,46 @@ def drive_fake_run(
         rows = [fake_row(k, "robot_0", 3, threshold), fake_row(k, "robot_1", 2, threshold)]
         recorder.on_episode_end(k, learners, rows)
     recorder.on_run_end(True)
+
+
+def blueprint_entities(path: Path) -> dict[str, dict]:
+    """The finished recording's blueprint: entity (``container/...``, ``view/...``) -> columns."""
+    reader = RrdReader(path)
+    entities: dict[str, dict] = {}
+    for chunk in reader.stream(store=reader.blueprints()[-1]):
+        batch = chunk.to_record_batch()
+        columns = {n: batch.column(n)[-1].as_py() for n in batch.schema.names if ":" in n}
+        entities.setdefault(chunk.entity_path.lstrip("/"), {}).update(columns)
+    return entities
+
+
+def tab_bars(path: Path) -> list[tuple[list[str], str | None]]:
+    """Every tab container of the blueprint: its tabs' names in order, and the active tab's."""
+    entities = blueprint_entities(path)
+
+    def name(entity: str) -> str:
+        columns = entities[entity]
+        names = columns.get("ContainerBlueprint:display_name") or columns.get(
+            "ViewBlueprint:display_name"
+        )
+        return names[0] if names else "?"
+
+    bars = []
+    for columns in entities.values():
+        if columns.get("ContainerBlueprint:container_kind") == [1]:  # Tabs
+            tabs = [name(child) for child in columns["ContainerBlueprint:contents"]]
+            active = columns.get("ContainerBlueprint:active_tab")
+            bars.append((tabs, name(active[0]) if active else None))
+    return bars
+
+
+def view_names(path: Path) -> list[str]:
+    """Every view's name, duplicates kept."""
+    return [
+        columns["ViewBlueprint:display_name"][0]
+        for columns in blueprint_entities(path).values()
+        if "ViewBlueprint:display_name" in columns
+    ]
 
 
 def test_mask_tells_eliminated_free_cells_from_eliminated_obstacles():
@@ -333,6 +374,114 @@ def test_record_steps_off_sends_no_positions(tmp_path: Path):
 def test_a_bad_live_address_is_refused_before_training(live, message):
     with pytest.raises(ValueError, match=message):
         RunRecorder("x.rrd", live=live)
+
+
+# --- many robots: the layout at scale and the aggregates --------------------------------------
+
+MANY = tuple(f"robot_{i}" for i in range(5))
+#: robot -> the cells it has eliminated after episode 1, 2, 3 (cell 5 is an obstacle).
+ELIMINATED = {
+    "robot_0": ([], [0], [0, 1]),
+    "robot_1": ([5], [5], [5]),
+    "robot_2": ([], [0], [0]),
+    "robot_3": ([], [], [0, 5]),
+    "robot_4": ([], [], []),
+}
+
+
+def drive_many_robots(recorder: RunRecorder, episodes: int = 3) -> None:
+    """Five robots on the 3 x 4 world; robot_i's V is ``k * i`` everywhere after episode k and
+    it takes ``2 + i`` steps (robots 0-2 reach the goal: fewer than 5 steps)."""
+    recorder.on_run_start(replace(fake_info(), agents=MANY, start_cells={}))
+    for k in range(1, episodes + 1):
+        recorder.on_episode_start(k, dict.fromkeys(MANY, 0))
+        recorder.on_step(k, dict.fromkeys(MANY, 4))
+        learners = {
+            robot: fake_learner(ELIMINATED[robot][k - 1], k * i) for i, robot in enumerate(MANY)
+        }
+        rows = [fake_row(k, robot, 2 + i) for i, robot in enumerate(MANY)]
+        recorder.on_episode_end(k, learners, rows)
+    recorder.on_run_end(True)
+
+
+def test_eliminated_by_counts_the_robots_that_eliminated_each_cell(tmp_path: Path):
+    path = tmp_path / "many.rrd"
+    drive_many_robots(RunRecorder(path))
+    counts = read_aggregates(path)[paths.ELIMINATED_BY]  # (episodes, 3, 4)
+    assert counts.shape == (3, 3, 4)
+    expected = np.zeros((3, 12))
+    expected[0, 5] = 1  # robot_1
+    expected[1, 0], expected[1, 5] = 2, 1  # robots 0 and 2; robot_1
+    expected[2, 0], expected[2, 1], expected[2, 5] = 3, 1, 2  # robots 0, 2, 3; 0; 1 and 3
+    np.testing.assert_array_equal(counts.reshape(3, 12), expected)
+    # V of robot_i is k * i: the mean over robots 0..4 is 2k everywhere
+    mean_value = read_aggregates(path)[paths.MEAN_VALUE]
+    np.testing.assert_array_equal(mean_value[:, 0, 0], [2.0, 4.0, 6.0])
+    assert np.all(mean_value == mean_value[:, :1, :1])
+    scale = static_columns(path, "/" + paths.aggregate_entity(paths.ELIMINATED_BY))
+    assert scale["DepthImage:depth_range"] == [[0.0, 5.0]]
+
+
+def test_aggregate_curves_are_mean_min_max_and_the_goal_fraction(tmp_path: Path):
+    path = tmp_path / "many.rrd"
+    drive_many_robots(RunRecorder(path), episodes=2)
+    logged = {}
+    for chunk in RrdReader(path).stream():
+        entity = chunk.entity_path.lstrip("/")
+        if entity.startswith(f"{paths.AGGREGATE}/metrics/") and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            logged[entity] = batch.column("Scalars:scalars").to_pylist()
+    steps = paths.aggregate_metric_entity("steps")
+    assert logged[steps] == [[4.0, 2.0, 6.0]] * 2  # 2 + i steps for i = 0..4
+    assert logged[paths.aggregate_metric_entity("return")] == [[-4.0, -6.0, -2.0]] * 2
+    assert logged[paths.aggregate_metric_entity(paths.GOAL_FRACTION)] == [[0.6]] * 2
+    series = static_columns(path, "/" + steps)
+    assert series["SeriesLines:names"] == ["mean", "min", "max"]
+
+
+def test_few_robots_keep_their_rows_and_log_no_aggregates(tmp_path: Path):
+    path = tmp_path / "two.rrd"
+    drive_fake_run(RunRecorder(path))
+    assert not any(c.entity_path.startswith("/aggregate") for c in RrdReader(path).stream())
+    assert read_aggregates(path) == {}
+    # the paper's layout: no robot tabs, only the map's and the metrics' tab bars
+    assert sorted(tabs for tabs, _ in tab_bars(path)) == [
+        ["map & paths", "run"],
+        ["steps per episode", "return", "eliminated states", "threshold I(k)", "epsilon"],
+    ]
+    names = view_names(path)
+    assert sorted(name for name in names if name.startswith("robot_0")) == [
+        "robot_0: V(s)", "robot_0: eliminated", "robot_0: insignificance",
+    ]  # fmt: skip
+    assert names.count("steps per episode") == 1
+
+
+def test_many_robots_get_a_tab_each_after_the_aggregates(tmp_path: Path):
+    path = tmp_path / "many.rrd"
+    drive_many_robots(RunRecorder(path))
+    bars = sorted(tab_bars(path))
+    assert bars == [
+        (["all robots", *MANY], "all robots"),
+        (["map & paths", "run"], None),
+        (
+            [
+                "steps per episode: mean, min, max over robots",
+                "return: mean, min, max over robots",
+                "eliminated states: mean, min, max over robots",
+                "robots at the goal (fraction)",
+                "threshold I(k)",
+                "epsilon",
+            ],
+            None,
+        ),
+    ]
+    names = view_names(path)
+    assert {"all robots: mean V(s)", "all robots: eliminated by how many robots"} <= set(names)
+    # every robot keeps its row and its own curves, in its tab
+    assert names.count("steps per episode") == len(MANY)
+    assert names.count("robot_4: eliminated") == 1
+    _, ranges, _ = blueprint_parts(path)
+    assert ranges["steps per episode: mean, min, max over robots"] == pytest.approx([0.0, 6.3])
 
 
 # --- a real short training run -----------------------------------------------------------------

@@ -8,7 +8,18 @@ A run (:func:`run_blueprint`), robots top to bottom on the left, shared panels o
     | robot_2: ...                               | steps | return | ...     |
     +--------------------------------------------+--------------------------+
 
-Without elimination a robot's row is its V(s) alone (the other two would stay empty). A comparison
+Without elimination a robot's row is its V(s) alone (the other two would stay empty).
+
+A run with more than :data:`MANY_ROBOTS` robots (:func:`scale_blueprint`) has no room for a row per
+robot: the left side becomes tabs, a tab bar that selects the robot::
+
+    +--------------------------------------------+--------------------------+
+    | [all robots] [robot_0] [robot_1] ...        | map & paths | run       |
+    | mean V(s)             | eliminated by how   +--------------------------+
+    | over robots           | many robots (0..N)  | steps: mean, min, max | |
+    +--------------------------------------------+--------------------------+
+
+where a robot's tab holds its row above its own curves. A comparison
 (:func:`comparison_blueprint`) puts one column of V(s) and masks per run side by side above the
 overlaid learning curves; an experiment (:func:`experiment_blueprint`) has one tab with every
 configuration's curves, then one tab per configuration with elimination (its heatmaps, its curve
@@ -36,6 +47,12 @@ PLOTTED_METRICS = (
     ("return", "return", "RightBottom"),
     ("eliminated", "eliminated states", "LeftTop"),
 )
+#: The aggregate curves of a run at scale (``aggregate/metrics/<metric>``), as above.
+SPREAD_PLOTS = (
+    ("steps", "steps per episode: mean, min, max over robots", "RightTop"),
+    ("return", "return: mean, min, max over robots", "RightBottom"),
+    ("eliminated", "eliminated states: mean, min, max over robots", "LeftTop"),
+)
 #: The overlaid curves of a comparison: metric, title, legend corner.
 COMPARED_PLOTS = (
     ("steps", "steps per episode (mean over robots)", "RightTop"),
@@ -51,10 +68,20 @@ PANEL_GAP = 1.5
 #: Replaying a finished recording takes about a second at this many episodes per second.
 MIN_REPLAY_FPS = 10.0
 
+#: A run with more robots than this gets the layout at scale (:func:`scale_blueprint`): at the
+#: paper's 3 robots a row of maps per robot reads well; five rows of three maps in the left 60% of
+#: a 1440 x 900 window leave each map about 130 pixels, too small for a 10 x 10 map's labels.
+MANY_ROBOTS = 4
+
 #: Headroom of a finished recording's plots around its data, as a fraction of the data's span.
 PLOT_MARGIN = 0.05
 
 Range = tuple[float, float]
+
+
+def at_scale(robots: int) -> bool:
+    """Whether a run of ``robots`` robots gets the layout at scale (and its aggregates)."""
+    return robots > MANY_ROBOTS
 
 
 def padded(low: float, high: float) -> Range:
@@ -147,11 +174,7 @@ def metrics_panel(
         for metric, title, corner in PLOTTED_METRICS
         if elimination or metric != "eliminated"
     ]
-    if elimination:
-        threshold = paths.query(paths.metric_entity(None, "threshold"))
-        views.append(plot([threshold], "threshold I(k)", "RightTop"))
-    views.append(plot([paths.query(paths.metric_entity(None, "epsilon"))], "epsilon", "RightTop"))
-    return rrb.Tabs(*views)
+    return rrb.Tabs(*views, *shared_plots(elimination=elimination))
 
 
 def map_panel() -> rrb.Tabs:
@@ -166,6 +189,102 @@ def map_panel() -> rrb.Tabs:
     )
 
 
+def shared_plots(*, elimination: bool) -> list[rrb.TimeSeriesView]:
+    """The threshold I(k) (with elimination) and epsilon, each on its own axis."""
+    views = []
+    if elimination:
+        threshold = paths.query(paths.metric_entity(None, "threshold"))
+        views.append(plot([threshold], "threshold I(k)", "RightTop"))
+    views.append(plot([paths.query(paths.metric_entity(None, "epsilon"))], "epsilon", "RightTop"))
+    return views
+
+
+def aggregate_view(image: str, title: str, shape: tuple[int, int]) -> rrb.Spatial2DView:
+    """An aggregate over the robots with the map's obstacles and goal on top, and its scale."""
+    scale = paths.VALUE if image == paths.MEAN_VALUE else image
+    return rrb.Spatial2DView(
+        origin="/",
+        contents=[
+            paths.query(paths.aggregate_entity(image), recursive=True),
+            paths.query(paths.scale_entity(scale), recursive=True),
+        ],
+        name=f"all robots: {title}",
+        visual_bounds=map_bounds(shape, scale=True),
+    )
+
+
+def all_robots_tab(shape: tuple[int, int], *, elimination: bool) -> rrb.Horizontal:
+    """Mean V(s) over the robots and, with elimination, how many robots eliminated each cell."""
+    views = [aggregate_view(paths.MEAN_VALUE, "mean V(s)", shape)]
+    if elimination:
+        views.append(aggregate_view(paths.ELIMINATED_BY, "eliminated by how many robots", shape))
+    return rrb.Horizontal(*views, name="all robots")
+
+
+def robot_tab(
+    robot: str,
+    shape: tuple[int, int],
+    *,
+    elimination: bool,
+    ranges: dict[str, Range] | None = None,
+) -> rrb.Vertical:
+    """One robot's row of maps above its own curves."""
+    ranges = ranges or {}
+    curves = [
+        plot([paths.query(paths.metric_entity(robot, metric))], title, corner, ranges.get(metric))
+        for metric, title, corner in PLOTTED_METRICS
+        if elimination or metric != "eliminated"
+    ]
+    return rrb.Vertical(
+        robot_row(robot, shape, elimination=elimination),
+        rrb.Horizontal(*curves),
+        row_shares=[3, 2],
+        name=robot,
+    )
+
+
+def spread_panel(*, elimination: bool, ranges: dict[str, Range] | None = None) -> rrb.Tabs:
+    """The mean, min and max over robots of each curve, robots at the goal, I(k) and epsilon."""
+    ranges = ranges or {}
+    views = [
+        plot(
+            [paths.query(paths.aggregate_metric_entity(metric))],
+            title,
+            corner,
+            ranges.get(metric),
+        )
+        for metric, title, corner in SPREAD_PLOTS
+        if elimination or metric != "eliminated"
+    ]
+    goal = paths.query(paths.aggregate_metric_entity(paths.GOAL_FRACTION))
+    views.append(plot([goal], "robots at the goal (fraction)", "RightBottom", (-0.05, 1.05)))
+    return rrb.Tabs(*views, *shared_plots(elimination=elimination))
+
+
+def scale_blueprint(
+    robots: Sequence[str],
+    shape: tuple[int, int],
+    *,
+    elimination: bool,
+    episodes: int | None = None,
+    ranges: dict[str, Range] | None = None,
+) -> rrb.Blueprint:
+    """The dashboard of a run with many robots: the aggregates, then a tab per robot, on the
+    left; the map and the aggregate curves on the right. Arguments as :func:`run_blueprint`."""
+    tabs = [all_robots_tab(shape, elimination=elimination)]
+    tabs += [robot_tab(robot, shape, elimination=elimination, ranges=ranges) for robot in robots]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Tabs(*tabs, active_tab=0),
+            rrb.Vertical(map_panel(), spread_panel(elimination=elimination, ranges=ranges)),
+            column_shares=[3, 2],
+        ),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        time_panel(episodes),
+    )
+
+
 def run_blueprint(
     robots: Sequence[str],
     shape: tuple[int, int],
@@ -174,10 +293,15 @@ def run_blueprint(
     episodes: int | None = None,
     ranges: dict[str, Range] | None = None,
 ) -> rrb.Blueprint:
-    """The dashboard of one run: live (``episodes=None``) or finished after ``episodes``.
+    """The dashboard of one run: live (``episodes=None``) or finished after ``episodes``; with
+    more than :data:`MANY_ROBOTS` robots, :func:`scale_blueprint`'s.
 
     ``ranges`` fixes a plot's y range (metric -> (low, high)), e.g. from the finished run's data.
     """
+    if at_scale(len(robots)):
+        return scale_blueprint(
+            robots, shape, elimination=elimination, episodes=episodes, ranges=ranges
+        )
     rows = [robot_row(robot, shape, elimination=elimination) for robot in robots]
     metrics = metrics_panel(robots, elimination=elimination, ranges=ranges)
     return rrb.Blueprint(

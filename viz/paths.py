@@ -98,6 +98,35 @@ def property_entity(name: str) -> str:
     return f"{PROPERTIES}/{name}"
 
 
+# --- a run with many robots: aggregates over its robots (relative to the run's root) -------------
+
+AGGREGATE = "aggregate"
+#: Per episode, ``aggregate/<image>``: how many robots have eliminated each cell (0..N, with the
+#: map's obstacles and goal drawn over it at ``.../map``), and V(s) averaged over the robots.
+ELIMINATED_BY, MEAN_VALUE = "eliminated_by", "mean_value"
+AGGREGATE_IMAGES = (ELIMINATED_BY, MEAN_VALUE)
+#: Per episode, ``aggregate/metrics/<name>``: three series, the mean, min and max over robots.
+SPREAD_METRICS = ("steps", "return", "eliminated")
+#: Per episode, ``aggregate/metrics/reached_goal``: the fraction of robots that reached the goal.
+GOAL_FRACTION = "reached_goal"
+SPREAD_SERIES = ("mean", "min", "max")
+
+
+def aggregate_entity(image: str, root: str = "") -> str:
+    """``aggregate/<image>``: one of :data:`AGGREGATE_IMAGES`."""
+    return under(root, f"{AGGREGATE}/{image}")
+
+
+def overlay_entity(image: str, root: str = "") -> str:
+    """The map's obstacles and goal drawn over an aggregate image (free cells transparent)."""
+    return under(root, f"{AGGREGATE}/{image}/map")
+
+
+def aggregate_metric_entity(name: str, root: str = "") -> str:
+    """``aggregate/metrics/<name>``: :data:`SPREAD_METRICS` or :data:`GOAL_FRACTION`."""
+    return under(root, f"{AGGREGATE}/metrics/{name}")
+
+
 # --- a comparison --------------------------------------------------------------------------------
 
 RUNS = "runs"

@@ -1,8 +1,8 @@
 """Read ose-marl recordings back into polars and numpy (for analysis, ``inspect`` and tests).
 
 Every kind has its readers: a run (:func:`load_recording`, :func:`read_metrics`,
-:func:`read_masks`, :func:`read_values`, :func:`read_run_config`), a comparison
-(:func:`read_comparison`) and an experiment (:func:`read_experiment`,
+:func:`read_masks`, :func:`read_values`, :func:`read_aggregates`, :func:`read_run_config`), a
+comparison (:func:`read_comparison`) and an experiment (:func:`read_experiment`,
 :func:`read_elimination_frequency`, :func:`read_learning_curves`); :func:`recording_kind` tells
 them apart. Everything goes through ``rerun.chunk.RrdReader``, which also reads a recording whose
 writer was killed (no footer): only the episodes whose data all reached the disk count as
@@ -83,6 +83,9 @@ class Recording:
     completed: bool | None
     """True/False as the run ended (``on_run_end``); None when the writer never got there."""
     has_footer: bool
+    aggregates: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    """image -> ``(n_episodes, H, W)`` float32 of a run with many robots (``eliminated_by``,
+    ``mean_value``; see :data:`viz.paths.AGGREGATE_IMAGES`); empty for a run without them."""
 
 
 @dataclass
@@ -339,6 +342,12 @@ def _run(
         for layer in layers
     ]
     found.append(set(store.scalars[paths.metric_entity(None, "epsilon", root)]))
+    aggregates = {
+        image: store.images[paths.aggregate_entity(image, root)]
+        for image in paths.AGGREGATE_IMAGES
+        if paths.aggregate_entity(image, root) in store.images
+    }
+    found += [set(entity) for entity in aggregates.values()]
     finished = sorted(set.intersection(*found))
     images: dict[str, dict[str, np.ndarray]] = {}
     for layer, (_, dtype) in IMAGE_ARCHETYPES.items():
@@ -362,6 +371,11 @@ def _run(
         images=images,
         completed=completed,
         has_footer=has_footer,
+        aggregates={
+            image: np.stack([entity[k] for k in finished])
+            for image, entity in aggregates.items()
+            if finished
+        },
     )
 
 
@@ -402,6 +416,12 @@ def read_masks(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
 def read_values(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """robot -> ``(n_episodes, H, W)`` float32: V(s) after each finished episode."""
     return load_recording(path).images[paths.VALUE]
+
+
+def read_aggregates(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """image -> ``(n_episodes, H, W)`` float32: a many-robot run's aggregates after each finished
+    episode (``eliminated_by``: how many robots eliminated the cell; ``mean_value``)."""
+    return load_recording(path).aggregates
 
 
 def read_run_config(path: str | os.PathLike[str]) -> dict[str, Any]:

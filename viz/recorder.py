@@ -26,7 +26,7 @@ from rerun.chunk import OptimizationProfile, RrdReader
 from envs.palette import robot_colour
 from ose_marl.recording import RunInfo
 from viz import paths, style, viewer
-from viz.blueprint import padded, run_blueprint
+from viz.blueprint import at_scale, padded, run_blueprint
 
 if TYPE_CHECKING:
     import subprocess
@@ -63,6 +63,16 @@ def describe_run(info: RunInfo) -> str:
         f"```\n{info.map_text.rstrip()}\n```\n\n"
         f"## Configuration\n\n```json\n{config}\n```\n"
     )
+
+
+def eliminated_by(eliminated: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
+    """``(H, W)`` float32: how many of the robots' flat ``(H*W,)`` masks hold each cell."""
+    return np.sum(eliminated, axis=0, dtype=np.float32).reshape(shape)
+
+
+def spread(values: list[float]) -> list[float]:
+    """The mean, min and max of one metric over the robots (``paths.SPREAD_SERIES``)."""
+    return [float(np.mean(values)), float(min(values)), float(max(values))]
 
 
 def finished_ranges(rows: list[dict[str, Any]]) -> dict[str, tuple[float, float]]:
@@ -139,6 +149,7 @@ class RunRecorder:
         self._stream: rr.RecordingStream | None = None
         self._info: RunInfo | None = None
         self._elimination = False
+        self._at_scale = False
         self._insignificance_top = 0.0
         self._last_step = 0
         self._steps: list[int] = []
@@ -163,6 +174,7 @@ class RunRecorder:
         self._path = path
         self._info = info
         self._elimination = bool(info.config["elimination"]["enabled"])
+        self._at_scale = at_scale(len(info.agents))
         stream = rr.RecordingStream(
             paths.APPLICATION_ID,
             recording_id=uuid.uuid4(),
@@ -256,6 +268,41 @@ class RunRecorder:
                 rr.SeriesLines(colors=[style.SHARED_SERIES_COLOUR], names=[names[name]]),
                 static=True,
             )
+        if self._at_scale:
+            self._log_aggregate_styles(info, low, high)
+
+    def _log_aggregate_styles(self, info: RunInfo, low: float, high: float) -> None:
+        """The aggregates' colormaps, scales, map overlays and series (runs with many robots)."""
+        stream = self._stream
+        assert stream is not None
+        robots = len(info.agents)
+        stream.log(paths.AGGREGATE, rr.AnnotationContext(style.OVERLAY_CLASSES), static=True)
+        images = [(paths.MEAN_VALUE, style.VALUE_COLORMAP, low, high)]
+        if self._elimination:
+            images.append((paths.ELIMINATED_BY, style.ELIMINATED_BY_COLORMAP, 0.0, robots))
+            self._log_scale(paths.ELIMINATED_BY, 0.0, robots, style.ELIMINATED_BY_COLORMAP)
+        for image, colormap, bottom, top in images:
+            stream.log(
+                paths.aggregate_entity(image),
+                rr.DepthImage.from_fields(colormap=colormap, depth_range=[bottom, top], meter=1.0),
+                static=True,
+            )
+            stream.log(
+                paths.overlay_entity(image),
+                rr.SegmentationImage(info.grid.astype(np.uint8), draw_order=1.0),
+                static=True,
+            )
+        for name in paths.SPREAD_METRICS:
+            stream.log(
+                paths.aggregate_metric_entity(name),
+                rr.SeriesLines(colors=style.SPREAD_COLOURS, names=paths.SPREAD_SERIES),
+                static=True,
+            )
+        stream.log(
+            paths.aggregate_metric_entity(paths.GOAL_FRACTION),
+            rr.SeriesLines(colors=[style.SPREAD_COLOURS[0]], names=["robots at the goal"]),
+            static=True,
+        )
 
     def _log_scale(self, layer: str, low: float, high: float, colormap) -> None:
         assert self._stream is not None and self._info is not None
@@ -330,7 +377,34 @@ class RunRecorder:
         for name in paths.RUN_METRICS:
             if first[name] is not None:
                 stream.log(paths.metric_entity(None, name), rr.Scalars(float(first[name])))
+        if self._at_scale:
+            self._log_aggregates(learners, rows)
         self._rows.extend(rows)
+
+    def _log_aggregates(self, learners: dict[str, Learner], rows: list[dict[str, Any]]) -> None:
+        """This episode's aggregates over the robots (runs with many robots)."""
+        stream, info = self._stream, self._info
+        assert stream is not None and info is not None
+        shape = info.grid.shape
+        robots = [row["robot"] for row in rows]
+        values = np.mean([learners[robot].values() for robot in robots], axis=0)
+        stream.log(
+            paths.aggregate_entity(paths.MEAN_VALUE),
+            rr.DepthImage(values.reshape(shape).astype(np.float32)),
+        )
+        if self._elimination:
+            masks = [np.asarray(learners[robot].eliminated, dtype=bool) for robot in robots]
+            stream.log(
+                paths.aggregate_entity(paths.ELIMINATED_BY),
+                rr.DepthImage(eliminated_by(masks, shape)),
+            )
+        for name in paths.SPREAD_METRICS:
+            stream.log(
+                paths.aggregate_metric_entity(name),
+                rr.Scalars(spread([float(row[name]) for row in rows])),
+            )
+        reached = float(np.mean([bool(row["reached_goal"]) for row in rows]))
+        stream.log(paths.aggregate_metric_entity(paths.GOAL_FRACTION), rr.Scalars(reached))
 
     def _send_positions(self, episode: int) -> None:
         """Send the episode's buffered positions: one row per step, empty once a robot has left."""

@@ -44,8 +44,14 @@ VALUE_COLORMAP = rr.components.Colormap.Viridis
 # background, and the labels give every non-zero counter's value.
 INSIGNIFICANCE_COLORMAP = rr.components.Colormap.Plasma
 FREQUENCY_COLORMAP = rr.components.Colormap.Inferno
+#: How many robots eliminated a cell, over [0, N]: black (none) to yellow (all), as the
+#: experiment's frequencies.
+ELIMINATED_BY_COLORMAP = rr.components.Colormap.Inferno
 #: The neutral colour of curves shared by all robots (threshold, epsilon).
 SHARED_SERIES_COLOUR = OBSTACLE_COLOUR
+#: The three series of an aggregate curve (``paths.SPREAD_SERIES``): the mean strong, the min and
+#: max lighter, so the mean reads as the curve and the others as its band.
+SPREAD_COLOURS = ((31, 119, 180), (158, 202, 225), (158, 202, 225))
 #: How far above a cell's centre its label's point sits (the label hangs below its point).
 LABEL_LIFT = 0.4
 #: Rows of a colour scale's ramp.
