@@ -532,7 +532,7 @@ def _size(text: str) -> tuple[int, int]:
 def command_inspect(args: argparse.Namespace) -> int:
     from viz.commands import inspect_recording
 
-    print(inspect_recording(args.recording))
+    print(inspect_recording(args.recording, details=args.details))
     return 0
 
 
@@ -933,6 +933,12 @@ def build_parser() -> ArgumentParser:
         description="Print a recording's run, configuration and eliminations.",
     )
     inspect.add_argument("recording", metavar="FILE.rrd")
+    inspect.add_argument(
+        "--details",
+        action="store_true",
+        help="a run with many robots or a large map is summarised; print its map text and "
+        "every episode's newly eliminated cells instead",
+    )
     inspect.set_defaults(handler=command_inspect)
 
     view = commands.add_parser(

@@ -84,7 +84,7 @@ def test_help_lists_every_config_flag_with_its_field_doc(command, capsys):
             ["--runs", "--rel-tol", "--abs-tol", "--workers", "--engine", "--resume", "--force"],
         ),
         ("maps", ["NAME"]),
-        ("inspect", ["FILE.rrd"]),
+        ("inspect", ["FILE.rrd", "--details"]),
         ("view", ["--web", "--port"]),
         (
             "ablation",

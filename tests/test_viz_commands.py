@@ -16,8 +16,9 @@ from urllib.parse import parse_qs, urlsplit
 
 import pytest
 from short_run import SHORT
+from test_viz_recorder import CONFIG, drive_many_robots
 
-from viz import RecordingError, commands, read_comparison, viewer
+from viz import RecordingError, RunRecorder, commands, read_comparison, viewer
 from viz.commands import compare_runs, inspect_recording, view_recordings, web_viewer_url
 
 REPO = Path(__file__).resolve().parents[1]
@@ -63,6 +64,42 @@ def test_inspect_prints_config_and_elimination_history(recorded):
             assert f"({row}, {col})" in section
         else:
             assert "no state eliminated" in section
+
+
+def test_inspect_summarises_a_run_with_many_robots(tmp_path):
+    path = tmp_path / "many.rrd"
+    drive_many_robots(RunRecorder(path))
+    text = inspect_recording(path)
+    lines = text.splitlines()
+    assert lines[2] == (
+        "map paper: 3 x 4, 10 free cells (goal included), 2 obstacles, goal at (2, 3)"
+    )
+    assert lines[3] == "5 robots: robot_0 ... robot_4"
+    map_text = CONFIG["map"]["text"]  # the config's map (the paper's), not the 3 x 4 grid
+    hidden = (
+        f"({len(map_text.splitlines())} lines, left out: `ose-marl inspect --details` prints them)"
+    )
+    assert f"  map.text = {hidden}" in lines
+    assert map_text.splitlines()[1] not in text
+    # cell 5 is the obstacle (1, 1); robots as in ELIMINATED
+    robots = [line for line in lines if line.startswith("  robot_")]
+    assert robots == [
+        "  robot_0: 2 eliminated (2 free, 0 obstacle); eliminated after 2 of 3 episodes: first 2, last 3",
+        "  robot_1: 1 eliminated (0 free, 1 obstacle); eliminated after 1 of 3 episodes: first 1, last 1",
+        "  robot_2: 1 eliminated (1 free, 0 obstacle); eliminated after 1 of 3 episodes: first 2, last 2",
+        "  robot_3: 2 eliminated (1 free, 1 obstacle); eliminated after 1 of 3 episodes: first 3, last 3",
+        "  robot_4: no state eliminated",
+    ]  # fmt: skip
+    # 2 + i steps: robots 0-2 under 5 reach the goal; the rows say episode - 1 eliminated
+    table = lines[lines.index("all robots, every episode:") + 2 :]
+    assert [line.split() for line in table] == [
+        ["1", "3/5", "4.0", "0.0", "1"], ["2", "3/5", "4.0", "1.0", "2"],
+        ["3", "3/5", "4.0", "2.0", "3"],
+    ]  # fmt: skip
+    assert "episode 2:" not in text
+    details = inspect_recording(path, details=True)
+    assert "  episode 3: 2 eliminated (+1); free (0, 1)" in details
+    assert f"  map.text = {map_text}" in details
 
 
 def test_inspect_a_comparison_lists_each_run(comparison, recorded):

@@ -26,20 +26,28 @@ from urllib.parse import quote
 
 import numpy as np
 
-from viz import viewer
+from envs.core import Cell
+from viz import paths, viewer
+from viz.blueprint import at_scale
 from viz.compare import compare_recordings
 from viz.reader import (
+    Comparison,
+    ExperimentRecording,
     Recording,
     RecordingError,
-    load_recording,
     open_reader,
     read_comparison,
-    read_experiment,
-    recording_kind,
+    read_recording,
 )
 from viz.style import ELIMINATED, ELIMINATED_OBSTACLE
 
 STREAM_HINT = "stream a training run into it with: ose-marl train --connect {url}"
+#: A run on a map of more cells than this (20 x 20), or with more robots than
+#: ``viz.blueprint.MANY_ROBOTS``, is summarised by ``inspect``: per robot one line, no map text, no
+#: cell lists (``--details`` prints everything).
+COMPACT_CELLS = 400
+#: The summary's table over all robots has about this many rows (every k-th episode, the last).
+SUMMARY_ROWS = 10
 
 
 def _flatten(config: dict, prefix: str = "") -> list[tuple[str, object]]:
@@ -95,7 +103,105 @@ def elimination_summary(recording: Recording) -> list[str]:
     return lines
 
 
-def _inspect_run(recording: Recording) -> list[str]:
+def is_compact(recording: Recording) -> bool:
+    """Whether ``inspect`` summarises the run (many robots or a large map) by default."""
+    return at_scale(len(recording.robots)) or recording.grid.size > COMPACT_CELLS
+
+
+def _robot_names(robots: tuple[str, ...]) -> str:
+    if at_scale(len(robots)):
+        return f"{len(robots)} robots: {robots[0]} ... {robots[-1]}"
+    return f"{len(robots)} robots: {', '.join(robots)}"
+
+
+def _map_line(recording: Recording) -> str:
+    grid = recording.grid
+    height, width = grid.shape
+    obstacles = int((grid == Cell.OBSTACLE).sum())
+    goals = [f"({row}, {col})" for row, col in np.argwhere(grid == Cell.GOAL)]
+    name = recording.config.get("map", {}).get("name", "?")
+    return (
+        f"map {name}: {height} x {width}, {grid.size - obstacles:,} free cells (goal included), "
+        f"{obstacles:,} obstacles, goal at {', '.join(goals) or 'none'}"
+    )
+
+
+def _compact_config(recording: Recording) -> list[str]:
+    lines = []
+    for key, value in _flatten(recording.config):
+        if key == "map.text":
+            rows = len(str(value).splitlines())
+            value = f"({rows} lines, left out: `ose-marl inspect --details` prints them)"
+        lines.append(f"  {key} = {value}")
+    return lines
+
+
+def robot_summary(recording: Recording) -> list[str]:
+    """Per robot one line: states eliminated by the last episode (free cells and obstacles) and
+    the first and last episode after which it eliminated some."""
+    lines = []
+    for robot in recording.robots:
+        classes = recording.images[paths.MASK][robot]  # (n_episodes, H, W)
+        gone = np.isin(classes, (ELIMINATED, ELIMINATED_OBSTACLE)).reshape(len(classes), -1)
+        totals = gone.sum(axis=1)  # (n_episodes,)
+        grew = np.flatnonzero(np.diff(totals, prepend=0) > 0)
+        if not len(grew):
+            lines.append(f"  {robot}: no state eliminated")
+            continue
+        final = classes[-1]
+        free, obstacle = int((final == ELIMINATED).sum()), int((final == ELIMINATED_OBSTACLE).sum())
+        first, last = recording.episodes[grew[0]], recording.episodes[grew[-1]]
+        lines.append(
+            f"  {robot}: {free + obstacle} eliminated ({free} free, {obstacle} obstacle); "
+            f"eliminated after {len(grew)} of {len(classes)} episodes: first {first}, last {last}"
+        )
+    return lines
+
+
+def episode_summary(recording: Recording) -> list[str]:
+    """Every k-th episode from the first (and the last) over all robots: how many reached the
+    goal, the mean steps, the mean eliminated states per robot, and the cells that some robot
+    eliminated."""
+    if not recording.episodes:
+        return []
+    masks = np.stack([recording.images[paths.MASK][robot] for robot in recording.robots])
+    # (robots, n_episodes, H, W) -> (n_episodes,): cells eliminated by at least one robot
+    by_any = np.isin(masks, (ELIMINATED, ELIMINATED_OBSTACLE)).any(axis=0).sum(axis=(1, 2))
+    metrics = recording.metrics
+    every = max(1, -(-len(recording.episodes) // SUMMARY_ROWS))
+    picked = sorted({*range(0, len(recording.episodes), every), len(recording.episodes) - 1})
+    robots = len(recording.robots)
+    lines = [
+        "all robots, every episode:" if every == 1 else f"all robots, every {every}th episode:",
+        "  episode  at goal  mean steps  eliminated (mean per robot)  eliminated by some robot",
+    ]
+    for index in picked:
+        episode = recording.episodes[index]
+        rows = metrics.filter(metrics["episode"] == episode)
+        lines.append(
+            f"  {episode:>7}  {int(rows['reached_goal'].sum()):>3}/{robots:<3}"
+            f"  {rows['steps'].mean():>10.1f}  {rows['eliminated'].mean():>27.1f}"
+            f"  {int(by_any[index]):>24}"
+        )
+    return lines
+
+
+def _inspect_run(recording: Recording, *, details: bool = False) -> list[str]:
+    if not details and is_compact(recording):
+        return [
+            f"run {recording.run_name}: {_status(recording)}",
+            _map_line(recording),
+            _robot_names(recording.robots),
+            "",
+            "configuration:",
+            *_compact_config(recording),
+            "",
+            "elimination per robot (by the last episode; `ose-marl inspect --details` lists "
+            "the cells of every episode):",
+            *robot_summary(recording),
+            "",
+            *episode_summary(recording),
+        ]
     height, width = recording.grid.shape
     return [
         f"run {recording.run_name}: {_status(recording)}",
@@ -109,19 +215,17 @@ def _inspect_run(recording: Recording) -> list[str]:
     ]
 
 
-def _inspect_comparison(path: Path) -> list[str]:
-    comparison = read_comparison(path)
+def _inspect_comparison(comparison: Comparison, *, details: bool) -> list[str]:
     lines = [f"comparison of {len(comparison.labels)} runs, each under runs/<label>:"]
     for label, source in zip(comparison.labels, comparison.sources, strict=True):
         run = comparison.runs[label]
         lines.append(f"  {label}: run {run.run_name} from {source}: {_status(run)}")
     for label in comparison.labels:
-        lines += ["", f"{label}:", *_inspect_run(comparison.runs[label])]
+        lines += ["", f"{label}:", *_inspect_run(comparison.runs[label], details=details)]
     return lines
 
 
-def _inspect_experiment(path: Path) -> list[str]:
-    experiment = read_experiment(path)
+def _inspect_experiment(experiment: ExperimentRecording) -> list[str]:
     final = experiment.success.filter(experiment.success["episode"] == experiment.episodes)
     success = dict(zip(final["config"], final["success"], strict=True))
     lines = [
@@ -138,17 +242,23 @@ def _inspect_experiment(path: Path) -> list[str]:
     return lines
 
 
-def inspect_recording(path: str | os.PathLike[str]) -> str:
+def inspect_recording(path: str | os.PathLike[str], *, details: bool = False) -> str:
     """What ``ose-marl inspect FILE.rrd`` prints: for a run its config and elimination history,
-    for a comparison each run's, for an experiment each configuration's runs and failures."""
+    for a comparison each run's, for an experiment each configuration's runs and failures.
+
+    A run with many robots or on a large map (:func:`is_compact`) is summarised: the map's size
+    and cells, per robot one line, every k-th episode over all robots; ``details=True``
+    (``--details``) prints the whole map text and every episode's newly eliminated cells.
+    """
     path = Path(path)
-    kind = recording_kind(path)
-    if kind == "comparison":
-        body = _inspect_comparison(path)
-    elif kind == "experiment":
-        body = _inspect_experiment(path)
+    # The masks are all inspect shows of a run's images: the other layers are not decoded.
+    recording = read_recording(path, layers=(paths.MASK,))
+    if isinstance(recording, Comparison):
+        body = _inspect_comparison(recording, details=details)
+    elif isinstance(recording, ExperimentRecording):
+        body = _inspect_experiment(recording)
     else:
-        body = _inspect_run(load_recording(path))
+        body = _inspect_run(recording, details=details)
     return "\n".join([f"recording {path}", *body])
 
 

@@ -17,6 +17,7 @@ import json
 import os
 import warnings
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -79,7 +80,8 @@ class Recording:
     metrics: pl.DataFrame
     images: dict[str, dict[str, np.ndarray]] = field(repr=False)
     """layer -> robot -> ``(n_episodes, H, W)``: ``value``, ``insignificance``, ``eliminated``
-    (mask classes). Without elimination the last two are zeros and the map's own classes."""
+    (mask classes), those that were read (``layers=``). Without elimination the last two are
+    zeros and the map's own classes."""
     completed: bool | None
     """True/False as the run ended (``on_run_end``); None when the writer never got there."""
     has_footer: bool
@@ -136,6 +138,8 @@ class _Store:
     scalars: dict[str, dict[int, list[float]]] = field(default_factory=lambda: defaultdict(dict))
     """entity -> episode -> the row's scalars (a later row of an episode replaces an earlier)."""
     images: dict[str, dict[int, np.ndarray]] = field(default_factory=lambda: defaultdict(dict))
+    skipped: frozenset[str] = frozenset()
+    """The robots' image layers left undecoded (``robots/<robot>/<layer>``): not in ``images``."""
 
 
 def _fail(path: Path, what: str, fix: str) -> RecordingError:
@@ -216,10 +220,23 @@ def _decode_images(batch: Any, archetype: str, dtype: type) -> list[np.ndarray |
     return images
 
 
-def _collect(path: Path) -> tuple[_Store, bool]:
-    """Properties, static columns, per-episode scalars and images of every entity of ``path``."""
+def _skipped_image(entity: str, skipped: frozenset[str]) -> bool:
+    """Whether ``entity`` is a robot's image of a layer in ``skipped`` (under any root)."""
+    parts = entity.rsplit("/", 3)
+    return len(parts) >= 3 and parts[-1] in skipped and parts[-3] == paths.ROBOTS
+
+
+def _collect(path: Path, layers: Sequence[str] = paths.IMAGE_LAYERS) -> tuple[_Store, bool]:
+    """Properties, static columns, per-episode scalars and images of every entity of ``path``;
+    of the robots' image layers only ``layers`` (decoding images is most of a read's time)."""
+    unknown = set(layers) - set(paths.IMAGE_LAYERS)
+    if unknown:
+        raise ValueError(
+            f"layers={list(layers)!r}: unknown {sorted(unknown)}; "
+            f"choose from {', '.join(paths.IMAGE_LAYERS)}"
+        )
     reader, has_footer = open_reader(path)
-    store = _Store()
+    store = _Store(skipped=frozenset(paths.IMAGE_LAYERS) - set(layers))
     try:
         for chunk in reader.stream():
             entity = chunk.entity_path.lstrip("/")
@@ -241,7 +258,7 @@ def _collect(path: Path) -> tuple[_Store, bool]:
                 for episode, row in zip(episodes, values, strict=True):
                     if row:
                         store.scalars[entity][episode] = [float(v) for v in row]
-            else:
+            elif not _skipped_image(entity, store.skipped):
                 for archetype, dtype in IMAGE_DTYPES.items():
                     if f"{archetype}:buffer" in columns:
                         episodes = batch.column(paths.TIMELINE_EPISODE).to_pylist()
@@ -323,9 +340,10 @@ def _run(
     if grid is None:
         raise _fail(path, "the run's map is missing", "record the run again")
     elimination = bool(config["elimination"]["enabled"])
+    loaded = [layer for layer in paths.IMAGE_LAYERS if layer not in store.skipped]
     layers = [
         layer
-        for layer in paths.IMAGE_LAYERS
+        for layer in loaded
         if elimination
         or layer not in paths.ELIMINATION_LAYERS
         # recordings made before the layers were left out without elimination
@@ -350,7 +368,8 @@ def _run(
     found += [set(entity) for entity in aggregates.values()]
     finished = sorted(set.intersection(*found))
     images: dict[str, dict[str, np.ndarray]] = {}
-    for layer, (_, dtype) in IMAGE_ARCHETYPES.items():
+    for layer in loaded:
+        dtype = IMAGE_ARCHETYPES[layer][1]
         images[layer] = {}
         for robot in robots:
             if layer in layers and finished:
@@ -379,10 +398,20 @@ def _run(
     )
 
 
-def load_recording(path: str | os.PathLike[str]) -> Recording:
-    """Load a run's config, map, and the finished episodes' metrics and images."""
+def load_recording(
+    path: str | os.PathLike[str], *, layers: Sequence[str] = paths.IMAGE_LAYERS
+) -> Recording:
+    """Load a run's config, map, and the finished episodes' metrics and images.
+
+    ``layers``: the robots' image layers to read (:data:`viz.paths.IMAGE_LAYERS`, all by
+    default); ``Recording.images`` holds only those.
+    """
     path = Path(path)
-    store, has_footer = _collect(path)
+    store, has_footer = _collect(path, layers)
+    return _load_run(path, store, has_footer)
+
+
+def _load_run(path: Path, store: _Store, has_footer: bool) -> Recording:
     run = _expect(path, store, paths.RUN_PROPERTY)
     if not all(run.get(name) for name in ("run_name", "config", "robots")):
         raise _fail(path, "the run property is incomplete", "record the run again")
@@ -429,10 +458,16 @@ def read_run_config(path: str | os.PathLike[str]) -> dict[str, Any]:
     return load_recording(path).config
 
 
-def read_comparison(path: str | os.PathLike[str]) -> Comparison:
+def read_comparison(
+    path: str | os.PathLike[str], *, layers: Sequence[str] = paths.IMAGE_LAYERS
+) -> Comparison:
     """Every compared run (as :func:`load_recording` gives it) and the overlaid curves."""
     path = Path(path)
-    store, has_footer = _collect(path)
+    store, has_footer = _collect(path, layers)
+    return _comparison(path, store, has_footer)
+
+
+def _comparison(path: Path, store: _Store, has_footer: bool) -> Comparison:
     comparison = _expect(path, store, paths.COMPARISON_PROPERTY)
     labels = tuple(comparison["labels"])
     runs = {}
@@ -471,6 +506,10 @@ def read_experiment(path: str | os.PathLike[str]) -> ExperimentRecording:
     """Everything an experiment recording holds, per configuration."""
     path = Path(path)
     store, _ = _collect(path)
+    return _experiment(path, store)
+
+
+def _experiment(path: Path, store: _Store) -> ExperimentRecording:
     experiment = _expect(path, store, paths.EXPERIMENT_PROPERTY)
     configs = tuple(experiment["configs"])
     slugs = dict(zip(configs, experiment["slugs"], strict=True))
@@ -535,10 +574,7 @@ def read_learning_curves(path: str | os.PathLike[str]) -> pl.DataFrame:
     return read_experiment(path).learning_curves
 
 
-def recording_kind(path: str | os.PathLike[str]) -> str:
-    """``run``, ``comparison`` or ``experiment``; RecordingError for anything else."""
-    path = Path(path)
-    store, _ = _collect(path)
+def _known_kind(path: Path, store: _Store) -> str:
     kind = _kind(store)
     if kind is None:
         raise _fail(
@@ -547,3 +583,25 @@ def recording_kind(path: str | os.PathLike[str]) -> str:
             "pass a recording written by `ose-marl train`, `compare` or `experiment --record`",
         )
     return kind
+
+
+def recording_kind(path: str | os.PathLike[str]) -> str:
+    """``run``, ``comparison`` or ``experiment``; RecordingError for anything else."""
+    path = Path(path)
+    return _known_kind(path, _collect(path)[0])
+
+
+def read_recording(
+    path: str | os.PathLike[str], *, layers: Sequence[str] = paths.IMAGE_LAYERS
+) -> Recording | Comparison | ExperimentRecording:
+    """Any ose-marl recording, in one pass over the file: what :func:`load_recording`,
+    :func:`read_comparison` or :func:`read_experiment` gives for its kind (``layers`` as there).
+    """
+    path = Path(path)
+    store, has_footer = _collect(path, layers)
+    kind = _known_kind(path, store)
+    if kind == paths.RUN_PROPERTY:
+        return _load_run(path, store, has_footer)
+    if kind == paths.COMPARISON_PROPERTY:
+        return _comparison(path, store, has_footer)
+    return _experiment(path, store)
