@@ -419,7 +419,10 @@ def test_eliminated_by_counts_the_robots_that_eliminated_each_cell(tmp_path: Pat
     np.testing.assert_array_equal(mean_value[:, 0, 0], [2.0, 4.0, 6.0])
     assert np.all(mean_value == mean_value[:, :1, :1])
     scale = static_columns(path, "/" + paths.aggregate_entity(paths.ELIMINATED_BY))
-    assert scale["DepthImage:depth_range"] == [[0.0, 5.0]]
+    # coloured up to the largest count so far (3 of 5 robots), not to 5: few robots share a cell
+    assert scale["DepthImage:depth_range"] == [[0.0, 3.0]]
+    ticks = static_columns(path, "/" + paths.scale_entity(paths.ELIMINATED_BY) + "/ticks")
+    assert ticks["Points2D:labels"] == ["3", "0"]
 
 
 def test_aggregate_curves_are_mean_min_max_and_the_goal_fraction(tmp_path: Path):

@@ -72,11 +72,20 @@ MIN_REPLAY_FPS = 10.0
 #: paper's 3 robots a row of maps per robot reads well; five rows of three maps in the left 60% of
 #: a 1440 x 900 window leave each map about 130 pixels, too small for a 10 x 10 map's labels.
 MANY_ROBOTS = 4
+#: A map of more cells than this (20 x 20) is *large*: its paths and robots are drawn at a size on
+#: the screen (a fraction of a cell is under a pixel there), and ``inspect`` summarises its runs.
+LARGE_MAP_CELLS = 400
 
 #: Headroom of a finished recording's plots around its data, as a fraction of the data's span.
 PLOT_MARGIN = 0.05
 
 Range = tuple[float, float]
+
+
+def scale_unit(shape: tuple[int, int]) -> float:
+    """How many cells one unit of a colour scale's sizes spans beside an ``(H, W)`` map: 1 up to
+    10 rows, then H / 10, so that the scale keeps its share of the view on a large map."""
+    return max(1.0, shape[0] / 10)
 
 
 def at_scale(robots: int) -> bool:
@@ -110,7 +119,8 @@ def map_bounds(shape: tuple[int, int], *, scale: bool) -> rrb.VisualBounds2D:
     """The map's pixel grid, plus room on its right for a colour scale."""
     height, width = shape
     return rrb.VisualBounds2D(
-        x_range=[0.0, width + (SCALE_ROOM if scale else 0.0)], y_range=[0.0, float(height)]
+        x_range=[0.0, width + (SCALE_ROOM * scale_unit(shape) if scale else 0.0)],
+        y_range=[0.0, float(height)],
     )
 
 

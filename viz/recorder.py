@@ -150,6 +150,7 @@ class RunRecorder:
         self._info: RunInfo | None = None
         self._elimination = False
         self._at_scale = False
+        self._eliminated_by_top = 0.0
         self._insignificance_top = 0.0
         self._last_step = 0
         self._steps: list[int] = []
@@ -230,16 +231,17 @@ class RunRecorder:
         threshold_max = getattr(info, "threshold_max", None)
         if threshold_max is not None:
             self._set_insignificance_top(float(threshold_max))
+        robot_radius, path_radius = style.radii(info.grid.shape)
         for index, robot in enumerate(info.agents):
             color = robot_colour(index)
             stream.log(
                 paths.robot_entity(robot),
-                rr.Points2D.from_fields(colors=[color], radii=[0.3]),
+                rr.Points2D.from_fields(colors=[color], radii=[robot_radius]),
                 static=True,
             )
             stream.log(
                 paths.path_entity(robot),
-                rr.LineStrips2D.from_fields(colors=[color], radii=[0.08]),
+                rr.LineStrips2D.from_fields(colors=[color], radii=[path_radius]),
                 static=True,
             )
             stream.log(
@@ -275,21 +277,23 @@ class RunRecorder:
         """The aggregates' colormaps, scales, map overlays and series (runs with many robots)."""
         stream = self._stream
         assert stream is not None
-        robots = len(info.agents)
-        stream.log(paths.AGGREGATE, rr.AnnotationContext(style.OVERLAY_CLASSES), static=True)
-        images = [(paths.MEAN_VALUE, style.VALUE_COLORMAP, low, high)]
+        stream.log(
+            paths.aggregate_entity(paths.MEAN_VALUE),
+            rr.DepthImage.from_fields(
+                colormap=style.VALUE_COLORMAP, depth_range=[low, high], meter=1.0
+            ),
+            static=True,
+        )
+        overlays = [(paths.MEAN_VALUE, style.OVERLAY_CLASSES)]
         if self._elimination:
-            images.append((paths.ELIMINATED_BY, style.ELIMINATED_BY_COLORMAP, 0.0, robots))
-            self._log_scale(paths.ELIMINATED_BY, 0.0, robots, style.ELIMINATED_BY_COLORMAP)
-        for image, colormap, bottom, top in images:
+            overlays.append((paths.ELIMINATED_BY, style.ELIMINATED_BY_OVERLAY_CLASSES))
+            self._set_eliminated_by_top(1.0)
+        for image, classes in overlays:
+            overlay = paths.overlay_entity(image)
+            stream.log(overlay, rr.AnnotationContext(classes), static=True)
             stream.log(
-                paths.aggregate_entity(image),
-                rr.DepthImage.from_fields(colormap=colormap, depth_range=[bottom, top], meter=1.0),
-                static=True,
-            )
-            stream.log(
-                paths.overlay_entity(image),
-                rr.SegmentationImage(info.grid.astype(np.uint8), draw_order=1.0),
+                overlay,
+                rr.SegmentationImage(info.grid.astype(np.uint8), opacity=1.0, draw_order=1.0),
                 static=True,
             )
         for name in paths.SPREAD_METRICS:
@@ -303,6 +307,22 @@ class RunRecorder:
             rr.SeriesLines(colors=[style.SPREAD_COLOURS[0]], names=["robots at the goal"]),
             static=True,
         )
+
+    def _set_eliminated_by_top(self, top: float) -> None:
+        """Colour the count of robots that eliminated a cell over ``[0, top]``, ``top`` the largest
+        count so far: over [0, N] the few robots that share a cell would all look black."""
+        assert self._stream is not None
+        if top <= self._eliminated_by_top:
+            return
+        self._eliminated_by_top = top
+        self._stream.log(
+            paths.aggregate_entity(paths.ELIMINATED_BY),
+            rr.DepthImage.from_fields(
+                colormap=style.ELIMINATED_BY_COLORMAP, depth_range=[0.0, top], meter=1.0
+            ),
+            static=True,
+        )
+        self._log_scale(paths.ELIMINATED_BY, 0.0, top, style.ELIMINATED_BY_COLORMAP)
 
     def _log_scale(self, layer: str, low: float, high: float, colormap) -> None:
         assert self._stream is not None and self._info is not None
@@ -394,10 +414,9 @@ class RunRecorder:
         )
         if self._elimination:
             masks = [np.asarray(learners[robot].eliminated, dtype=bool) for robot in robots]
-            stream.log(
-                paths.aggregate_entity(paths.ELIMINATED_BY),
-                rr.DepthImage(eliminated_by(masks, shape)),
-            )
+            counts = eliminated_by(masks, shape)
+            self._set_eliminated_by_top(float(counts.max()))
+            stream.log(paths.aggregate_entity(paths.ELIMINATED_BY), rr.DepthImage(counts))
         for name in paths.SPREAD_METRICS:
             stream.log(
                 paths.aggregate_metric_entity(name),

@@ -13,7 +13,7 @@ import rerun as rr
 
 from envs.core import Cell
 from envs.palette import FREE_COLOUR, GOAL_COLOUR, OBSTACLE_COLOUR
-from viz.blueprint import SCALE_GAP, SCALE_LABELS, SCALE_WIDTH
+from viz.blueprint import LARGE_MAP_CELLS, SCALE_GAP, SCALE_LABELS, SCALE_WIDTH, scale_unit
 
 # Classes of the per-robot eliminated mask (SPEC 3.7: an "eliminated" obstacle changes nothing but
 # must be told apart from an eliminated free cell). 0..2 are the map's own classes.
@@ -52,6 +52,18 @@ SHARED_SERIES_COLOUR = OBSTACLE_COLOUR
 #: The three series of an aggregate curve (``paths.SPREAD_SERIES``): the mean strong, the min and
 #: max lighter, so the mean reads as the curve and the others as its band.
 SPREAD_COLOURS = ((31, 119, 180), (158, 202, 225), (158, 202, 225))
+#: Radii of a robot's position and of its path: in cells, and (negative: in screen points, as rerun
+#: reads a negative radius) on a large map, where a fraction of a cell is under a pixel.
+ROBOT_RADIUS, PATH_RADIUS = 0.3, 0.08
+LARGE_MAP_ROBOT_RADIUS, LARGE_MAP_PATH_RADIUS = -3.0, -1.0
+#: The obstacles over the count of robots that eliminated a cell: lighter than the map's, so they
+#: stand out from Inferno's black (no robot).
+ELIMINATED_BY_OBSTACLE_COLOUR = (128, 128, 128)
+ELIMINATED_BY_OVERLAY_CLASSES = (
+    (Cell.FREE, "free", (*FREE_COLOUR, 0)),
+    (Cell.OBSTACLE, "obstacle", ELIMINATED_BY_OBSTACLE_COLOUR),
+    (Cell.GOAL, "goal", GOAL_COLOUR),
+)
 #: How far above a cell's centre its label's point sits (the label hangs below its point).
 LABEL_LIFT = 0.4
 #: Rows of a colour scale's ramp.
@@ -71,6 +83,13 @@ def value_range(config: dict[str, Any]) -> tuple[float, float]:
     horizon = config["max_cycles"]
     discounted = horizon if gamma == 1 else (1 - gamma**horizon) / (1 - gamma)
     return min(0.0, r_move * discounted), max(0.0, r_goal)
+
+
+def radii(shape: tuple[int, int]) -> tuple[float, float]:
+    """The radii of a robot's position and of its path on an ``(H, W)`` map."""
+    if shape[0] * shape[1] > LARGE_MAP_CELLS:
+        return LARGE_MAP_ROBOT_RADIUS, LARGE_MAP_PATH_RADIUS
+    return ROBOT_RADIUS, PATH_RADIUS
 
 
 def mask_image(grid: np.ndarray, eliminated: np.ndarray) -> np.ndarray:
@@ -117,20 +136,19 @@ def colour_scale(
     map's height just right of it; ``ticks``: the values of :func:`scale_ticks` as labels.
     """
     height, width = shape
+    unit = scale_unit(shape)
     ramp = np.linspace(high, low, SCALE_STEPS, dtype=np.float32).reshape(SCALE_STEPS, 1)
     span = (high - low) or 1.0
     ticks = scale_ticks(low, high)
+    lift = LABEL_LIFT * unit
     # A label hangs below its point: lift the points, and keep the end labels inside the view.
-    heights = [
-        min(max((high - t) / span * height - LABEL_LIFT, 0.05), height - 3 * LABEL_LIFT)
-        for t in ticks
-    ]
-    x = width + SCALE_GAP + SCALE_WIDTH + SCALE_LABELS / 2
+    heights = [min(max((high - t) / span * height - lift, 0.05), height - 3 * lift) for t in ticks]
+    x = width + (SCALE_GAP + SCALE_WIDTH + SCALE_LABELS / 2) * unit
     return {
         "ramp": [
             rr.Transform3D(
-                translation=[width + SCALE_GAP, top, 0.0],
-                scale=[SCALE_WIDTH, height / SCALE_STEPS, 1.0],
+                translation=[width + SCALE_GAP * unit, top, 0.0],
+                scale=[SCALE_WIDTH * unit, height / SCALE_STEPS, 1.0],
             ),
             rr.DepthImage(ramp, colormap=colormap, depth_range=[low, high], meter=1.0),
         ],
