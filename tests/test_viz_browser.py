@@ -376,3 +376,27 @@ def test_experiment_shows_where_elimination_cuts(chromium, playwright_instance, 
         check_paused_on_the_last_episode(image)
         keep(page, tmp_path, "dashboard-experiment.png")
         page.browser.close()
+
+
+#: Where the tab of robot_0 sits in a run at scale's tab bar, at :data:`VIEWPORT`'s size.
+ROBOT_0_TAB = (130, 50)
+
+
+def test_many_robots_open_on_the_aggregates_and_a_tab_shows_one_robot(
+    chromium, playwright_instance, tmp_path
+):
+    path = tmp_path / "many.rrd"
+    train(TrainConfig(episodes=5, map="maze-30x30-r10-s1"), recorder=RunRecorder(path))
+    with web_view([path]) as url:
+        page = Page(playwright_instance, chromium, url, tmp_path)
+        overview = page.paused_at_the_end()
+        check_views_drawn(page, overview, blank_allowed=0.3)  # margins beside the square maps
+        check_paused_on_the_last_episode(overview)
+        page.page.mouse.click(*ROBOT_0_TAB)
+        robot = page.settled()
+        check_views_drawn(page, robot, blank_allowed=0.3)
+        # the left side now holds robot_0's three maps and curves, not the two aggregates
+        left = (slice(80, -60), slice(0, VIEWPORT["width"] * 3 // 5))
+        changed = np.abs(robot[left] - overview[left]).sum(axis=2) > 30
+        assert changed.mean() > 0.2, "the robot's tab did not replace the aggregates"
+        page.browser.close()
