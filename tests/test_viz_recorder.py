@@ -242,6 +242,16 @@ def test_insignificance_labels_name_the_counters_between_zero_and_the_top():
     np.testing.assert_allclose(positions, [[1.5, 0.5 - lift], [0.5, 1.5 - lift]], rtol=1e-6)
 
 
+def test_a_large_map_draws_robots_in_screen_points_and_a_wider_scale():
+    assert style.radii((10, 10)) == (0.3, 0.08)  # cells
+    assert style.radii((20, 20)) == (0.3, 0.08)
+    assert style.radii((21, 20)) == (-3.0, -1.0)  # screen points
+    parts = style.colour_scale(0.0, 8.0, style.ELIMINATED_BY_COLORMAP, (100, 100))
+    ramp = parts["ramp"][0]  # 10 times the 10 x 10 map's: gap 0.3, width 0.5 cells
+    assert ramp.translation.as_arrow_array().to_pylist() == [pytest.approx([103.0, 0.0, 0.0])]
+    assert ramp.scale.as_arrow_array().to_pylist()[0][0] == pytest.approx(5.0)
+
+
 def test_paths_of_robots_are_drawn_side_by_side():
     offsets = [style.path_offset(i, 3) for i in range(3)]
     assert offsets == pytest.approx([-0.2, 0.0, 0.2])

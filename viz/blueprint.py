@@ -138,9 +138,17 @@ def plot(
 
 
 def robot_image_view(
-    robot: str, layer: str, title: str, shape: tuple[int, int], root: str = "", label: str = ""
+    robot: str,
+    layer: str,
+    title: str,
+    shape: tuple[int, int],
+    root: str = "",
+    label: str = "",
+    *,
+    overlay: bool = False,
 ) -> rrb.Spatial2DView:
-    """One of a robot's images, its labels and colour scale, with the robot's position on top."""
+    """One of a robot's images, its labels and colour scale, with the robot's position on top;
+    with ``overlay`` (a run at scale) the map's obstacles and goal over V(s) and iota(s)."""
     scaled = layer != paths.MASK
     contents = [
         paths.query(paths.image_entity(robot, layer, root), recursive=True),
@@ -148,6 +156,8 @@ def robot_image_view(
     ]
     if scaled:
         contents.append(paths.query(paths.scale_entity(layer, root), recursive=True))
+        if overlay:
+            contents.append(paths.query(paths.overlay_entity(paths.MEAN_VALUE, root)))
     return rrb.Spatial2DView(
         origin="/",
         contents=contents,
@@ -157,16 +167,24 @@ def robot_image_view(
 
 
 def robot_row(
-    robot: str, shape: tuple[int, int], *, elimination: bool, root: str = "", label: str = ""
+    robot: str,
+    shape: tuple[int, int],
+    *,
+    elimination: bool,
+    root: str = "",
+    label: str = "",
+    overlay: bool = False,
 ) -> rrb.Horizontal:
     """V(s), and with elimination the insignificance counters and the eliminated mask."""
-    views = [robot_image_view(robot, paths.VALUE, "V(s)", shape, root, label)]
+    layers = [(paths.VALUE, "V(s)")]
     if elimination:
-        views += [
-            robot_image_view(robot, paths.INSIGNIFICANCE, "insignificance", shape, root, label),
-            robot_image_view(robot, paths.MASK, "eliminated", shape, root, label),
-        ]
-    return rrb.Horizontal(*views)
+        layers += [(paths.INSIGNIFICANCE, "insignificance"), (paths.MASK, "eliminated")]
+    return rrb.Horizontal(
+        *(
+            robot_image_view(robot, layer, title, shape, root, label, overlay=overlay)
+            for layer, title in layers
+        )
+    )
 
 
 def metrics_panel(
@@ -238,7 +256,8 @@ def robot_tab(
     elimination: bool,
     ranges: dict[str, Range] | None = None,
 ) -> rrb.Vertical:
-    """One robot's row of maps above its own curves."""
+    """One robot's row of maps (the map's obstacles drawn over V(s) and iota(s): a large map's
+    walls are unreadable from the values alone) above its own curves."""
     ranges = ranges or {}
     curves = [
         plot([paths.query(paths.metric_entity(robot, metric))], title, corner, ranges.get(metric))
@@ -246,7 +265,7 @@ def robot_tab(
         if elimination or metric != "eliminated"
     ]
     return rrb.Vertical(
-        robot_row(robot, shape, elimination=elimination),
+        robot_row(robot, shape, elimination=elimination, overlay=True),
         rrb.Horizontal(*curves),
         row_shares=[3, 2],
         name=robot,

@@ -28,7 +28,7 @@ import numpy as np
 
 from envs.core import Cell
 from viz import paths, viewer
-from viz.blueprint import at_scale
+from viz.blueprint import LARGE_MAP_CELLS, at_scale
 from viz.compare import compare_recordings
 from viz.reader import (
     Comparison,
@@ -42,10 +42,6 @@ from viz.reader import (
 from viz.style import ELIMINATED, ELIMINATED_OBSTACLE
 
 STREAM_HINT = "stream a training run into it with: ose-marl train --connect {url}"
-#: A run on a map of more cells than this (20 x 20), or with more robots than
-#: ``viz.blueprint.MANY_ROBOTS``, is summarised by ``inspect``: per robot one line, no map text, no
-#: cell lists (``--details`` prints everything).
-COMPACT_CELLS = 400
 #: The summary's table over all robots has about this many rows (every k-th episode, the last).
 SUMMARY_ROWS = 10
 
@@ -104,8 +100,10 @@ def elimination_summary(recording: Recording) -> list[str]:
 
 
 def is_compact(recording: Recording) -> bool:
-    """Whether ``inspect`` summarises the run (many robots or a large map) by default."""
-    return at_scale(len(recording.robots)) or recording.grid.size > COMPACT_CELLS
+    """Whether ``inspect`` summarises the run by default: per robot one line, no map text, no
+    cell lists. So it does with more robots than ``viz.blueprint.MANY_ROBOTS`` or on a map of
+    more than ``viz.blueprint.LARGE_MAP_CELLS`` cells (``--details`` prints everything)."""
+    return at_scale(len(recording.robots)) or recording.grid.size > LARGE_MAP_CELLS
 
 
 def _robot_names(robots: tuple[str, ...]) -> str:

@@ -26,7 +26,7 @@ from rerun.chunk import OptimizationProfile, RrdReader
 from envs.palette import robot_colour
 from ose_marl.recording import RunInfo
 from viz import paths, style, viewer
-from viz.blueprint import at_scale, padded, run_blueprint
+from viz.blueprint import LARGE_MAP_CELLS, at_scale, padded, run_blueprint
 
 if TYPE_CHECKING:
     import subprocess
@@ -150,6 +150,7 @@ class RunRecorder:
         self._info: RunInfo | None = None
         self._elimination = False
         self._at_scale = False
+        self._labels = True
         self._eliminated_by_top = 0.0
         self._insignificance_top = 0.0
         self._last_step = 0
@@ -176,6 +177,8 @@ class RunRecorder:
         self._info = info
         self._elimination = bool(info.config["elimination"]["enabled"])
         self._at_scale = at_scale(len(info.agents))
+        # On a large map a cell is a few pixels: its label would cover its neighbours' cells.
+        self._labels = info.grid.size <= LARGE_MAP_CELLS
         stream = rr.RecordingStream(
             paths.APPLICATION_ID,
             recording_id=uuid.uuid4(),
@@ -384,10 +387,11 @@ class RunRecorder:
             if self._elimination:
                 iota = np.asarray(learner.insignificance, dtype=np.float32).reshape(shape)
                 stream.log(paths.image_entity(robot, paths.INSIGNIFICANCE), rr.DepthImage(iota))
-                stream.log(
-                    paths.labels_entity(robot, paths.INSIGNIFICANCE),
-                    style.cell_labels(iota, self._insignificance_top),
-                )
+                if self._labels:
+                    stream.log(
+                        paths.labels_entity(robot, paths.INSIGNIFICANCE),
+                        style.cell_labels(iota, self._insignificance_top),
+                    )
                 stream.log(
                     paths.image_entity(robot, paths.MASK),
                     rr.SegmentationImage(style.mask_image(info.grid, learner.eliminated)),
