@@ -1,9 +1,10 @@
 """End to end: each kind of recording served by ``view --web`` and opened in headless Chromium.
 
-For a run, a run without elimination, a comparison and an experiment, the test checks from the
-screenshots that the views are drawn (not blank, not a loading screen, no crash) and that the
-time panel opens paused on the last episode; for a run also that a click on the episode scrubber
-moves the cursor there and it stays. The browser may only reach 127.0.0.1.
+For a run, a run without elimination, a comparison, an experiment and a run of 10 robots at
+scale, the test checks from the screenshots that the views are drawn (not blank, not a loading
+screen, no crash) and that the time panel opens paused on the last episode; for a run also that a
+click on the episode scrubber moves the cursor there and it stays, for the run at scale that a
+click on a robot's tab replaces the aggregates with that robot's maps. The browser may only reach 127.0.0.1.
 
 Screenshots land in the test's output folder; with ``OSE_MARL_UPDATE_SCREENSHOTS=1`` they are also
 copied into ``docs/`` (the pictures of ``docs/dashboard.md``). Without Chromium the test is
