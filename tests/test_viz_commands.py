@@ -12,8 +12,10 @@ import time
 import urllib.error
 import urllib.request
 from pathlib import Path
+from types import SimpleNamespace
 from urllib.parse import parse_qs, urlsplit
 
+import numpy as np
 import pytest
 from short_run import SHORT
 from test_viz_recorder import CONFIG, drive_many_robots
@@ -100,6 +102,16 @@ def test_inspect_summarises_a_run_with_many_robots(tmp_path):
     details = inspect_recording(path, details=True)
     assert "  episode 3: 2 eliminated (+1); free (0, 1)" in details
     assert f"  map.text = {map_text}" in details
+
+
+def test_inspect_summarises_past_4_robots_or_400_cells():
+    def run(robots: int, shape: tuple[int, int]) -> SimpleNamespace:
+        names = tuple(f"robot_{i}" for i in range(robots))
+        return SimpleNamespace(robots=names, grid=np.zeros(shape, dtype=np.uint8))
+
+    assert not commands.is_compact(run(4, (20, 20)))  # the paper's 3 robots on 10 x 10 too
+    assert commands.is_compact(run(5, (3, 4)))
+    assert commands.is_compact(run(1, (20, 21)))
 
 
 def test_inspect_a_comparison_lists_each_run(comparison, recorded):

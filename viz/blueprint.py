@@ -440,7 +440,9 @@ def heatmap_view(
             paths.query(paths.scale_entity("frequency"), recursive=True),
         ],
         name=f"{config.label}: where it eliminated by episode k",
-        visual_bounds=rrb.VisualBounds2D(x_range=[0.0, width + SCALE_ROOM], y_range=[0.0, height]),
+        visual_bounds=rrb.VisualBounds2D(
+            x_range=[0.0, width + SCALE_ROOM * scale_unit(shape)], y_range=[0.0, height]
+        ),
     )
 
 
