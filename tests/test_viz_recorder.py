@@ -281,6 +281,23 @@ def test_fake_run_reads_back_row_for_row(tmp_path: Path):
     assert read_run_config(path) == CONFIG
 
 
+def test_load_recording_reads_only_the_layers_asked_for(tmp_path: Path):
+    path = tmp_path / "fake.rrd"
+    drive_fake_run(RunRecorder(path))
+    masks_only = load_recording(path, layers=(paths.MASK,))
+    assert set(masks_only.images) == {paths.MASK}
+    full = load_recording(path)
+    assert masks_only.episodes == full.episodes == [1, 2, 3]
+    for robot in full.robots:
+        np.testing.assert_array_equal(
+            masks_only.images[paths.MASK][robot], full.images[paths.MASK][robot]
+        )
+    with pytest.raises(
+        ValueError, match=r"unknown \['values'\]; choose from value, insignificance"
+    ):
+        load_recording(path, layers=("values",))
+
+
 def test_finished_file_is_compacted_and_opens_paused_on_the_last_episode(tmp_path: Path):
     path = tmp_path / "fake.rrd"
     drive_fake_run(RunRecorder(path), episodes=5)
@@ -450,6 +467,22 @@ def test_aggregate_curves_are_mean_min_max_and_the_goal_fraction(tmp_path: Path)
     assert logged[paths.aggregate_metric_entity(paths.GOAL_FRACTION)] == [[0.6]] * 2
     series = static_columns(path, "/" + steps)
     assert series["SeriesLines:names"] == ["mean", "min", "max"]
+
+
+def test_a_many_robot_recording_from_before_the_aggregates_still_reads(tmp_path: Path):
+    path, before = tmp_path / "many.rrd", tmp_path / "before.rrd"
+    drive_many_robots(RunRecorder(path))
+    reader = RrdReader(path)
+    recording_id = reader.recordings()[0].recording_id
+    reader.stream().drop(content="/aggregate/**").write_rrd(
+        before, application_id=paths.APPLICATION_ID, recording_id=recording_id
+    )
+    old, new = load_recording(before), load_recording(path)
+    assert old.aggregates == {} and set(new.aggregates) == set(paths.AGGREGATE_IMAGES)
+    assert old.episodes == new.episodes == [1, 2, 3]
+    assert_frame_equal(old.metrics, new.metrics)
+    for robot in MANY:
+        np.testing.assert_array_equal(old.images[paths.MASK][robot], new.images[paths.MASK][robot])
 
 
 def test_few_robots_keep_their_rows_and_log_no_aggregates(tmp_path: Path):
