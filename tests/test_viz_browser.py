@@ -1,9 +1,10 @@
 """End to end: each kind of recording served by ``view --web`` and opened in headless Chromium.
 
-For a run, a run without elimination, a comparison and an experiment, the test checks from the
-screenshots that the views are drawn (not blank, not a loading screen, no crash) and that the
-time panel opens paused on the last episode; for a run also that a click on the episode scrubber
-moves the cursor there and it stays. The browser may only reach 127.0.0.1.
+For a run, a run without elimination, a comparison, an experiment and a run of 10 robots at
+scale, the test checks from the screenshots that the views are drawn (not blank, not a loading
+screen, no crash) and that the time panel opens paused on the last episode; for a run also that a
+click on the episode scrubber moves the cursor there and it stays, for the run at scale that a
+click on a robot's tab replaces the aggregates with that robot's maps. The browser may only reach 127.0.0.1.
 
 Screenshots land in the test's output folder; with ``OSE_MARL_UPDATE_SCREENSHOTS=1`` they are also
 copied into ``docs/`` (the pictures of ``docs/dashboard.md``). Without Chromium the test is
@@ -375,4 +376,28 @@ def test_experiment_shows_where_elimination_cuts(chromium, playwright_instance, 
         check_views_drawn(page, image, blank_allowed=0.15)
         check_paused_on_the_last_episode(image)
         keep(page, tmp_path, "dashboard-experiment.png")
+        page.browser.close()
+
+
+#: Where the tab of robot_0 sits in a run at scale's tab bar, at :data:`VIEWPORT`'s size.
+ROBOT_0_TAB = (130, 50)
+
+
+def test_many_robots_open_on_the_aggregates_and_a_tab_shows_one_robot(
+    chromium, playwright_instance, tmp_path
+):
+    path = tmp_path / "many.rrd"
+    train(TrainConfig(episodes=5, map="maze-30x30-r10-s1"), recorder=RunRecorder(path))
+    with web_view([path]) as url:
+        page = Page(playwright_instance, chromium, url, tmp_path)
+        overview = page.paused_at_the_end()
+        check_views_drawn(page, overview, blank_allowed=0.3)  # margins beside the square maps
+        check_paused_on_the_last_episode(overview)
+        page.page.mouse.click(*ROBOT_0_TAB)
+        robot = page.settled()
+        check_views_drawn(page, robot, blank_allowed=0.3)
+        # the left side now holds robot_0's three maps and curves, not the two aggregates
+        left = (slice(80, -60), slice(0, VIEWPORT["width"] * 3 // 5))
+        changed = np.abs(robot[left] - overview[left]).sum(axis=2) > 30
+        assert changed.mean() > 0.2, "the robot's tab did not replace the aggregates"
         page.browser.close()

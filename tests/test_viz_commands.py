@@ -12,12 +12,15 @@ import time
 import urllib.error
 import urllib.request
 from pathlib import Path
+from types import SimpleNamespace
 from urllib.parse import parse_qs, urlsplit
 
+import numpy as np
 import pytest
 from short_run import SHORT
+from test_viz_recorder import CONFIG, drive_many_robots
 
-from viz import RecordingError, commands, read_comparison, viewer
+from viz import RecordingError, RunRecorder, commands, read_comparison, viewer
 from viz.commands import compare_runs, inspect_recording, view_recordings, web_viewer_url
 
 REPO = Path(__file__).resolve().parents[1]
@@ -63,6 +66,52 @@ def test_inspect_prints_config_and_elimination_history(recorded):
             assert f"({row}, {col})" in section
         else:
             assert "no state eliminated" in section
+
+
+def test_inspect_summarises_a_run_with_many_robots(tmp_path):
+    path = tmp_path / "many.rrd"
+    drive_many_robots(RunRecorder(path))
+    text = inspect_recording(path)
+    lines = text.splitlines()
+    assert lines[2] == (
+        "map paper: 3 x 4, 10 free cells (goal included), 2 obstacles, goal at (2, 3)"
+    )
+    assert lines[3] == "5 robots: robot_0 ... robot_4"
+    map_text = CONFIG["map"]["text"]  # the config's map (the paper's), not the 3 x 4 grid
+    hidden = (
+        f"({len(map_text.splitlines())} lines, left out: `ose-marl inspect --details` prints them)"
+    )
+    assert f"  map.text = {hidden}" in lines
+    assert map_text.splitlines()[1] not in text
+    # cell 5 is the obstacle (1, 1); robots as in ELIMINATED
+    robots = [line for line in lines if line.startswith("  robot_")]
+    assert robots == [
+        "  robot_0: 2 eliminated (2 free, 0 obstacle); eliminated after 2 of 3 episodes: first 2, last 3",
+        "  robot_1: 1 eliminated (0 free, 1 obstacle); eliminated after 1 of 3 episodes: first 1, last 1",
+        "  robot_2: 1 eliminated (1 free, 0 obstacle); eliminated after 1 of 3 episodes: first 2, last 2",
+        "  robot_3: 2 eliminated (1 free, 1 obstacle); eliminated after 1 of 3 episodes: first 3, last 3",
+        "  robot_4: no state eliminated",
+    ]  # fmt: skip
+    # 2 + i steps: robots 0-2 under 5 reach the goal; the rows say episode - 1 eliminated
+    table = lines[lines.index("all robots, every episode:") + 2 :]
+    assert [line.split() for line in table] == [
+        ["1", "3/5", "4.0", "0.0", "1"], ["2", "3/5", "4.0", "1.0", "2"],
+        ["3", "3/5", "4.0", "2.0", "3"],
+    ]  # fmt: skip
+    assert "episode 2:" not in text
+    details = inspect_recording(path, details=True)
+    assert "  episode 3: 2 eliminated (+1); free (0, 1)" in details
+    assert f"  map.text = {map_text}" in details
+
+
+def test_inspect_summarises_past_4_robots_or_400_cells():
+    def run(robots: int, shape: tuple[int, int]) -> SimpleNamespace:
+        names = tuple(f"robot_{i}" for i in range(robots))
+        return SimpleNamespace(robots=names, grid=np.zeros(shape, dtype=np.uint8))
+
+    assert not commands.is_compact(run(4, (20, 20)))  # the paper's 3 robots on 10 x 10 too
+    assert commands.is_compact(run(5, (3, 4)))
+    assert commands.is_compact(run(1, (20, 21)))
 
 
 def test_inspect_a_comparison_lists_each_run(comparison, recorded):

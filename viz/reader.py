@@ -1,8 +1,8 @@
 """Read ose-marl recordings back into polars and numpy (for analysis, ``inspect`` and tests).
 
 Every kind has its readers: a run (:func:`load_recording`, :func:`read_metrics`,
-:func:`read_masks`, :func:`read_values`, :func:`read_run_config`), a comparison
-(:func:`read_comparison`) and an experiment (:func:`read_experiment`,
+:func:`read_masks`, :func:`read_values`, :func:`read_aggregates`, :func:`read_run_config`), a
+comparison (:func:`read_comparison`) and an experiment (:func:`read_experiment`,
 :func:`read_elimination_frequency`, :func:`read_learning_curves`); :func:`recording_kind` tells
 them apart. Everything goes through ``rerun.chunk.RrdReader``, which also reads a recording whose
 writer was killed (no footer): only the episodes whose data all reached the disk count as
@@ -17,6 +17,7 @@ import json
 import os
 import warnings
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -79,10 +80,14 @@ class Recording:
     metrics: pl.DataFrame
     images: dict[str, dict[str, np.ndarray]] = field(repr=False)
     """layer -> robot -> ``(n_episodes, H, W)``: ``value``, ``insignificance``, ``eliminated``
-    (mask classes). Without elimination the last two are zeros and the map's own classes."""
+    (mask classes), those that were read (``layers=``). Without elimination the last two are
+    zeros and the map's own classes."""
     completed: bool | None
     """True/False as the run ended (``on_run_end``); None when the writer never got there."""
     has_footer: bool
+    aggregates: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    """image -> ``(n_episodes, H, W)`` float32 of a run with many robots (``eliminated_by``,
+    ``mean_value``; see :data:`viz.paths.AGGREGATE_IMAGES`); empty for a run without them."""
 
 
 @dataclass
@@ -133,6 +138,8 @@ class _Store:
     scalars: dict[str, dict[int, list[float]]] = field(default_factory=lambda: defaultdict(dict))
     """entity -> episode -> the row's scalars (a later row of an episode replaces an earlier)."""
     images: dict[str, dict[int, np.ndarray]] = field(default_factory=lambda: defaultdict(dict))
+    skipped: frozenset[str] = frozenset()
+    """The robots' image layers left undecoded (``robots/<robot>/<layer>``): not in ``images``."""
 
 
 def _fail(path: Path, what: str, fix: str) -> RecordingError:
@@ -213,10 +220,23 @@ def _decode_images(batch: Any, archetype: str, dtype: type) -> list[np.ndarray |
     return images
 
 
-def _collect(path: Path) -> tuple[_Store, bool]:
-    """Properties, static columns, per-episode scalars and images of every entity of ``path``."""
+def _skipped_image(entity: str, skipped: frozenset[str]) -> bool:
+    """Whether ``entity`` is a robot's image of a layer in ``skipped`` (under any root)."""
+    parts = entity.rsplit("/", 3)
+    return len(parts) >= 3 and parts[-1] in skipped and parts[-3] == paths.ROBOTS
+
+
+def _collect(path: Path, layers: Sequence[str] = paths.IMAGE_LAYERS) -> tuple[_Store, bool]:
+    """Properties, static columns, per-episode scalars and images of every entity of ``path``;
+    of the robots' image layers only ``layers`` (decoding images is most of a read's time)."""
+    unknown = set(layers) - set(paths.IMAGE_LAYERS)
+    if unknown:
+        raise ValueError(
+            f"layers={list(layers)!r}: unknown {sorted(unknown)}; "
+            f"choose from {', '.join(paths.IMAGE_LAYERS)}"
+        )
     reader, has_footer = open_reader(path)
-    store = _Store()
+    store = _Store(skipped=frozenset(paths.IMAGE_LAYERS) - set(layers))
     try:
         for chunk in reader.stream():
             entity = chunk.entity_path.lstrip("/")
@@ -238,7 +258,7 @@ def _collect(path: Path) -> tuple[_Store, bool]:
                 for episode, row in zip(episodes, values, strict=True):
                     if row:
                         store.scalars[entity][episode] = [float(v) for v in row]
-            else:
+            elif not _skipped_image(entity, store.skipped):
                 for archetype, dtype in IMAGE_DTYPES.items():
                     if f"{archetype}:buffer" in columns:
                         episodes = batch.column(paths.TIMELINE_EPISODE).to_pylist()
@@ -320,9 +340,10 @@ def _run(
     if grid is None:
         raise _fail(path, "the run's map is missing", "record the run again")
     elimination = bool(config["elimination"]["enabled"])
+    loaded = [layer for layer in paths.IMAGE_LAYERS if layer not in store.skipped]
     layers = [
         layer
-        for layer in paths.IMAGE_LAYERS
+        for layer in loaded
         if elimination
         or layer not in paths.ELIMINATION_LAYERS
         # recordings made before the layers were left out without elimination
@@ -339,9 +360,16 @@ def _run(
         for layer in layers
     ]
     found.append(set(store.scalars[paths.metric_entity(None, "epsilon", root)]))
+    aggregates = {
+        image: store.images[paths.aggregate_entity(image, root)]
+        for image in paths.AGGREGATE_IMAGES
+        if paths.aggregate_entity(image, root) in store.images
+    }
+    found += [set(entity) for entity in aggregates.values()]
     finished = sorted(set.intersection(*found))
     images: dict[str, dict[str, np.ndarray]] = {}
-    for layer, (_, dtype) in IMAGE_ARCHETYPES.items():
+    for layer in loaded:
+        dtype = IMAGE_ARCHETYPES[layer][1]
         images[layer] = {}
         for robot in robots:
             if layer in layers and finished:
@@ -362,13 +390,28 @@ def _run(
         images=images,
         completed=completed,
         has_footer=has_footer,
+        aggregates={
+            image: np.stack([entity[k] for k in finished])
+            for image, entity in aggregates.items()
+            if finished
+        },
     )
 
 
-def load_recording(path: str | os.PathLike[str]) -> Recording:
-    """Load a run's config, map, and the finished episodes' metrics and images."""
+def load_recording(
+    path: str | os.PathLike[str], *, layers: Sequence[str] = paths.IMAGE_LAYERS
+) -> Recording:
+    """Load a run's config, map, and the finished episodes' metrics and images.
+
+    ``layers``: the robots' image layers to read (:data:`viz.paths.IMAGE_LAYERS`, all by
+    default); ``Recording.images`` holds only those.
+    """
     path = Path(path)
-    store, has_footer = _collect(path)
+    store, has_footer = _collect(path, layers)
+    return _load_run(path, store, has_footer)
+
+
+def _load_run(path: Path, store: _Store, has_footer: bool) -> Recording:
     run = _expect(path, store, paths.RUN_PROPERTY)
     if not all(run.get(name) for name in ("run_name", "config", "robots")):
         raise _fail(path, "the run property is incomplete", "record the run again")
@@ -404,15 +447,27 @@ def read_values(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     return load_recording(path).images[paths.VALUE]
 
 
+def read_aggregates(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """image -> ``(n_episodes, H, W)`` float32: a many-robot run's aggregates after each finished
+    episode (``eliminated_by``: how many robots eliminated the cell; ``mean_value``)."""
+    return load_recording(path).aggregates
+
+
 def read_run_config(path: str | os.PathLike[str]) -> dict[str, Any]:
     """The run's configuration as recorded (``TrainConfig.to_dict()``)."""
     return load_recording(path).config
 
 
-def read_comparison(path: str | os.PathLike[str]) -> Comparison:
+def read_comparison(
+    path: str | os.PathLike[str], *, layers: Sequence[str] = paths.IMAGE_LAYERS
+) -> Comparison:
     """Every compared run (as :func:`load_recording` gives it) and the overlaid curves."""
     path = Path(path)
-    store, has_footer = _collect(path)
+    store, has_footer = _collect(path, layers)
+    return _comparison(path, store, has_footer)
+
+
+def _comparison(path: Path, store: _Store, has_footer: bool) -> Comparison:
     comparison = _expect(path, store, paths.COMPARISON_PROPERTY)
     labels = tuple(comparison["labels"])
     runs = {}
@@ -451,6 +506,10 @@ def read_experiment(path: str | os.PathLike[str]) -> ExperimentRecording:
     """Everything an experiment recording holds, per configuration."""
     path = Path(path)
     store, _ = _collect(path)
+    return _experiment(path, store)
+
+
+def _experiment(path: Path, store: _Store) -> ExperimentRecording:
     experiment = _expect(path, store, paths.EXPERIMENT_PROPERTY)
     configs = tuple(experiment["configs"])
     slugs = dict(zip(configs, experiment["slugs"], strict=True))
@@ -515,10 +574,7 @@ def read_learning_curves(path: str | os.PathLike[str]) -> pl.DataFrame:
     return read_experiment(path).learning_curves
 
 
-def recording_kind(path: str | os.PathLike[str]) -> str:
-    """``run``, ``comparison`` or ``experiment``; RecordingError for anything else."""
-    path = Path(path)
-    store, _ = _collect(path)
+def _known_kind(path: Path, store: _Store) -> str:
     kind = _kind(store)
     if kind is None:
         raise _fail(
@@ -527,3 +583,25 @@ def recording_kind(path: str | os.PathLike[str]) -> str:
             "pass a recording written by `ose-marl train`, `compare` or `experiment --record`",
         )
     return kind
+
+
+def recording_kind(path: str | os.PathLike[str]) -> str:
+    """``run``, ``comparison`` or ``experiment``; RecordingError for anything else."""
+    path = Path(path)
+    return _known_kind(path, _collect(path)[0])
+
+
+def read_recording(
+    path: str | os.PathLike[str], *, layers: Sequence[str] = paths.IMAGE_LAYERS
+) -> Recording | Comparison | ExperimentRecording:
+    """Any ose-marl recording, in one pass over the file: what :func:`load_recording`,
+    :func:`read_comparison` or :func:`read_experiment` gives for its kind (``layers`` as there).
+    """
+    path = Path(path)
+    store, has_footer = _collect(path, layers)
+    kind = _known_kind(path, store)
+    if kind == paths.RUN_PROPERTY:
+        return _load_run(path, store, has_footer)
+    if kind == paths.COMPARISON_PROPERTY:
+        return _comparison(path, store, has_footer)
+    return _experiment(path, store)
