@@ -330,3 +330,14 @@ def test_web_view_without_files_waits_for_a_live_run(listening):
     finally:
         finish(server)
     wait_closed(listening, [grpc_port])
+
+
+@pytest.mark.parametrize(
+    ("number", "text"),
+    [(2, "2nd"), (3, "3rd"), (4, "4th"), (10, "10th"), (11, "11th"), (12, "12th"), (13, "13th"),
+     (21, "21st"), (22, "22nd"), (101, "101st"), (111, "111th"), (112, "112th")],
+)  # fmt: skip
+def test_the_summary_names_every_kth_episode_in_english(number: int, text: str) -> None:
+    from viz.commands import _ordinal
+
+    assert _ordinal(number) == text

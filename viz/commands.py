@@ -156,6 +156,14 @@ def robot_summary(recording: Recording) -> list[str]:
     return lines
 
 
+def _ordinal(number: int) -> str:
+    """``2`` -> ``2nd``, ``11`` -> ``11th``, ``23`` -> ``23rd``."""
+    suffix = (
+        "th" if 10 <= number % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(number % 10, "th")
+    )
+    return f"{number}{suffix}"
+
+
 def episode_summary(recording: Recording) -> list[str]:
     """Every k-th episode from the first (and the last) over all robots: how many reached the
     goal, the mean steps, the mean eliminated states per robot, and the cells that some robot
@@ -170,7 +178,9 @@ def episode_summary(recording: Recording) -> list[str]:
     picked = sorted({*range(0, len(recording.episodes), every), len(recording.episodes) - 1})
     robots = len(recording.robots)
     lines = [
-        "all robots, every episode:" if every == 1 else f"all robots, every {every}th episode:",
+        "all robots, every episode:"
+        if every == 1
+        else f"all robots, every {_ordinal(every)} episode:",
         "  episode  at goal  mean steps  eliminated (mean per robot)  eliminated by some robot",
     ]
     for index in picked:
