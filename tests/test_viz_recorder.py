@@ -612,3 +612,25 @@ def test_killed_run_keeps_its_finished_episodes(tmp_path: Path):
     expected = train(TrainConfig(episodes=len(finished))).table
     assert_frame_equal(recording.metrics, expected)
     assert all(mask.shape == (len(finished), 10, 10) for mask in read_masks(path).values())
+
+
+def test_the_run_text_shows_a_small_map_and_leaves_a_large_one_out() -> None:
+    from viz.recorder import describe_run
+
+    small = describe_run(fake_info())
+    assert "```\n0..1\n.##.\n...G\n```" in small
+    assert "3 x 4 map, robots robot_0, robot_1." in small
+
+    # 21 x 21 = 441 cells, over the 400-cell cut-off, with 6 robots.
+    grid = np.zeros((21, 21), dtype=np.int8)
+    text = "\n".join(["." * 21] * 21) + "\n"
+    config = {"map": {"name": "open-21x21-r6-s0", "text": text}, "seed": 3}
+    agents = tuple(f"robot_{i}" for i in range(6))
+    info = RunInfo("big", config, agents, grid, map_text=text)
+    large = describe_run(info)
+    assert "." * 21 not in large  # neither as a block nor inside the configuration's JSON
+    assert "21 x 21 map, 6 robots: robot_0 ... robot_5." in large
+    assert "Map `open-21x21-r6-s0`: its text is 21 lines, left out here." in large
+    assert '"text": "(21 lines, left out; the map view shows the map)"' in large
+    assert '"seed": 3' in large
+    assert config["map"]["text"] == text  # the run's own configuration is left as it was

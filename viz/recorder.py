@@ -54,14 +54,31 @@ def check_live(live: str | None) -> str | None:
 
 
 def describe_run(info: RunInfo) -> str:
-    """The markdown shown next to the map: run name, map and configuration."""
-    config = json.dumps(info.config, indent=2, sort_keys=True)
-    robots = ", ".join(info.agents)
+    """The markdown shown next to the map: run name, map and configuration.
+
+    On a map of more than :data:`viz.blueprint.LARGE_MAP_CELLS` cells the map text (one line per
+    row) is left out here and in the configuration: the map view shows the map, and its name
+    (``ose-marl maps generate`` for a generated one) gives the text back.
+    """
+    config = dict(info.config)
+    if info.grid.size > LARGE_MAP_CELLS:
+        name = config.get("map", {}).get("name", "")
+        omitted = f"({info.height} lines, left out; the map view shows the map)"
+        if isinstance(config.get("map"), dict):
+            config["map"] = {**config["map"], "text": omitted}
+        map_block = f"Map `{name}`: its text is {info.height} lines, left out here.\n\n"
+    else:
+        map_block = f"```\n{info.map_text.rstrip()}\n```\n\n"
+    robots = (
+        f"{len(info.agents)} robots: {info.agents[0]} ... {info.agents[-1]}"
+        if at_scale(len(info.agents))
+        else f"robots {', '.join(info.agents)}"
+    )
     return (
         f"# {info.run_name}\n\n"
-        f"{info.height} x {info.width} map, robots {robots}.\n\n"
-        f"```\n{info.map_text.rstrip()}\n```\n\n"
-        f"## Configuration\n\n```json\n{config}\n```\n"
+        f"{info.height} x {info.width} map, {robots}.\n\n"
+        f"{map_block}"
+        f"## Configuration\n\n```json\n{json.dumps(config, indent=2, sort_keys=True)}\n```\n"
     )
 
 
