@@ -355,13 +355,18 @@ def _config_frame(
         .replace_strict(robots, lengths.tolist(), return_dtype=pl.Int64)
         .alias("shortest_path"),
     )
-    return (
+    frame = (
         # A stable sort on the two integer keys: robots keep their order, and the string key
         # would have cost four times as much.
         frame.sort("run", "episode", maintain_order=True)
         .cast(EXPERIMENT_SCHEMA)
         .select(list(EXPERIMENT_SCHEMA))
     )
+    # Every column written out, the literal ones too (polars keeps those as one value, and
+    # concatenating them merges configurations' chunks): the experiment's table then has the same
+    # chunks in every column, and the summary's slices of it copy nothing (at Table 1, unevenly
+    # chunked columns cost 500 MB more).
+    return pl.DataFrame(frame.get_columns())
 
 
 @dataclass

@@ -432,12 +432,10 @@ def summarize(
     ]
     options = {"confidence": confidence, "resamples": resamples}
     rows, excess = [], {}
-    # Only the needed columns, split by configuration once (filtering per configuration would
-    # scan the whole table for each of them).
     columns = list(dict.fromkeys((*needed, *optional)))
-    parts = episodes.select(columns).partition_by("config", as_dict=True, maintain_order=True)
-    for config in sorted(key[0] for key in parts):
-        frame = parts[(config,)]
+    parts = _split_by_config(episodes.select(columns))
+    for config in sorted(parts):
+        frame = parts[config]
         algorithms = frame["algorithm"].unique().to_list()
         starts = frame["elimination_start"].unique().to_list()
         if len(algorithms) != 1 or len(starts) != 1:
@@ -458,7 +456,7 @@ def summarize(
         )
         rows.append(row)
     by_config = {row["config"]: row for row in rows}
-    baselines = _baselines(rows, episodes if "baseline" in optional else None)
+    baselines = _baselines(rows, parts if "baseline" in optional else None)
     for row in rows:
         baseline = baselines.get(row["config"])
         base = by_config.get(baseline) if baseline is not None else None
@@ -472,11 +470,33 @@ def summarize(
     return pl.DataFrame(rows, schema=SUMMARY_SCHEMA)
 
 
-def _baselines(rows: list[dict], table: pl.DataFrame | None) -> dict[str, str]:
-    """config -> the config of its baseline (a baseline is its own)."""
+def _split_by_config(episodes: pl.DataFrame) -> dict[str, pl.DataFrame]:
+    """config -> its rows, split once (filtering per configuration would scan the whole table for
+    each). Where every configuration's rows are contiguous, as in an experiment's table, the parts
+    are slices, which share the table's memory; a partition would copy it (400 MB at Table 1's
+    1.7 M rows)."""
+    spans = (
+        episodes.select("config")
+        .with_row_index("row")
+        .group_by("config", maintain_order=True)
+        .agg(first=pl.col("row").min(), last=pl.col("row").max(), rows=pl.len())
+    )
+    if (spans["last"] - spans["first"] + 1 == spans["rows"]).all():
+        return {config: episodes.slice(first, rows) for config, first, _, rows in spans.iter_rows()}
+    parts = episodes.partition_by("config", as_dict=True, maintain_order=True)
+    return {key[0]: part for key, part in parts.items()}
+
+
+def _baselines(rows: list[dict], parts: dict[str, pl.DataFrame] | None) -> dict[str, str]:
+    """config -> the config of its baseline (a baseline is its own): from each configuration's
+    ``baseline`` column when ``parts`` (config -> its rows) has one, else by algorithm."""
     present = {row["config"] for row in rows}
-    if table is not None:
-        pairs = table.select("config", "baseline").unique().rows()
+    if parts is not None:
+        pairs = [
+            (config, baseline)
+            for config, part in parts.items()
+            for baseline in part.get_column("baseline").unique(maintain_order=True).to_list()
+        ]
         return {config: baseline for config, baseline in pairs if baseline in present}
     per_algorithm: dict[str, str] = {}
     for row in rows:

@@ -389,3 +389,37 @@ def test_no_difference_without_matching_seeds() -> None:
     assert summary["delta_excess"].to_list() == [None, None]
     # ((5 - 3) + (5 - 5)) / 2 = 1 and ((6 - 3) + (6 - 5)) / 2 = 2: 1.5 on both sides.
     assert summary["excess_steps"].to_list() == [1.5, 1.5]
+
+
+def test_configurations_are_split_into_slices_when_contiguous_and_partitioned_otherwise() -> None:
+    from ose_marl.metrics import _split_by_config
+
+    contiguous = pl.DataFrame({"config": ["a", "a", "b", "b", "b", "c"], "x": [0, 1, 2, 3, 4, 5]})
+    parts = _split_by_config(contiguous)
+    assert list(parts) == ["a", "b", "c"]
+    assert {k: v["x"].to_list() for k, v in parts.items()} == {
+        "a": [0, 1],
+        "b": [2, 3, 4],
+        "c": [5],
+    }
+
+    mixed = pl.DataFrame({"config": ["a", "b", "a", "c", "b"], "x": [0, 1, 2, 3, 4]})
+    parts = _split_by_config(mixed)
+    assert {k: v["x"].to_list() for k, v in parts.items()} == {"a": [0, 2], "b": [1, 4], "c": [3]}
+
+
+def test_summary_does_not_depend_on_the_order_of_the_rows() -> None:
+    # Two configurations' rows interleaved take the partition path; the same rows in blocks the
+    # slices: the summaries must be equal.
+    rng = np.random.default_rng(0)
+    steps = {name: rng.integers(10, 60, size=(4, 12, 2)).tolist() for name in ("base", "ose")}
+    table = pl.concat(
+        [
+            config_frame("Q(lambda)", "q_lambda", None, steps["base"], shortest_path=[8, 9]),
+            config_frame("OSE-Q(lambda) p=1", "q_lambda", 1, steps["ose"], shortest_path=[8, 9]),
+        ]
+    )
+    shuffled = table.sample(fraction=1.0, shuffle=True, seed=7)
+    summary = summarize(table)
+    assert summary["excess_steps"].null_count() == 0  # the excess columns were computed
+    assert summarize(shuffled).equals(summary)
