@@ -1,0 +1,334 @@
+"""What the commands share: the parser class, the configuration flags generated from the
+dataclasses of :mod:`ose_marl.config`, argument types, and the flags of every command that runs
+an experiment (``--runs``, ``--workers``, ``--engine``, the statistics, ``--backend``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import typing
+from collections.abc import Callable
+from dataclasses import fields, replace
+from typing import Any
+
+from ose_marl.backends import BACKENDS, ENGINES, Backend, LocalBackend, make_backend
+from ose_marl.config import MAX_EPISODES, EliminationConfig, LearnerConfig, TrainConfig
+from ose_marl.metrics import CONFIDENCE, WINDOW
+
+PROG = "ose-marl"
+#: Exit status of a user mistake (argparse's own), of Ctrl-C (128 + SIGINT) and of a closed
+#: output pipe (128 + SIGPIPE, as if the pipe's signal had ended the command).
+USAGE_ERROR, INTERRUPTED, BROKEN_PIPE = 2, 130, 141
+
+#: The configuration sections: (name, dataclass); "training" is TrainConfig's own fields.
+SECTIONS: tuple[tuple[str, type], ...] = (
+    ("learner", LearnerConfig),
+    ("elimination", EliminationConfig),
+    ("training", TrainConfig),
+)
+#: Flag names that differ from ``--<field-name>``; the aliases after the first are the paper's
+#: symbols, which users know.
+FLAG_NAMES = {
+    ("learner", "trace_decay"): ("--trace-decay", "--lambda", "--lam"),
+    ("elimination", "enabled"): ("--elimination",),
+    ("elimination", "start"): ("--elimination-start",),
+    ("elimination", "insignificance_step"): ("--insignificance-step", "--mu"),
+    ("elimination", "initial_threshold"): ("--initial-threshold", "--i0"),
+    ("elimination", "threshold_warmup"): ("--threshold-warmup", "--h"),
+}
+#: Fields the experiment commands set per configuration instead of taking one value.
+PER_CONFIG_FIELDS = {("learner", "algorithm"), ("elimination", "enabled"), ("elimination", "start")}
+#: How a value is written on the command line, when that is not obvious from the help.
+SYNTAX_NOTES = {
+    (
+        "training",
+        "rewards",
+    ): "; write them as --rewards=-1,10,-2 (with '=', as they start with '-')",
+}
+#: ``--connect`` without a URL: rerun's default viewer address (resolved when recording).
+#: Largest sensible --workers: more processes than cores only add start-up and memory.
+MAX_WORKERS = 256
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr (and exit status 2, as argparse's)."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(USAGE_ERROR, f"{PROG}: error: {message} (see {self.prog} --help)\n")
+
+
+# -- configuration flags ----------------------------------------------------------------------
+
+
+def _config_fields(section: str, cls: type):
+    """The plain (non-section) fields of ``cls`` with their resolved types."""
+    hints = typing.get_type_hints(cls)
+    for item in fields(cls):
+        if section == "training" and item.name in ("learner", "elimination"):
+            continue
+        yield item, hints[item.name]
+
+
+def _rewards(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(value) for value in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not three numbers MOVE,GOAL,BUMP (e.g. --rewards=-1,10,-2)"
+        )
+    return values
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, tuple):
+        return ",".join(f"{item:g}" for item in value)
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    return str(getattr(value, "name", value))
+
+
+def add_config_flags(parser: argparse.ArgumentParser, *, per_config: bool = True) -> None:
+    """One flag per configuration field, grouped by section; ``per_config=False`` leaves out
+    the fields an experiment sets per configuration (algorithm, elimination on/off and start)."""
+    parser.add_argument(
+        "--config",
+        metavar="FILE",
+        help="load a whole configuration from a TOML file ([learner], [elimination] tables and "
+        "the training settings at top level) or a run's .json; flags given explicitly override it",
+    )
+    defaults = TrainConfig()
+    for section, cls in SECTIONS:
+        group = parser.add_argument_group(f"{section} settings")
+        instance = defaults if section == "training" else getattr(defaults, section)
+        for item, kind in _config_fields(section, cls):
+            if not per_config and (section, item.name) in PER_CONFIG_FIELDS:
+                continue
+            default = getattr(instance, item.name)
+            help_text = item.metadata["help"]
+            if (section, item.name) in SYNTAX_NOTES:
+                help_text += " " + SYNTAX_NOTES[section, item.name]
+            options: dict[str, Any] = {
+                "dest": f"{section}.{item.name}",
+                "default": argparse.SUPPRESS,  # only explicitly given flags override a --config
+                "help": f"{help_text} (default: {_show(default)})".replace("%", "%%"),
+            }
+            if kind is bool:
+                options["action"] = argparse.BooleanOptionalAction
+            elif kind in (int, float, str):
+                options.update(type=kind, metavar=item.name.upper())
+            elif item.name == "rewards":
+                options.update(type=_rewards, metavar="MOVE,GOAL,BUMP")
+            else:  # the map: a name, a path or map text, resolved by TrainConfig
+                options.update(type=str, metavar=item.name.upper())
+            names = FLAG_NAMES.get((section, item.name), ("--" + item.name.replace("_", "-"),))
+            group.add_argument(*names, **options)
+
+
+def build_config(args: argparse.Namespace) -> TrainConfig:
+    """The ``--config`` file (or the defaults) with every explicitly given flag applied."""
+    base = TrainConfig.from_file(args.config) if args.config else TrainConfig()
+    given: dict[str, dict[str, Any]] = {section: {} for section, _ in SECTIONS}
+    for dest, value in vars(args).items():
+        section, dot, name = dest.partition(".")
+        if dot and section in given:
+            given[section][name] = value
+    return replace(
+        base,
+        learner=replace(base.learner, **given["learner"]),
+        elimination=replace(base.elimination, **given["elimination"]),
+        **given["training"],
+    )
+
+
+# -- argument types ---------------------------------------------------------------------------
+
+
+def comma_list(kind: Callable[[str], Any]) -> Callable[[str], list[Any]]:
+    def parse(text: str) -> list[Any]:
+        items = [item.strip() for item in text.split(",") if item.strip()]
+        if not items:
+            raise argparse.ArgumentTypeError(f"{text!r} is an empty list")
+        return [kind(item) for item in items]
+
+    return parse
+
+
+def start_or_none(text: str) -> int | None:
+    if text.lower() == "none":
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= MAX_EPISODES:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is neither 'none' (the baseline) nor an episode number in "
+            f"[1, {MAX_EPISODES}]"
+        )
+    return value
+
+
+def bounded_int(low: int, high: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = low - 1
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer in [{low}, {high}]")
+        return value
+
+    return parse
+
+
+def non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not 0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number >= 0")
+    return value
+
+
+def show_list(values) -> str:
+    return ",".join(f"{value:g}" for value in values)
+
+
+def confidence_level(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not 0 < value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a confidence level in (0, 1)")
+    return value
+
+
+def progress_bar(total: int, unit: str):
+    from tqdm import tqdm
+
+    # disable=None: no bar when stderr is not a terminal (logs, CI, tests).
+    return tqdm(
+        total=total, unit=unit, desc=unit + "s", disable=None, file=sys.stderr, dynamic_ncols=True
+    )
+
+
+def backend_from_args(args: argparse.Namespace) -> Backend:
+    """The backend that :func:`add_backend_flags`' flags (and ``--workers``) choose."""
+    return make_backend(args.backend, workers=args.workers, address=args.address)
+
+
+def experiment_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments of :func:`ose_marl.experiment.run_experiment` that the flags of
+    :func:`add_experiment_flags` and :func:`add_backend_flags` set."""
+    backend = backend_from_args(args)
+    if isinstance(backend, LocalBackend) and args.workers and backend.workers < args.workers:
+        print_notes(
+            [
+                f"--workers {args.workers} is more than the {backend.workers} cores this "
+                f"process may use: running {backend.workers} (more processes than cores only "
+                "add start-up time and a few hundred MB of memory each)"
+            ]
+        )
+    return {
+        "backend": backend,
+        "workers": args.workers,
+        "engine": args.engine,
+        "resume": args.resume,
+        "window": args.window,
+        "confidence": args.confidence,
+    }
+
+
+def print_notes(notes: list[str]) -> None:
+    for note in notes:
+        print(f"{PROG}: note: {note}", file=sys.stderr)
+
+
+def add_backend_flags(parser: argparse.ArgumentParser) -> None:
+    """``--backend local|ray`` and ``--address``, for every command that runs an experiment
+    (with ``--workers``, which :func:`_add_experiment_flags` adds); see
+    :func:`backend_from_args`."""
+    group = parser.add_argument_group("where the runs happen")
+    group.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="local: a pool of processes on this machine; ray: a Ray cluster, a private one on "
+        "this machine unless --address is given (needs pip install 'ose-marl[ray]'); both give "
+        "identical files (default: local)",
+    )
+    group.add_argument(
+        "--address",
+        metavar="HOST:PORT",
+        default=None,
+        help="with --backend ray: join the running cluster whose head node is there (port 6379 "
+        "unless `ray start --port` said otherwise), or 'auto' for the one started on this "
+        "machine; the cluster keeps running afterwards",
+    )
+
+
+def add_experiment_flags(
+    parser: argparse.ArgumentParser, *, runs: int | None, out_help: str, runs_help: str = ""
+) -> None:
+    group = parser.add_argument_group("experiment")
+    group.add_argument(
+        "--runs",
+        type=bounded_int(1, 1_000_000),
+        default=runs,
+        help="independent runs per configuration; run i uses seed --seed + i "
+        f"(default: {runs_help or runs})",
+    )
+    group.add_argument("--out", metavar="DIR", default=None, help=out_help)
+    group.add_argument(
+        "--workers",
+        type=bounded_int(1, MAX_WORKERS),
+        default=None,
+        help="worker processes (default: every core; 1 runs in this process); with --backend "
+        "ray the CPUs of the private instance, or with --address the most tasks at once "
+        "(default: every CPU of the cluster)",
+    )
+    group.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="fast",
+        help="fast (compiled, many runs at once) or pettingzoo (the reference loop); "
+        "both give identical tables (default: fast)",
+    )
+    statistics = parser.add_argument_group("statistics (SPEC section 4.1)")
+    statistics.add_argument(
+        "--window",
+        type=bounded_int(1, 1_000_000),
+        default=WINDOW,
+        help=f"episodes 1..W over which excess steps are averaged (default: {WINDOW})",
+    )
+    statistics.add_argument(
+        "--confidence",
+        type=confidence_level,
+        default=CONFIDENCE,
+        help=f"confidence level of every interval in the summary (default: {CONFIDENCE})",
+    )
+    exclusive = group.add_mutually_exclusive_group()
+    exclusive.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the experiment in --out: finished configurations are kept",
+    )
+    exclusive.add_argument(
+        "--force",
+        action="store_true",
+        help="start over in a non-empty --out, removing the files the experiment wrote",
+    )
+
+
+def add_record_flag(parser: argparse.ArgumentParser, name: str) -> None:
+    parser.add_argument(
+        "--record",
+        action="store_true",
+        help=f"also write {name} into --out: per configuration and robot, how often each cell "
+        "is eliminated by each episode across runs, the mean curve with its interval, success "
+        "by episode, and the cells eliminated in failed against successful runs (rerun)",
+    )

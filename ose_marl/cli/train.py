@@ -1,0 +1,161 @@
+"""``ose-marl train``: one run, the main job."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import shutil
+from pathlib import Path
+
+from ose_marl.cli.options import PROG, add_config_flags, build_config, print_notes, progress_bar
+from ose_marl.processes import DeferredInterrupt
+from ose_marl.recording import EpisodeCounter, FanOut
+from ose_marl.report import train_summary
+from ose_marl.runs import check_run_files, run_files, save_run
+from ose_marl.training import train
+
+#: ``--connect`` without a URL: rerun's default viewer address (resolved when recording).
+CONNECT_DEFAULT = "default"
+
+
+class _GuardedRecording:
+    """The dashboard recorder, whose writer's failure (a full disk, say) becomes one ``OSError``
+    naming the recording instead of the recording library's traceback."""
+
+    def __init__(self, recorder, path: Path) -> None:
+        self.recorder = recorder
+        self.path = path
+
+    def on_run_start(self, info) -> None:
+        try:
+            self.recorder.on_run_start(info)
+        except (RuntimeError, OSError) as error:  # what rerun raises when its file sink fails
+            raise self._failed(error) from None
+
+    def on_episode_start(self, episode, cells) -> None:
+        try:
+            self.recorder.on_episode_start(episode, cells)
+        except (RuntimeError, OSError) as error:
+            raise self._failed(error) from None
+
+    def on_step(self, step, cells) -> None:
+        try:
+            self.recorder.on_step(step, cells)
+        except (RuntimeError, OSError) as error:
+            raise self._failed(error) from None
+
+    def on_episode_end(self, episode, learners, rows) -> None:
+        try:
+            self.recorder.on_episode_end(episode, learners, rows)
+        except (RuntimeError, OSError) as error:
+            raise self._failed(error) from None
+
+    def on_run_end(self, completed) -> None:
+        try:
+            self.recorder.on_run_end(completed)
+        except (RuntimeError, OSError) as error:
+            raise self._failed(error) from None
+
+    def _failed(self, error: Exception) -> OSError:
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else error
+        free = shutil.disk_usage(self.path.parent).free
+        return OSError(
+            f"cannot write the recording {self.path}: {reason} ({free // 1024} kB free on its "
+            "file system; --no-record trains without a recording)"
+        )
+
+
+def command_train(args: argparse.Namespace) -> int:
+    config = build_config(args)
+    files = run_files(config, args.out)
+    removed = check_run_files(files, force=args.force)
+    print_notes([f"removed {path}, left half-written by a killed run" for path in removed])
+    # The recording is written under a hidden name and published whole when the run is saved.
+    partial = files.partial_recording()
+    dashboard = None
+    if args.record:
+        # rerun logs its writer's errors on stderr itself; the one-line error below says them.
+        os.environ.setdefault("RUST_LOG", "off")
+        import viz  # lazily: rerun is only needed when recording
+
+        live = viz.SPAWN if args.spawn else args.connect
+        if live == CONNECT_DEFAULT:
+            live = viz.DEFAULT_VIEWER_URL
+        dashboard = _GuardedRecording(
+            viz.RunRecorder(partial, record_steps=args.record_steps, live=live), files.recording
+        )
+    elif args.spawn or args.connect:
+        raise ValueError("--spawn and --connect stream the recording: drop --no-record")
+    try:
+        # Ctrl-C takes effect at the end of an episode, never inside compiled code; once the
+        # last episode is done the run is saved whatever.
+        with DeferredInterrupt() as interrupt, progress_bar(config.episodes, "episode") as bar:
+
+            def episode_done(episode: int) -> None:
+                bar.update(1)
+                interrupt.check()
+
+            result = train(config, recorder=FanOut(EpisodeCounter(episode_done), dashboard))
+            save_run(result, files, recorded=args.record)
+            if args.record:
+                os.replace(partial, files.recording)
+    except KeyboardInterrupt:
+        raise KeyboardInterrupt("interrupted: training stopped, nothing written") from None
+    finally:
+        partial.unlink(missing_ok=True)
+    print(train_summary(config, result.table))
+    print()
+    written = [("per-episode table", files.table), ("resolved config", files.config)]
+    if args.record:
+        written.append(("recording", files.recording))
+    for what, path in written:
+        print(f"wrote {what + ':':<19} {path}")
+    if args.record:
+        print(f"\nopen the recording with: {PROG} view {shlex.quote(str(files.recording))}")
+    return 0
+
+
+def add_parser(commands) -> None:
+    train_parser = commands.add_parser(
+        "train",
+        help="train one learner per robot and record the run (the main job)",
+        description="Train one independent learner per robot for --episodes episodes and write "
+        "the per-episode table, the resolved config and a rerun recording into --out.",
+    )
+    add_config_flags(train_parser)
+    output = train_parser.add_argument_group("output")
+    output.add_argument(
+        "--out",
+        metavar="DIR",
+        default="recordings",
+        help="folder of <run-name>.parquet, .json and .rrd (default: recordings)",
+    )
+    output.add_argument(
+        "--no-record", dest="record", action="store_false", help="do not write the .rrd recording"
+    )
+    live = output.add_mutually_exclusive_group()
+    live.add_argument(
+        "--spawn",
+        action="store_true",
+        help="also stream the run live into a new rerun viewer (on a free 127.0.0.1 port)",
+    )
+    live.add_argument(
+        "--connect",
+        nargs="?",
+        const=CONNECT_DEFAULT,
+        default=None,
+        metavar="URL",
+        help="also stream the run live into a viewer already open (default URL: "
+        "rerun+http://127.0.0.1:9876/proxy; `ose-marl view` with no file opens one)",
+    )
+    output.add_argument(
+        "--record-steps",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="record every robot's position at every step (default: on)",
+    )
+    output.add_argument(
+        "--force", action="store_true", help="overwrite this run's existing outputs"
+    )
+    train_parser.set_defaults(handler=command_train)

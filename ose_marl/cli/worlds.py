@@ -1,0 +1,77 @@
+"""``ose-marl maps``: list, print and generate maps."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from envs.maps import GENERATOR_KINDS, MAPS, generate_map, load_map
+from ose_marl.cli.options import PROG, bounded_int
+from ose_marl.io import write_atomic_text
+from ose_marl.report import text_table
+
+
+def command_maps(args: argparse.Namespace) -> int:
+    if args.name == "generate":
+        return _generate_map(args)
+    if args.kind is not None:
+        raise ValueError(f"maps takes one NAME, got {args.name!r} and {args.kind!r}")
+    if args.name is not None:
+        print(load_map(args.name).to_text(), end="")
+        return 0
+    rows = []
+    for name in MAPS:
+        world = load_map(name)
+        rows.append([name, f"{world.height} x {world.width}", str(world.n_robots)])
+    print(text_table(["map", "size", "robots"], rows))
+    print(f"\nprint one with: {PROG} maps NAME (its text is a valid map file)")
+    return 0
+
+
+def _generate_map(args: argparse.Namespace) -> int:
+    if args.kind is None:
+        raise ValueError(f"maps generate needs a KIND: one of {', '.join(GENERATOR_KINDS)}")
+    height, width = args.size
+    world = generate_map(args.kind, height, width, args.robots, args.seed)
+    if args.out is None:
+        print(world.to_text(), end="")
+        return 0
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise FileExistsError(f"{out} already exists; pass --force to overwrite it")
+    write_atomic_text(out, world.to_text())
+    print(f"wrote {world.name} ({height} x {width}, {world.n_robots} robots) to {out}")
+    return 0
+
+
+def map_size(text: str) -> tuple[int, int]:
+    height, x, width = text.lower().partition("x")
+    if not (x and height.isdigit() and width.isdigit()):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a size HxW (e.g. 50x50)")
+    return int(height), int(width)
+
+
+def add_parser(commands) -> None:
+    maps = commands.add_parser(
+        "maps",
+        help="list the built-in maps, print one, or generate one",
+        description="List the built-in maps; with NAME print that map (a built-in, generated "
+        "or file map) as text; 'maps generate KIND --size HxW --robots N --seed S' prints (or "
+        "with --out writes) a generated map, the same text as the name "
+        "KIND-HxW-rN-sS gives everywhere a map is accepted.",
+    )
+    maps.add_argument(
+        "name", nargs="?", metavar="NAME", help="a map name or file path, or 'generate'"
+    )
+    maps.add_argument(
+        "kind", nargs="?", metavar="KIND", help=f"with generate: {', '.join(GENERATOR_KINDS)}"
+    )
+    generator = maps.add_argument_group("generate")
+    generator.add_argument("--size", type=map_size, default=(20, 20), help="HxW (default: 20x20)")
+    generator.add_argument(
+        "--robots", type=bounded_int(1, 1_000_000), default=3, help="robots (default: 3)"
+    )
+    generator.add_argument("--seed", type=bounded_int(0, 2**62), default=0, help="(default: 0)")
+    generator.add_argument("--out", metavar="FILE", default=None, help="write the map text here")
+    generator.add_argument("--force", action="store_true", help="overwrite --out")
+    maps.set_defaults(handler=command_maps)
