@@ -17,23 +17,18 @@ import warnings
 
 import numpy as np
 import pytest
+from pettingzoo.test import (
+    api_test,
+    max_cycles_test,
+    parallel_api_test,
+    parallel_seed_test,
+    performance_benchmark,
+    render_test,
+    seed_test,
+    state_test,
+)
 
 from envs import MAPS, grid_navigation_v0, load_map
-
-with warnings.catch_warnings():
-    # pettingzoo.test.api_test imports connect_four_v3 when pygame is installed, and that module
-    # warns about PettingZoo's own deprecated import path.
-    warnings.filterwarnings("ignore", "The old environment creation API", DeprecationWarning)
-    from pettingzoo.test import (
-        api_test,
-        max_cycles_test,
-        parallel_api_test,
-        parallel_seed_test,
-        performance_benchmark,
-        render_test,
-        seed_test,
-        state_test,
-    )
 
 ALL_OPTIONS = [
     {"obs_type": obs_type, "finished": finished, "random_starts": random_starts}
