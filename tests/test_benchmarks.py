@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from envs.maps import GENERATOR_KINDS
+
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
@@ -78,3 +80,27 @@ def test_protocol_benchmark_smoke(tmp_path):
 def test_pruning_check_smoke(tmp_path):
     out = run_script("pruning_check.py", "--runs", "3", tmp_path=tmp_path)
     assert out.count("| OSE-") == 12 and "pruned figures lie outside" in out
+
+
+@pytest.mark.slow  # compiles the three variants afresh
+def test_collision_benchmark_runs_and_names_the_machine(tmp_path):
+    out = run_script("bench_collision.py", "--smoke", tmp_path=tmp_path)
+    assert "machine:" in out
+    assert out.count("| 10 x 10 |") == 4  # one row per robot count
+
+
+def test_the_map_benchmark_runs_and_names_the_machine(tmp_path):
+    out = run_script("bench_maps.py", "--smoke", tmp_path=tmp_path)
+    assert "machine:" in out
+    assert [line.split(" | ")[0] for line in out.splitlines()[-4:]] == [
+        f"| {kind}-50x50-r64-s0" for kind in GENERATOR_KINDS
+    ]
+
+
+def test_experiment_recording_benchmark_smoke(tmp_path):
+    out = run_script(
+        "bench_experiment_recording.py", "--runs", "4", "--repeats", "1", tmp_path=tmp_path
+    )
+    # 14 configurations x 4 runs x 100 episodes x 3 robots
+    assert "input: 14 configurations x 4 runs x 100 episodes x 3 robots (16,800 rows)" in out
+    assert "record_experiment: " in out and "recording size:" in out and "machine:" in out

@@ -7,11 +7,6 @@ O(n_robots^2) one (``tests/collision_reference.py``) on random worlds of up to 6
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from collision_reference import reference_resolve_moves
@@ -310,20 +305,3 @@ def test_the_linear_rule_equals_the_former_pairwise_rule(
         assert in_place.tolist() == expected[0].tolist()
         cells = outputs[0].copy()
         live = live & ~outputs[2]
-
-
-@pytest.mark.slow  # compiles the three variants afresh
-def test_collision_benchmark_runs_and_names_the_machine(tmp_path: Path) -> None:
-    script = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_collision.py"
-    completed = subprocess.run(
-        [sys.executable, str(script), "--smoke"],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "CI": "true"},
-        cwd=tmp_path,
-        timeout=600,
-        check=False,
-    )
-    assert completed.returncode == 0, completed.stderr
-    assert "machine:" in completed.stdout
-    assert completed.stdout.count("| 10 x 10 |") == 4  # one row per robot count

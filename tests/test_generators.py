@@ -9,11 +9,9 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -339,21 +337,3 @@ def test_64_robots_step_through_the_env_without_sharing_a_tile() -> None:
         env.step({agent: int(rng.integers(5)) for agent in env.agents})
         cells = list(env.cells.values())
         assert len(set(cells)) == len(cells)
-
-
-def test_the_map_benchmark_runs_and_names_the_machine(tmp_path: Path) -> None:
-    script = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_maps.py"
-    completed = subprocess.run(
-        [sys.executable, str(script), "--smoke"],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "CI": "true"},
-        cwd=tmp_path,
-        timeout=600,
-        check=False,
-    )
-    assert completed.returncode == 0, completed.stderr
-    assert "machine:" in completed.stdout
-    assert [line.split(" | ")[0] for line in completed.stdout.splitlines()[-4:]] == [
-        f"| {kind}-50x50-r64-s0" for kind in GENERATOR_KINDS
-    ]
