@@ -115,6 +115,17 @@ def time_panel(episodes: int | None) -> rrb.TimePanel:
     )
 
 
+def dashboard(layout: rrb.Container, episodes: int | None) -> rrb.Blueprint:
+    """``layout`` as a recording's whole window: the side panels folded away, and the time panel
+    of :func:`time_panel`."""
+    return rrb.Blueprint(
+        layout,
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        time_panel(episodes),
+    )
+
+
 def map_bounds(shape: tuple[int, int], *, scale: bool) -> rrb.VisualBounds2D:
     """The map's pixel grid, plus room on its right for a colour scale."""
     height, width = shape
@@ -302,15 +313,13 @@ def scale_blueprint(
     left; the map and the aggregate curves on the right. Arguments as :func:`run_blueprint`."""
     tabs = [all_robots_tab(shape, elimination=elimination)]
     tabs += [robot_tab(robot, shape, elimination=elimination, ranges=ranges) for robot in robots]
-    return rrb.Blueprint(
+    return dashboard(
         rrb.Horizontal(
             rrb.Tabs(*tabs, active_tab=0),
             rrb.Vertical(map_panel(), spread_panel(elimination=elimination, ranges=ranges)),
             column_shares=[3, 2],
         ),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        time_panel(episodes),
+        episodes,
     )
 
 
@@ -333,15 +342,13 @@ def run_blueprint(
         )
     rows = [robot_row(robot, shape, elimination=elimination) for robot in robots]
     metrics = metrics_panel(robots, elimination=elimination, ranges=ranges)
-    return rrb.Blueprint(
+    return dashboard(
         rrb.Horizontal(
             rrb.Vertical(*rows),
             rrb.Vertical(map_panel(), metrics),
             column_shares=[3, 2] if elimination else [1, 2],
         ),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        time_panel(episodes),
+        episodes,
     )
 
 
@@ -386,15 +393,13 @@ def comparison_blueprint(
     ]
     # A run without elimination shows one image per robot, a run with it two.
     shares = [2.0 if run.elimination else 1.0 for run in runs]
-    return rrb.Blueprint(
+    return dashboard(
         rrb.Vertical(
             rrb.Horizontal(*(run_column(run) for run in runs), column_shares=shares),
             rrb.Horizontal(*curves),
             row_shares=[5, 2],
         ),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        time_panel(episodes),
+        episodes,
     )
 
 
@@ -515,9 +520,7 @@ def experiment_blueprint(
     tabs = [overview_tab(configs), *(config_tab(c, robots, shape) for c in eliminating)]
     worst = max(eliminating, key=lambda config: config.failed, default=None)
     active = 0 if worst is None or worst.failed == 0 else 1 + eliminating.index(worst)
-    return rrb.Blueprint(
+    return dashboard(
         rrb.Tabs(*tabs, active_tab=active),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        time_panel(episodes),
+        episodes,
     )
