@@ -1,6 +1,6 @@
 """Atomic file writes: a reader sees either the old file or the complete new one, never a part.
 
-Every writer goes through :func:`_atomic_target`: the data is written to a temporary file in the
+Every writer goes through :func:`atomic_target`: the data is written to a temporary file in the
 destination's own folder (so the final ``os.replace`` is a rename on one file system), flushed and
 fsynced, then renamed over the destination; the folder is fsynced too so the rename survives a
 crash. On any error the temporary file is removed and the destination is left untouched, and a
@@ -115,7 +115,7 @@ def write_atomic_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     >>> write_atomic_bytes(Path(folder) / "a.bin", b"abc").read_bytes()
     b'abc'
     """
-    with _atomic_target(path) as temporary, open(temporary, "wb") as file:
+    with atomic_target(path) as temporary, open(temporary, "wb") as file:
         file.write(data)
         file.flush()
         os.fsync(file.fileno())
@@ -129,7 +129,7 @@ def write_atomic_text(path: str | os.PathLike[str], text: str, *, encoding: str 
 
 def write_parquet_atomic(df: pl.DataFrame, path: str | os.PathLike[str]) -> Path:
     """Write ``df`` as Parquet to ``path`` atomically and return the path."""
-    with _atomic_target(path) as temporary:
+    with atomic_target(path) as temporary:
         df.write_parquet(temporary)
         with open(temporary, "rb+") as file:
             os.fsync(file.fileno())
@@ -137,7 +137,7 @@ def write_parquet_atomic(df: pl.DataFrame, path: str | os.PathLike[str]) -> Path
 
 
 @contextlib.contextmanager
-def _atomic_target(path: str | os.PathLike[str]) -> Iterator[Path]:
+def atomic_target(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a new temporary path beside ``path``; rename it over ``path`` if the body succeeds."""
     destination = Path(path)
     folder = destination.parent

@@ -21,6 +21,7 @@ import rerun as rr
 from rerun.chunk import RrdReader
 
 from envs.palette import robot_colour
+from ose_marl.io import atomic_target
 from viz import paths
 from viz.blueprint import ComparedRun, comparison_blueprint, padded
 from viz.reader import Recording, load_recording
@@ -130,8 +131,7 @@ def compare_recordings(
     ]
     episodes = max(len(recording.episodes) for recording in recordings)
     out.parent.mkdir(parents=True, exist_ok=True)
-    partial = out.with_name(f".{out.name}.{os.getpid()}.partial")
-    try:
+    with atomic_target(out) as partial:
         stream = rr.RecordingStream(paths.APPLICATION_ID, recording_id=uuid.uuid4())
         stream.save(partial)
         stream.send_blueprint(comparison_blueprint(runs, episodes, curve_ranges(curves)))
@@ -162,7 +162,4 @@ def compare_recordings(
             _send_curves(stream, curves[index], label, recording.run_name, index)
         stream.flush()
         stream.disconnect()
-        os.replace(partial, out)
-    finally:
-        partial.unlink(missing_ok=True)
     return out

@@ -25,6 +25,7 @@ from rerun.encodings import ChannelDatatype, ImageFormat
 from scipy import stats
 
 from envs.palette import robot_colour
+from ose_marl.io import atomic_target
 from viz import paths, style
 from viz.blueprint import (
     PANEL_GAP,
@@ -456,8 +457,7 @@ def record_experiment(
     generators = [bootstrap_generator(runs.label) for runs in all_runs]
     colours = _colours(all_runs)
     path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    try:
+    with atomic_target(path) as partial:
         stream = rr.RecordingStream(paths.APPLICATION_ID, recording_id=uuid.uuid4())
         stream.save(partial)
         stream.send_blueprint(experiment_blueprint(layout, agents, shape, episodes))
@@ -487,9 +487,6 @@ def record_experiment(
             _send_config(stream, runs, slug, colours[runs.label], agents, overlay, rng)
         stream.flush()
         stream.disconnect()
-        os.replace(partial, path)
-    finally:
-        partial.unlink(missing_ok=True)
     return path
 
 

@@ -14,7 +14,6 @@ its data, the time panel pausing on the last episode).
 from __future__ import annotations
 
 import json
-import os
 import uuid
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,6 +23,7 @@ import rerun as rr
 from rerun.chunk import OptimizationProfile, RrdReader
 
 from envs.palette import robot_colour
+from ose_marl.io import atomic_target
 from ose_marl.recording import RunInfo
 from viz import paths, style, viewer
 from viz.blueprint import LARGE_MAP_CELLS, at_scale, padded, run_blueprint
@@ -110,17 +110,13 @@ def rewrite_compacted(path: Path, blueprint: rr.blueprint.Blueprint) -> None:
     reader = RrdReader(path)
     recording_id = reader.recordings()[0].recording_id
     store = reader.stream().collect(optimize=OptimizationProfile.OBJECT_STORE)
-    partial = path.with_name(f".{path.name}.{os.getpid()}.compact")
-    try:
+    with atomic_target(path) as partial:
         stream = rr.RecordingStream(paths.APPLICATION_ID, recording_id=recording_id)
         stream.save(partial)
         stream.send_blueprint(blueprint)
         stream.send_chunks(store)
         stream.flush()
         stream.disconnect()
-        os.replace(partial, path)
-    finally:
-        partial.unlink(missing_ok=True)
 
 
 class RunRecorder:
