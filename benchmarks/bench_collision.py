@@ -30,7 +30,7 @@ from machine import describe_machine
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from collision_reference import reference_resolve_moves_into
 
-from envs.core import NO_ROBOT, resolve_moves_into
+from ose_marl.envs.core import NO_ROBOT, resolve_moves_into
 
 SIDES = (10, 30, 100)
 ROBOT_COUNTS = (3, 10, 32, 64)

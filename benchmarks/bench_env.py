@@ -19,7 +19,7 @@ import time
 import numpy as np
 from machine import describe_machine
 
-from envs import grid_navigation_v0
+from ose_marl.envs import grid_navigation_v0
 
 
 def run(env: grid_navigation_v0.raw_env, joint_actions: list[dict[str, int]]) -> float:

@@ -1,4 +1,4 @@
-"""What recording an experiment costs: ``viz.record_experiment`` on the paper's protocol.
+"""What recording an experiment costs: ``ose_marl.viz.record_experiment`` on the paper's protocol.
 
     python benchmarks/bench_experiment_recording.py [--runs 400] [--repeats 3]
 
@@ -23,11 +23,11 @@ import polars as pl
 import rerun as rr
 from machine import describe_machine
 
-from envs.maps import load_map, shortest_paths
 from ose_marl.config import ALGORITHMS
+from ose_marl.envs.maps import load_map, shortest_paths
 from ose_marl.paper import PAPER_STARTS
 from ose_marl.tables import EXPERIMENT_SCHEMA
-from viz import read_experiment, record_experiment
+from ose_marl.viz import read_experiment, record_experiment
 
 EPISODES = 100
 ROBOTS = 3

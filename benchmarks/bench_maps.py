@@ -18,7 +18,7 @@ import time
 
 from machine import describe_machine
 
-from envs.maps import GENERATOR_KINDS, generate_map, parse_map
+from ose_marl.envs.maps import GENERATOR_KINDS, generate_map, parse_map
 
 SIDES = (50, 100, 200, 1000)
 N_ROBOTS = 64

@@ -22,8 +22,8 @@ from machine import describe_machine
 
 from ose_marl.config import TrainConfig
 from ose_marl.training import train
-from viz import RunRecorder
-from viz.commands import inspect_recording
+from ose_marl.viz import RunRecorder
+from ose_marl.viz.commands import inspect_recording
 
 #: The size a recording must stay under, by map: the paper's and the ones at scale.
 SIZE_TARGET_MB = {"paper": 5.0}

@@ -2,7 +2,7 @@
 
 Importing this package registers the environment with PettingZoo's registry::
 
-    import envs
+    from ose_marl import envs
     import pettingzoo
 
     par_env = pettingzoo.make("parallel", "ose/GridNavigation-v0", map="paper")
@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import pettingzoo
 
-from envs import grid_navigation_v0
-from envs.core import ACTION_DELTAS, N_ACTIONS, Action, action_targets, neighbours
-from envs.grid_navigation_v0 import FINISHED_MODES, OBS_TYPES
-from envs.maps import (
+from ose_marl.envs import grid_navigation_v0
+from ose_marl.envs.core import ACTION_DELTAS, N_ACTIONS, Action, action_targets, neighbours
+from ose_marl.envs.grid_navigation_v0 import FINISHED_MODES, OBS_TYPES
+from ose_marl.envs.maps import (
     GENERATOR_KINDS,
     MAPS,
     GridMap,
@@ -54,6 +54,6 @@ __all__ = [
 
 # pettingzoo.register warns when an id is registered twice (e.g. after importlib.reload).
 if ENV_ID not in pettingzoo.parallel_registry:
-    pettingzoo.register("parallel", ENV_ID, "envs.grid_navigation_v0:parallel_env")
+    pettingzoo.register("parallel", ENV_ID, "ose_marl.envs.grid_navigation_v0:parallel_env")
 if ENV_ID not in pettingzoo.aec_registry:
-    pettingzoo.register("aec", ENV_ID, "envs.grid_navigation_v0:env")
+    pettingzoo.register("aec", ENV_ID, "ose_marl.envs.grid_navigation_v0:env")

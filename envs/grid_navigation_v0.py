@@ -15,7 +15,7 @@
 | State Values       | 0 free, 1 obstacle, 2 goal, 3 + i robot i                       |
 | Registered as      | `pettingzoo.make("parallel", "ose/GridNavigation-v0")`          |
 
-Every live robot moves at once; the move/collision rule is :func:`envs.core.resolve_moves`
+Every live robot moves at once; the move/collision rule is :func:`ose_marl.envs.core.resolve_moves`
 (SPEC section 1), called by :meth:`raw_env.step` and by every other engine, so there is one
 source of truth for it.
 """
@@ -34,7 +34,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec, wrappers
 
-from envs.core import (
+from ose_marl.envs.core import (
     N_ACTIONS,
     NO_ROBOT,
     Action,
@@ -44,8 +44,8 @@ from envs.core import (
     resolve_moves,
     step_rewards,
 )
-from envs.maps import GridMap, load_map, reachable_from_goal
-from envs.palette import FREE_COLOUR, GOAL_COLOUR, OBSTACLE_COLOUR, robot_colour
+from ose_marl.envs.maps import GridMap, load_map, reachable_from_goal
+from ose_marl.envs.palette import FREE_COLOUR, GOAL_COLOUR, OBSTACLE_COLOUR, robot_colour
 
 #: Side of one grid cell in ``rgb_array`` frames, in pixels.
 CELL_PIXELS = 16
@@ -188,7 +188,7 @@ class raw_env(ParallelEnv):
         .........2
 
     ## Action Space
-    ``Discrete(5)`` per robot (:class:`envs.core.Action`): 0 N (row - 1), 1 S (row + 1),
+    ``Discrete(5)`` per robot (:class:`ose_marl.envs.core.Action`): 0 N (row - 1), 1 S (row + 1),
     2 W (col - 1), 3 E (col + 1), 4 STAY. Actions are Python or numpy integers.
 
     ## Observation Space
@@ -245,8 +245,8 @@ class raw_env(ParallelEnv):
     step it reaches a goal, and for everyone at the episode's end).
 
     ## Arguments
-    - ``map="paper"``: a built-in name (``envs.maps.MAPS``: ``paper``, ``corridor``,
-      ``rooms``), a path to a map text file, the map text itself, or an ``envs.maps.GridMap``.
+    - ``map="paper"``: a built-in name (``maps.MAPS``: ``paper``, ``corridor``,
+      ``rooms``), a path to a map text file, the map text itself, or an ``maps.GridMap``.
     - ``max_cycles=500``: steps per episode before truncation (the paper's 500).
     - ``rewards=(-1.0, 10.0, -2.0)``: ``(move, goal, bump)``.
     - ``obs_type="cell"``: ``"cell"``, ``"one_hot"`` or ``"local"`` (see Observation Space).
@@ -268,7 +268,7 @@ class raw_env(ParallelEnv):
        robots each moving into the next one's cell all move.
     5. A robot that enters the goal terminates and leaves the grid at once.
 
-    The rule is :func:`envs.core.resolve_moves`, shared with every other engine.
+    The rule is :func:`ose_marl.envs.core.resolve_moves`, shared with every other engine.
 
     ## Geometry for learners
     ``grid_shape``, ``action_targets`` (``(H * W, 5)``: the cell each action aims at, clamped at

@@ -54,7 +54,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from envs.core import Cell
+from ose_marl.envs.core import Cell
 
 FREE_CHAR, OBSTACLE_CHAR, GOAL_CHAR = ".", "#", "G"
 ROBOT_CHARS = "0123456789"
@@ -248,7 +248,7 @@ class GridMap:
         return re.sub(r"[^A-Za-z0-9_.-]+", "-", self.name).lstrip(".-") or "map"
 
     def cell_grid(self) -> np.ndarray:
-        """``(height, width)`` int8 :class:`envs.core.Cell` codes: FREE, OBSTACLE or GOAL."""
+        """``(height, width)`` int8 :class:`~.core.Cell` codes: FREE, OBSTACLE or GOAL."""
         grid = np.full(self.obstacle.shape, Cell.FREE, dtype=np.int8)
         grid[self.obstacle] = Cell.OBSTACLE
         grid[self.goal] = Cell.GOAL

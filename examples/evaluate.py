@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from envs import grid_navigation_v0
+from ose_marl.envs import grid_navigation_v0
 from ose_marl.io import write_atomic_text
 
 Policy = Callable[[dict[str, np.ndarray]], dict[str, int]]

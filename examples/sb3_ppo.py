@@ -20,7 +20,7 @@ from evaluate import LearningCurve
 from stable_baselines3 import PPO
 from stable_baselines3.common.utils import set_random_seed
 
-from envs import grid_navigation_v0
+from ose_marl.envs import grid_navigation_v0
 
 ENV_OPTIONS = {"map": "paper", "obs_type": "one_hot", "finished": "absorb"}
 

@@ -25,7 +25,7 @@ from tianshou.env import DummyVectorEnv, PettingZooEnv
 from tianshou.utils.net.common import Net
 from tianshou.utils.torch_utils import policy_within_training_step
 
-from envs import grid_navigation_v0
+from ose_marl.envs import grid_navigation_v0
 
 ENV_OPTIONS = {"map": "paper", "obs_type": "one_hot", "finished": "absorb"}
 

@@ -24,7 +24,7 @@ from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
-from envs import grid_navigation_v0
+from ose_marl.envs import grid_navigation_v0
 
 ENV_OPTIONS = {"map": "paper", "obs_type": "one_hot", "finished": "absorb"}
 GROUP = "robot"  # the wrapper groups robot_0, robot_1, ... by their name

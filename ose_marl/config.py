@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from envs.maps import GridMap, load_map
+from ose_marl.envs.maps import GridMap, load_map
 
 #: Algorithm codes and their names in tables and figures (one home for both).
 ALGORITHMS: dict[str, str] = {"q_lambda": "Q(lambda)", "sarsa_lambda": "SARSA(lambda)"}
@@ -423,7 +423,7 @@ def _changed(section: Any, defaults: Any, *, skip: tuple[str, ...]) -> list[str]
 
 
 def _map_from_dict(data: dict[str, Any]) -> GridMap:
-    from envs.maps import parse_map
+    from ose_marl.envs.maps import parse_map
 
     if set(data) != {"name", "text"} or not all(isinstance(v, str) for v in data.values()):
         raise ValueError("map must be a name, a path, map text or {name = ..., text = ...}")

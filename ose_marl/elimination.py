@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from envs.core import STAY
+from ose_marl.envs.core import STAY
 
 
 class OSEParams(NamedTuple):

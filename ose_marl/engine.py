@@ -1,13 +1,13 @@
 """The fast engine: many independent runs of one configuration in one compiled loop.
 
 It is the same algorithm as :func:`ose_marl.training.train`, not an approximation: the loop below
-calls the environment's collision rule (:func:`envs.core.resolve_moves_into`, which
-:func:`envs.core.resolve_moves` wraps, and :func:`envs.core.step_reward`) and, for every robot,
-the episode protocol of :mod:`ose_marl.episode` that :class:`ose_marl.learners.Learner` calls too
-(every per-step and end-of-episode decision). Every robot draws from its own generator in the
-same order as through PettingZoo, and the schedules (epsilon, elimination on/off, threshold)
-come from the same config methods. ``tests/test_engine_equivalence.py`` checks that both paths
-give identical tables.
+calls the environment's collision rule (:func:`ose_marl.envs.core.resolve_moves_into`, which
+:func:`ose_marl.envs.core.resolve_moves` wraps, and :func:`ose_marl.envs.core.step_reward`) and,
+for every robot, the episode protocol of :mod:`ose_marl.episode` that
+:class:`ose_marl.learners.Learner` calls too (every per-step and end-of-episode decision).
+Every robot draws from its own generator in the same order as through PettingZoo, and the
+schedules (epsilon, elimination on/off, threshold) come from the same config methods.
+``tests/test_engine_equivalence.py`` checks that both paths give identical tables.
 
 Like the environment, the engine simulates the world, so it reads the map; the learning kernels
 inside it still see only the grid geometry.
@@ -23,16 +23,16 @@ import numba
 import numpy as np
 import polars as pl
 
-import envs.core
 import ose_marl.elimination
+import ose_marl.envs.core
 import ose_marl.episode
 import ose_marl.rng
 import ose_marl.td
-from envs.core import NO_ROBOT, resolve_moves_into, step_reward
-from envs.core import action_targets as make_action_targets
-from envs.core import neighbours as make_neighbours
 from ose_marl.config import TrainConfig
 from ose_marl.elimination import ose_params
+from ose_marl.envs.core import NO_ROBOT, resolve_moves_into, step_reward
+from ose_marl.envs.core import action_targets as make_action_targets
+from ose_marl.envs.core import neighbours as make_neighbours
 from ose_marl.episode import (
     BUMPS,
     DONE,
@@ -51,7 +51,13 @@ from ose_marl.tables import RUN_SCHEMA
 from ose_marl.td import td_params, trace_capacity
 
 #: The modules whose compiled functions the engine's loop inlines (see :func:`kernel_fingerprint`).
-INLINED_MODULES = (envs.core, ose_marl.rng, ose_marl.td, ose_marl.elimination, ose_marl.episode)
+INLINED_MODULES = (
+    ose_marl.envs.core,
+    ose_marl.rng,
+    ose_marl.td,
+    ose_marl.elimination,
+    ose_marl.episode,
+)
 
 
 def kernel_fingerprint() -> str:

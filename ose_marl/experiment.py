@@ -26,9 +26,9 @@ import numpy as np
 import polars as pl
 from tqdm import tqdm
 
-from envs.maps import shortest_paths
 from ose_marl.backends import ENGINES, Backend, LocalBackend, TaskResult, plan_tasks
 from ose_marl.config import TrainConfig
+from ose_marl.envs.maps import shortest_paths
 from ose_marl.folder import ExperimentFolder, config_slug, folder_lock, label_slug
 from ose_marl.io import package_versions, write_atomic_text
 from ose_marl.metrics import CONFIDENCE, WINDOW, summarize

@@ -37,7 +37,7 @@ class RunInfo:
     agents: tuple[str, ...]
     """``robot_0`` .. ``robot_{n-1}``."""
     grid: np.ndarray = field(repr=False)
-    """``(height, width)`` int8 :class:`envs.core.Cell` codes (robots' starts are FREE)."""
+    """``(height, width)`` int8 :class:`ose_marl.envs.core.Cell` codes (robots' starts are FREE)."""
     start_cells: dict[str, int] = field(default_factory=dict)
     """Each robot's start cell (flat index ``row * width + col``)."""
     map_text: str = ""

@@ -47,8 +47,8 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from envs.maps import GridMap, load_map, reachable_from_goal
 from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
+from ose_marl.envs.maps import GridMap, load_map, reachable_from_goal
 from ose_marl.experiment import run_experiment
 from ose_marl.io import ensure_folder, write_atomic_text, write_parquet_atomic
 from ose_marl.metrics import CONFIDENCE, bootstrap_interval, run_excess, summarize

@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from envs.core import STAY
+from ose_marl.envs.core import STAY
 from ose_marl.rng import next_double
 
 #: Algorithm codes used inside compiled code.

@@ -14,8 +14,8 @@ from typing import Any
 
 import polars as pl
 
-from envs.grid_navigation_v0 import parallel_env
 from ose_marl.config import TrainConfig
+from ose_marl.envs.grid_navigation_v0 import parallel_env
 from ose_marl.learners import Learner
 from ose_marl.recording import NullRecorder, Recorder, RunInfo
 from ose_marl.rng import robot_states

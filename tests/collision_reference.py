@@ -1,6 +1,6 @@
 """The collision rule as it was before issue 10 (O(n_robots^2) per step), kept as the reference.
 
-``envs.core.resolve_moves_into`` must give exactly the same outcome on every world:
+``ose_marl.envs.core.resolve_moves_into`` must give exactly the same outcome on every world:
 ``tests/test_collision.py`` checks it with hypothesis and ``benchmarks/bench_collision.py``
 times the two side by side. The body below is the former ``resolve_moves_into``, unchanged.
 """
@@ -10,14 +10,14 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from envs.core import ACTION_DELTAS, STAY
+from ose_marl.envs.core import ACTION_DELTAS, STAY
 
 
 @numba.njit(cache=True, inline="always")
 def reference_resolve_moves_into(
     cells, actions, live, obstacle, goal, new_cells, bumped, reached, target, flags
 ):
-    """The former rule, with the arguments of ``envs.core.resolve_moves_into`` but no claim.
+    """The former rule, with the arguments of ``ose_marl.envs.core.resolve_moves_into`` but no claim.
 
     ``new_cells, bumped, reached, target``: (n_robots,) outputs and scratch; ``flags``:
     (2, n_robots) bool scratch.

@@ -23,7 +23,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory):
     from short_run import SHORT
 
     from ose_marl.training import train
-    from viz import RunRecorder
+    from ose_marl.viz import RunRecorder
 
     path = tmp_path_factory.mktemp("run") / "short.rrd"
     return path, train(SHORT, recorder=RunRecorder(path))
@@ -37,7 +37,7 @@ def recorded_baseline(tmp_path_factory: pytest.TempPathFactory):
     from short_run import SHORT
 
     from ose_marl.training import train
-    from viz import RunRecorder
+    from ose_marl.viz import RunRecorder
 
     config = replace(SHORT, elimination=replace(SHORT.elimination, enabled=False))
     path = tmp_path_factory.mktemp("baseline") / "baseline.rrd"
@@ -47,7 +47,7 @@ def recorded_baseline(tmp_path_factory: pytest.TempPathFactory):
 @pytest.fixture(scope="session")
 def comparison(tmp_path_factory: pytest.TempPathFactory, recorded, recorded_baseline):
     """The baseline and the OSE run of ``SHORT`` compared: the comparison's path."""
-    from viz import compare_recordings
+    from ose_marl.viz import compare_recordings
 
     out = tmp_path_factory.mktemp("comparison") / "comparison.rrd"
     return compare_recordings([recorded_baseline[0], recorded[0]], out)
@@ -64,7 +64,7 @@ def experiment_inputs():
     (the obstacle) and 2 after episodes 2 and 3, in the failed run only.
     Returns ``(grid, agents, table, eliminated_at)``.
     """
-    from envs.core import Cell
+    from ose_marl.envs.core import Cell
     from ose_marl.tables import EXPERIMENT_SCHEMA
 
     grid = np.array(
@@ -98,7 +98,7 @@ def experiment_inputs():
 @pytest.fixture(scope="session")
 def experiment(tmp_path_factory: pytest.TempPathFactory, experiment_inputs):
     """``experiment_inputs`` recorded: the experiment recording's path."""
-    from viz import record_experiment
+    from ose_marl.viz import record_experiment
 
     grid, agents, table, eliminated_at = experiment_inputs
     path = tmp_path_factory.mktemp("experiment") / "experiment.rrd"

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from envs.maps import GENERATOR_KINDS
+from ose_marl.envs.maps import GENERATOR_KINDS
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 

@@ -496,7 +496,7 @@ def test_maps_generate_prints_what_the_name_gives(tmp_path, capsys):
 
 
 def test_experiment_record_writes_an_experiment_recording(tmp_path, capsys):
-    from viz import read_experiment
+    from ose_marl.viz import read_experiment
 
     out = tmp_path / "exp"
     argv = ["experiment", "--runs", "3", "--episodes", "6", "--algorithms", "q_lambda",

@@ -1,6 +1,6 @@
 """The move/collision rule of SPEC section 1, case by case, on hand-checkable grids.
 
-Each case calls ``envs.core.resolve_moves`` directly and, where the case fits on a valid map,
+Each case calls ``ose_marl.envs.core.resolve_moves`` directly and, where the case fits on a valid map,
 goes through the environment too. The O(n_robots) rule is checked against the former
 O(n_robots^2) one (``tests/collision_reference.py``) on random worlds of up to 64 robots.
 """
@@ -13,8 +13,8 @@ from collision_reference import reference_resolve_moves
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from envs import grid_navigation_v0
-from envs.core import NO_ROBOT, Action, resolve_moves, resolve_moves_into, step_rewards
+from ose_marl.envs import grid_navigation_v0
+from ose_marl.envs.core import NO_ROBOT, Action, resolve_moves, resolve_moves_into, step_rewards
 
 N, S, W, E, STAY = Action.N, Action.S, Action.W, Action.E, Action.STAY
 MOVE, GOAL, BUMP = -1.0, 10.0, -2.0

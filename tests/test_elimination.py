@@ -8,9 +8,9 @@ import re
 import numpy as np
 import pytest
 
-from envs.core import Action, action_targets, neighbours
 from ose_marl.config import EliminationConfig, LearnerConfig
 from ose_marl.elimination import is_local_minimum as _is_local_minimum
+from ose_marl.envs.core import Action, action_targets, neighbours
 from ose_marl.learners import Learner
 from ose_marl.rng import robot_states
 

@@ -28,7 +28,7 @@ from pettingzoo.test import (
     state_test,
 )
 
-from envs import MAPS, grid_navigation_v0, load_map
+from ose_marl.envs import MAPS, grid_navigation_v0, load_map
 
 ALL_OPTIONS = [
     {"obs_type": obs_type, "finished": finished, "random_starts": random_starts}

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from envs.core import Action
+from ose_marl.envs.core import Action
 
 EVALUATE = Path(__file__).resolve().parent.parent / "examples" / "evaluate.py"
 spec = importlib.util.spec_from_file_location("examples_evaluate", EVALUATE)

@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from envs import grid_navigation_v0
-from envs.core import Action
-from envs.palette import FREE_COLOUR, GOAL_COLOUR, robot_colour
+from ose_marl.envs import grid_navigation_v0
+from ose_marl.envs.core import Action
+from ose_marl.envs.palette import FREE_COLOUR, GOAL_COLOUR, robot_colour
 
 N, S, W, E, STAY = Action.N, Action.S, Action.W, Action.E, Action.STAY
 MOVE, GOAL = -1.0, 10.0

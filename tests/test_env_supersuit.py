@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import supersuit as ss
 
-from envs import grid_navigation_v0
-from envs.core import Action
+from ose_marl.envs import grid_navigation_v0
+from ose_marl.envs.core import Action
 
 E, W, STAY = int(Action.E), int(Action.W), int(Action.STAY)
 

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
-from envs import grid_navigation_v0
-from envs.maps import (
+from ose_marl.envs import grid_navigation_v0
+from ose_marl.envs.maps import (
     GENERATOR_KINDS,
     GENERATOR_OPTIONS,
     START_POOL_FRACTION,
@@ -215,7 +215,7 @@ def test_the_same_name_gives_the_same_text_in_another_process() -> None:
     ]
     program = (
         "import hashlib, sys\n"
-        "from envs.maps import load_map\n"
+        "from ose_marl.envs.maps import load_map\n"
         "for name in sys.argv[1:]:\n"
         "    print(hashlib.sha256(load_map(name).to_text().encode()).hexdigest())\n"
     )

@@ -686,7 +686,7 @@ def test_a_full_disk_stops_a_recorded_train_with_one_line_naming_the_recording(
         result = subprocess.run([*CLI, *argv], capture_output=True, text=True, check=False)
         status, err = result.returncode, result.stderr
     else:
-        import viz
+        from ose_marl import viz
 
         def sink_failed(self, completed):
             raise RuntimeError("File-writer thread shut down prematurely")

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from envs.maps import (
+from ose_marl.envs.maps import (
     MAPS,
     GridMap,
     generate_random_map,
@@ -354,7 +354,7 @@ def test_random_map_refuses_impossible_requests(args: tuple, kwargs: dict, messa
 def test_docstring_examples_run() -> None:
     import doctest
 
-    import envs.maps
+    import ose_marl.envs.maps
 
-    result = doctest.testmod(envs.maps)
+    result = doctest.testmod(ose_marl.envs.maps)
     assert (result.failed, result.attempted) == (0, 15)  # 14 + shortest_paths

@@ -6,9 +6,9 @@ from __future__ import annotations
 import polars as pl
 import pytest
 
-from envs.maps import load_map
 from ose_marl.cli import main
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
+from ose_marl.envs.maps import load_map
 from ose_marl.scaling import (
     FILES,
     LADDER,

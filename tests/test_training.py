@@ -10,8 +10,8 @@ import numpy as np
 import polars as pl
 import pytest
 
-from envs.grid_navigation_v0 import parallel_env
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
+from ose_marl.envs.grid_navigation_v0 import parallel_env
 from ose_marl.tables import RUN_SCHEMA
 from ose_marl.training import make_learners, train
 

@@ -30,7 +30,7 @@ import pytest
 
 from ose_marl.config import EliminationConfig, TrainConfig
 from ose_marl.training import train
-from viz import RunRecorder
+from ose_marl.viz import RunRecorder
 
 REPO = Path(__file__).resolve().parents[1]
 DOCS = REPO / "docs"
@@ -121,7 +121,7 @@ def time_panel(image: np.ndarray) -> tuple[int, int, bool]:
 def web_view(files: list[Path]) -> Iterator[str]:
     """``view --web`` of ``files`` in a child process; its URL. Stopped by SIGINT, or killed."""
     script = (
-        "import sys; from viz.commands import view_recordings; "
+        "import sys; from ose_marl.viz.commands import view_recordings; "
         f"sys.exit(view_recordings({[str(f) for f in files]!r}, web=True))"
     )
     server = subprocess.Popen(
@@ -277,7 +277,7 @@ def test_run_without_elimination_fills_its_panels(chromium, playwright_instance,
 
 
 def test_comparison_shows_the_runs_side_by_side(chromium, playwright_instance, full_run, tmp_path):
-    from viz import compare_recordings
+    from ose_marl.viz import compare_recordings
 
     baseline = tmp_path / "baseline.rrd"
     config = TrainConfig(episodes=100, elimination=EliminationConfig(enabled=False))
@@ -318,7 +318,7 @@ def trained_experiment(configs: list[TrainConfig], runs: int):
     """Real runs of ``configs`` through ``train``: ``(grid, agents, table, eliminated_at)``."""
     import polars as pl
 
-    from envs.maps import shortest_paths
+    from ose_marl.envs.maps import shortest_paths
     from ose_marl.tables import EXPERIMENT_SCHEMA
 
     frames, eliminated_at = [], {}
@@ -352,7 +352,7 @@ def trained_experiment(configs: list[TrainConfig], runs: int):
 
 
 def test_experiment_shows_where_elimination_cuts(chromium, playwright_instance, tmp_path):
-    from viz import read_experiment, record_experiment
+    from ose_marl.viz import read_experiment, record_experiment
 
     base = TrainConfig(episodes=60)
     configs = [

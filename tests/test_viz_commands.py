@@ -20,8 +20,8 @@ import pytest
 from short_run import SHORT
 from test_viz_recorder import CONFIG, drive_many_robots
 
-from viz import RecordingError, RunRecorder, commands, read_comparison, viewer
-from viz.commands import compare_runs, inspect_recording, view_recordings, web_viewer_url
+from ose_marl.viz import RecordingError, RunRecorder, commands, read_comparison, viewer
+from ose_marl.viz.commands import compare_runs, inspect_recording, view_recordings, web_viewer_url
 
 REPO = Path(__file__).resolve().parents[1]
 STOP_SECONDS = 15
@@ -225,7 +225,7 @@ def start_web_view(paths: list[Path], **ports) -> subprocess.Popen:
     arguments = ", ".join(f"{name}={value}" for name, value in ports.items())
     files = [str(path) for path in paths]
     script = (
-        "import sys; from viz.commands import view_recordings; "
+        "import sys; from ose_marl.viz.commands import view_recordings; "
         f"sys.exit(view_recordings({files!r}, web=True{', ' if arguments else ''}{arguments}))"
     )
     env = {**os.environ, "PYTHONPATH": str(REPO)}
@@ -338,6 +338,6 @@ def test_web_view_without_files_waits_for_a_live_run(listening):
      (21, "21st"), (22, "22nd"), (101, "101st"), (111, "111th"), (112, "112th")],
 )  # fmt: skip
 def test_the_summary_names_every_kth_episode_in_english(number: int, text: str) -> None:
-    from viz.commands import _ordinal
+    from ose_marl.viz.commands import _ordinal
 
     assert _ordinal(number) == text

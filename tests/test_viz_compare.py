@@ -11,14 +11,14 @@ import pytest
 from polars.testing import assert_frame_equal
 from rerun.chunk import RrdReader
 
-from viz import (
+from ose_marl.viz import (
     RecordingError,
     compare_recordings,
     load_recording,
     read_comparison,
     recording_kind,
 )
-from viz.compare import comparison_labels, distinguishing
+from ose_marl.viz.compare import comparison_labels, distinguishing
 
 
 def test_labels_are_what_tells_the_run_names_apart():

@@ -11,7 +11,7 @@ import pytest
 from rerun.chunk import RrdReader
 from scipy import stats
 
-from viz import (
+from ose_marl.viz import (
     RecordingError,
     load_recording,
     paths,
@@ -21,7 +21,7 @@ from viz import (
     record_experiment,
     recording_kind,
 )
-from viz.experiment import (
+from ose_marl.viz.experiment import (
     BOOTSTRAP_RESAMPLES,
     CONFIDENCE,
     bootstrap_generator,

@@ -19,7 +19,7 @@ from polars.testing import assert_frame_equal
 from short_run import SHORT
 
 from ose_marl.training import train
-from viz import SPAWN, RecordingError, RunRecorder, load_recording, read_metrics, viewer
+from ose_marl.viz import SPAWN, RecordingError, RunRecorder, load_recording, read_metrics, viewer
 
 RERUN = Path(sys.executable).parent / "rerun"
 WAIT_SECONDS = 60

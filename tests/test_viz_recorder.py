@@ -18,11 +18,11 @@ from polars.testing import assert_frame_equal
 from rerun.chunk import RrdReader
 from short_run import SHORT
 
-from envs.core import Cell
 from ose_marl.config import TrainConfig
+from ose_marl.envs.core import Cell
 from ose_marl.recording import RunInfo
 from ose_marl.training import train
-from viz import (
+from ose_marl.viz import (
     RecordingError,
     RunRecorder,
     load_recording,
@@ -34,7 +34,7 @@ from viz import (
     read_values,
     style,
 )
-from viz.recorder import finished_ranges
+from ose_marl.viz.recorder import finished_ranges
 
 FREE, OBSTACLE, GOAL = Cell.FREE, Cell.OBSTACLE, Cell.GOAL
 REPO = Path(__file__).resolve().parents[1]
@@ -615,7 +615,7 @@ def test_killed_run_keeps_its_finished_episodes(tmp_path: Path):
 
 
 def test_the_run_text_shows_a_small_map_and_leaves_a_large_one_out() -> None:
-    from viz.recorder import describe_run
+    from ose_marl.viz.recorder import describe_run
 
     small = describe_run(fake_info())
     assert "```\n0..1\n.##.\n...G\n```" in small

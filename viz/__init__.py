@@ -5,15 +5,15 @@ recordings back, view them.
 >>> train(config, recorder=RunRecorder())           # doctest: +SKIP
 >>> read_metrics("recordings/paper__q_lambda__p5__seed0.rrd")   # doctest: +SKIP
 
-The entity paths of every recording (:mod:`viz.paths`) are a stable contract, documented in
+The entity paths of every recording (:mod:`ose_marl.viz.paths`) are a stable contract, documented in
 ``docs/dashboard.md``.
 """
 
-from viz import paths, viewer
-from viz.blueprint import comparison_blueprint, experiment_blueprint, run_blueprint
-from viz.compare import compare_recordings
-from viz.experiment import record_experiment
-from viz.reader import (
+from ose_marl.viz import paths, viewer
+from ose_marl.viz.blueprint import comparison_blueprint, experiment_blueprint, run_blueprint
+from ose_marl.viz.compare import compare_recordings
+from ose_marl.viz.experiment import record_experiment
+from ose_marl.viz.reader import (
     Comparison,
     ExperimentRecording,
     Recording,
@@ -30,7 +30,7 @@ from viz.reader import (
     read_values,
     recording_kind,
 )
-from viz.recorder import DEFAULT_VIEWER_URL, SPAWN, RunRecorder
+from ose_marl.viz.recorder import DEFAULT_VIEWER_URL, SPAWN, RunRecorder
 
 __all__ = [
     "DEFAULT_VIEWER_URL",

@@ -26,11 +26,11 @@ from urllib.parse import quote
 
 import numpy as np
 
-from envs.core import Cell
-from viz import paths, viewer
-from viz.blueprint import LARGE_MAP_CELLS, at_scale
-from viz.compare import compare_recordings
-from viz.reader import (
+from ose_marl.envs.core import Cell
+from ose_marl.viz import paths, viewer
+from ose_marl.viz.blueprint import LARGE_MAP_CELLS, at_scale
+from ose_marl.viz.compare import compare_recordings
+from ose_marl.viz.reader import (
     Comparison,
     ExperimentRecording,
     Recording,
@@ -39,7 +39,7 @@ from viz.reader import (
     read_comparison,
     read_recording,
 )
-from viz.style import ELIMINATED, ELIMINATED_OBSTACLE
+from ose_marl.viz.style import ELIMINATED, ELIMINATED_OBSTACLE
 
 STREAM_HINT = "stream a training run into it with: ose-marl train --connect {url}"
 #: The summary's table over all robots has about this many rows (every k-th episode, the last).
@@ -101,8 +101,8 @@ def elimination_summary(recording: Recording) -> list[str]:
 
 def is_compact(recording: Recording) -> bool:
     """Whether ``inspect`` summarises the run by default: per robot one line, no map text, no
-    cell lists. So it does with more robots than ``viz.blueprint.MANY_ROBOTS`` or on a map of
-    more than ``viz.blueprint.LARGE_MAP_CELLS`` cells (``--details`` prints everything)."""
+    cell lists. So it does with more robots than ``blueprint.MANY_ROBOTS`` or on a map of
+    more than ``blueprint.LARGE_MAP_CELLS`` cells (``--details`` prints everything)."""
     return at_scale(len(recording.robots)) or recording.grid.size > LARGE_MAP_CELLS
 
 

@@ -20,11 +20,11 @@ import polars as pl
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from envs.palette import robot_colour
+from ose_marl.envs.palette import robot_colour
 from ose_marl.io import atomic_target
-from viz import paths
-from viz.blueprint import ComparedRun, comparison_blueprint, padded
-from viz.reader import Recording, load_recording
+from ose_marl.viz import paths
+from ose_marl.viz.blueprint import ComparedRun, comparison_blueprint, padded
+from ose_marl.viz.reader import Recording, load_recording
 
 
 def distinguishing(names: Sequence[str]) -> list[str]:

@@ -6,7 +6,7 @@ per configuration and robot, how often each cell has been eliminated by episode 
 successful ones; the mean learning curve with a 90% percentile-bootstrap interval over runs; the
 fraction of successful runs by episode; and the cells eliminated much more often in failed runs
 than in successful ones. A run is *successful* when every robot reached the goal in its final
-episode. Entity paths: :mod:`viz.paths` (``configs/<slug>/...``).
+episode. Entity paths: :mod:`ose_marl.viz.paths` (``configs/<slug>/...``).
 """
 
 from __future__ import annotations
@@ -24,10 +24,10 @@ import rerun as rr
 from rerun.encodings import ChannelDatatype, ImageFormat
 from scipy import stats
 
-from envs.palette import robot_colour
+from ose_marl.envs.palette import robot_colour
 from ose_marl.io import atomic_target
-from viz import paths, style
-from viz.blueprint import (
+from ose_marl.viz import paths, style
+from ose_marl.viz.blueprint import (
     PANEL_GAP,
     ExperimentConfig,
     experiment_blueprint,
@@ -418,7 +418,7 @@ def record_experiment(
     path
         The ``.rrd`` to write; written beside under a temporary name, then renamed.
     grid
-        ``(H, W)`` int8 ``envs.core.Cell`` codes of the experiment's map.
+        ``(H, W)`` int8 ``ose_marl.envs.core.Cell`` codes of the experiment's map.
     agents
         The robots' names, ``robot_0`` ..
     table

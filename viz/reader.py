@@ -28,8 +28,8 @@ from rerun.chunk import RrdReader
 from rerun.error_utils import RerunWarning
 
 from ose_marl.tables import RUN_SCHEMA
-from viz import paths
-from viz.style import ELIMINATED, ELIMINATED_OBSTACLE
+from ose_marl.viz import paths
+from ose_marl.viz.style import ELIMINATED, ELIMINATED_OBSTACLE
 
 #: Per-episode images of a robot: layer -> (archetype, numpy dtype of the pixels).
 IMAGE_ARCHETYPES = {
@@ -87,7 +87,7 @@ class Recording:
     has_footer: bool
     aggregates: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     """image -> ``(n_episodes, H, W)`` float32 of a run with many robots (``eliminated_by``,
-    ``mean_value``; see :data:`viz.paths.AGGREGATE_IMAGES`); empty for a run without them."""
+    ``mean_value``; see :data:`~.paths.AGGREGATE_IMAGES`); empty for a run without them."""
 
 
 @dataclass
@@ -287,9 +287,9 @@ def _expect(path: Path, store: _Store, kind: str) -> dict[str, Any]:
         what = "a rerun recording, but not one of ose-marl (no run, comparison or experiment)"
     else:
         reader = {
-            paths.RUN_PROPERTY: "viz.load_recording",
-            paths.COMPARISON_PROPERTY: "viz.read_comparison",
-            paths.EXPERIMENT_PROPERTY: "viz.read_experiment",
+            paths.RUN_PROPERTY: "ose_marl.viz.load_recording",
+            paths.COMPARISON_PROPERTY: "ose_marl.viz.read_comparison",
+            paths.EXPERIMENT_PROPERTY: "ose_marl.viz.read_experiment",
         }[found]
         what = f"a recording of {ARTICLED[found]}, not of {ARTICLED[kind]} (read it with {reader})"
     raise _fail(path, what, f"pass a recording written by {WRITTEN_BY[kind]}")
@@ -403,7 +403,7 @@ def load_recording(
 ) -> Recording:
     """Load a run's config, map, and the finished episodes' metrics and images.
 
-    ``layers``: the robots' image layers to read (:data:`viz.paths.IMAGE_LAYERS`, all by
+    ``layers``: the robots' image layers to read (:data:`~ose_marl.viz.paths.IMAGE_LAYERS`, all by
     default); ``Recording.images`` holds only those.
     """
     path = Path(path)

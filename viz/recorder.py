@@ -2,7 +2,7 @@
 
 :class:`RunRecorder` implements the hooks of :mod:`ose_marl.recording`; ``train(config,
 recorder=RunRecorder())`` writes ``recordings/<run_name>.rrd``. The entity paths are those of
-:mod:`viz.paths` (the documented contract); everything logged at the end of episode k is at
+:mod:`ose_marl.viz.paths` (the documented contract); everything logged at the end of episode k is at
 ``episode=k`` and at the episode's last ``step``.
 
 While the run goes, the file is written as it goes (a killed run keeps its finished episodes) and,
@@ -22,11 +22,11 @@ import numpy as np
 import rerun as rr
 from rerun.chunk import OptimizationProfile, RrdReader
 
-from envs.palette import robot_colour
+from ose_marl.envs.palette import robot_colour
 from ose_marl.io import atomic_target
 from ose_marl.recording import RunInfo
-from viz import paths, style, viewer
-from viz.blueprint import LARGE_MAP_CELLS, at_scale, padded, run_blueprint
+from ose_marl.viz import paths, style, viewer
+from ose_marl.viz.blueprint import LARGE_MAP_CELLS, at_scale, padded, run_blueprint
 
 if TYPE_CHECKING:
     import subprocess
@@ -56,7 +56,7 @@ def check_live(live: str | None) -> str | None:
 def describe_run(info: RunInfo) -> str:
     """The markdown shown next to the map: run name, map and configuration.
 
-    On a map of more than :data:`viz.blueprint.LARGE_MAP_CELLS` cells the map text (one line per
+    On a map of more than :data:`~.blueprint.LARGE_MAP_CELLS` cells the map text (one line per
     row) is left out here and in the configuration: the map view shows the map, and its name
     (``ose-marl maps generate`` for a generated one) gives the text back.
     """

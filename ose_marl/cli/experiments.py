@@ -142,7 +142,7 @@ def command_scaling(args: argparse.Namespace) -> int:
 
 def _record_experiment(result, configs: list[TrainConfig], path: Path) -> None:
     """The experiment recording (``--record``): elimination across runs, per configuration."""
-    import viz
+    from ose_marl import viz
 
     world = configs[0].map
     viz.record_experiment(

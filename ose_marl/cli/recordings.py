@@ -1,5 +1,5 @@
-"""``ose-marl inspect``, ``view`` and ``compare``: recordings (the work is in :mod:`viz.commands`,
-imported only when one of them runs)."""
+"""``ose-marl inspect``, ``view`` and ``compare``: recordings (the work is in
+:mod:`ose_marl.viz.commands`, imported only when one of them runs)."""
 
 from __future__ import annotations
 
@@ -9,14 +9,14 @@ from ose_marl.cli.options import bounded_int
 
 
 def command_inspect(args: argparse.Namespace) -> int:
-    from viz.commands import inspect_recording
+    from ose_marl.viz.commands import inspect_recording
 
     print(inspect_recording(args.recording, details=args.details))
     return 0
 
 
 def command_view(args: argparse.Namespace) -> int:
-    from viz.commands import view_recordings
+    from ose_marl.viz.commands import view_recordings
 
     return view_recordings(
         args.recordings, web=args.web, port=args.port, grpc_port=args.grpc_port,
@@ -25,7 +25,7 @@ def command_view(args: argparse.Namespace) -> int:
 
 
 def command_compare(args: argparse.Namespace) -> int:
-    from viz.commands import compare_runs
+    from ose_marl.viz.commands import compare_runs
 
     print(compare_runs(args.recordings, out=args.output))
     return 0

@@ -77,7 +77,7 @@ def command_train(args: argparse.Namespace) -> int:
     if args.record:
         # rerun logs its writer's errors on stderr itself; the one-line error below says them.
         os.environ.setdefault("RUST_LOG", "off")
-        import viz  # lazily: rerun is only needed when recording
+        from ose_marl import viz  # lazily: rerun is only needed when recording
 
         live = viz.SPAWN if args.spawn else args.connect
         if live == CONNECT_DEFAULT:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from envs.maps import GENERATOR_KINDS, MAPS, generate_map, load_map
 from ose_marl.cli.options import PROG, bounded_int
+from ose_marl.envs.maps import GENERATOR_KINDS, MAPS, generate_map, load_map
 from ose_marl.io import write_atomic_text
 from ose_marl.report import text_table
 
