@@ -1,6 +1,6 @@
 """Grid navigation for several robots: the world of the OSE-ARL paper as a PettingZoo env.
 
-| Import             | `from envs import grid_navigation_v0`                           |
+| Import             | `from ose_marl.envs import grid_navigation_v0`                  |
 |--------------------|-----------------------------------------------------------------|
 | Actions            | Discrete                                                        |
 | Parallel API       | Yes (native; `env()` is the AEC conversion)                     |

@@ -586,7 +586,7 @@ def test_killed_run_keeps_its_finished_episodes(tmp_path: Path):
     path = tmp_path / "killed.rrd"
     script = (
         "from ose_marl.config import TrainConfig; from ose_marl.training import train; "
-        "from viz import RunRecorder; "
+        "from ose_marl.viz import RunRecorder; "
         f"train(TrainConfig(episodes=100_000), recorder=RunRecorder({str(path)!r}))"
     )
     env = {**os.environ, "PYTHONPATH": str(REPO)}

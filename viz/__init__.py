@@ -1,7 +1,7 @@
 """The rerun dashboard of ose-marl: record training runs, compare them, record experiments, read
 recordings back, view them.
 
->>> from viz import RunRecorder                     # doctest: +SKIP
+>>> from ose_marl.viz import RunRecorder            # doctest: +SKIP
 >>> train(config, recorder=RunRecorder())           # doctest: +SKIP
 >>> read_metrics("recordings/paper__q_lambda__p5__seed0.rrd")   # doctest: +SKIP
 
