@@ -28,7 +28,7 @@ with the interval band, its success rate and its summary).
 While a run streams in, the time panel follows the newest episode; a finished recording replays
 its episodes in about a second and then pauses on the last one (the time panel blueprint has no
 cursor position, and a file opened "paused" would sit on episode 1). Only the entity paths of
-:mod:`viz.paths` appear here.
+:mod:`ose_marl.viz.paths` appear here.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import rerun.blueprint as rrb
 
-from viz import paths
+from ose_marl.viz import paths
 
 #: The per-robot curves of a run's time-series panel: metric, title, where the legend sits (the
 #: corner the curve leaves empty: steps fall, returns rise, eliminated states start at 0).
@@ -102,14 +102,10 @@ def padded(low: float, high: float) -> Range:
 def time_panel(episodes: int | None) -> rrb.TimePanel:
     """Follow the newest data (``episodes=None``, a live run), or replay and pause on the last."""
     if episodes is None:
-        return rrb.TimePanel(
-            timeline=paths.TIMELINE_EPISODE, state="collapsed", play_state="following"
-        )
-    # Playing with looping off stops, paused, at the end once the source has no more data.
+        return rrb.TimePanel(timeline=paths.TIMELINE_EPISODE, state="collapsed")
     return rrb.TimePanel(
         timeline=paths.TIMELINE_EPISODE,
         state="collapsed",
-        play_state="playing",
         loop_mode="off",
         fps=max(float(episodes), MIN_REPLAY_FPS),
     )
