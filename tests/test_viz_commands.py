@@ -39,6 +39,9 @@ def bad_files(tmp_path: Path, recorded) -> dict[str, Path]:
     files["empty"].write_bytes(b"")
     files["garbage"].write_bytes(b"this is not a recording at all\n" * 10)
     files["truncated"].write_bytes(good[: len(good) // 2 + 7])
+    # The header's version bytes (4..8: major, minor, patch, meta) of another rerun series.
+    files["older"] = tmp_path / "older.rrd"
+    files["older"].write_bytes(good[:4] + bytes([0, 45, 2, 0]) + good[8:])
     return files
 
 
@@ -147,6 +150,7 @@ def test_compare_writes_the_comparison_and_says_how_to_open_it(
         ("empty", "the recording is empty"),
         ("garbage", "not a rerun recording"),
         ("truncated", "truncated"),
+        ("older", "written by rerun-sdk 0.45.2, but this ose-marl reads and views rerun 0.46.x"),
     ],
 )
 def test_view_and_inspect_refuse_bad_files(bad_files, kind, reason, nothing_starts):
@@ -341,3 +345,22 @@ def test_the_summary_names_every_kth_episode_in_english(number: int, text: str) 
     from ose_marl.viz.commands import _ordinal
 
     assert _ordinal(number) == text
+
+
+def test_a_recording_of_another_rerun_series_names_both_versions_and_the_fixes(
+    bad_files, recorded, nothing_starts
+):
+    older = bad_files["older"]
+    with pytest.raises(RecordingError) as caught:
+        compare_runs([recorded[0], older], out=older.with_name("cmp.rrd"))
+    message = str(caught.value)
+    assert f"rerun rrd migrate {older}" in message
+    assert "pip install 'rerun-sdk==0.45.*'" in message
+    assert not older.with_name("cmp.rrd").exists()
+
+
+def test_inspect_names_the_rerun_sdk_that_wrote_the_recording(recorded):
+    import rerun
+
+    first = inspect_recording(recorded[0]).splitlines()[0]
+    assert first == f"recording {recorded[0]} (written by rerun-sdk {rerun.__version__})"

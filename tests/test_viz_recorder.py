@@ -305,8 +305,9 @@ def test_finished_file_is_compacted_and_opens_paused_on_the_last_episode(tmp_pat
     assert stats.returncode == 0 and "excess:" in stats.stdout
     assert "unoptimized" not in stats.stdout + stats.stderr
     views, ranges, panel = blueprint_parts(path)
-    # Playing with looping off ends paused on the last episode once the file is read.
-    assert panel["play_state"] == 2 and panel["loop_mode"] == 1  # Playing, Off
+    # rerun 0.46 plays an opened file (the blueprint has no play state since 0.46): with looping
+    # off the replay stops, paused, on the last episode (the browser test sees it do so).
+    assert "play_state" not in panel and panel["loop_mode"] == 1  # Off
     assert panel["timeline"] == "episode" and panel["fps"] == 10.0
     assert ranges["steps per episode"] == pytest.approx([0.0, 3.15])
     assert ranges["return"] == pytest.approx([-3.05, -1.95])

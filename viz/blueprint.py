@@ -26,9 +26,10 @@ configuration's curves, then one tab per configuration with elimination (its hea
 with the interval band, its success rate and its summary).
 
 While a run streams in, the time panel follows the newest episode; a finished recording replays
-its episodes in about a second and then pauses on the last one (the time panel blueprint has no
-cursor position, and a file opened "paused" would sit on episode 1). Only the entity paths of
-:mod:`ose_marl.viz.paths` appear here.
+its episodes in about a second and then pauses on the last one. The time panel blueprint has no
+cursor position and, since rerun 0.46, no play state: the viewer plays what it opens, so looping
+off and a frame rate of about the episode count make the replay end, paused, on the last episode.
+Only the entity paths of :mod:`ose_marl.viz.paths` appear here.
 """
 
 from __future__ import annotations

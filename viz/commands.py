@@ -38,6 +38,7 @@ from ose_marl.viz.reader import (
     open_reader,
     read_comparison,
     read_recording,
+    written_by,
 )
 from ose_marl.viz.style import ELIMINATED, ELIMINATED_OBSTACLE
 
@@ -267,7 +268,7 @@ def inspect_recording(path: str | os.PathLike[str], *, details: bool = False) ->
         body = _inspect_experiment(recording)
     else:
         body = _inspect_run(recording, details=details)
-    return "\n".join([f"recording {path}", *body])
+    return "\n".join([f"recording {path} (written by rerun-sdk {written_by(path)})", *body])
 
 
 def compare_runs(paths: Sequence[str | os.PathLike[str]], *, out: str | os.PathLike[str]) -> str:
