@@ -13,6 +13,9 @@ from ose_marl.envs.maps import GENERATOR_KINDS
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 
+#: Every test runs a benchmark script in its own Python process (imports, numba's cache).
+pytestmark = pytest.mark.slow
+
 
 def run_script(name: str, *args: str, tmp_path: Path) -> str:
     env = {**os.environ, "CI": "true", "XDG_CONFIG_HOME": str(tmp_path)}

@@ -346,6 +346,7 @@ def test_user_mistakes_print_one_line_and_exit_2(case, files, capsys):
     assert out == ""
 
 
+@pytest.mark.slow  # a CLI run in a subprocess
 def test_console_script_exits_2_without_a_traceback(tmp_path):
     script = Path(sys.executable).with_name("ose-marl")
     command = [str(script)] if script.exists() else [sys.executable, "-m", "ose_marl"]
@@ -362,6 +363,7 @@ def test_console_script_exits_2_without_a_traceback(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow  # a CLI run in a subprocess
 def test_python_dash_m_runs_the_cli(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "ose_marl", "maps", "corridor"],

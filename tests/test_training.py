@@ -118,6 +118,7 @@ def test_same_seed_gives_byte_identical_parquet(tmp_path):
     assert not other.equals(train(config).table)
 
 
+@pytest.mark.slow  # a second Python process
 def test_same_seed_gives_the_same_table_in_another_process(tmp_path):
     script = textwrap.dedent(
         """

@@ -272,6 +272,7 @@ def wait_closed(listening, ports: list[int]) -> None:
         time.sleep(0.1)
 
 
+@pytest.mark.slow  # starts rerun web viewers in subprocesses
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_web_view_listens_on_localhost_only_and_stops_on_a_signal(recorded, listening, signum):
     port, grpc_port = viewer.free_port(), viewer.free_port()
@@ -303,6 +304,7 @@ def test_web_view_listens_on_localhost_only_and_stops_on_a_signal(recorded, list
     assert [listening(each) for each in (port, grpc_port, files)] == [set(), set(), set()]
 
 
+@pytest.mark.slow  # starts rerun web viewers in subprocesses
 def test_two_web_viewers_run_at_once_on_free_ports(recorded, listening):
     servers = [start_web_view([recorded[0]]) for _ in range(2)]
     try:
@@ -318,6 +320,7 @@ def test_two_web_viewers_run_at_once_on_free_ports(recorded, listening):
     wait_closed(listening, ports)
 
 
+@pytest.mark.slow  # starts rerun web viewers in subprocesses
 def test_web_view_without_files_waits_for_a_live_run(listening):
     grpc_port = viewer.free_port()
     server = start_web_view([], grpc_port=grpc_port)

@@ -92,6 +92,7 @@ class PausingRecorder(RunRecorder):
             self.seen_while_running = wait_for_episodes(self.saved, episode)
 
 
+@pytest.mark.slow  # starts rerun viewers in subprocesses
 def test_a_run_streams_every_episode_to_a_viewer_on_localhost(receiver, tmp_path, listening):
     url, port, saved = receiver
     assert listening(port) == {"127.0.0.1"}
@@ -121,6 +122,7 @@ def test_spawn_without_a_display_is_refused_before_training(monkeypatch):
         RunRecorder("run.rrd", live=SPAWN)
 
 
+@pytest.mark.slow  # starts rerun viewers in subprocesses
 def test_spawn_starts_a_viewer_on_a_free_localhost_port(tmp_path, monkeypatch, listening):
     """The spawned viewer, with the native window swapped for a receiver (no display here)."""
     saved = tmp_path / "received.rrd"
