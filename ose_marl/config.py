@@ -32,6 +32,10 @@ COUNTER_RULES = ("all", "visited")
 MINIMUM_RULES = ("strict", "non-strict")
 ELIMINATED_NEIGHBOUR_RULES = ("keep", "exclude")
 THRESHOLD_SCHEDULES = ("eq17", "figure3")
+#: Elimination rules (SPEC 5.6): the paper's OSE, ose-marl's dead-end filling, or both.
+ELIMINATION_RULES = ("ose", "dead_end", "ose+dead_end")
+#: When dead-end filling runs (SPEC 5.4).
+FILL_TIMINGS = ("episode", "step")
 
 #: Largest seed: run i uses ``seed + i`` and every seed must fit a signed 64-bit integer.
 MAX_SEED = 2**62
@@ -42,6 +46,10 @@ MAX_REWARD = 1e6
 MAX_THRESHOLD = 1e9
 #: exp(h / k) overflows a float64 past h = 709; far below that the threshold is already "never".
 MAX_THRESHOLD_WARMUP = 100.0
+#: Largest closed_after k: a move is tried at most once per step; far beyond any use.
+MAX_CLOSED_AFTER = MAX_CYCLES
+#: Largest count bonus beta: far beyond any reward scale (MAX_REWARD).
+MAX_EXPLORATION_BONUS = MAX_REWARD
 
 
 def _field(text: str, *, paper: str | None = None, **kwargs: Any) -> Any:
@@ -129,6 +137,13 @@ class LearnerConfig:
         "in [0, 1]; 0 keeps every pair (docs/scaling.md)",
         default=1e-6,
     )
+    exploration_bonus: float = _field(
+        "count bonus beta >= 0: the TD update sees reward + beta / sqrt(n(s, a)), n counting "
+        "this choice (SPEC 5.1); 0 is off",
+        default=0.0,
+    )
+    """MBIE-EB's form (Strehl and Littman 2008). The environment's rewards and every reported
+    return stay the true ones: only the update sees the bonus."""
 
     def __post_init__(self) -> None:
         owner = "learner"
@@ -141,6 +156,9 @@ class LearnerConfig:
         _check_number(owner, "epsilon_decay", self.epsilon_decay, low=0, high=1, open_low=True)
         _check_choice(owner, "traces", self.traces, TRACES)
         _check_number(owner, "trace_cutoff", self.trace_cutoff, low=0, high=1)
+        _check_number(
+            owner, "exploration_bonus", self.exploration_bonus, low=0, high=MAX_EXPLORATION_BONUS
+        )
 
     def epsilon(self, episode: int) -> float:
         """The exploration rate of episode ``episode`` (1-based)."""
@@ -216,6 +234,27 @@ class EliminationConfig:
     """Not in the paper, which protects nothing: the paper's failures ("some important states
     were also eliminated", section 6) include robots whose start is walled in; protecting the
     start tests that reading of "important"."""
+    rule: str = _field(
+        "why a state is eliminated: ose (values, SPEC 3, the paper's), dead_end (the robot's "
+        "own failed moves, SPEC 5) or ose+dead_end (either)",
+        default="ose",
+    )
+    """``dead_end`` ignores OSE's start p, counters and threshold: it fills from episode 1 on."""
+    closed_after: int = _field(
+        "dead-end filling: failed tries k after which a move is known closed, >= 1 (SPEC 5.2)",
+        default=3,
+    )
+    timing: str = _field(
+        "dead-end filling runs after every episode (episode) or after every step as well (step)",
+        default="episode",
+    )
+    """With ``step`` the cell the robot stands on is protected (SPEC 5.3); the fill runs once
+    more after the episode, when the robot has left the grid and its last cell is no longer."""
+    visited_guard: bool = _field(
+        "dead-end filling: a failed move into a cell the robot has stood on is never taken for a "
+        "wall (another robot was there, SPEC 5.2)",
+        default=True,
+    )
 
     def __post_init__(self) -> None:
         owner = "elimination"
@@ -245,12 +284,28 @@ class EliminationConfig:
         )
         _check_choice(owner, "threshold_schedule", self.threshold_schedule, THRESHOLD_SCHEDULES)
         _check_type(owner, "protect_starts", self.protect_starts, bool)
+        _check_choice(owner, "rule", self.rule, ELIMINATION_RULES)
+        _check_number(
+            owner, "closed_after", self.closed_after, kind=int, low=1, high=MAX_CLOSED_AFTER
+        )
+        _check_choice(owner, "timing", self.timing, FILL_TIMINGS)
+        _check_type(owner, "visited_guard", self.visited_guard, bool)
+
+    @property
+    def uses_ose(self) -> bool:
+        """Whether OSE's value-based sweep (SPEC 3) runs at all."""
+        return self.enabled and self.rule != "dead_end"
+
+    @property
+    def fills_dead_ends(self) -> bool:
+        """Whether dead-end filling (SPEC 5) runs."""
+        return self.enabled and self.rule != "ose"
 
     def threshold(self, episode: int) -> float:
         """I(k): eq. 17 as written, I0 exp(h / k) (SPEC 3.3), or with ``threshold_schedule =
-        "figure3"`` I0 exp(h (1/p + ... + 1/k)) (before the first sweep, I0); nan when
-        disabled."""
-        if not self.enabled:
+        "figure3"`` I0 exp(h (1/p + ... + 1/k)) (before the first sweep, I0); nan without OSE's
+        sweep (disabled, or ``rule = "dead_end"``)."""
+        if not self.uses_ose:
             return math.nan
         if self.threshold_schedule == "eq17":
             exponent = self.threshold_warmup / episode
@@ -261,8 +316,9 @@ class EliminationConfig:
         return self.initial_threshold * math.exp(exponent)
 
     def active(self, episode: int) -> bool:
-        """Whether the end of episode ``episode`` runs elimination (k >= p, SPEC 3.2)."""
-        return self.enabled and episode >= self.start
+        """Whether the end of episode ``episode`` runs OSE's sweep (k >= p, SPEC 3.2); dead-end
+        filling does not wait for p (SPEC 5.4)."""
+        return self.uses_ose and episode >= self.start
 
 
 @dataclass(frozen=True)
@@ -312,20 +368,45 @@ class TrainConfig:
 
     @property
     def run_name(self) -> str:
-        """``<map>__<algorithm>__p<start>__seed<seed>``, the stem of the run's output files."""
-        start = self.elimination.start if self.elimination.enabled else "none"
-        return f"{self.map.slug}__{self.learner.algorithm}__p{start}__seed{self.seed}"
+        """``<map>__<algorithm>__p<start>__seed<seed>``, the stem of the run's output files; a
+        dead-end rule and a count bonus are named too, e.g. ``..__deadend-k3-step__bonus1__..``."""
+        elimination = self.elimination
+        parts = [self.map.slug, self.learner.algorithm]
+        if not elimination.enabled:
+            parts.append("pnone")
+        else:
+            rule = []
+            if elimination.uses_ose:
+                rule.append(f"p{elimination.start}")
+            if elimination.fills_dead_ends:
+                timing = "-step" if elimination.timing == "step" else ""
+                guard = "" if elimination.visited_guard else "-noguard"
+                rule.append(f"deadend-k{elimination.closed_after}{timing}{guard}")
+            parts.append("-".join(rule))
+        if self.learner.exploration_bonus > 0:
+            parts.append(f"bonus{self.learner.exploration_bonus:g}")
+        parts.append(f"seed{self.seed}")
+        return "__".join(parts)
 
     @property
     def label(self) -> str:
         """The paper's name of the configuration, e.g. ``OSE-Q(lambda) p=5``, followed by every
         learner or OSE setting that differs from the defaults, e.g. ``OSE-Q(lambda) p=5 [I0=8,
-        counters=visited]``: distinct configurations get distinct labels."""
+        counters=visited]``: distinct configurations get distinct labels. Dead-end filling
+        (SPEC 5) is named by its rule: ``DeadEnd-Q(lambda)`` (no p: it does not wait for one),
+        ``OSE+DeadEnd-Q(lambda) p=5``."""
         name = ALGORITHMS[self.learner.algorithm]
         changed = _changed(self.learner, LearnerConfig(), skip=("algorithm",))
-        if self.elimination.enabled:
-            name = f"OSE-{name} p={self.elimination.start}"
-            changed += _changed(self.elimination, EliminationConfig(), skip=("enabled", "start"))
+        elimination = self.elimination
+        if elimination.enabled:
+            skip = ("enabled", "start", "rule")
+            if elimination.rule == "ose":
+                name = f"OSE-{name} p={elimination.start}"
+            elif elimination.rule == "dead_end":
+                name = f"DeadEnd-{name}"
+            else:
+                name = f"OSE+DeadEnd-{name} p={elimination.start}"
+            changed += _changed(elimination, EliminationConfig(), skip=skip)
         return f"{name} [{', '.join(changed)}]" if changed else name
 
     @property

@@ -33,6 +33,15 @@ class OSEParams(NamedTuple):
     """``eliminated_neighbours = "exclude"``: eliminated neighbours are left out of the test."""
     protect_starts: bool
     """The robot's start cell is never eliminated."""
+    # Dead-end filling (SPEC 5, :mod:`ose_marl.deadend`); the defaults leave it off.
+    dead_end: bool = False
+    """``rule`` is ``dead_end`` or ``ose+dead_end`` (and elimination is enabled)."""
+    fill_after_step: bool = False
+    """``timing = "step"``: fill after every step as well as after the episode."""
+    closed_after: int = 3
+    """k: failed tries after which a move is known closed (SPEC 5.2)."""
+    visited_guard: bool = True
+    """A move into a cell the robot has stood on is never known closed by failed tries."""
 
 
 def ose_params(config) -> OSEParams:
@@ -43,6 +52,10 @@ def ose_params(config) -> OSEParams:
         config.minimum == "strict",
         config.eliminated_neighbours == "exclude",
         bool(config.protect_starts),
+        config.fills_dead_ends,
+        config.timing == "step",
+        int(config.closed_after),
+        bool(config.visited_guard),
     )
 
 

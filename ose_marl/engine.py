@@ -23,6 +23,7 @@ import numba
 import numpy as np
 import polars as pl
 
+import ose_marl.deadend
 import ose_marl.elimination
 import ose_marl.envs.core
 import ose_marl.episode
@@ -56,6 +57,7 @@ INLINED_MODULES = (
     ose_marl.rng,
     ose_marl.td,
     ose_marl.elimination,
+    ose_marl.deadend,
     ose_marl.episode,
 )
 
@@ -82,6 +84,9 @@ class BatchResult:
     eliminated_at: np.ndarray | None
     """(n_runs, n_robots, n_states) int64: the episode after which each state was eliminated, 0
     if never; None unless kept (``keep_tables`` or ``keep_eliminations``)."""
+    eliminated_by: np.ndarray
+    """(n_runs, n_robots, n_states) int8, always kept: why each state is in the final eliminated
+    set, 0 not, 1 OSE, 2 dead-end filling (:mod:`ose_marl.deadend`)."""
 
     @property
     def steps(self) -> np.ndarray:
@@ -100,6 +105,11 @@ class BatchResult:
     def eliminated_mask(self) -> np.ndarray | None:
         """(n_runs, n_robots, n_states) bool: the final eliminated sets; None unless kept."""
         return None if self.eliminated_at is None else self.eliminated_at > 0
+
+    @property
+    def final_eliminated(self) -> np.ndarray:
+        """(n_runs, n_robots, n_states) bool: the final eliminated sets, always kept."""
+        return self.eliminated_by > 0
 
     def table(self) -> pl.DataFrame:
         """The long table, one row per (run, episode, robot), columns ``run, seed`` + train's."""
@@ -154,6 +164,7 @@ def _compile_run_batch(fingerprint: str):
         out_eliminated_at = np.zeros(
             (n_runs if keep_eliminations else 0, n_robots, n_states), dtype=np.int64
         )
+        out_eliminated_by = np.zeros((n_runs, n_robots, n_states), dtype=np.int8)
 
         for run in numba.prange(n_runs):
             q = np.zeros((n_robots, n_states, n_actions))
@@ -166,6 +177,10 @@ def _compile_run_batch(fingerprint: str):
             allowed = np.ones((n_robots, n_states, n_actions), dtype=np.bool_)
             last_visit = np.zeros((n_robots, n_states), dtype=np.int64)
             eliminated_at = np.zeros((n_robots if keep_eliminations else 0, n_states), np.int64)
+            eliminated_by = np.zeros((n_robots, n_states), dtype=np.int8)
+            counts = np.zeros((n_robots, n_states, n_actions), dtype=np.int64)
+            left = np.zeros((n_robots, n_states, n_actions), dtype=np.bool_)
+            started = np.zeros((n_robots, n_states), dtype=np.bool_)
             tally = np.zeros((n_robots, TALLY_SIZE))
             states = rng_states[run].copy()
             cells = np.empty(n_robots, dtype=np.int64)
@@ -185,8 +200,8 @@ def _compile_run_batch(fingerprint: str):
                     cells[i] = starts[i]
                     live[i] = True
                     actions[i] = begin_episode(
-                        q[i], trace_len[i], allowed[i], protected[i], last_visit[i], tally[i],
-                        cells[i], episode, epsilon, states[i], ose,
+                        q[i], trace_len[i], allowed[i], protected[i], started[i], last_visit[i],
+                        tally[i], cells[i], episode, epsilon, states[i], ose,
                     )  # fmt: skip
                 t = 0
                 n_live = n_robots
@@ -207,7 +222,8 @@ def _compile_run_batch(fingerprint: str):
                             q[i], e[i], trace[i], trace_len[i], allowed[i], protected[i],
                             last_visit[i], tally[i], cells[i], actions[i], reward, new_cells[i],
                             bumped[i], reached[i], t >= max_cycles, episode, epsilon, states[i],
-                            td,
+                            td, counts[i], left[i], started[i], eliminated[i], eliminated_by[i],
+                            action_targets, neighbours, ose,
                         )  # fmt: skip
                         cells[i] = new_cells[i]
                         if action == DONE:
@@ -216,12 +232,15 @@ def _compile_run_batch(fingerprint: str):
                         else:
                             actions[i] = action
                 for i in range(n_robots):
-                    newly = end_episode(
+                    end_episode(
                         q[i], insignificance[i], eliminated[i], protected[i], allowed[i],
                         last_visit[i], neighbours, action_targets, episode, active[k],
-                        thresholds[k], ose, tally[i],
+                        thresholds[k], ose, tally[i], counts[i], left[i], started[i],
+                        eliminated_by[i],
                     )  # fmt: skip
-                    if newly > 0 and keep_eliminations:
+                    # Not only when the sweep eliminated: with timing "step" states also go
+                    # during the episode.
+                    if keep_eliminations:
                         for s in range(n_states):
                             if eliminated[i, s] and eliminated_at[i, s] == 0:
                                 eliminated_at[i, s] = episode
@@ -230,7 +249,8 @@ def _compile_run_batch(fingerprint: str):
                 out_q[run] = q
             if keep_eliminations:
                 out_eliminated_at[run] = eliminated_at
-        return out_tally, out_q, out_eliminated_at
+            out_eliminated_by[run] = eliminated_by
+        return out_tally, out_q, out_eliminated_at, out_eliminated_by
 
     return run_batch_kernel
 
@@ -284,7 +304,7 @@ def run_batch(
     if threads is not None:
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     try:
-        tally, q, eliminated_at = _run_batch(
+        tally, q, eliminated_at, eliminated_by = _run_batch(
             np.ascontiguousarray(world.obstacle),
             np.ascontiguousarray(world.goal),
             np.ascontiguousarray(world.starts, dtype=np.int64),
@@ -314,4 +334,5 @@ def run_batch(
         thresholds,
         q if keep_tables else None,
         eliminated_at if keep_eliminations else None,
+        eliminated_by,
     )

@@ -8,19 +8,26 @@ reading of OSE or a new trace rule is written here, once::
     action = begin_episode(...)                      # reset the tally, first action
     while the robot is on the grid:
         action = transition(..., terminated, truncated)   # count, learn, protect; DONE at the end
-    end_episode(..., active, threshold)              # the OSE sweep (if active), final counts
+    end_episode(..., active, threshold)              # OSE sweep (if active), dead-end fill, counts
 
 Shapes of one robot's arrays: ``q: (n_states, n_actions)`` float64; ``e, trace, trace_len`` the
 eligibility trace's list, as in :mod:`ose_marl.td`; ``allowed: (n_states, n_actions)`` bool;
 ``insignificance: (n_states,)`` float64; ``eliminated, protected: (n_states,)`` bool;
 ``last_visit: (n_states,)`` int64, the last episode in which the robot was in each state (0:
-never); ``tally: (TALLY_SIZE,)`` float64, the counters below; ``rng: (4,)`` uint64.
+never); ``tally: (TALLY_SIZE,)`` float64, the counters below; ``rng: (4,)`` uint64. Dead-end
+filling (SPEC 5) and the count bonus (SPEC 5.1) add the robot's own record of its moves:
+``counts: (n_states, n_actions)`` int64 n(s, a), ``left: (n_states, n_actions)`` bool,
+``started: (n_states,)`` bool (every start cell it has had) and ``eliminated_by: (n_states,)``
+int8, why each state is in E (:mod:`ose_marl.deadend`).
 """
 
 from __future__ import annotations
 
+import math
+
 import numba
 
+from ose_marl.deadend import BY_OSE, NOT_ELIMINATED, OFF_GRID, fill_dead_ends, record_move
 from ose_marl.elimination import eliminate_step
 from ose_marl.td import clear_traces, select_action, td_step, td_update
 
@@ -35,16 +42,19 @@ DONE = -1
 
 @numba.njit(cache=True, inline="always")
 def begin_episode(
-    q, trace_len, allowed, protected, last_visit, tally, cell, episode, epsilon, rng, ose
-):
+    q, trace_len, allowed, protected, started, last_visit, tally, cell, episode, epsilon, rng,
+    ose,
+):  # fmt: skip
     """Start episode ``episode`` (1-based) in ``cell``: clear traces and counts, pick a (SPEC 2).
 
-    With ``ose.protect_starts`` the start cell is protected from elimination.
+    The start cell is recorded as one (dead-end filling never fills it, SPEC 5.3); with
+    ``ose.protect_starts`` OSE does not eliminate it either.
     """
     clear_traces(trace_len)
     for k in range(REACHED + 1):
         tally[k] = 0.0
     last_visit[cell] = episode
+    started[cell] = True
     if ose.protect_starts:
         protected[cell] = True
     return select_action(q[cell], allowed[cell], epsilon, rng)
@@ -54,6 +64,7 @@ def begin_episode(
 def transition(
     q, e, trace, trace_len, allowed, protected, last_visit, tally, cell, action,
     reward, next_cell, bumped, terminated, truncated, episode, epsilon, rng, td,
+    counts, left, started, eliminated, eliminated_by, action_targets, neighbours, ose,
 ):  # fmt: skip
     """One step of one robot, ``(cell, action) -> (reward, next_cell)``; returns a' or DONE.
 
@@ -61,15 +72,27 @@ def transition(
       ended in is protected from elimination (SPEC 3.6).
     - Truncated (``max_cycles`` reached): the update bootstraps like any step, its a' drawn as
       usual and then unused (SPEC 1, episode end), so the random streams stay aligned.
+    - The move is recorded (n(s, a), left); with ``timing = "step"`` dead ends are filled
+      before a' is chosen, the cell the robot stands on protected (SPEC 5.3-5.4).
+    - The update sees ``reward + beta / sqrt(n(s, a))`` (SPEC 5.1); the tally keeps the true one.
     """
     tally[STEPS] += 1.0
     tally[RETURN] += reward
     if bumped:
         tally[BUMPS] += 1.0
     last_visit[next_cell] = episode
+    record_move(counts, left, cell, action, next_cell)
+    if terminated:
+        protected[next_cell] = True
+    if ose.dead_end and ose.fill_after_step:
+        tally[ELIMINATED] += fill_dead_ends(
+            eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
+            action_targets, neighbours, next_cell, cell, next_cell, ose,
+        )  # fmt: skip
+    if td.exploration_bonus > 0.0:
+        reward = reward + td.exploration_bonus / math.sqrt(counts[cell, action])
     if terminated:
         td_update(q, e, trace, trace_len, cell, action, reward, next_cell, 0, True, allowed, td)
-        protected[next_cell] = True
         tally[REACHED] = 1.0
         return DONE
     next_action = td_step(
@@ -81,19 +104,30 @@ def transition(
 @numba.njit(cache=True, inline="always")
 def end_episode(
     q, insignificance, eliminated, protected, allowed, last_visit, neighbours, action_targets,
-    episode, active, threshold, ose, tally,
+    episode, active, threshold, ose, tally, counts, left, started, eliminated_by,
 ):  # fmt: skip
-    """After the robot's episode: the OSE sweep when ``active`` (k >= p, SPEC 3.2), then counts.
+    """After the robot's episode: the OSE sweep when ``active`` (k >= p, SPEC 3.2), then dead-end
+    filling when the rule has it (from episode 1 on, SPEC 5.4), then counts.
 
     ``active`` and ``threshold`` are this episode's entries of the schedules that
     :class:`ose_marl.config.EliminationConfig` defines (``active(k)``, ``threshold(k)``).
-    Returns the number of newly eliminated states.
+    With ``timing = "step"`` the fill runs here too: the robot has left the grid, so the cell
+    it last stood on is no longer protected. Returns the number of states newly eliminated here.
     """
     newly = 0
     if active:
         newly = eliminate_step(
             q, insignificance, eliminated, protected, allowed, neighbours, action_targets,
             threshold, last_visit, episode, ose,
+        )  # fmt: skip
+        if newly > 0:
+            for s in range(eliminated.shape[0]):
+                if eliminated[s] and eliminated_by[s] == NOT_ELIMINATED:
+                    eliminated_by[s] = BY_OSE
+    if ose.dead_end:
+        newly += fill_dead_ends(
+            eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
+            action_targets, neighbours, OFF_GRID, -1, -1, ose,
         )  # fmt: skip
     tally[ELIMINATED] += newly
     counted = 0

@@ -49,6 +49,15 @@ class Learner:
         terminated).
     allowed : (n_states, n_actions) bool
         The actions OSE leaves the robot (an action aiming into E is removed; STAY never is).
+    eliminated_by : (n_states,) int8
+        Why each state is in E: 0 not eliminated, 1 OSE, 2 dead-end filling
+        (:data:`ose_marl.deadend.BY_OSE`, :data:`~ose_marl.deadend.BY_DEAD_END`).
+    counts : (n_states, n_actions) int64
+        n(s, a): how often the robot chose a in s (the count bonus's n, dead-end filling's tries).
+    left : (n_states, n_actions) bool
+        Whether choosing a in s ever took the robot to another cell (SPEC 5.1).
+    started : (n_states,) bool
+        Every cell the robot has started an episode in.
     episode : int
         The current (or last finished) episode, 1-based; 0 before the first.
     epsilon : float
@@ -74,6 +83,10 @@ class Learner:
         self.eliminated = np.zeros(n_states, dtype=np.bool_)
         self.protected = np.zeros(n_states, dtype=np.bool_)
         self.allowed = np.ones((n_states, n_actions), dtype=np.bool_)
+        self.eliminated_by = np.zeros(n_states, dtype=np.int8)
+        self.counts = np.zeros((n_states, n_actions), dtype=np.int64)
+        self.left = np.zeros((n_states, n_actions), dtype=np.bool_)
+        self.started = np.zeros(n_states, dtype=np.bool_)
         self.episode = 0
         self.epsilon = config.epsilon0
         self._td = td_params(config)
@@ -114,8 +127,9 @@ class Learner:
         self._cell = int(obs)
         self._action = int(
             protocol.begin_episode(
-                self.q, self._trace_len, self.allowed, self.protected, self._last_visit,
-                self._tally, self._cell, self.episode, self.epsilon, self.rng_state, self._ose,
+                self.q, self._trace_len, self.allowed, self.protected, self.started,
+                self._last_visit, self._tally, self._cell, self.episode, self.epsilon,
+                self.rng_state, self._ose,
             )
         )  # fmt: skip
         return self._action
@@ -140,7 +154,8 @@ class Learner:
             self.q, self._e, self._trace, self._trace_len, self.allowed, self.protected,
             self._last_visit, self._tally, self._cell, self._action, float(reward), next_cell,
             bool(bumped), bool(terminated), bool(truncated), self.episode, self.epsilon,
-            self.rng_state, self._td,
+            self.rng_state, self._td, self.counts, self.left, self.started, self.eliminated,
+            self.eliminated_by, self.action_targets, self.neighbours, self._ose,
         )  # fmt: skip
         if action == protocol.DONE:
             self._cell = -1
@@ -149,7 +164,8 @@ class Learner:
         return self._action
 
     def end_episode(self) -> int:
-        """After the robot's last step: the OSE sweep if k >= p; returns how many states went."""
+        """After the robot's last step: the OSE sweep if k >= p, dead-end filling if the rule has
+        it; returns how many states went (at this point: not those filled after steps)."""
         if self._cell >= 0:
             raise RuntimeError(
                 "Learner.end_episode called while the robot's episode goes on; pass "
@@ -161,7 +177,7 @@ class Learner:
                 self.q, self.insignificance, self.eliminated, self.protected, self.allowed,
                 self._last_visit, self.neighbours, self.action_targets, k,
                 self.elimination.active(k), self.elimination.threshold(k), self._ose,
-                self._tally,
+                self._tally, self.counts, self.left, self.started, self.eliminated_by,
             )
         )  # fmt: skip
 

@@ -48,6 +48,8 @@ class TDParams(NamedTuple):
     """Replacing (e = 1) rather than accumulating (e += 1) traces."""
     trace_cutoff: float
     """A trace below this after its decay is dropped (0: never)."""
+    exploration_bonus: float = 0.0
+    """beta of the count bonus beta / sqrt(n(s, a)) the update adds to the reward (SPEC 5.1)."""
 
 
 def td_params(config) -> TDParams:
@@ -59,6 +61,7 @@ def td_params(config) -> TDParams:
         float(config.trace_decay),
         config.traces == "replacing",
         float(config.trace_cutoff),
+        float(config.exploration_bonus),
     )
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -87,3 +89,65 @@ def test_thread_count_does_not_change_results():
     np.testing.assert_array_equal(one.q, two.q)
     with pytest.raises(ValueError, match="threads=0 is out of range"):
         run_batch(config, [0], threads=0)
+
+
+def dead_end_switches():
+    """Every switch of dead-end filling and the count bonus (SPEC 5, 5.1), on a maze where robots
+    meet (three robots, so moves also fail against robots and the visited guard matters)."""
+    aggressive = {"start": 2, "initial_threshold": 2.0, "threshold_warmup": 0.5}
+    switches = {
+        "dead-end": ({"rule": "dead_end"}, 0.0),
+        "dead-end-step": ({"rule": "dead_end", "timing": "step"}, 0.0),
+        "dead-end-k1-noguard": (
+            {"rule": "dead_end", "closed_after": 1, "visited_guard": False},
+            0.0,
+        ),
+        "dead-end-step-k1-noguard": (
+            {"rule": "dead_end", "timing": "step", "closed_after": 1, "visited_guard": False},
+            0.0,
+        ),
+        "both": ({"rule": "ose+dead_end", **aggressive}, 0.0),
+        "both-step-bonus": ({"rule": "ose+dead_end", "timing": "step", **aggressive}, 1.0),
+        "dead-end-bonus": ({"rule": "dead_end", "closed_after": 1}, 0.5),
+        "ose-bonus": (aggressive, 1.0),
+        "baseline-bonus": ({"enabled": False}, 1.0),
+    }
+    for name, (switch, bonus) in switches.items():
+        for algorithm in ("q_lambda", "sarsa_lambda"):
+            yield pytest.param(
+                TrainConfig(
+                    learner=LearnerConfig(algorithm=algorithm, exploration_bonus=bonus),
+                    elimination=EliminationConfig(**switch),
+                    episodes=12,
+                    map="maze-9x9-r3-s0",
+                    max_cycles=150,
+                ),
+                id=f"{name}-{algorithm}",
+            )
+
+
+@pytest.mark.parametrize("config", list(dead_end_switches()))
+def test_fast_engine_equals_the_pettingzoo_loop_with_dead_end_filling(config):
+    batch = run_batch(config, SEEDS)
+    frame = batch.table()
+    for run, seed in enumerate(SEEDS):
+        reference = train(config.with_seed(seed))
+        ours = frame.filter(run=run).drop("run", "seed")
+        assert ours.equals(reference.table), f"seed {seed}: per-episode tables differ"
+        for i, learner in enumerate(reference.learners.values()):
+            np.testing.assert_array_equal(batch.q[run, i], learner.q)
+            np.testing.assert_array_equal(batch.eliminated_mask[run, i], learner.eliminated)
+            np.testing.assert_array_equal(batch.eliminated_by[run, i], learner.eliminated_by)
+
+
+def test_dead_end_equivalence_is_not_vacuous():
+    # The dead-end configurations above do fill (and, with both rules, OSE eliminates too), and
+    # the bonus changes the values.
+    params = {p.id: p.values[0] for p in dead_end_switches()}
+    filled = run_batch(params["dead-end-step-q_lambda"], SEEDS).eliminated_by
+    assert (filled == 2).sum() > 0
+    both = run_batch(params["both-q_lambda"], SEEDS).eliminated_by
+    assert (both == 1).sum() > 0 and (both == 2).sum() > 0
+    plain = params["baseline-bonus-q_lambda"]
+    without = replace(plain, learner=replace(plain.learner, exploration_bonus=0.0))
+    assert not np.array_equal(run_batch(plain, SEEDS).q, run_batch(without, SEEDS).q)

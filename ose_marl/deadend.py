@@ -1,0 +1,140 @@
+"""Dead-end filling (SPEC section 5) as compiled kernels: ose-marl's own elimination rule.
+
+Called through :mod:`ose_marl.episode` by both engines. Everything it uses comes from the
+robot's own transitions and the grid geometry (SPEC 3.7): which cell each move aims at, how often
+the robot chose each move in each state, whether the move ever took it elsewhere, and where it
+has stood. It never sees the obstacle map.
+
+Shapes of one robot's arrays: ``counts: (n_states, n_actions)`` int64, n(s, a), how often the
+robot chose a in s (tries(s, d) of SPEC 5.1 for the four moves); ``left: (n_states, n_actions)``
+bool, whether choosing a in s ever took it to another cell; ``last_visit: (n_states,)`` int64 (0:
+never stood there, so visited(s) is ``last_visit[s] > 0``); ``started, protected,
+eliminated: (n_states,)`` bool; ``eliminated_by: (n_states,)`` int8, the reason each state is in
+E (:data:`NOT_ELIMINATED`, :data:`BY_OSE`, :data:`BY_DEAD_END`); ``action_targets: (n_states,
+n_actions)`` int64; ``neighbours: (n_states, k)`` int64 padded with -1 (for
+:func:`ose_marl.elimination.forbid_entering`).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ose_marl.elimination import forbid_entering
+from ose_marl.envs.core import STAY
+
+#: ``eliminated_by`` codes: why a state is in E (SPEC 5.6: the recording tells which).
+NOT_ELIMINATED, BY_OSE, BY_DEAD_END = 0, 1, 2
+#: The four moves are the actions before STAY (N, S, W, E); STAY is not a direction (SPEC 5.1).
+MOVES = STAY
+#: ``current`` of :func:`fill_dead_ends` when the robot stands on no cell (after its episode).
+OFF_GRID = -1
+
+
+@numba.njit(cache=True, inline="always")
+def record_move(counts, left, cell, action, next_cell):
+    """Count the choice of ``action`` in ``cell`` (n(s, a), tries(s, d)) and whether it left the
+    cell (left(s, d), SPEC 5.1). ``last_visit`` is kept by the episode protocol."""
+    counts[cell, action] += 1
+    if next_cell != cell:
+        left[cell, action] = True
+
+
+@numba.njit(cache=True, inline="always")
+def known_closed(cell, move, action_targets, eliminated, counts, left, last_visit, params):
+    """Whether ``move`` is known closed at ``cell`` (SPEC 5.2): its target is off the grid (the
+    geometry clamps it to the cell itself) or in E, or the move was tried ``closed_after`` times
+    without ever leaving and (with the visited guard) its target was never stood on."""
+    target = action_targets[cell, move]
+    if target == cell or eliminated[target]:
+        return True
+    if left[cell, move] or counts[cell, move] < params.closed_after:
+        return False
+    # A cell the robot has stood on is free: a failed move into it met a robot, not a wall.
+    return not (params.visited_guard and last_visit[target] > 0)
+
+
+@numba.njit(cache=True, inline="always")
+def is_dead_end(cell, action_targets, eliminated, counts, left, last_visit, params):
+    """At most one of the cell's four moves is not known closed (SPEC 5.3; the caller checks
+    that the cell is visited, not in E and not protected)."""
+    open_moves = 0
+    for move in range(MOVES):
+        if not known_closed(
+            cell, move, action_targets, eliminated, counts, left, last_visit, params
+        ):
+            open_moves += 1
+            if open_moves > 1:
+                return False
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def fillable(cell, current, eliminated, protected, started, last_visit):
+    """Whether ``cell`` may be filled at all: visited, not in E, and not protected (SPEC 5.3:
+    a cell where the robot's episode terminated, every start it has had, the cell it stands on)."""
+    return (
+        last_visit[cell] > 0
+        and not eliminated[cell]
+        and not protected[cell]
+        and not started[cell]
+        and cell != current
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def fill_dead_ends(
+    eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
+    action_targets, neighbours, current, first_seed, second_seed, params,
+):  # fmt: skip
+    """Add dead ends to E until none remains (SPEC 5.4); returns how many states were added.
+
+    With ``first_seed < 0`` every visited state is examined; otherwise only ``first_seed`` and
+    ``second_seed`` (-1: none) are, which is the same fixpoint when the rule ran after the
+    previous step: a step changes only the counts of the cell it left and the visit of the cell
+    it entered, and moves the protection of the current cell from the one to the other. Each
+    filled state's visited move targets are examined again. Being a dead end only gets easier as
+    E grows, so the fixpoint (the set of states filled) does not depend on the order.
+    """
+    n_states = eliminated.shape[0]
+    pending = np.empty(n_states, dtype=np.int64)
+    queued = np.zeros(n_states, dtype=np.bool_)
+    n_pending = 0
+    if first_seed < 0:
+        for s in range(n_states - 1, -1, -1):
+            if fillable(s, current, eliminated, protected, started, last_visit):
+                pending[n_pending] = s
+                queued[s] = True
+                n_pending += 1
+    else:
+        for s in (first_seed, second_seed):
+            if (
+                s >= 0
+                and not queued[s]
+                and fillable(s, current, eliminated, protected, started, last_visit)
+            ):
+                pending[n_pending] = s
+                queued[s] = True
+                n_pending += 1
+    n_new = 0
+    while n_pending > 0:
+        n_pending -= 1
+        cell = pending[n_pending]
+        queued[cell] = False
+        if not is_dead_end(cell, action_targets, eliminated, counts, left, last_visit, params):
+            continue
+        eliminated[cell] = True
+        eliminated_by[cell] = BY_DEAD_END
+        forbid_entering(allowed, action_targets, neighbours, cell)
+        n_new += 1
+        for move in range(MOVES):
+            other = action_targets[cell, move]
+            if (
+                other != cell
+                and not queued[other]
+                and fillable(other, current, eliminated, protected, started, last_visit)
+            ):
+                pending[n_pending] = other
+                queued[other] = True
+                n_pending += 1
+    return n_new
