@@ -71,7 +71,8 @@ class TaskResult:
 
 def run_task(task: Task) -> TaskResult:
     """Run one task in this process. Run ``i`` uses the seed ``config.seed + i``; the fast
-    engine spreads the task's runs over ``task.threads`` threads."""
+    engine spreads the task's runs over ``task.threads`` threads. The table has the run table's
+    columns, ``run, seed`` and ``walled_off`` (SPEC 4.2, on each run's last episode)."""
     # Imported here so that a worker loads (and compiles) only the engine it runs.
     config = task.config
     seeds = [config.seed + run for run in range(task.first_run, task.first_run + task.n_runs)]
@@ -86,6 +87,7 @@ def run_task(task: Task) -> TaskResult:
             keep_eliminations=task.keep_eliminations,
         )
         table = batch.table().with_columns(pl.col("run") + task.first_run)
+        table = _with_walled_off(table, config, batch.final_eliminated, task.first_run)
         return TaskResult(task, table, batch.eliminated_at)
     from ose_marl.training import train
 
@@ -103,10 +105,35 @@ def run_task(task: Task) -> TaskResult:
             for i, (seed, result) in enumerate(zip(seeds, results, strict=True))
         ]
     )
+    final = np.stack(
+        [np.stack([learner.eliminated for learner in r.learners.values()]) for r in results]
+    )
+    table = _with_walled_off(table, config, final, task.first_run)
     eliminated_at = None
     if task.keep_eliminations:
         eliminated_at = np.stack([watcher.eliminated_at for watcher in watchers])
     return TaskResult(task, table, eliminated_at)
+
+
+def _with_walled_off(
+    table: pl.DataFrame, config: TrainConfig, eliminated: np.ndarray, first_run: int
+) -> pl.DataFrame:
+    """``table`` with the ``walled_off`` column (SPEC 4.2): each robot's verdict from its final
+    eliminated set ``eliminated (runs, robots, states)`` on the run's last episode, null on the
+    others. The BFS runs on the true map, here on the evaluation side: no learner sees it."""
+    from ose_marl.metrics import walled_off
+
+    walled = walled_off(config.map, eliminated)
+    n_runs, n_robots = walled.shape
+    verdicts = pl.DataFrame(
+        {
+            "run": np.repeat(np.arange(first_run, first_run + n_runs, dtype=np.int64), n_robots),
+            "episode": np.full(n_runs * n_robots, config.episodes, dtype=np.int64),
+            "robot": [f"robot_{i}" for i in range(n_robots)] * n_runs,
+            "walled_off": walled.reshape(-1),
+        }
+    )
+    return table.join(verdicts, on=["run", "episode", "robot"], how="left", maintain_order="left")
 
 
 class _EliminationTimes(NullRecorder):

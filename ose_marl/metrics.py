@@ -438,7 +438,11 @@ def summarize(
           episode; ``final_steps``: mean steps in the final episode (``y_K``);
         - ``excess_steps`` with its interval (null without a ``shortest_path`` column), and
           ``delta_excess``, the paired difference to the baseline, with its interval (null for a
-          baseline, without a baseline, or when the baseline's runs have other seeds).
+          baseline, without a baseline, or when the baseline's runs have other seeds);
+        - ``walled_runs``, the runs in which some robot is walled off at the end (SPEC 4.2),
+          with the Wilson interval of their share ``walled_low``, ``walled_high``: null unless
+          the final episode's rows fill a ``walled_off`` column. A walled-off run fails; a run
+          can also fail with its way open.
 
         A configuration's baseline is the one its ``baseline`` column names (the label of the
         same settings without elimination); a table without that column pairs each
@@ -471,6 +475,9 @@ def summarize(
         for name in ("baseline", "seed", "shortest_path")
         if name in episodes.columns and episodes[name].null_count() == 0
     ]
+    # Filled on the last episode only (SPEC 4.2): whether it is, is judged per configuration.
+    if "walled_off" in episodes.columns:
+        optional.append("walled_off")
     options = {"confidence": confidence, "resamples": resamples}
     rows, excess = [], {}
     columns = list(dict.fromkeys((*needed, *optional)))
@@ -617,6 +624,7 @@ def _summarize_config(
         "excess_steps": None,
         "excess_steps_low": None,
         "excess_steps_high": None,
+        **walled_runs(final, runs, confidence=confidence),
     }
     if "shortest_path" not in episodes.columns:
         return row, None
@@ -626,6 +634,24 @@ def _summarize_config(
     row.update(excess_steps=float(values.mean()), excess_steps_low=low, excess_steps_high=high)
     seeds = excess["seed"].to_numpy() if "seed" in excess.columns else excess["run"].to_numpy()
     return row, {"excess": values, "seed": seeds}
+
+
+def walled_runs(final: pl.DataFrame, runs: int, *, confidence: float = CONFIDENCE) -> dict:
+    """``walled_runs`` (runs with some robot walled off, SPEC 4.2) and the Wilson interval of
+    their share, from one configuration's final-episode rows; nulls without a filled
+    ``walled_off`` column.
+
+    Examples
+    --------
+    >>> final = pl.DataFrame({"run": [0, 0, 1, 1], "walled_off": [False, True, False, False]})
+    >>> walled_runs(final, 2)["walled_runs"]
+    1
+    """
+    if "walled_off" not in final.columns or final["walled_off"].null_count() > 0:
+        return {"walled_runs": None, "walled_low": None, "walled_high": None}
+    walled = int(final.group_by("run").agg(pl.col("walled_off").any())["walled_off"].sum())
+    low, high = wilson_interval(walled, runs, confidence=confidence)
+    return {"walled_runs": walled, "walled_low": low, "walled_high": high}
 
 
 def run_excess(episodes: pl.DataFrame, *, window: int = WINDOW) -> pl.DataFrame:

@@ -82,13 +82,14 @@ def _text_number(value: float | None, decimals: int) -> str:
 
 def summary_table(summary: pl.DataFrame, *, episodes: int) -> str:
     """The Table-1-shaped text table of a summary frame (``tables.SUMMARY_SCHEMA``)."""
-    headers = ["config", "Sr", "Sp", "conv. episode", "acceleration", "PI", "Sr/PI x 100",
-               "eliminated per robot"]  # fmt: skip
+    headers = ["config", "Sr", "Sp", "walled off", "conv. episode", "acceleration", "PI",
+               "Sr/PI x 100", "eliminated per robot"]  # fmt: skip
     rows = [
         [
             row["config"],
             f"{row['successful_runs']}/{row['runs']}",
             f"{100 * row['success_rate']:.1f}%",
+            _walled(row),
             f"> {episodes}"
             if row["convergence_episode"] > episodes
             else str(row["convergence_episode"]),
@@ -100,6 +101,14 @@ def summary_table(summary: pl.DataFrame, *, episodes: int) -> str:
         for row in summary.iter_rows(named=True)
     ]
     return text_table(headers, rows)
+
+
+def _walled(row: dict) -> str:
+    """``walled_runs/runs`` and the upper bound of its interval (SPEC 4.2), e.g. ``0/20 (<=
+    11%)``; "-" without the column."""
+    if row.get("walled_runs") is None:
+        return "-"
+    return f"{row['walled_runs']}/{row['runs']} (<= {_percent(row['walled_high'])})"
 
 
 def train_summary(config: TrainConfig, table: pl.DataFrame) -> str:
@@ -171,7 +180,9 @@ def table1_markdown(
         f"for every j >= i, y_c = mean of the last {last} episodes. "
         f"Ours: {runs} runs x {episodes} episodes per configuration; "
         f"paper: {PAPER_RUNS} runs x {PAPER_EPISODES} episodes. Brackets: {confidence:.0%} "
-        "intervals (percentile bootstrap over runs; Wilson for Sp). Excess: steps beyond each "
+        "intervals (percentile bootstrap over runs; Wilson for Sp and the walled-off share). "
+        "Walled off: runs in which some robot's start no longer reaches the goal outside its "
+        "eliminated set (SPEC 4.2). Excess: steps beyond each "
         f"robot's shortest path, mean over robots and episodes 1..{window}; Δ excess: the paired "
         "difference to the baseline's runs on the same seeds (negative: fewer wasted steps)."
     )
@@ -181,6 +192,7 @@ def table1_markdown(
         "Sr paper",
         "Sp",
         "Sp paper",
+        "Walled off",
         "Conv. episode",
         "Conv. episode paper",
         "Acceleration",
@@ -211,6 +223,10 @@ def table1_markdown(
                     _percent(row["success_rate"])
                     + _bracket(row["success_low"], row["success_high"], _percent),
                     MISSING if paper is None else _percent(paper.success_rate),
+                    MISSING
+                    if row["walled_runs"] is None
+                    else str(row["walled_runs"])
+                    + _bracket(row["walled_low"], row["walled_high"], _percent),
                     (f"> {episodes}" if converged > episodes else str(converged))
                     + _bracket(
                         row["convergence_episode_low"],

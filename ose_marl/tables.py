@@ -29,6 +29,9 @@ EXPERIMENT_SCHEMA: dict[str, pl.DataType] = {
     "seed": pl.Int64(),  # the run's seed: config.seed + run
     **RUN_SCHEMA,
     "shortest_path": pl.Int64(),  # the robot's L_r (SPEC 4.1): evaluation only
+    # SPEC 4.2, evaluation only: whether the robot's start still reaches the goal outside its E
+    # at the end of the run; set on the run's last episode, null on the others.
+    "walled_off": pl.Boolean(),
 }
 
 #: One row per configuration (``summary.parquet``, :func:`ose_marl.metrics.summarize`).
@@ -57,4 +60,9 @@ SUMMARY_SCHEMA: dict[str, pl.DataType] = {
     "delta_excess": pl.Float64(),
     "delta_excess_low": pl.Float64(),
     "delta_excess_high": pl.Float64(),
+    # SPEC 4.2: runs in which some robot is walled off at the end, with the Wilson interval of
+    # their share; null for a table without the ``walled_off`` column.
+    "walled_runs": pl.Int64(),
+    "walled_low": pl.Float64(),
+    "walled_high": pl.Float64(),
 }

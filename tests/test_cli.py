@@ -391,7 +391,7 @@ def test_experiment_writes_both_tables_and_prints_the_summary(tmp_path, capsys):
         (label, 3 * 5 * 3) for label in labels
     ]
     header = stdout.splitlines()[0].split()
-    assert header[:4] == ["config", "Sr", "Sp", "conv."]
+    assert header[:6] == ["config", "Sr", "Sp", "walled", "off", "conv."]
     for row in summary.iter_rows(named=True):
         line = next(line for line in stdout.splitlines() if line.startswith(row["config"] + "  "))
         assert f"{row['successful_runs']}/3" in line

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import polars as pl
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -415,3 +416,66 @@ def test_config_files_carry_the_new_settings():
     assert TrainConfig.from_dict(data) == config
     with pytest.raises(ValueError, match=r"config: elimination.timing='later' is out of range"):
         TrainConfig.from_dict({"elimination": {"timing": "later"}})
+
+
+# -- the command line -------------------------------------------------------------------------
+
+
+def run_cli(argv, capsys):
+    from ose_marl.cli import main
+
+    try:
+        status = main([str(arg) for arg in argv])
+    except SystemExit as exit_:
+        status = exit_.code
+    captured = capsys.readouterr()
+    return status, captured.out, captured.err
+
+
+def test_every_new_flag_reaches_the_config(tmp_path, capsys):
+    import json
+
+    argv = [
+        "train", "--no-record", "--out", tmp_path, "--map", "corridor", "--episodes", "2",
+        "--rule", "ose+dead_end", "--closed-after", "1", "--timing", "step",
+        "--no-visited-guard", "--exploration-bonus", "0.5",
+    ]  # fmt: skip
+    status, _, err = run_cli(argv, capsys)
+    assert status == 0, err
+    (written,) = tmp_path.glob("*.json")
+    assert written.name == "corridor__q_lambda__p5-deadend-k1-step-noguard__bonus0.5__seed0.json"
+    config = TrainConfig.from_dict(json.loads(written.read_text())["config"])
+    assert config.elimination == EliminationConfig(
+        rule="ose+dead_end", closed_after=1, timing="step", visited_guard=False
+    )
+    assert config.learner.exploration_bonus == 0.5
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["train", "--rule", "dead-end"], "elimination.rule='dead-end' is out of range"),
+        (["train", "--closed-after", "0"], "elimination.closed_after=0 is out of range"),
+        (["experiment", "--timing", "never"], "elimination.timing='never' is out of range"),
+        (["experiment", "--exploration-bonus=-1"], "learner.exploration_bonus=-1.0 is out of"),
+    ],
+)
+def test_bad_values_print_one_line_and_exit_2(argv, message, capsys):
+    status, out, err = run_cli(argv, capsys)
+    assert status == 2 and out == ""
+    assert err.startswith(f"ose-marl: error: {message}") and err.count("\n") == 1
+
+
+def test_experiment_runs_the_dead_end_rule_beside_its_baseline(tmp_path, capsys):
+    argv = [
+        "experiment", "--runs", "2", "--episodes", "4", "--map", "maze-9x9-r1-s0",
+        "--rule", "dead_end", "--elimination-starts", "none,1", "--algorithms", "q_lambda",
+        "--workers", "1", "--out", tmp_path / "exp",
+    ]  # fmt: skip
+    status, stdout, err = run_cli(argv, capsys)
+    assert status == 0, err
+    summary = pl.read_parquet(tmp_path / "exp" / "summary.parquet")
+    assert summary["config"].to_list() == ["Q(lambda)", "DeadEnd-Q(lambda)"]
+    assert summary["walled_runs"].to_list() == [0, 0]  # one robot: never walled off (SPEC 5.5)
+    assert summary["eliminated_per_robot"][1] > 0
+    assert "DeadEnd-Q(lambda)  " in stdout

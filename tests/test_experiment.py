@@ -38,7 +38,8 @@ def reference():
 def test_run_i_uses_seed_plus_i_and_equals_train(reference):
     frame = reference.table.filter(config=OSE_3.label)
     assert frame["seed"].unique().sort().to_list() == [10, 11, 12]
-    extra = ("config", "algorithm", "elimination_start", "baseline", "run", "seed", "shortest_path")
+    extra = ("config", "algorithm", "elimination_start", "baseline", "run", "seed", "shortest_path",
+             "walled_off")  # fmt: skip
     run_2 = frame.filter(run=2).drop(extra)
     assert run_2.equals(train(OSE_3.with_seed(12)).table)
 

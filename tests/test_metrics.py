@@ -312,6 +312,7 @@ def test_episode_schema_is_the_documented_one() -> None:
         "eliminated",
         "insignificant",
         "shortest_path",
+        "walled_off",
     ]
 
 

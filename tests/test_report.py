@@ -63,8 +63,8 @@ def test_table_puts_the_papers_numbers_beside_ours(table1_episodes: pl.DataFrame
     markdown = table1_markdown(summary, rel_tol=0.05, abs_tol=1.0, runs=2, episodes=EPISODES)
     rows = table_rows(markdown)
     header, alignment, body = rows[0], rows[1], rows[2:]
-    assert len(header) == 16
-    assert alignment == ["---"] + ["---:"] * 15
+    assert len(header) == 17
+    assert alignment == ["---"] + ["---:"] * 16
     assert [row[0] for row in body] == summary["config"].to_list()
     assert all(len(row) == len(header) for row in body)
     by_config = {row[0]: dict(zip(header, row, strict=True)) for row in body}
@@ -83,6 +83,7 @@ def test_table_puts_the_papers_numbers_beside_ours(table1_episodes: pl.DataFrame
     assert baseline["Sr/PI x 100"] == f"{ours['sr_per_pi_x100']:.2f}"
     assert baseline["Sr/PI x 100 paper"] == "14.03"
     assert baseline["Eliminated per robot"] == "0.0"
+    assert baseline["Walled off"] == "—"  # a hand-made table without walled_off verdicts
 
     variant = by_config["OSE-SARSA(lambda) p=5"]
     assert variant["Sr paper"] == "391" and variant["Sp paper"] == "97.8%"
