@@ -479,3 +479,129 @@ def test_experiment_runs_the_dead_end_rule_beside_its_baseline(tmp_path, capsys)
     assert summary["walled_runs"].to_list() == [0, 0]  # one robot: never walled off (SPEC 5.5)
     assert summary["eliminated_per_robot"][1] > 0
     assert "DeadEnd-Q(lambda)  " in stdout
+
+
+# -- several robots: how often the visited guard is fooled (SPEC 5.5) --------------------------
+
+#: Steps a blocker stays parked beside the learner, then steps it wanders before parking again.
+PARK_STEPS, WANDER_STEPS = 12, 6
+
+
+def false_walls(learner: Learner, world: GridMap) -> tuple[int, int]:
+    """The learner's moves known closed by failed tries (SPEC 5.2) although the true map has a
+    free cell there: another robot stood in the way. Returns (how many, how many of them point
+    into a cell the learner has stood on: the guard forbids those, so this must be 0)."""
+    free = ~world.obstacle.reshape(-1)
+    targets = learner.action_targets
+    params = ose_params(learner.elimination)
+    wrong = into_visited = 0
+    for cell in np.flatnonzero(learner._last_visit > 0):
+        for move in range(MOVES):
+            target = targets[cell, move]
+            if target == cell or learner.eliminated[target] or not free[target]:
+                continue
+            no_e = np.zeros_like(learner.eliminated)
+            args = (targets, no_e, learner.counts, learner.left, learner._last_visit, params)
+            if known_closed(cell, move, *args):
+                wrong += 1
+                into_visited += int(learner._last_visit[target] > 0)
+    return wrong, into_visited
+
+
+def blocked_run(world: GridMap, elimination: EliminationConfig, seed: int, episodes: int):
+    """robot_0 learns with ``elimination``; every other robot is a scripted blocker that walks
+    towards robot_0 and parks beside it on a cell robot_0 has never stood on, so that robot_0's
+    moves into that free cell fail. Returns robot_0's learner."""
+    from ose_marl.envs.grid_navigation_v0 import parallel_env
+    from ose_marl.envs.maps import goal_distances
+
+    env = parallel_env(map=world, max_cycles=150)
+    geometry = env.unwrapped
+    targets = geometry.action_targets
+    learner = Learner(
+        LearnerConfig(), elimination, targets, geometry.neighbours(4), robot_states(seed, 1)[0]
+    )
+    rng = np.random.default_rng(seed)
+    free = ~world.obstacle
+    goal = world.goal.reshape(-1)
+    for episode in range(1, episodes + 1):
+        observations, _ = env.reset(seed=seed if episode == 1 else None)
+        action = learner.begin_episode(observations["robot_0"])
+        parked = {agent: 0 for agent in env.agents}
+        while action is not None:
+            me = int(observations["robot_0"])
+            toward = goal_distances(
+                world.obstacle, (np.arange(free.size) == me).reshape(free.shape)
+            )
+            toward = toward.reshape(-1)
+            actions = {"robot_0": action}
+            for agent in env.agents:
+                if agent == "robot_0":
+                    continue
+                cell = int(observations[agent])
+                beside = toward[cell] == 1 and learner._last_visit[cell] == 0
+                if beside and 0 <= parked[agent] < PARK_STEPS:
+                    actions[agent], parked[agent] = 4, parked[agent] + 1
+                    continue
+                # Parked long enough (or never beside): wander a while, then walk to it again.
+                if parked[agent] >= PARK_STEPS:
+                    parked[agent] = -WANDER_STEPS
+                elif parked[agent] < 0:
+                    parked[agent] += 1
+                else:
+                    parked[agent] = 0
+                moves = [
+                    a for a in range(MOVES)
+                    if targets[cell, a] != cell and free.reshape(-1)[targets[cell, a]]
+                    and not goal[targets[cell, a]]
+                ]  # fmt: skip
+                closer = [a for a in moves if toward[targets[cell, a]] < toward[cell]]
+                pool = closer if closer and parked[agent] == 0 else moves
+                actions[agent] = int(rng.choice(pool)) if pool else 4
+            observations, rewards, terminations, truncations, infos = env.step(actions)
+            action = learner.step(
+                rewards["robot_0"], observations["robot_0"],
+                terminated=terminations["robot_0"], truncated=truncations["robot_0"],
+                bumped=infos["robot_0"]["bumped"],
+            )  # fmt: skip
+        learner.end_episode()
+    return learner
+
+
+def stress(elimination: EliminationConfig, runs: int, episodes: int = 8):
+    """(runs with a false wall, false walls in all, runs walled off) over ``runs`` seeds."""
+    world = generate_map("maze", 11, 11, 5, 3)
+    fooled_runs = false_total = walled = 0
+    for seed in range(runs):
+        learner = blocked_run(world, elimination, seed, episodes)
+        wrong, into_visited = false_walls(learner, world)
+        assert into_visited == 0 or not elimination.visited_guard
+        fooled_runs += wrong > 0
+        false_total += wrong
+        eliminated = np.zeros((1, world.n_robots, learner.eliminated.size), dtype=np.bool_)
+        eliminated[0, 0] = learner.eliminated
+        is_walled = bool(walled_off(world, eliminated)[0, 0])
+        assert not is_walled or wrong > 0  # alone on the grid it could not happen (SPEC 5.5)
+        walled += is_walled
+    return fooled_runs, false_total, walled
+
+
+def test_blockers_on_never_visited_cells_fool_the_guard_and_it_is_counted(capsys):
+    # Counted, not forbidden (SPEC 5.5): the guard cannot see a robot parked on a cell the
+    # learner never stood on. The counts are printed for the report; k = 1 without the guard
+    # must be fooled here (else the blockers test nothing), and k = 3 with the guard no more
+    # often than k = 1 without it.
+    runs = 10
+    results = {}
+    for name, closed_after, guard in (("k=3 guard", 3, True), ("k=1 guard", 1, True),
+                                      ("k=1 no guard", 1, False)):  # fmt: skip
+        elimination = EliminationConfig(
+            rule="dead_end", closed_after=closed_after, visited_guard=guard
+        )
+        results[name] = stress(elimination, runs)
+    with capsys.disabled():
+        for name, (fooled, total, walled) in results.items():
+            print(f"\nguard stress, {name}: {fooled}/{runs} runs with a false wall "
+                  f"({total} false walls), {walled}/{runs} runs walled off")  # fmt: skip
+    assert results["k=1 no guard"][0] > 0
+    assert results["k=3 guard"][1] <= results["k=1 no guard"][1]
