@@ -605,3 +605,24 @@ def test_blockers_on_never_visited_cells_fool_the_guard_and_it_is_counted(capsys
                   f"({total} false walls), {walled}/{runs} runs walled off")  # fmt: skip
     assert results["k=1 no guard"][0] > 0
     assert results["k=3 guard"][1] <= results["k=1 no guard"][1]
+
+
+def test_sweep_grids_take_the_new_fields_by_their_dotted_names():
+    from ose_marl.sweep import apply_overrides, point_label
+
+    overrides = {
+        "elimination.rule": "dead_end",
+        "elimination.closed_after": 1,
+        "elimination.timing": "step",
+        "elimination.visited_guard": False,
+        "learner.exploration_bonus": 1.0,
+    }
+    config = apply_overrides(TrainConfig(), overrides)
+    assert config.elimination == EliminationConfig(
+        rule="dead_end", closed_after=1, timing="step", visited_guard=False
+    )
+    assert point_label(config, overrides) == (
+        "DeadEnd-Q(lambda) [exploration_bonus=1, closed_after=1, timing=step, visited_guard=False]"
+    )
+    with pytest.raises(ValueError, match="elimination.rule='both' is out of range"):
+        apply_overrides(TrainConfig(), {"elimination.rule": "both"})
