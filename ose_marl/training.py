@@ -66,7 +66,7 @@ def run_info(config: TrainConfig, env) -> RunInfo:
         grid=world.cell_grid(),
         start_cells={agent: int(world.starts[i]) for i, agent in enumerate(env.possible_agents)},
         map_text=world.to_text(),
-        threshold_max=max(thresholds) if config.elimination.enabled else None,
+        threshold_max=max(thresholds) if config.elimination.uses_ose else None,
     )
 
 

@@ -626,3 +626,12 @@ def test_sweep_grids_take_the_new_fields_by_their_dotted_names():
     )
     with pytest.raises(ValueError, match="elimination.rule='both' is out of range"):
         apply_overrides(TrainConfig(), {"elimination.rule": "both"})
+
+
+def test_a_dead_end_run_tells_its_recorder_there_is_no_threshold():
+    from ose_marl.envs.grid_navigation_v0 import parallel_env
+    from ose_marl.training import run_info
+
+    config = TrainConfig(elimination=EliminationConfig(rule="dead_end"), episodes=3)
+    assert run_info(config, parallel_env(map=config.map)).threshold_max is None
+    assert run_info(TrainConfig(episodes=3), parallel_env()).threshold_max == 32.0
