@@ -67,6 +67,9 @@ class TaskResult:
     table: pl.DataFrame
     eliminated_at: object | None = None
     """``(n_runs, n_robots, n_states)`` int64 numpy array, or None."""
+    eliminated_by: object | None = None
+    """With ``keep_eliminations``: ``(n_runs, n_robots, n_states)`` int8, why each state is in
+    the final eliminated set (0 not, 1 OSE, 2 dead-end filling); else None."""
 
 
 def run_task(task: Task) -> TaskResult:
@@ -88,7 +91,8 @@ def run_task(task: Task) -> TaskResult:
         )
         table = batch.table().with_columns(pl.col("run") + task.first_run)
         table = _with_walled_off(table, config, batch.final_eliminated, task.first_run)
-        return TaskResult(task, table, batch.eliminated_at)
+        reasons = batch.eliminated_by if task.keep_eliminations else None
+        return TaskResult(task, table, batch.eliminated_at, reasons)
     from ose_marl.training import train
 
     watchers = [_EliminationTimes() for _ in seeds]
@@ -109,10 +113,13 @@ def run_task(task: Task) -> TaskResult:
         [np.stack([learner.eliminated for learner in r.learners.values()]) for r in results]
     )
     table = _with_walled_off(table, config, final, task.first_run)
-    eliminated_at = None
+    eliminated_at = reasons = None
     if task.keep_eliminations:
         eliminated_at = np.stack([watcher.eliminated_at for watcher in watchers])
-    return TaskResult(task, table, eliminated_at)
+        reasons = np.stack(
+            [np.stack([learner.eliminated_by for learner in r.learners.values()]) for r in results]
+        )
+    return TaskResult(task, table, eliminated_at, reasons)
 
 
 def _with_walled_off(

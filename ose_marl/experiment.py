@@ -54,6 +54,9 @@ class ExperimentResult:
     """What the user should be told (e.g. a corrupt file that was re-run)."""
     eliminated_at: dict[str, np.ndarray] = field(default_factory=dict)
     """With ``keep_eliminations``: label -> ``(runs, robots, states)`` elimination episodes."""
+    eliminated_by: dict[str, np.ndarray] = field(default_factory=dict)
+    """With ``keep_eliminations``: label -> ``(runs, robots, states)`` int8, why each state is
+    in the final eliminated set (0 not, 1 OSE, 2 dead-end filling; SPEC 5.6)."""
 
 
 def run_experiment(
@@ -206,6 +209,7 @@ def run_experiment(
         None if folder is None else folder.path,
         [] if folder is None else folder.notes,
         {labels[index]: array for index, array in collect.eliminated_at.items()},
+        {labels[index]: array for index, array in collect.eliminated_by.items()},
     )
 
 
@@ -273,6 +277,7 @@ class _Collector:
             self.remaining[task.index] = self.remaining.get(task.index, 0) + 1
         self.chunks: dict[int, dict[int, TaskResult]] = {index: {} for index in self.remaining}
         self.eliminated_at: dict[int, np.ndarray] = {}
+        self.eliminated_by: dict[int, np.ndarray] = {}
 
     def __call__(self, result: TaskResult) -> None:
         index = result.task.index
@@ -288,6 +293,8 @@ class _Collector:
         )  # fmt: skip
         if parts[0].eliminated_at is not None:
             self.eliminated_at[index] = np.concatenate([part.eliminated_at for part in parts])
+        if parts[0].eliminated_by is not None:
+            self.eliminated_by[index] = np.concatenate([part.eliminated_by for part in parts])
         if self.folder is not None:
             self.folder.save_config(index, self.done[index])
             self.saved += 1  # only once the atomic write has finished

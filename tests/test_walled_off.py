@@ -105,3 +105,23 @@ def test_the_experiment_table_and_summary_carry_walled_off_runs():
     text = summary_table(result.summary, episodes=base.episodes)
     line = next(line for line in text.splitlines() if line.startswith(configs[1].label + " "))
     assert f"{walled}/8 (<= " in line
+
+
+def test_experiments_keep_the_reason_of_every_elimination_the_same_in_both_engines():
+    both = TrainConfig(
+        elimination=EliminationConfig(rule="ose+dead_end", start=1, initial_threshold=2.0),
+        episodes=8,
+        max_cycles=150,
+        map="maze-9x9-r3-s0",
+    )
+    results = {
+        engine: run_experiment(
+            [both], 3, workers=1, progress=False, engine=engine, keep_eliminations=True
+        )
+        for engine in ("fast", "pettingzoo")
+    }
+    reasons = results["fast"].eliminated_by[both.label]
+    np.testing.assert_array_equal(reasons, results["pettingzoo"].eliminated_by[both.label])
+    assert reasons.shape == (3, 3, 81)
+    assert {1, 2} <= set(np.unique(reasons).tolist())  # OSE's cells and dead ends, told apart
+    np.testing.assert_array_equal(reasons > 0, results["fast"].eliminated_at[both.label] > 0)
