@@ -126,7 +126,33 @@ def dead_end_switches():
             )
 
 
-@pytest.mark.parametrize("config", list(dead_end_switches()))
+def every_switch():
+    """The full product rule x timing x guard x bonus x algorithm, with k = 1 (the most fills)
+    and OSE aggressive where it runs."""
+    aggressive = {"start": 2, "initial_threshold": 2.0, "threshold_warmup": 0.5}
+    for rule in ("ose", "dead_end", "ose+dead_end"):
+        for timing in ("episode", "step"):
+            for guard in (True, False):
+                for bonus in (0.0, 1.0):
+                    for algorithm in ("q_lambda", "sarsa_lambda"):
+                        elimination = EliminationConfig(
+                            rule=rule, timing=timing, visited_guard=guard, closed_after=1,
+                            **(aggressive if rule != "dead_end" else {}),
+                        )  # fmt: skip
+                        yield pytest.param(
+                            TrainConfig(
+                                learner=LearnerConfig(algorithm=algorithm, exploration_bonus=bonus),
+                                elimination=elimination,
+                                episodes=8,
+                                map="maze-9x9-r3-s0",
+                                max_cycles=120,
+                            ),
+                            id=f"{rule}-{timing}-{'guard' if guard else 'noguard'}-b{bonus:g}-"
+                            f"{algorithm}",
+                        )
+
+
+@pytest.mark.parametrize("config", [*dead_end_switches(), *every_switch()])
 def test_fast_engine_equals_the_pettingzoo_loop_with_dead_end_filling(config):
     batch = run_batch(config, SEEDS)
     frame = batch.table()
