@@ -38,6 +38,7 @@ import polars as pl
 from scipy import stats
 
 from ose_marl.config import ALGORITHMS
+from ose_marl.envs.maps import GridMap, goal_distances
 from ose_marl.tables import SUMMARY_SCHEMA
 
 _CURVE_COLUMNS = ("episode", "run", "robot", "steps")
@@ -263,6 +264,46 @@ def wilson_interval(successes: int, trials: int, *, confidence: float = CONFIDEN
     return float(interval.low), float(interval.high)
 
 
+def walled_off(world: GridMap, eliminated: np.ndarray) -> np.ndarray:
+    """Which robots are walled off (SPEC 4.2): their start no longer reaches a goal through free
+    cells outside their eliminated set, by BFS on the true map (evaluation side only).
+
+    ``eliminated (..., n_robots, n_states)`` bool, the robots' final eliminated sets ->
+    ``(..., n_robots)`` bool. **Decision:** a robot's own start cell does not wall it in even when
+    it is in E: the robot begins every episode there, and E only removes the moves *into* a
+    cell (SPEC 3.4). A goal cell in E cannot be entered, so it does not count as reachable.
+
+    Examples
+    --------
+    >>> from ose_marl.envs.maps import parse_map
+    >>> world = parse_map("0..G")
+    >>> walled_off(world, np.array([[False, True, False, False]])).tolist()
+    [True]
+    >>> walled_off(world, np.array([[True, False, False, False]])).tolist()  # its own start
+    [False]
+    """
+    eliminated = np.asarray(eliminated, dtype=np.bool_)
+    n_robots, n_states = world.n_robots, world.height * world.width
+    if eliminated.shape[-2:] != (n_robots, n_states):
+        raise ValueError(
+            f"walled_off: eliminated sets of shape {eliminated.shape} do not fit the map "
+            f"{world.name} (expected (..., {n_robots}, {n_states}): robots, cells)"
+        )
+    flat = eliminated.reshape(-1, n_robots, n_states)
+    walled = np.zeros(flat.shape[:2], dtype=np.bool_)
+    shape = (world.height, world.width)
+    for run in range(flat.shape[0]):
+        for robot in range(n_robots):
+            if not flat[run, robot].any():
+                continue
+            blocked = flat[run, robot].copy()
+            blocked[world.starts[robot]] = False
+            blocked = blocked.reshape(shape)
+            distance = goal_distances(world.obstacle | blocked, world.goal & ~blocked)
+            walled[run, robot] = distance.reshape(-1)[world.starts[robot]] < 0
+    return walled.reshape(eliminated.shape[:-1])
+
+
 def bootstrap_interval(
     samples: tuple[np.ndarray, ...],
     statistic: Callable[..., np.ndarray],
@@ -397,7 +438,11 @@ def summarize(
           episode; ``final_steps``: mean steps in the final episode (``y_K``);
         - ``excess_steps`` with its interval (null without a ``shortest_path`` column), and
           ``delta_excess``, the paired difference to the baseline, with its interval (null for a
-          baseline, without a baseline, or when the baseline's runs have other seeds).
+          baseline, without a baseline, or when the baseline's runs have other seeds);
+        - ``walled_runs``, the runs in which some robot is walled off at the end (SPEC 4.2),
+          with the Wilson interval of their share ``walled_low``, ``walled_high``: null unless
+          the final episode's rows fill a ``walled_off`` column. A walled-off run fails; a run
+          can also fail with its way open.
 
         A configuration's baseline is the one its ``baseline`` column names (the label of the
         same settings without elimination); a table without that column pairs each
@@ -430,6 +475,9 @@ def summarize(
         for name in ("baseline", "seed", "shortest_path")
         if name in episodes.columns and episodes[name].null_count() == 0
     ]
+    # Filled on the last episode only (SPEC 4.2): whether it is, is judged per configuration.
+    if "walled_off" in episodes.columns:
+        optional.append("walled_off")
     options = {"confidence": confidence, "resamples": resamples}
     rows, excess = [], {}
     columns = list(dict.fromkeys((*needed, *optional)))
@@ -576,6 +624,7 @@ def _summarize_config(
         "excess_steps": None,
         "excess_steps_low": None,
         "excess_steps_high": None,
+        **walled_runs(final, runs, confidence=confidence),
     }
     if "shortest_path" not in episodes.columns:
         return row, None
@@ -585,6 +634,24 @@ def _summarize_config(
     row.update(excess_steps=float(values.mean()), excess_steps_low=low, excess_steps_high=high)
     seeds = excess["seed"].to_numpy() if "seed" in excess.columns else excess["run"].to_numpy()
     return row, {"excess": values, "seed": seeds}
+
+
+def walled_runs(final: pl.DataFrame, runs: int, *, confidence: float = CONFIDENCE) -> dict:
+    """``walled_runs`` (runs with some robot walled off, SPEC 4.2) and the Wilson interval of
+    their share, from one configuration's final-episode rows; nulls without a filled
+    ``walled_off`` column.
+
+    Examples
+    --------
+    >>> final = pl.DataFrame({"run": [0, 0, 1, 1], "walled_off": [False, True, False, False]})
+    >>> walled_runs(final, 2)["walled_runs"]
+    1
+    """
+    if "walled_off" not in final.columns or final["walled_off"].null_count() > 0:
+        return {"walled_runs": None, "walled_low": None, "walled_high": None}
+    walled = int(final.group_by("run").agg(pl.col("walled_off").any())["walled_off"].sum())
+    low, high = wilson_interval(walled, runs, confidence=confidence)
+    return {"walled_runs": walled, "walled_low": low, "walled_high": high}
 
 
 def run_excess(episodes: pl.DataFrame, *, window: int = WINDOW) -> pl.DataFrame:
