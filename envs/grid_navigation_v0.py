@@ -22,6 +22,7 @@ source of truth for it.
 
 from __future__ import annotations
 
+import math
 import operator
 import os
 from typing import Any
@@ -71,6 +72,30 @@ metadata = {
     "is_parallelizable": True,
     "render_fps": 4,
 }
+
+
+def _check_rewards(rewards: object) -> tuple[float, float, float]:
+    """``(move, goal, bump)`` as floats: three finite numbers in a list or tuple (a set, which
+    has no order, is refused)."""
+    if not isinstance(rewards, (list, tuple, np.ndarray)) or len(rewards) != 3:
+        raise ValueError(
+            f"rewards must be (move, goal, bump): three numbers in a list or tuple, got {rewards!r}"
+        )
+    values = []
+    for name, value in zip(("move", "goal", "bump"), rewards, strict=True):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+            raise TypeError(f"rewards: the {name} reward must be a number, got {value!r}")
+        try:
+            number = float(value)
+        except OverflowError:
+            number = math.inf
+        if not math.isfinite(number):
+            raise ValueError(
+                f"rewards: the {name} reward is {value!r}; it must be a finite number "
+                "(e.g. rewards=(-1.0, 10.0, -2.0))"
+            )
+        values.append(number)
+    return tuple(values)
 
 
 def parallel_env(**kwargs: Any) -> raw_env:
@@ -298,8 +323,7 @@ class raw_env(ParallelEnv):
             raise TypeError(f"max_cycles must be an integer, got {max_cycles!r}")
         if max_cycles < 1:
             raise ValueError(f"max_cycles must be >= 1, got {max_cycles}")
-        if len(rewards) != 3:
-            raise ValueError(f"rewards must be (move, goal, bump), got {rewards!r}")
+        reward_values = _check_rewards(rewards)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"unknown render_mode {render_mode!r} (use one of "
@@ -322,7 +346,7 @@ class raw_env(ParallelEnv):
             _require_pygame()
         self.max_cycles = int(max_cycles)
         # (move, goal, bump), paper eq. 19.
-        self.reward_values = tuple(float(r) for r in rewards)
+        self.reward_values = reward_values
         self.render_mode = render_mode
         self.obs_type = obs_type
         self.finished = finished
@@ -457,6 +481,11 @@ class raw_env(ParallelEnv):
             raise RuntimeError(
                 "step() called after the episode ended: every robot is done "
                 "(call env.reset() to start a new episode)"
+            )
+        if not isinstance(actions, dict):
+            raise TypeError(
+                f"actions must be a dict {{agent: action}}, got {type(actions).__name__} "
+                f"{actions!r} (e.g. {{{self.agents[0]!r}: 4}}; the agents are env.agents)"
             )
         index = self._index
         chosen = self._actions

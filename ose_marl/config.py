@@ -21,6 +21,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ose_marl.envs.maps import GridMap, load_map
 
 #: Algorithm codes and their names in tables and figures (one home for both).
@@ -302,8 +304,9 @@ class TrainConfig:
             except OSError as error:  # a path the system refuses to look at (too long, say)
                 _fail(owner, "map", self.map, f"a readable map file ({error.strerror})")
         rewards = self.rewards
-        if isinstance(rewards, (str, bytes)) or not hasattr(rewards, "__len__"):
-            _fail(owner, "rewards", rewards, "three numbers (move, goal, bump)")
+        # A set (or a dict, a string) has no order of (move, goal, bump): refused, not shuffled.
+        if not isinstance(rewards, (list, tuple, np.ndarray)):
+            _fail(owner, "rewards", rewards, "three numbers (move, goal, bump) in a list or tuple")
         if len(rewards) != 3:
             _fail(owner, "rewards", rewards, "three numbers (move, goal, bump)")
         for reward in rewards:

@@ -238,6 +238,29 @@ def _compile_run_batch(fingerprint: str):
 _run_batch = _compile_run_batch(kernel_fingerprint())
 
 
+#: Largest seed of a run: its generators' seed is a signed 64-bit integer.
+MAX_RUN_SEED = 2**63 - 1
+
+
+def check_seeds(seeds) -> np.ndarray:
+    """``seeds`` as an int64 array, after checking that each is an integer in [0, 2^63 - 1]:
+    a float (``1.5``, ``2.0``), a bool or a string is refused, not rounded."""
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+        raise TypeError(f"seeds must be a sequence of integers, got {seeds!r}")
+    values = seeds.reshape(-1).tolist() if isinstance(seeds, np.ndarray) else list(seeds)
+    for index, seed in enumerate(values):
+        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+            raise TypeError(
+                f"seeds[{index}]={seed!r} is not an integer (seeds must be integers in "
+                f"[0, 2^63 - 1])"
+            )
+        if not 0 <= seed <= MAX_RUN_SEED:
+            raise ValueError(
+                f"seeds[{index}]={seed!r} is out of range: must be an integer in [0, 2^63 - 1]"
+            )
+    return np.array([int(seed) for seed in values], dtype=np.int64)
+
+
 def run_batch(
     config: TrainConfig,
     seeds,
@@ -262,7 +285,12 @@ def run_batch(
         not isinstance(threads, int) or isinstance(threads, bool) or threads < 1
     ):
         raise ValueError(f"threads={threads!r} is out of range: must be an integer >= 1")
-    seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+    if not isinstance(config, TrainConfig):
+        raise TypeError(
+            f"config must be a TrainConfig, got {type(config).__name__} (build one with "
+            "TrainConfig(...) or TrainConfig.from_dict(...))"
+        )
+    seeds = check_seeds(seeds)
     world = config.map
     height, width = world.height, world.width
     targets = make_action_targets(height, width)

@@ -135,11 +135,17 @@ def run_experiment(
     ExperimentInterrupted
         Ctrl-C; finished configurations are on disk.
     """
-    configs = list(configs)
+    configs = _check_configs(configs)
     labels = [config.label for config in configs] if labels is None else list(labels)
     _check_arguments(configs, labels, groups, runs, workers, engine, resume, force)
     if keep_eliminations and resume:
         raise ValueError("keep_eliminations needs every configuration run now: not with resume")
+    if backend is not None and not callable(getattr(backend, "run", None)):
+        raise TypeError(
+            f"backend={backend!r} is not a backend: pass None (worker processes on this "
+            "machine), ose_marl.backends.LocalBackend(workers) or "
+            "ose_marl.ray_backend.RayBackend(...) (make_backend('local' or 'ray') builds one)"
+        )
     backend = backend if backend is not None else LocalBackend(workers)
     settings = {
         "configs": [config.to_dict() for config in configs],
@@ -291,6 +297,22 @@ class _Collector:
         if self.folder is not None:
             self.folder.save_config(index, self.done[index])
             self.saved += 1  # only once the atomic write has finished
+
+
+def _check_configs(configs: Sequence[TrainConfig]) -> list[TrainConfig]:
+    if isinstance(configs, (TrainConfig, str, bytes, dict)) or not hasattr(configs, "__iter__"):
+        raise TypeError(
+            f"configs must be a list of TrainConfig, got {type(configs).__name__} (wrap a single "
+            "configuration in a list: [config])"
+        )
+    configs = list(configs)
+    for index, config in enumerate(configs):
+        if not isinstance(config, TrainConfig):
+            raise TypeError(
+                f"configs[{index}] is a {type(config).__name__}, not a TrainConfig (build it "
+                "with TrainConfig(...), or TrainConfig.from_dict(...) from plain data)"
+            )
+    return configs
 
 
 def _check_arguments(

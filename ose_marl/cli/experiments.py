@@ -18,6 +18,7 @@ from ose_marl.cli.options import (
     backend_from_args,
     bounded_int,
     build_config,
+    check_starts,
     comma_list,
     confidence_level,
     experiment_options,
@@ -36,6 +37,8 @@ from ose_marl.sweep import DEFAULT_RUNS, read_sweep, run_sweep
 
 def command_experiment(args: argparse.Namespace) -> int:
     base = build_config(args)
+    if args.elimination_starts != list(PAPER_STARTS):  # given: the paper's list is the default
+        check_starts(args.elimination_starts, base.episodes, flag="--elimination-starts")
     configs = [
         variant(base, algorithm, start)
         for algorithm in args.algorithms

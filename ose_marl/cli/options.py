@@ -142,6 +142,21 @@ def build_config(args: argparse.Namespace) -> TrainConfig:
     )
 
 
+def check_starts(
+    starts: list[int | None], episodes: int, *, flag: str = "--elimination-start"
+) -> None:
+    """Elimination starts given after the last episode would never eliminate, although the
+    label says ``p=...``: refused."""
+    late = [start for start in starts if start is not None and start > episodes]
+    if late:
+        baseline = "--no-elimination" if flag == "--elimination-start" else "none"
+        raise ValueError(
+            f"{flag} {','.join(map(str, late))} is after the last episode (--episodes "
+            f"{episodes}): the run would never eliminate, yet be labelled p={late[0]}; use a "
+            f"start of at most {episodes}, more --episodes, or {baseline} for the baseline"
+        )
+
+
 # -- argument types ---------------------------------------------------------------------------
 
 
@@ -224,6 +239,14 @@ def backend_from_args(args: argparse.Namespace) -> Backend:
 def experiment_options(args: argparse.Namespace) -> dict[str, Any]:
     """The keyword arguments of :func:`ose_marl.experiment.run_experiment` that the flags of
     :func:`add_experiment_flags` and :func:`add_backend_flags` set."""
+    window = WINDOW if args.window is None else args.window
+    if args.window is not None and hasattr(args, "config"):
+        episodes = build_config(args).episodes
+        if window > episodes:
+            raise ValueError(
+                f"--window {window} is more than --episodes {episodes}: the excess steps would "
+                f"average all {episodes} episodes, not {window}; use --window {episodes} or less"
+            )
     backend = backend_from_args(args)
     if isinstance(backend, LocalBackend) and args.workers and backend.workers < args.workers:
         print_notes(
@@ -238,7 +261,7 @@ def experiment_options(args: argparse.Namespace) -> dict[str, Any]:
         "workers": args.workers,
         "engine": args.engine,
         "resume": args.resume,
-        "window": args.window,
+        "window": window,
         "confidence": args.confidence,
     }
 
@@ -302,7 +325,7 @@ def add_experiment_flags(
     statistics.add_argument(
         "--window",
         type=bounded_int(1, 1_000_000),
-        default=WINDOW,
+        default=None,  # WINDOW; None tells a value given (and checked against --episodes)
         help=f"episodes 1..W over which excess steps are averaged (default: {WINDOW})",
     )
     statistics.add_argument(

@@ -8,7 +8,14 @@ import shlex
 import shutil
 from pathlib import Path
 
-from ose_marl.cli.options import PROG, add_config_flags, build_config, print_notes, progress_bar
+from ose_marl.cli.options import (
+    PROG,
+    add_config_flags,
+    build_config,
+    check_starts,
+    print_notes,
+    progress_bar,
+)
 from ose_marl.processes import DeferredInterrupt
 from ose_marl.recording import EpisodeCounter, FanOut
 from ose_marl.report import train_summary
@@ -68,6 +75,8 @@ class _GuardedRecording:
 
 def command_train(args: argparse.Namespace) -> int:
     config = build_config(args)
+    if "elimination.start" in vars(args) and config.elimination.enabled:
+        check_starts([config.elimination.start], config.episodes)
     files = run_files(config, args.out)
     removed = check_run_files(files, force=args.force)
     print_notes([f"removed {path}, left half-written by a killed run" for path in removed])
