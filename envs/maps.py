@@ -116,6 +116,8 @@ GENERATOR_OPTIONS: dict[str, dict[str, float | int]] = {
 
 #: The largest side of a generated map: larger grids are refused before anything is allocated.
 MAX_GENERATED_SIDE = 1000
+#: The largest seed of a generated map, the bound of a run's seed too (``ose_marl.config``).
+MAX_GENERATED_SEED = 2**62
 
 #: Starts are drawn from this fraction of the goal's reachable cells farthest from it (but from
 #: at least twice as many cells as there are robots).
@@ -577,8 +579,12 @@ def generated_map_name(
     for what, value in (("height", height), ("width", width), ("robots", n_robots)):
         if not isinstance(value, int | np.integer) or isinstance(value, bool):
             raise ValueError(f"map kind {kind!r}: {what} must be an integer, got {value!r}")
-    if not isinstance(seed, int | np.integer) or isinstance(seed, bool) or seed < 0:
-        raise ValueError(f"map kind {kind!r}: seed must be an integer >= 0, got {seed!r}")
+    if (
+        not isinstance(seed, int | np.integer)
+        or isinstance(seed, bool)
+        or not 0 <= seed <= MAX_GENERATED_SEED
+    ):
+        raise ValueError(f"map kind {kind!r}: seed must be an integer in [0, 2^62], got {seed!r}")
     provisional = f"{kind}-{height}x{width}-r{n_robots}-s{seed}"
     if min(height, width) < 1:
         raise ValueError(

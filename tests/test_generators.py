@@ -305,7 +305,11 @@ def test_a_bare_kind_is_an_unknown_map_that_shows_the_name_form() -> None:
         (("hex", 5, 5, 1, 0), {}, "unknown map kind 'hex'"),
         (("maze", 5.0, 5, 1, 0), {}, "map kind 'maze': height must be an integer, got 5.0"),
         (("maze", 5, 5, True, 0), {}, "map kind 'maze': robots must be an integer, got True"),
-        (("maze", 5, 5, 1, -1), {}, "map kind 'maze': seed must be an integer >= 0, got -1"),
+        (
+            ("maze", 5, 5, 1, -1),
+            {},
+            "map kind 'maze': seed must be an integer in [0, 2^62], got -1",
+        ),
         (("maze", 5, 5, 1, 0), {"openings": "many"}, "openings must be a number, got 'many'"),
         (("rooms", 5, 5, 1, 0), {"room": 2.5}, "room must be an integer, got 2.5"),
         (("random", 1, 2, 1, 0), {"density": 0.999999}, "every cell is an obstacle"),

@@ -147,3 +147,27 @@ def test_experiment_refuses_given_starts_and_a_window_past_the_last_episode(tmp_
         "average all 10 episodes, not 50; use --window 10 or less"
     )
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+# -- 5. Inconsistent bounds and options --------------------------------------------------------
+
+
+def test_a_generated_maps_seed_has_one_bound_and_one_message(capsys):
+    huge = 2**62 + 1
+    expected = f"ose-marl: error: map kind 'maze': seed must be an integer in [0, 2^62], got {huge}"
+    status, _, err = run(["maps", "generate", "maze", "--size", "9x15", "--seed", huge], capsys)
+    assert status == 2 and one_error_line(err) == expected
+    status, _, err = run(["maps", f"maze-9x15-r3-s{huge}"], capsys)
+    assert status == 2 and one_error_line(err) == expected
+    status, out, _ = run(["maps", "generate", "maze", "--size", "9x15", "--seed", 2**62], capsys)
+    assert status == 0 and out.count("\n") == 9
+
+
+def test_generator_options_are_refused_for_a_map_that_is_not_generated(capsys):
+    status, _, err = run(["maps", "paper", "--size", "5x5", "--robots", "7"], capsys)
+    assert status == 2
+    assert one_error_line(err) == (
+        "ose-marl: error: --size, --robots only apply to 'maps generate KIND'; 'maps paper' "
+        "prints a map as it is (drop them, or generate a map: maps generate KIND --size HxW "
+        "--robots N --seed S)"
+    )

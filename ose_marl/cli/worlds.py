@@ -10,12 +10,24 @@ from ose_marl.envs.maps import GENERATOR_KINDS, MAPS, generate_map, load_map
 from ose_marl.io import write_atomic_text
 from ose_marl.report import text_table
 
+DEFAULT_SIZE, DEFAULT_ROBOTS = (20, 20), 3
+#: The flags of 'maps generate' (flag, argparse dest), refused for any other map.
+GENERATOR_FLAGS = (("--size", "size"), ("--robots", "robots"), ("--seed", "seed"),
+                   ("--out", "out"), ("--force", "force"))  # fmt: skip
+
 
 def command_maps(args: argparse.Namespace) -> int:
     if args.name == "generate":
         return _generate_map(args)
     if args.kind is not None:
         raise ValueError(f"maps takes one NAME, got {args.name!r} and {args.kind!r}")
+    given = [flag for flag, dest in GENERATOR_FLAGS if getattr(args, dest) not in (None, False)]
+    if given:
+        raise ValueError(
+            f"{', '.join(given)} only apply to 'maps generate KIND'; 'maps {args.name or ''}' "
+            "prints a map as it is (drop them, or generate a map: maps generate KIND --size HxW "
+            "--robots N --seed S)"
+        )
     if args.name is not None:
         print(load_map(args.name).to_text(), end="")
         return 0
@@ -31,8 +43,9 @@ def command_maps(args: argparse.Namespace) -> int:
 def _generate_map(args: argparse.Namespace) -> int:
     if args.kind is None:
         raise ValueError(f"maps generate needs a KIND: one of {', '.join(GENERATOR_KINDS)}")
-    height, width = args.size
-    world = generate_map(args.kind, height, width, args.robots, args.seed)
+    height, width = args.size or DEFAULT_SIZE
+    robots = DEFAULT_ROBOTS if args.robots is None else args.robots
+    world = generate_map(args.kind, height, width, robots, args.seed or 0)
     if args.out is None:
         print(world.to_text(), end="")
         return 0
@@ -42,6 +55,14 @@ def _generate_map(args: argparse.Namespace) -> int:
     write_atomic_text(out, world.to_text())
     print(f"wrote {world.name} ({height} x {width}, {world.n_robots} robots) to {out}")
     return 0
+
+
+def seed(text: str) -> int:
+    """An integer; its bound is the generator's (one bound, one message)."""
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
 
 
 def map_size(text: str) -> tuple[int, int]:
@@ -67,11 +88,15 @@ def add_parser(commands) -> None:
         "kind", nargs="?", metavar="KIND", help=f"with generate: {', '.join(GENERATOR_KINDS)}"
     )
     generator = maps.add_argument_group("generate")
-    generator.add_argument("--size", type=map_size, default=(20, 20), help="HxW (default: 20x20)")
+    # Defaults of None, resolved in _generate_map: a flag given to a map that is not generated
+    # is refused, not ignored.
+    generator.add_argument("--size", type=map_size, default=None, help="HxW (default: 20x20)")
     generator.add_argument(
-        "--robots", type=bounded_int(1, 1_000_000), default=3, help="robots (default: 3)"
+        "--robots", type=bounded_int(1, 1_000_000), default=None, help="robots (default: 3)"
     )
-    generator.add_argument("--seed", type=bounded_int(0, 2**62), default=0, help="(default: 0)")
+    generator.add_argument(
+        "--seed", type=seed, default=None, help="an integer in [0, 2^62] (default: 0)"
+    )
     generator.add_argument("--out", metavar="FILE", default=None, help="write the map text here")
     generator.add_argument("--force", action="store_true", help="overwrite --out")
     maps.set_defaults(handler=command_maps)
