@@ -386,6 +386,16 @@ def _difference(key: str, there: Any, here: Any) -> str:
                 if _flatten(old).get(field) != value:
                     name = "map content" if field.startswith("map.") else field
                     return f"configuration {index + 1}: {name} differs"
+    if isinstance(there, list) and isinstance(here, list):
+        # The first point that differs, not two lists cut to the same prefix.
+        for index, (old, new) in enumerate(zip(there, here, strict=False)):
+            if old != new:
+                return f"{key}, item {index + 1}: {_short(old)} there, {_short(new)} now"
+        longer, extra = (there, "there") if len(there) > len(here) else (here, "now")
+        return (
+            f"{key}: {len(there)} there, {len(here)} now; the first {min(len(there), len(here))} "
+            f"agree, then {_short(longer[min(len(there), len(here))])} only {extra}"
+        )
     return f"{key}: {_short(there)} there, {_short(here)} now"
 
 

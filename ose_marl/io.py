@@ -141,6 +141,11 @@ def atomic_target(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a new temporary path beside ``path``; rename it over ``path`` if the body succeeds."""
     destination = Path(path)
     folder = destination.parent
+    if destination.is_dir():
+        raise IsADirectoryError(
+            errno.EISDIR, "is a folder; give the name of a file (in it, or elsewhere)",
+            str(destination),
+        )  # fmt: skip
     if not folder.is_dir():
         raise FileNotFoundError(f"cannot write {destination}: folder {folder} does not exist")
     temporary = temporary_path(destination)
@@ -148,6 +153,13 @@ def atomic_target(path: str | os.PathLike[str]) -> Iterator[Path]:
         # Created by os.open (not mkstemp) so the file gets the usual umask permissions.
         os.close(os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
     except OSError as error:
+        if error.errno == errno.ENOENT:  # the folder exists: it takes no new files (/proc, say)
+            raise OSError(
+                error.errno,
+                f"cannot be written: its folder {folder} takes no new files (the system says: "
+                f"{error.strerror}); choose a file in another folder",
+                str(destination),
+            ) from None
         raise _named_error(error, destination) or error from None
     try:
         yield temporary

@@ -171,3 +171,59 @@ def test_generator_options_are_refused_for_a_map_that_is_not_generated(capsys):
         "prints a map as it is (drop them, or generate a map: maps generate KIND --size HxW "
         "--robots N --seed S)"
     )
+
+
+# -- 6. Messages that mislead ------------------------------------------------------------------
+
+
+def test_a_map_written_to_a_folder_says_it_is_a_folder(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    status, _, err = run(["maps", "generate", "maze", "--out", ".", "--force"], capsys)
+    assert status == 2
+    assert one_error_line(err) == (
+        "ose-marl: error: .: is a folder; give the name of a file (in it, or elsewhere)"
+    )
+
+
+@pytest.mark.parametrize("target", ["/proc/version", "/proc/new-map.txt"])
+def test_a_folder_that_takes_no_files_is_named_as_such(target, capsys):
+    status, _, err = run(["maps", "generate", "maze", "--out", target, "--force"], capsys)
+    assert status == 2
+    assert one_error_line(err) == (
+        f"ose-marl: error: {target}: cannot be written: its folder /proc takes no new files "
+        "(the system says: No such file or directory); choose a file in another folder"
+    )
+
+
+def test_compare_into_proc_names_the_folder(recorded, capsys):
+    path = recorded[0]
+    status, _, err = run(["compare", path, path, "-o", "/proc/c.rrd"], capsys)
+    assert status == 2
+    assert "/proc/c.rrd: cannot be written: its folder /proc takes no new files" in err
+
+
+def test_a_refused_train_leaves_no_empty_output_folder(tmp_path, capsys):
+    out = tmp_path / "new" / "runs"
+    status, _, err = run(
+        ["train", "--episodes", "3", "--connect", "nonsense", "--out", out], capsys
+    )
+    assert status == 2 and "viewer URL 'nonsense' is malformed" in one_error_line(err)
+    assert list(tmp_path.iterdir()) == []
+    kept = tmp_path / "mine"
+    kept.mkdir()
+    status, _, _ = run(["train", "--episodes", "3", "--connect", "nonsense", "--out", kept], capsys)
+    assert status == 2 and kept.is_dir()  # a folder the user made stays
+
+
+def test_resume_with_a_changed_grid_names_the_first_differing_point(tmp_path):
+    configs = [TINY.with_seed(seed) for seed in range(4)]
+    labels = ["point a", "point b", "point c", "point d"]
+    options = {"out": tmp_path, "workers": 1, "progress": False}
+    run_experiment(configs[:3], 1, labels=labels[:3], **options)
+    changed = ["point a", "point B", "point c"]
+    with pytest.raises(ValueError) as caught:
+        run_experiment(configs[:3], 1, labels=changed, resume=True, **options)
+    assert 'labels, item 2: "point b" there, "point B" now' in str(caught.value)
+    with pytest.raises(ValueError) as caught:
+        run_experiment(configs, 1, labels=labels, resume=True, **options)
+    assert 'labels: 3 there, 4 now; the first 3 agree, then "point d" only now' in str(caught.value)

@@ -74,6 +74,38 @@ class _GuardedRecording:
 
 
 def command_train(args: argparse.Namespace) -> int:
+    created = _first_missing(Path(args.out))
+    try:
+        return _train(args)
+    except BaseException:
+        # A refused or stopped run leaves no folder of its own behind (the folders it created,
+        # if they stayed empty).
+        if created is not None:
+            _remove_empty(Path(args.out), created)
+        raise
+
+
+def _first_missing(folder: Path) -> Path | None:
+    """The outermost of ``folder`` and its parents that does not exist yet (None: it exists)."""
+    missing = None
+    for candidate in (folder, *folder.parents):
+        if candidate.exists():
+            break
+        missing = candidate
+    return missing
+
+
+def _remove_empty(folder: Path, top: Path) -> None:
+    for candidate in (folder, *folder.parents):
+        try:
+            candidate.rmdir()  # only an empty folder
+        except OSError:
+            return
+        if candidate == top:
+            return
+
+
+def _train(args: argparse.Namespace) -> int:
     config = build_config(args)
     if "elimination.start" in vars(args) and config.elimination.enabled:
         check_starts([config.elimination.start], config.episodes)
