@@ -1,0 +1,61 @@
+"""Every ```python block of README.md and docs/*.md runs, so the documentation cannot drift from
+the API (issue 20, item 8).
+
+A file's blocks run in order in one namespace (a later block may use an earlier one's names),
+in a fresh working folder. A block that needs what a test cannot have (a display, a file of the
+reader's) is marked by the line before it, ``<!-- not-run: <the reason> -->``; keep that rare.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCUMENTS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+#: A fenced python block and the line before it (which may hold the not-run marker).
+BLOCK = re.compile(r"(?:^(?P<before>[^\n]*)\n)?^```python\n(?P<code>.*?)^```$", re.M | re.S)
+NOT_RUN = re.compile(r"<!-- not-run: (?P<reason>\S.*?) -->")
+
+
+def python_blocks(path: Path) -> list[tuple[int, str, str | None]]:
+    """``(line number, code, reason not run or None)`` of every python block of ``path``."""
+    text = path.read_text(encoding="utf-8")
+    blocks = []
+    for match in BLOCK.finditer(text):
+        line = text.count("\n", 0, match.start("code"))  # the fence's line, 1-based
+        marker = NOT_RUN.search(match["before"] or "")
+        blocks.append((line, match["code"], marker["reason"] if marker else None))
+    return blocks
+
+
+def test_the_blocks_are_found_and_few_are_left_out():
+    blocks = {path.name: python_blocks(path) for path in DOCUMENTS}
+    assert len(blocks["README.md"]) >= 1
+    total = sum(len(found) for found in blocks.values())
+    skipped = [(name, line) for name, found in blocks.items() for line, _, why in found if why]
+    assert total >= 6
+    assert len(skipped) <= total // 3, f"too many blocks marked not-run: {skipped}"
+
+
+@pytest.mark.parametrize(
+    "path",
+    [path for path in DOCUMENTS if python_blocks(path)],
+    ids=lambda path: str(path.relative_to(ROOT)),
+)
+def test_the_documents_python_blocks_run(path, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {"__name__": "__main__"}
+    for line, code, not_run in python_blocks(path):
+        if not_run:
+            compile(code, f"{path.name}:{line}", "exec")  # it must still be Python
+            continue
+        try:
+            exec(compile(code, f"{path.name}:{line}", "exec"), namespace)
+        except Exception as error:
+            raise AssertionError(
+                f"{path.relative_to(ROOT)}, the python block at line {line} fails: "
+                f"{type(error).__name__}: {error}"
+            ) from error
