@@ -26,6 +26,7 @@ import polars as pl
 import ose_marl.elimination
 import ose_marl.envs.core
 import ose_marl.episode
+import ose_marl.memory
 import ose_marl.rng
 import ose_marl.td
 from ose_marl.config import TrainConfig
@@ -308,6 +309,7 @@ def run_batch(
     thresholds = np.array([elimination.threshold(k) for k in episodes], dtype=np.float64)
     td = td_params(config.learner)
     keep_eliminations = keep_eliminations or keep_tables
+    _check_batch_memory(config, len(seeds), threads, keep_tables, keep_eliminations)
     previous_threads = numba.get_num_threads()
     if threads is not None:
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
@@ -342,4 +344,39 @@ def run_batch(
         thresholds,
         q if keep_tables else None,
         eliminated_at if keep_eliminations else None,
+    )
+
+
+def _check_batch_memory(
+    config: TrainConfig,
+    n_runs: int,
+    threads: int | None,
+    keep_tables: bool,
+    keep_eliminations: bool,
+) -> None:
+    """Refuse a batch whose arrays do not fit, before the kernel allocates them."""
+    world = config.map
+    n_states, n_robots = world.height * world.width, world.n_robots
+    n_actions = ose_marl.envs.core.N_ACTIONS
+    at_once = min(n_runs, threads or numba.get_num_threads())
+    parts = {
+        f"{ose_marl.memory.describe_run(config)}, for {at_once} run(s) at once": at_once
+        * ose_marl.memory.run_bytes(config),
+        f"the per-episode counts of {n_runs} run(s)": n_runs
+        * config.episodes
+        * n_robots
+        * TALLY_SIZE
+        * 8,
+        "the final Q tables (keep_tables)": keep_tables
+        * n_runs
+        * n_robots
+        * n_states
+        * n_actions
+        * 8,
+        "the elimination episodes": keep_eliminations * n_runs * n_robots * n_states * 8,
+    }
+    ose_marl.memory.check_memory(
+        parts,
+        "run fewer runs at once (threads=, or --workers) or keep_tables=False; or "
+        + ose_marl.memory.RUN_HINT.removeprefix("use "),
     )

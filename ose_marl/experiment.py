@@ -26,6 +26,7 @@ import numpy as np
 import polars as pl
 from tqdm import tqdm
 
+from ose_marl import memory
 from ose_marl.backends import ENGINES, Backend, LocalBackend, TaskResult, plan_tasks
 from ose_marl.config import TrainConfig
 from ose_marl.envs.maps import shortest_paths
@@ -147,6 +148,8 @@ def run_experiment(
             "ose_marl.ray_backend.RayBackend(...) (make_backend('local' or 'ray') builds one)"
         )
     backend = backend if backend is not None else LocalBackend(workers)
+    if isinstance(backend, LocalBackend):  # a cluster's memory is on its nodes
+        _check_memory(configs, runs, backend.workers, keep_eliminations)
     settings = {
         "configs": [config.to_dict() for config in configs],
         "labels": labels,
@@ -297,6 +300,27 @@ class _Collector:
         if self.folder is not None:
             self.folder.save_config(index, self.done[index])
             self.saved += 1  # only once the atomic write has finished
+
+
+def _check_memory(
+    configs: list[TrainConfig], runs: int, workers: int, keep_eliminations: bool
+) -> None:
+    """Refuse an experiment whose runs or tables do not fit, before any run starts: ``workers``
+    runs are in memory at once (threads or processes), and the whole table at the end."""
+    largest = max(configs, key=memory.run_bytes)
+    at_once = min(workers, runs * len(configs))
+    rows = sum(runs * config.episodes * config.map.n_robots for config in configs)
+    states = sum(runs * c.map.n_robots * c.map.height * c.map.width for c in configs)
+    memory.check_memory(
+        {
+            f"{memory.describe_run(largest)}, for {at_once} run(s) at once": at_once
+            * memory.run_bytes(largest),
+            f"the experiment's table of {rows} rows": rows * memory.ROW_BYTES,
+            "the elimination episodes (--record)": keep_eliminations * states * 8,
+        },
+        "use fewer --workers (each holds one run) or fewer --runs or --episodes; or "
+        + memory.RUN_HINT.removeprefix("use "),
+    )
 
 
 def _check_configs(configs: Sequence[TrainConfig]) -> list[TrainConfig]:

@@ -17,6 +17,7 @@ import polars as pl
 from ose_marl.config import TrainConfig
 from ose_marl.envs.grid_navigation_v0 import parallel_env
 from ose_marl.learners import Learner
+from ose_marl.memory import RUN_HINT, check_memory, describe_run, run_bytes
 from ose_marl.recording import NullRecorder, Recorder, RunInfo
 from ose_marl.rng import robot_states
 from ose_marl.tables import RUN_SCHEMA
@@ -73,6 +74,7 @@ def run_info(config: TrainConfig, env) -> RunInfo:
 def train(config: TrainConfig, recorder: Recorder | None = None) -> TrainResult:
     """Train one learner per robot for ``config.episodes`` episodes through the parallel API."""
     recorder = NullRecorder() if recorder is None else recorder
+    check_memory({describe_run(config): run_bytes(config)}, RUN_HINT)
     env = parallel_env(map=config.map, max_cycles=config.max_cycles, rewards=config.rewards)
     agents = tuple(env.possible_agents)
     geometry = env.unwrapped

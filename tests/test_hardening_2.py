@@ -227,3 +227,118 @@ def test_resume_with_a_changed_grid_names_the_first_differing_point(tmp_path):
     with pytest.raises(ValueError) as caught:
         run_experiment(configs, 1, labels=labels, resume=True, **options)
     assert 'labels: 3 there, 4 now; the first 3 agree, then "point d" only now' in str(caught.value)
+
+
+# -- 3. Memory estimated before it is taken ----------------------------------------------------
+
+
+@pytest.fixture
+def one_megabyte(monkeypatch):
+    """This process may take 1 MB more, as /proc/meminfo would say."""
+    from ose_marl import memory
+
+    monkeypatch.setattr(
+        memory, "available_memory", lambda: (10**6, "MemAvailable 1.0 MB in /proc/meminfo")
+    )
+
+
+def test_train_refuses_a_run_too_large_before_training(tmp_path, capsys, one_megabyte):
+    out = tmp_path / "out"
+    status, _, err = run(
+        ["train", "--map", "open-100x100-r2-s0", "--episodes", "3", "--out", out], capsys
+    )
+    assert status == 2
+    line = one_error_line(err)
+    assert line.startswith("ose-marl: error: not enough memory: about ")
+    assert "the Q tables and traces of 2 robots on 100 x 100 = 10000 states: " in line
+    assert "the recording's frames (3 episodes x 2 robots x 10000 cells): " in line
+    assert "more than the 1.0 MB available (MemAvailable 1.0 MB in /proc/meminfo); " in line
+    assert line.endswith(
+        "use a smaller map or fewer robots (each robot's Q table has 5 values per cell), and "
+        "train without a recording (--no-record) or fewer --episodes"
+    )
+    assert not out.exists()
+
+
+def test_a_recording_too_large_is_refused_naming_no_record(tmp_path, capsys, monkeypatch):
+    from ose_marl import memory
+
+    # Room for the run (a few MB), not for 1000 episodes of its frames (360 MB).
+    monkeypatch.setattr(memory, "available_memory", lambda: (20 * 10**6, "MemAvailable 20 MB"))
+    status, _, err = run(
+        ["train", "--map", "open-100x100-r2-s0", "--episodes", "1000", "--out", tmp_path], capsys
+    )
+    assert status == 2
+    line = one_error_line(err)
+    assert "the recording's frames (1000 episodes x 2 robots x 10000 cells): 360.0 MB" in line
+    assert line.endswith("; train without a recording (--no-record), or fewer --episodes")
+
+
+def test_the_library_raises_a_memory_error_that_is_a_value_error(tmp_path, one_megabyte):
+    from ose_marl.memory import MemoryEstimateError
+    from ose_marl.training import train
+    from ose_marl.viz import RunRecorder
+
+    big = TrainConfig(map="open-100x100-r2-s0", episodes=3)
+    for call in (
+        lambda: train(big),
+        lambda: run_batch(big, range(4)),
+        lambda: run_experiment([big], 2, workers=1, progress=False),
+    ):
+        with pytest.raises(MemoryEstimateError) as caught:
+            call()
+        assert isinstance(caught.value, ValueError) and isinstance(caught.value, MemoryError)
+        assert "the Q tables and traces of 2 robots on 100 x 100 = 10000 states" in str(
+            caught.value
+        )
+        assert "more than the 1.0 MB available" in str(caught.value)
+    recorder = RunRecorder(tmp_path / "big.rrd")
+    from ose_marl.training import run_info
+
+    with pytest.raises(MemoryEstimateError, match=r"the recording's frames \(3 episodes"):
+        recorder.on_run_start(run_info(big, grid_navigation_v0.parallel_env(map=big.map)))
+    assert not (tmp_path / "big.rrd").exists()
+
+
+def test_an_experiment_past_the_address_space_limit_is_refused_in_one_line(tmp_path):
+    """The issue's case: a 1000 x 1000 world of 64 robots under `ulimit -v` of 3.5 GB, which
+    ended in numba's SystemError."""
+    import resource
+    import subprocess
+    import sys
+
+    limit = int(3.5 * 2**30)
+
+    def limited() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+    command = [sys.executable, "-m", "ose_marl", "experiment", "--map", "open-1000x1000-r64-s1",
+               "--runs", "1", "--workers", "1", "--out", str(tmp_path / "out")]  # fmt: skip
+    done = subprocess.run(
+        command, preexec_fn=limited, capture_output=True, text=True, timeout=120, check=False
+    )
+    assert done.returncode == 2, done.stderr
+    line = one_error_line(done.stderr)
+    assert (
+        "the Q tables and traces of 64 robots on 1000 x 1000 = 1000000 states, for 1 run(s) "
+        "at once: 4.2 GB" in line
+    )
+    assert f"the process's limit RLIMIT_AS {limit / 1e9:.1f} GB, " in line
+    assert line.endswith(
+        "use fewer --workers (each holds one run) or fewer --runs or --episodes; or a smaller "
+        "map or fewer robots (each robot's Q table has 5 values per cell)"
+    )
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_issues_forty_terabyte_world_is_refused_before_it_is_allocated(tmp_path, capsys):
+    status, _, err = run(
+        ["train", "--map", "open-1000x1000-r999999-s0", "--no-record", "--out", tmp_path / "o"],
+        capsys,
+    )
+    assert status == 2
+    line = one_error_line(err)
+    assert "the Q tables and traces of 999999 robots on 1000 x 1000 = 1000000 states: " in line
+    assert " available (MemAvailable " in line
+    assert line.endswith("use a smaller map or fewer robots (each robot's Q table has 5 values "
+                         "per cell)")  # fmt: skip

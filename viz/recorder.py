@@ -22,6 +22,7 @@ import numpy as np
 import rerun as rr
 from rerun.chunk import OptimizationProfile, RrdReader
 
+from ose_marl import memory
 from ose_marl.envs.palette import robot_colour
 from ose_marl.io import atomic_target
 from ose_marl.recording import RunInfo
@@ -182,6 +183,14 @@ class RunRecorder:
             raise FileExistsError(
                 f"recording {path} already exists; delete it, pass --force, or choose another --out"
             )
+        episodes, robots, cells = int(info.config["episodes"]), len(info.agents), info.grid.size
+        frames = memory.recording_bytes(
+            episodes, robots, cells, elimination=bool(info.config["elimination"]["enabled"])
+        )
+        memory.check_memory(
+            {memory.describe_recording(episodes, robots, cells): frames},
+            "record fewer episodes, or train without a recording (--no-record)",
+        )
         sinks: list[Any] = [rr.FileSink(str(path))]
         if self.live is not None:
             sinks.append(rr.GrpcSink(self._open_viewer()))

@@ -8,6 +8,7 @@ import shlex
 import shutil
 from pathlib import Path
 
+from ose_marl import memory
 from ose_marl.cli.options import (
     PROG,
     add_config_flags,
@@ -109,6 +110,7 @@ def _train(args: argparse.Namespace) -> int:
     config = build_config(args)
     if "elimination.start" in vars(args) and config.elimination.enabled:
         check_starts([config.elimination.start], config.episodes)
+    _check_memory(config, record=args.record)
     files = run_files(config, args.out)
     removed = check_run_files(files, force=args.force)
     print_notes([f"removed {path}, left half-written by a killed run" for path in removed])
@@ -155,6 +157,25 @@ def _train(args: argparse.Namespace) -> int:
     if args.record:
         print(f"\nopen the recording with: {PROG} view {shlex.quote(str(files.recording))}")
     return 0
+
+
+def _check_memory(config, *, record: bool) -> None:
+    """The run and its recording, estimated together before anything is allocated or written."""
+    world = config.map
+    cells, robots = world.height * world.width, world.n_robots
+    run = memory.run_bytes(config)
+    parts = {memory.describe_run(config): run}
+    hint = memory.RUN_HINT
+    if record:
+        parts[memory.describe_recording(config.episodes, robots, cells)] = memory.recording_bytes(
+            config.episodes, robots, cells, elimination=config.elimination.enabled
+        )
+        available, _ = memory.available_memory()
+        if available is None or run <= available:
+            hint = "train without a recording (--no-record), or fewer --episodes"
+        else:
+            hint += ", and train without a recording (--no-record) or fewer --episodes"
+    memory.check_memory(parts, hint)
 
 
 def add_parser(commands) -> None:
