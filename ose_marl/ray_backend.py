@@ -33,8 +33,10 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib
 import logging
 import os
+import secrets
 import shutil
 import socket
 import tempfile
@@ -66,9 +68,15 @@ IN_FLIGHT_PER_CPU = 2
 LOOPBACK = "127.0.0.1"
 #: Where Ray's own files go (sockets included, whose paths must stay under 108 bytes).
 TEMP_PREFIX = "ose-ray-"
+#: Where Ray looks for a token before it makes one in ~/.ray/auth_token.
+TOKEN_VARIABLES = ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
+#: The private instances' token: made here, so that Ray writes none into the home folder; passed
+#: in the environment (which the instance's processes inherit), never written to a file; one per
+#: process, because Ray keeps the first token it loads for the life of the process.
+_PRIVATE_TOKEN = secrets.token_hex(16)
 INSTALL_HINT = "pip install 'ose-marl[ray]'"
 #: The packages whose sources must be the same on the driver and every node.
-SOURCE_PACKAGES = ("ose_marl", "envs")
+SOURCE_PACKAGES = ("ose_marl", "ose_marl.envs")
 
 
 class ClusterError(ConnectionError):
@@ -79,7 +87,7 @@ def source_fingerprint() -> str:
     """A hash of every source file of ose-marl's packages: the same on every node or not."""
     digest = hashlib.sha256()
     for package in SOURCE_PACKAGES:
-        folder = Path(__import__(package).__file__).parent
+        folder = Path(importlib.import_module(package).__file__).parent
         for path in sorted(folder.glob("*.py")):
             digest.update(path.name.encode())
             digest.update(path.read_bytes())
@@ -232,6 +240,7 @@ class RayBackend:
         self._ray = None
         self._owned_temp: str | None = None
         self._joined_own_session = False
+        self._set_token = False  # whether this instance put its token in the environment
 
     def check(self) -> None:
         """Fail now, with one line, if Ray is missing or the address does not answer."""
@@ -279,6 +288,7 @@ class RayBackend:
         if self._owned_temp is not None:
             shutil.rmtree(self._owned_temp, ignore_errors=True)
             self._owned_temp = None
+        self._forget_token()
 
     # -- connecting -------------------------------------------------------------------------
 
@@ -325,6 +335,9 @@ class RayBackend:
 
     def _start_private(self, ray, options: dict[str, Any]) -> None:
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no reports from a private run
+        if not any(os.environ.get(name) for name in TOKEN_VARIABLES):  # the user's is kept
+            os.environ["RAY_AUTH_TOKEN"] = _PRIVATE_TOKEN
+            self._set_token = True
         self._owned_temp = tempfile.mkdtemp(prefix=TEMP_PREFIX, dir=self.temp_dir)
         try:
             with _loopback_kept():
@@ -340,7 +353,13 @@ class RayBackend:
         except BaseException:
             shutil.rmtree(self._owned_temp, ignore_errors=True)
             self._owned_temp = None
+            self._forget_token()
             raise
+
+    def _forget_token(self) -> None:
+        if self._set_token:
+            os.environ.pop("RAY_AUTH_TOKEN", None)
+            self._set_token = False
 
     # -- running ----------------------------------------------------------------------------
 

@@ -7,6 +7,7 @@ The numbers in the section titles are the issue's items. Servers a test starts l
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -342,3 +343,81 @@ def test_the_issues_forty_terabyte_world_is_refused_before_it_is_allocated(tmp_p
     assert " available (MemAvailable " in line
     assert line.endswith("use a smaller map or fewer robots (each robot's Q table has 5 values "
                          "per cell)")  # fmt: skip
+
+
+# -- 7. A private Ray instance writes nothing into the home folder ------------------------------
+
+
+def test_a_private_ray_instance_gets_a_token_of_its_own_and_gives_it_back(monkeypatch, tmp_path):
+    from ose_marl import ray_backend
+
+    seen = {}
+
+    class FakeRay:
+        def init(self, **options):
+            seen["token"] = ray_backend.os.environ.get("RAY_AUTH_TOKEN")
+            seen["temp"] = options["_temp_dir"]
+
+        def shutdown(self):
+            pass
+
+    for name in ray_backend.TOKEN_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    backend = ray_backend.RayBackend(1, temp_dir=tmp_path)
+    backend._start_private(FakeRay(), {})
+    backend._ray = FakeRay()
+    assert len(seen["token"]) == 32 and int(seen["token"], 16) >= 0
+    assert Path(seen["temp"]).parent == tmp_path
+    backend.close()
+    assert "RAY_AUTH_TOKEN" not in ray_backend.os.environ
+    # A token of the user's is theirs to keep and is used as it is.
+    monkeypatch.setenv("RAY_AUTH_TOKEN", "f" * 32)
+    backend = ray_backend.RayBackend(1, temp_dir=tmp_path)
+    backend._start_private(FakeRay(), {})
+    backend._ray = FakeRay()
+    backend.close()
+    assert seen["token"] == "f" * 32 and ray_backend.os.environ["RAY_AUTH_TOKEN"] == "f" * 32
+
+
+def test_the_source_fingerprint_covers_the_environment_package():
+    """The namespace move left ``envs`` in the packages a Ray node compares: every --backend ray
+    run ended in ModuleNotFoundError: No module named 'envs'."""
+    from ose_marl.ray_backend import SOURCE_PACKAGES, source_fingerprint
+
+    assert SOURCE_PACKAGES == ("ose_marl", "ose_marl.envs")
+    assert len(source_fingerprint()) == 64
+
+
+@pytest.mark.slow
+def test_a_private_ray_instance_writes_nothing_into_the_home_folder(tmp_path):
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from ray_cluster import ray_processes, reap_zombies, set_subreaper
+
+    home = tmp_path / "home"
+    home.mkdir()
+    env = {key: value for key, value in os.environ.items() if not key.startswith("RAY_AUTH")}
+    env.update(HOME=str(home), RAY_USAGE_STATS_ENABLED="0", XDG_CONFIG_HOME=str(home / "xdg"))
+    command = [sys.executable, "-m", "ose_marl", "experiment", "--backend", "ray", "--workers",
+               "1", "--runs", "1", "--episodes", "2", "--algorithms", "q_lambda",
+               "--elimination-starts", "none", "--out", str(tmp_path / "out")]  # fmt: skip
+    set_subreaper(True)
+    try:
+        done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
+    finally:
+        deadline = time.monotonic() + 30
+        while ray_processes(os.getpid()) and time.monotonic() < deadline:
+            reap_zombies()
+            time.sleep(0.5)
+        left = ray_processes(os.getpid())
+        for pid in left:
+            os.kill(pid, 9)
+        reap_zombies()
+        set_subreaper(False)
+    assert done.returncode == 0, done.stderr
+    assert not (home / ".ray").exists()
+    assert "auth_token" not in done.stderr
+    assert not left, f"Ray processes left behind: {left}"
