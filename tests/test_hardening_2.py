@@ -7,6 +7,8 @@ The numbers in the section titles are the issue's items. Servers a test starts l
 from __future__ import annotations
 
 import math
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -421,3 +423,168 @@ def test_a_private_ray_instance_writes_nothing_into_the_home_folder(tmp_path):
     assert not (home / ".ray").exists()
     assert "auth_token" not in done.stderr
     assert not left, f"Ray processes left behind: {left}"
+
+
+# -- 1, 2. A live viewer that does not answer, or goes away ------------------------------------
+
+#: An empty HTTP/2 SETTINGS frame: what a gRPC server sends first.
+SETTINGS_FRAME = b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+
+
+class FakeViewer:
+    """A TCP server on 127.0.0.1 that plays a broken viewer, for at most ``lifetime`` seconds:
+    ``silent`` accepts and never answers; ``http`` answers as an HTTP/1 server; ``stalls``
+    answers the gRPC opening, then takes no data; ``drops`` answers, then closes the connection.
+    """
+
+    def __init__(self, kind: str, lifetime: float = 120.0) -> None:
+        import socket
+
+        self.kind = kind
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.server.settimeout(0.2)
+        self.port = self.server.getsockname()[1]
+        self.url = f"rerun+http://127.0.0.1:{self.port}/proxy"
+        self.connections = []
+        self.stopped = threading.Event()
+        self.deadline = time.monotonic() + lifetime
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        while not self.stopped.is_set() and time.monotonic() < self.deadline:
+            try:
+                connection, _ = self.server.accept()
+            except OSError:
+                continue
+            self.connections.append(connection)
+            try:
+                if self.kind == "http":
+                    connection.settimeout(2)
+                    connection.recv(1024)
+                    connection.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
+                    connection.close()
+                elif self.kind in ("stalls", "drops"):
+                    connection.sendall(SETTINGS_FRAME)
+            except OSError:
+                pass
+            if self.kind == "drops":
+                threading.Timer(1.0, connection.close).start()
+
+    def stop(self) -> None:
+        self.stopped.set()
+        self.thread.join(5)
+        for connection in self.connections:
+            connection.close()
+        self.server.close()
+
+
+@pytest.fixture
+def fake_viewer():
+    started = []
+
+    def start(kind: str) -> FakeViewer:
+        started.append(FakeViewer(kind))
+        return started[-1]
+
+    yield start
+    for fake in started:
+        fake.stop()
+
+
+def train_process(out, url, *extra, episodes=3):
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "ose_marl", "train", "--episodes", str(episodes),
+               "--connect", url, "--out", str(out), *extra]  # fmt: skip
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.parametrize(
+    ("kind", "problem"),
+    [
+        ("silent", "accepted the connection but did not answer within 5 s"),
+        ("http", "answered as an HTTP/1 server, not as a rerun viewer (gRPC)"),
+    ],
+)
+def test_a_viewer_that_does_not_answer_is_refused_before_training(
+    kind, problem, fake_viewer, tmp_path
+):
+    fake = fake_viewer(kind)
+    started = time.monotonic()
+    process = train_process(tmp_path / "o", fake.url)
+    try:
+        _, err = process.communicate(timeout=60)  # before the fix: for ever, deaf to Ctrl-C
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert time.monotonic() - started < 30
+    assert process.returncode == 2
+    assert one_error_line(err) == (
+        f"ose-marl: error: --connect {fake.url}: no rerun viewer answers there: "
+        f"127.0.0.1:{fake.port} {problem}; open one first (`ose-marl view --web` or "
+        "`ose-marl view` print their address) or use --spawn"
+    )
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("kind", "reason"),
+    [
+        ("stalls", "it took no data for 5 s (Flush timed out - not all log messages were sent)"),
+        ("drops", "gRPC connection severed"),
+    ],
+)
+def test_a_viewer_that_stops_taking_the_run_is_reported_and_the_run_is_kept(
+    kind, reason, fake_viewer, tmp_path
+):
+    from ose_marl.viz import read_metrics
+
+    fake = fake_viewer(kind)
+    process = train_process(tmp_path, fake.url)
+    try:
+        out, err = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == 0, err
+    notes = [line for line in err.splitlines() if line.strip()]
+    assert len(notes) == 1, err
+    assert notes[0].startswith(
+        f"ose-marl: note: the live viewer at {fake.url} stopped taking the run: {reason}"
+    )
+    assert notes[0].endswith("; training goes on and the recording file gets all of it")
+    name = "paper__q_lambda__p5__seed0"
+    assert sorted(path.name for path in tmp_path.iterdir()) == [
+        f"{name}.json",
+        f"{name}.parquet",
+        f"{name}.rrd",
+    ]
+    assert read_metrics(tmp_path / f"{name}.rrd")["episode"].max() == 3
+    assert "wrote recording:" in out
+
+
+def test_ctrl_c_stops_a_run_whose_viewer_stalls(fake_viewer, tmp_path):
+    import signal
+
+    fake = fake_viewer("stalls")
+    process = train_process(tmp_path / "o", fake.url, episodes=1_000_000)
+    try:
+        note = process.stderr.readline()  # the viewer is reported: training goes on
+        assert "stopped taking the run" in note
+        time.sleep(1)
+        process.send_signal(signal.SIGINT)
+        sent = time.monotonic()
+        process.wait(timeout=30)
+        assert time.monotonic() - sent < 10
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        process.stdout.close()
+        process.stderr.close()
+    assert process.returncode == 130
+    assert not (tmp_path / "o").exists()

@@ -6,7 +6,8 @@ recorder=RunRecorder())`` writes ``recordings/<run_name>.rrd``. The entity paths
 ``episode=k`` and at the episode's last ``step``.
 
 While the run goes, the file is written as it goes (a killed run keeps its finished episodes) and,
-with ``live``, the same stream goes to a viewer. When the run ends the file is rewritten once,
+with ``live``, a second stream of the same recording goes to a viewer, which can never block or
+stop the run (see :class:`RunRecorder`). When the run ends the file is rewritten once,
 atomically: compacted into few large chunks and given the finished run's layout (y ranges from
 its data, the time panel pausing on the last episode).
 """
@@ -14,7 +15,10 @@ its data, the time panel pausing on the last episode).
 from __future__ import annotations
 
 import json
+import sys
+import threading
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -42,6 +46,92 @@ DEFAULT_VIEWER_URL = viewer.proxy_url(9876)
 #: The batcher writes logged data to the file at least this often. Flushing at every episode instead
 #: would cut one chunk per entity per episode (each with its own schema) and triple the file size.
 FLUSH_SECONDS = 0.5
+
+
+#: Seconds a live viewer may take to answer (when the run starts) or to take the run's data (when
+#: it ends) before it is reported and left behind; the file is written all the same.
+LIVE_SECONDS = 5.0
+#: Threads disconnecting live streams whose viewer stopped answering. rerun waits for as long as
+#: the viewer stays silent when such a stream is disconnected or dropped (and at exit, when its
+#: shutdown hook flushes every stream): each waits in a daemon thread of its own, which holds the
+#: stream until the process ends, and the hook is unregistered.
+_ABANDONED: list[threading.Thread] = []
+
+
+def _print_note(message: str) -> None:
+    print(f"note: {message}", file=sys.stderr)
+
+
+class _Streams:
+    """The run's two recording streams, of one recording id: the file's, whose every error is
+    raised, and the live viewer's, which never blocks or stops the run. Every call goes to both;
+    a live call that fails (the viewer went away) reports it once through ``notify`` and the
+    viewer gets nothing more."""
+
+    def __init__(self, file_stream, live_stream, url: str, notify) -> None:
+        self.file = file_stream
+        self.live = live_stream
+        self.url = url
+        self.notify = notify
+
+    def __getattr__(self, name: str):
+        method = getattr(self.file, name)
+
+        def both(*args, **kwargs):
+            result = method(*args, **kwargs)
+            if self.live is not None:
+                try:
+                    getattr(self.live, name)(*args, **kwargs)
+                except Exception as error:  # whatever rerun raises for a dead gRPC sink
+                    self.give_up(_first_line(error))
+            return result
+
+        return both
+
+    def flush(self) -> None:
+        self.file.flush()
+        if self.live is not None:
+            try:
+                self.live.flush(timeout_sec=LIVE_SECONDS)
+            except Exception as error:  # rerun: "Flush timed out - not all log messages were sent"
+                message = _first_line(error)
+                timed_out = "timed out" in message.lower()
+                self.give_up(
+                    f"it took no data for {LIVE_SECONDS:g} s ({message})" if timed_out else message
+                )
+
+    def disconnect(self) -> None:
+        self.file.disconnect()
+        live, self.live = self.live, None
+        if live is not None:
+            # Everything was delivered (flush returned), so this is quick; should the viewer have
+            # gone silent just now, the run does not wait for it.
+            _abandon(live).join(LIVE_SECONDS)
+
+    def give_up(self, reason: str) -> None:
+        if self.live is None:
+            return
+        _abandon(self.live)
+        self.live = None
+        self.notify(
+            f"the live viewer at {self.url} stopped taking the run: {reason}; training goes on "
+            "and the recording file gets all of it"
+        )
+
+
+def _abandon(stream) -> threading.Thread:
+    """Disconnect ``stream`` in a daemon thread, which keeps it until it is done or the process
+    ends (never dropped while its viewer is silent: that would wait for the viewer)."""
+    closing = threading.Thread(target=stream.disconnect, daemon=True, name="rerun-live-disconnect")
+    closing.start()
+    _ABANDONED.append(closing)
+    rr.unregister_shutdown()
+    return closing
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
 
 
 def check_live(live: str | None) -> str | None:
@@ -120,6 +210,18 @@ def rewrite_compacted(path: Path, blueprint: rr.blueprint.Blueprint) -> None:
         stream.disconnect()
 
 
+def _new_stream(recording_id: uuid.UUID, sink) -> rr.RecordingStream:
+    stream = rr.RecordingStream(
+        paths.APPLICATION_ID,
+        recording_id=recording_id,
+        batcher_config=rr.ChunkBatcherConfig(flush_tick=FLUSH_SECONDS),
+    )
+    stream.set_log_tick_enabled(False)
+    stream.set_log_time_enabled(False)
+    stream.set_sinks(sink)
+    return stream
+
+
 class RunRecorder:
     """Record one training run into one ``.rrd`` file (the hooks of ``ose_marl.recording``).
 
@@ -138,8 +240,12 @@ class RunRecorder:
         (``ose-marl train --spawn``: start a native viewer on a free port of 127.0.0.1; needs a
         display) or a viewer's URL ``rerun+http://HOST:PORT/proxy`` (``--connect [URL]``, default
         :data:`DEFAULT_VIEWER_URL`; ``ose-marl view`` prints the URL of the viewer it opens). A
-        malformed URL, ``--spawn`` without a display, or no viewer at the URL when the run starts
-        is a ValueError.
+        malformed URL, ``--spawn`` without a display, or no viewer answering at the URL when
+        the run starts (within :data:`LIVE_SECONDS`) is a ValueError. A viewer that stops taking
+        the run later never blocks or stops it: it is told to ``notify`` in one line, gets
+        nothing more, and the file is written whole.
+    notify
+        Called with that line (default: printed on stderr as ``note: ...``).
     """
 
     def __init__(
@@ -149,8 +255,11 @@ class RunRecorder:
         out_dir: str | Path = "recordings",
         record_steps: bool = True,
         live: str | None = None,
+        notify: Callable[[str], None] = _print_note,
     ) -> None:
         self._path = Path(path) if path is not None else None
+        self.notify = notify
+        """Called with one line when the live viewer stops taking the run (default: stderr)."""
         self._out_dir = Path(out_dir)
         self.record_steps = record_steps
         self.live = check_live(live)
@@ -160,7 +269,7 @@ class RunRecorder:
         """The live viewer's URL once the run started (None without ``live``)."""
         self.viewer_process: subprocess.Popen | None = None
         """The viewer ``live=SPAWN`` started; it outlives the run (its window closes it)."""
-        self._stream: rr.RecordingStream | None = None
+        self._stream: _Streams | None = None
         self._info: RunInfo | None = None
         self._elimination = False
         self._at_scale = False
@@ -191,9 +300,7 @@ class RunRecorder:
             {memory.describe_recording(episodes, robots, cells): frames},
             "record fewer episodes, or train without a recording (--no-record)",
         )
-        sinks: list[Any] = [rr.FileSink(str(path))]
-        if self.live is not None:
-            sinks.append(rr.GrpcSink(self._open_viewer()))
+        url = self._open_viewer() if self.live is not None else None
         path.parent.mkdir(parents=True, exist_ok=True)
         self._path = path
         self._info = info
@@ -201,14 +308,10 @@ class RunRecorder:
         self._at_scale = at_scale(len(info.agents))
         # On a large map a cell is a few pixels: its label would cover its neighbours' cells.
         self._labels = info.grid.size <= LARGE_MAP_CELLS
-        stream = rr.RecordingStream(
-            paths.APPLICATION_ID,
-            recording_id=uuid.uuid4(),
-            batcher_config=rr.ChunkBatcherConfig(flush_tick=FLUSH_SECONDS),
-        )
-        stream.set_log_tick_enabled(False)
-        stream.set_log_time_enabled(False)
-        stream.set_sinks(*sinks)
+        recording_id = uuid.uuid4()
+        file_stream = _new_stream(recording_id, rr.FileSink(str(path)))
+        live_stream = None if url is None else _new_stream(recording_id, rr.GrpcSink(url))
+        stream = _Streams(file_stream, live_stream, url, self.notify)
         stream.send_blueprint(
             run_blueprint(info.agents, info.grid.shape, elimination=self._elimination)
         )
@@ -232,10 +335,21 @@ class RunRecorder:
             return self.viewer_url
         assert self.live is not None
         host, port = viewer.viewer_address(self.live)
+        fix = "open one first (`ose-marl view --web` or `ose-marl view` print their address) or "
         if not viewer.is_listening(host, port):
             raise ValueError(
-                f"--connect {self.live}: no rerun viewer listens at {host}:{port}; open one first "
-                "(`ose-marl view --web` or `ose-marl view` print their address) or use --spawn"
+                f"--connect {self.live}: no rerun viewer listens at {host}:{port}; {fix}use --spawn"
+            )
+        # rerun would wait forever on a server that accepts and never answers: asked here first,
+        # for LIVE_SECONDS at most (over TLS, rerun+https, only the connection can be checked).
+        problem = (
+            None
+            if self.live.startswith("rerun+https")
+            else viewer.viewer_problem(host, port, LIVE_SECONDS)
+        )
+        if problem is not None:
+            raise ValueError(
+                f"--connect {self.live}: no rerun viewer answers there: {problem}; {fix}use --spawn"
             )
         self.viewer_url = self.live
         return self.live
@@ -480,7 +594,7 @@ class RunRecorder:
             return
         self._stream = None
         stream.send_property(paths.OUTCOME_PROPERTY, rr.AnyValues(completed=completed))
-        stream.flush()  # returns at once for a live viewer that went away (checked)
+        stream.flush()  # the live viewer's for LIVE_SECONDS at most
         stream.disconnect()
         assert self._path is not None
         episodes = max((row["episode"] for row in self._rows), default=0)

@@ -100,6 +100,38 @@ def is_listening(host: str, port: int, timeout: float = CONNECT_SECONDS) -> bool
         return False
 
 
+#: The client's opening of an HTTP/2 connection (RFC 9113, section 3.4), which gRPC runs on: the
+#: preface and an empty SETTINGS frame. A server answers it at once with a SETTINGS frame.
+HTTP2_OPENING = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+HTTP2_SETTINGS = 0x4
+
+
+def viewer_problem(host: str, port: int, timeout: float) -> str | None:
+    """What is wrong with the gRPC server at ``host:port`` (None: it answers as one), found in at
+    most about ``timeout`` seconds: nothing listens, it never answers, it closes the connection,
+    or it answers as something else (an HTTP/1 server)."""
+    try:
+        connection = socket.create_connection((host, port), timeout=timeout)
+    except OSError as error:
+        return f"nothing answers at {host}:{port} ({error.strerror or error})"
+    with connection:
+        try:
+            connection.settimeout(timeout)
+            connection.sendall(HTTP2_OPENING)
+            answer = connection.recv(9)
+        except TimeoutError:
+            return f"{host}:{port} accepted the connection but did not answer within {timeout:g} s"
+        except OSError as error:
+            return f"{host}:{port} dropped the connection ({error.strerror or error})"
+    if not answer:
+        return f"{host}:{port} closed the connection without answering"
+    if answer.startswith(b"HTTP/"):
+        return f"{host}:{port} answered as an HTTP/1 server, not as a rerun viewer (gRPC)"
+    if len(answer) < 4 or answer[3] != HTTP2_SETTINGS:
+        return f"{host}:{port} answered, but not as a rerun viewer (gRPC)"
+    return None
+
+
 def wait_listening(port: int, process: subprocess.Popen, timeout: float = START_SECONDS) -> bool:
     """Wait until ``process`` listens on 127.0.0.1:``port``; False if it exits or time runs out."""
     deadline = time.monotonic() + timeout

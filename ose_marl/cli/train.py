@@ -126,7 +126,13 @@ def _train(args: argparse.Namespace) -> int:
         if live == CONNECT_DEFAULT:
             live = viz.DEFAULT_VIEWER_URL
         dashboard = _GuardedRecording(
-            viz.RunRecorder(partial, record_steps=args.record_steps, live=live), files.recording
+            viz.RunRecorder(
+                partial,
+                record_steps=args.record_steps,
+                live=live,
+                notify=lambda message: print_notes([message]),
+            ),
+            files.recording,
         )
     elif args.spawn or args.connect:
         raise ValueError("--spawn and --connect stream the recording: drop --no-record")
