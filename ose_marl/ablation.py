@@ -22,7 +22,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -65,13 +65,22 @@ class Setting:
     initial_threshold: float
     threshold_warmup: float
 
-    def elimination(self, start: int) -> EliminationConfig:
-        return EliminationConfig(
-            start=start,
-            initial_threshold=self.initial_threshold,
-            threshold_warmup=self.threshold_warmup,
-            **READINGS[self.reading],
-        )
+    def overrides(self, start: int) -> dict[str, Any]:
+        """The setting as dotted overrides of a base configuration (OSE on from ``start``): the
+        base's other elimination settings (``--mu``, ``--minimum``, ...) stay."""
+        reading = {f"elimination.{name}": value for name, value in READINGS[self.reading].items()}
+        return {
+            "elimination.enabled": True,
+            "elimination.start": start,
+            "elimination.initial_threshold": self.initial_threshold,
+            "elimination.threshold_warmup": self.threshold_warmup,
+            **reading,
+        }
+
+    def elimination(self, start: int, base: TrainConfig | None = None) -> EliminationConfig:
+        """The setting's elimination settings over ``base``'s (default: the defaults)."""
+        base = TrainConfig() if base is None else base
+        return base.override(self.overrides(start)).elimination
 
 
 def settings(
@@ -132,11 +141,13 @@ def run_ablation(
     for algorithm in algorithms:
         configs.append(variant(base, algorithm, None))
         for setting in grid:
-            config = replace(
-                base,
-                learner=replace(base.learner, algorithm=algorithm),
-                elimination=setting.elimination(start),
-            )
+            config = base.override({"learner.algorithm": algorithm, **setting.overrides(start)})
+            if config.label in labelled:
+                raise ValueError(
+                    f"the ablation's settings {_name(labelled[config.label])} and "
+                    f"{_name(setting)} are the same configuration over the base's settings "
+                    f"({config.label}); leave one out of --readings or change the base"
+                )
             labelled[config.label] = setting
             configs.append(config)
     selection = run_experiment(configs, runs, out=out / "selection", **options)
@@ -172,6 +183,10 @@ def run_ablation(
     )  # fmt: skip
     write_atomic_text(out / "ablation.md", markdown)
     return AblationResult(table, chosen, confirmed, markdown, seconds)
+
+
+def _name(setting: Setting) -> str:
+    return f"{setting.reading} (I0={setting.initial_threshold:g}, h={setting.threshold_warmup:g})"
 
 
 def _select(summary: pl.DataFrame) -> dict[str, str | None]:

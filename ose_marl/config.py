@@ -13,10 +13,12 @@ than deep inside a compiled kernel.
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 import os
 import tomllib
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -383,31 +385,144 @@ class TrainConfig:
         A run's JSON, as ``ose-marl train`` writes it, holds the config under ``"config"``
         beside versions and paths; that part is taken.
         """
-        path = Path(path)
-        source = f"config file {path}"
-        try:
-            text = path.read_text(encoding="utf-8-sig")
-        except FileNotFoundError:
-            raise ValueError(f"{source} does not exist (check the path)") from None
-        except IsADirectoryError:
-            raise ValueError(f"{source} is a directory (pass a .toml or .json file)") from None
-        except UnicodeDecodeError:
-            raise ValueError(f"{source} is not a UTF-8 text file") from None
-        # ValueError beyond the decoders' own: an integer of more digits than Python converts;
-        # RecursionError: nesting deeper than the decoder's recursion.
-        if path.suffix == ".json":
-            try:
-                data = json.loads(text)
-            except (ValueError, RecursionError) as error:
-                raise ValueError(f"{source}: invalid JSON: {error}") from None
-            if isinstance(data, dict) and isinstance(data.get("config"), dict):
-                data = data["config"]
-        else:
-            try:
-                data = tomllib.loads(text)
-            except (ValueError, RecursionError) as error:
-                raise ValueError(f"{source}: invalid TOML: {error}") from None
+        source = f"config file {Path(path)}"
+        data = read_settings_file(path, source=source)
+        if isinstance(data, dict) and isinstance(data.get("config"), dict):
+            data = data["config"]
         return cls.from_dict(data, source=source)
+
+    @staticmethod
+    def setting_names() -> list[str]:
+        """Every field :meth:`override` takes, by its dotted name (``learner.alpha``, ...,
+        ``episodes``, ``map``)."""
+        names = [f"{name}.{f.name}" for name, cls in _SECTIONS.items() for f in fields(cls)]
+        return names + [f.name for f in fields(TrainConfig) if f.name not in _SECTIONS]
+
+    def override(self, overrides: Mapping[str, Any]) -> TrainConfig:
+        """This configuration with each field of ``overrides`` set, by its dotted name
+        (``"learner.algorithm"``, ``"elimination.initial_threshold"``, or a training field by
+        itself: ``"episodes"``, ``"map"``), every value checked by its section's own checks.
+
+        The one way to vary a configuration: the command line's flags, sweep grids, the
+        studies' readings and variants all go through it.
+
+        >>> config = TrainConfig().override({"elimination.initial_threshold": 16, "episodes": 50})
+        >>> config.elimination.initial_threshold, config.episodes
+        (16, 50)
+
+        Raises
+        ------
+        ValueError
+            An unknown field (naming its section and listing the section's fields) or a value
+            its field refuses (naming the dotted field).
+        """
+        if not isinstance(overrides, Mapping):
+            raise ValueError(
+                f"overrides must be a mapping of dotted field names to values, got "
+                f"{type(overrides).__name__}"
+            )
+        given: dict[str, dict[str, Any]] = {name: {} for name in _SECTIONS}
+        training: dict[str, Any] = {}
+        for name, value in overrides.items():
+            section, field_name = _split_setting(name)
+            if section is None:
+                if field_name == "map" and isinstance(value, dict):
+                    value = _map_from_dict(value)
+                training[field_name] = value
+            else:
+                given[section][field_name] = value
+        sections = {
+            name: replace(getattr(self, name), **values) if values else getattr(self, name)
+            for name, values in given.items()
+        }
+        if not training and all(sections[name] is getattr(self, name) for name in sections):
+            return self
+        return replace(self, **sections, **training)
+
+
+#: The sections of a configuration, by the first part of a dotted field name.
+_SECTIONS: dict[str, type] = {"learner": LearnerConfig, "elimination": EliminationConfig}
+
+
+def _split_setting(name: Any) -> tuple[str | None, str]:
+    """``"learner.alpha"`` -> ``("learner", "alpha")``, ``"episodes"`` -> ``(None, "episodes")``;
+    an unknown name is refused naming its section and listing that section's fields."""
+    if not isinstance(name, str):
+        raise ValueError(f"unknown field {name!r}: field names are strings such as learner.alpha")
+    section, dot, field_name = name.partition(".")
+    if dot:
+        cls = _SECTIONS.get(section)
+        known = [] if cls is None else [item.name for item in fields(cls)]
+        if field_name in known:
+            return section, field_name
+        where = (
+            f"[{section}] has the fields {', '.join(known)}"
+            if cls is not None
+            else f"no section {section!r}; the sections are {', '.join(_SECTIONS)}"
+        )
+    else:
+        known = [item.name for item in fields(TrainConfig) if item.name not in _SECTIONS]
+        if name in known:
+            return None, name
+        if name in _SECTIONS:
+            raise ValueError(f"{name!r} is a section: set its fields one by one, as {name}.<field>")
+        where = (
+            f"the training fields are {', '.join(known)}; the others are "
+            f"{' or '.join(f'{s}.<field>' for s in _SECTIONS)}"
+        )
+    close = difflib.get_close_matches(name, TrainConfig.setting_names(), n=1)
+    hint = f" (did you mean {close[0]}?)" if close else ""
+    raise ValueError(f"unknown field {name!r}{hint}: {where}")
+
+
+def flatten_settings(data: Mapping[str, Any], *, keep: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Nested tables as dotted names, in the order written: ``{"learner": {"alpha": 0.1}}`` ->
+    ``{"learner.alpha": 0.1}`` (TOML's dotted keys are nested tables). A table under a name of
+    ``keep`` (``map``'s ``{name, text}``) stays whole. Iterative, so any depth of nesting ends
+    in a named error of :meth:`TrainConfig.override`, never in a ``RecursionError``."""
+    flat: dict[str, Any] = {}
+    pending = [iter(data.items())]
+    prefixes = [""]
+    while pending:
+        try:
+            key, value = next(pending[-1])
+        except StopIteration:
+            pending.pop()
+            prefixes.pop()
+            continue
+        name = f"{prefixes[-1]}{key}"
+        if isinstance(value, Mapping) and name not in keep:
+            pending.append(iter(value.items()))
+            prefixes.append(f"{name}.")
+        else:
+            flat[name] = value
+    return flat
+
+
+def read_settings_file(path: str | os.PathLike[str], *, source: str) -> Any:
+    """The data of a TOML file, or of a JSON file (by its suffix), every way of failing one
+    line naming ``source``: a missing file, a folder, not UTF-8, invalid syntax, nesting deeper
+    than the decoder's recursion."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise ValueError(f"{source} does not exist (check the path)") from None
+    except IsADirectoryError:
+        raise ValueError(f"{source} is a directory (pass a .toml or .json file)") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{source} is not a UTF-8 text file") from None
+    # ValueError beyond the decoders' own: an integer of more digits than Python converts;
+    # RecursionError: nesting deeper than the decoder's recursion.
+    if path.suffix == ".json":
+        try:
+            return json.loads(text)
+        except (ValueError, RecursionError) as error:
+            raise ValueError(f"{source}: invalid JSON: {error}") from None
+    try:
+        return tomllib.loads(text)
+    except (ValueError, RecursionError) as error:
+        raise ValueError(f"{source}: invalid TOML: {error}") from None
 
 
 def _changed(section: Any, defaults: Any, *, skip: tuple[str, ...]) -> list[str]:

@@ -36,7 +36,7 @@ from typing import Any
 
 import polars as pl
 
-from ose_marl.config import TrainConfig
+from ose_marl.config import TrainConfig, flatten_settings
 from ose_marl.io import (
     ensure_folder,
     remove_stale_temporaries,
@@ -389,13 +389,8 @@ def _difference(key: str, there: Any, here: Any) -> str:
     return f"{key}: {_short(there)} there, {_short(here)} now"
 
 
-def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
-    if not isinstance(data, dict):
-        return {prefix.rstrip("."): data}
-    flat: dict[str, Any] = {}
-    for key, value in data.items():
-        flat.update(_flatten(value, f"{prefix}{key}."))
-    return flat
+def _flatten(data: Any) -> dict[str, Any]:
+    return flatten_settings(data) if isinstance(data, dict) else {"": data}
 
 
 def _short(value: Any) -> str:

@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from ose_marl.config import ALGORITHMS, TrainConfig
 
@@ -16,14 +16,10 @@ PAPER_STARTS: tuple[int | None, ...] = (None, 1, 3, 5, 7, 9, 11)
 
 def variant(base: TrainConfig, algorithm: str, start: int | None) -> TrainConfig:
     """``base`` with one algorithm and one elimination start (None: the baseline, no OSE)."""
-    elimination = (
-        replace(base.elimination, enabled=False)
-        if start is None
-        else replace(base.elimination, enabled=True, start=start)
-    )
-    return replace(
-        base, learner=replace(base.learner, algorithm=algorithm), elimination=elimination
-    )
+    overrides = {"learner.algorithm": algorithm, "elimination.enabled": start is not None}
+    if start is not None:
+        overrides["elimination.start"] = start
+    return base.override(overrides)
 
 
 def paper_protocol(base: TrainConfig | None = None) -> list[TrainConfig]:

@@ -40,7 +40,7 @@ import math
 import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -122,7 +122,7 @@ def rung_config(world: GridMap, base: TrainConfig) -> TrainConfig:
     (100, 500)
     """
     cycles = CYCLES_PER_CELL * world.height * world.width
-    return replace(base, map=world, episodes=EPISODES, max_cycles=cycles)
+    return base.override({"map": world, "episodes": EPISODES, "max_cycles": cycles})
 
 
 def rung_configs(
@@ -132,13 +132,19 @@ def rung_configs(
     config = rung_config(world, base)
     configs: list[tuple[TrainConfig, str | None]] = []
     for algorithm in ALGORITHMS:
-        learner = replace(config.learner, algorithm=algorithm)
-        baseline = replace(config.elimination, enabled=False)
-        configs.append((replace(config, learner=learner, elimination=baseline), None))
+        learner = {"learner.algorithm": algorithm}
+        configs.append((config.override({**learner, "elimination.enabled": False}), None))
         for name, overrides in readings.items():
-            elimination = replace(config.elimination, **{**overrides, "enabled": True})
-            configs.append((replace(config, learner=learner, elimination=elimination), name))
+            reading = {**learner, **elimination_overrides(overrides), "elimination.enabled": True}
+            configs.append((config.override(reading), name))
     return configs
+
+
+def elimination_overrides(reading: Mapping[str, Any]) -> dict[str, Any]:
+    """A reading's :class:`~ose_marl.config.EliminationConfig` fields as dotted names, for
+    :meth:`TrainConfig.override`: ``{"counters": "visited"}`` ->
+    ``{"elimination.counters": "visited"}``."""
+    return {f"elimination.{name}": value for name, value in reading.items()}
 
 
 def parse_reading(text: str) -> tuple[str, dict[str, Any]]:
@@ -173,8 +179,8 @@ def parse_reading(text: str) -> tuple[str, dict[str, Any]]:
                 f"reading {text!r}: unknown setting {name!r} (known: {', '.join(kinds)})"
             )
         overrides[name] = _setting_value(text, name, value, kinds[name])
-    try:
-        EliminationConfig(**overrides)  # every value checked, with the config's own messages
+    try:  # every value checked, with the config's own messages
+        TrainConfig().override(elimination_overrides(overrides))
     except ValueError as error:
         raise ValueError(f"reading {text!r}: {error}") from None
     return text, overrides
@@ -263,7 +269,10 @@ def _check_arguments(worlds: list[GridMap], runs: int, readings: dict) -> None:
     repeated = sorted({name for name in names if names.count(name) > 1})
     if repeated:
         raise ValueError(f"the ladder names a map twice: {', '.join(repeated)}")
-    settings = [replace(EliminationConfig(), **overrides) for overrides in readings.values()]
+    settings = [
+        TrainConfig().override(elimination_overrides(overrides)).elimination
+        for overrides in readings.values()
+    ]
     if len(set(settings)) < len(settings):
         raise ValueError("two readings give the same OSE settings; give each one once")
 

@@ -40,16 +40,20 @@ A grid point's label, which names it in the tables and its file, is the configur
 
 from __future__ import annotations
 
-import difflib
 import itertools
 import os
-import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
+from ose_marl.config import (
+    EliminationConfig,
+    LearnerConfig,
+    TrainConfig,
+    flatten_settings,
+    read_settings_file,
+)
 
 #: The configuration sections a dotted name can start with.
 SECTIONS = {"learner": LearnerConfig, "elimination": EliminationConfig}
@@ -57,6 +61,8 @@ SECTIONS = {"learner": LearnerConfig, "elimination": EliminationConfig}
 SWEEP_KEYS = ("runs", "base", "grid", "points", "baselines")
 #: Settings that ``TrainConfig.label`` already shows, left out of the bracket of a label.
 IN_CONFIG_LABEL = ("learner.algorithm", "elimination.enabled", "elimination.start")
+#: Settings whose value is a table (a map as ``{name, text}``), kept whole in a grid.
+KEEP_WHOLE = ("map",)
 BASELINE_OVERRIDE = {"elimination.enabled": False}
 #: Runs per grid point when neither the sweep file nor the caller says.
 DEFAULT_RUNS = 20
@@ -64,35 +70,17 @@ DEFAULT_RUNS = 20
 
 def field_names() -> list[str]:
     """Every settable field by its dotted name (``learner.alpha``, ``episodes``, ...)."""
-    names = [f"{section}.{f.name}" for section, cls in SECTIONS.items() for f in fields(cls)]
-    return names + [f.name for f in fields(TrainConfig) if f.name not in SECTIONS]
+    return TrainConfig.setting_names()
 
 
 def apply_overrides(base: TrainConfig, overrides: Mapping[str, Any]) -> TrainConfig:
-    """``base`` with each dotted-name field of ``overrides`` set (and checked by the config).
+    """``base`` with each dotted-name field of ``overrides`` set: :meth:`TrainConfig.override`.
 
     >>> config = apply_overrides(TrainConfig(), {"elimination.initial_threshold": 8})
     >>> config.elimination.initial_threshold
     8
     """
-    known = field_names()
-    given: dict[str, dict[str, Any]] = {"learner": {}, "elimination": {}, "training": {}}
-    for name, value in overrides.items():
-        if name not in known:
-            close = difflib.get_close_matches(name, known, n=1)
-            hint = f"did you mean {close[0]}?" if close else f"fields: {', '.join(known)}"
-            raise ValueError(f"unknown field {name!r} ({hint})")
-        section, dot, field = name.partition(".")
-        if dot:
-            given[section][field] = value
-        else:
-            given["training"][name] = tuple(value) if isinstance(value, list) else value
-    return replace(
-        base,
-        learner=replace(base.learner, **given["learner"]),
-        elimination=replace(base.elimination, **given["elimination"]),
-        **given["training"],
-    )
+    return base.override(overrides)
 
 
 def _show(value: Any) -> str:
@@ -256,17 +244,6 @@ def _grid_points(
     return tuple(points)
 
 
-def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """TOML's dotted keys become nested tables: ``{"learner": {"alpha": [..]}}`` -> dotted."""
-    flat: dict[str, Any] = {}
-    for key, value in table.items():
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
-
-
 def sweep_from_dict(
     data: Mapping[str, Any], *, source: str = "sweep", root: Path | None = None
 ) -> Sweep:
@@ -301,8 +278,8 @@ def sweep_from_dict(
         raise ValueError(f"{source}: runs={runs!r} is out of range: must be an integer >= 1")
     return make_sweep(
         base,
-        grid=_flatten(grid),
-        points=[_flatten(point) for point in points],
+        grid=flatten_settings(grid, keep=KEEP_WHOLE),
+        points=[flatten_settings(point, keep=KEEP_WHOLE) for point in points],
         baselines=baselines,
         runs=runs,
         source=source,
@@ -313,16 +290,9 @@ def read_sweep(path: str | os.PathLike[str]) -> Sweep:
     """A sweep file (TOML), every grid point built and checked."""
     path = Path(path)
     source = f"sweep file {path}"
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
-    except FileNotFoundError:
-        raise ValueError(f"{source} does not exist (check the path)") from None
-    except IsADirectoryError:
-        raise ValueError(f"{source} is a directory (pass a .toml file)") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"{source} is not a UTF-8 text file") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ValueError(f"{source}: invalid TOML: {error}") from None
+    data = read_settings_file(path, source=source)
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: expected a table of settings, got {type(data).__name__}")
     return sweep_from_dict(data, source=source, root=path.parent)
 
 

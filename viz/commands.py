@@ -26,6 +26,7 @@ from urllib.parse import quote
 
 import numpy as np
 
+from ose_marl.config import flatten_settings
 from ose_marl.envs.core import Cell
 from ose_marl.viz import paths, viewer
 from ose_marl.viz.blueprint import LARGE_MAP_CELLS, at_scale
@@ -46,15 +47,9 @@ STREAM_HINT = "stream a training run into it with: ose-marl train --connect {url
 SUMMARY_ROWS = 10
 
 
-def _flatten(config: dict, prefix: str = "") -> list[tuple[str, object]]:
-    items: list[tuple[str, object]] = []
-    for key in sorted(config):
-        value = config[key]
-        if isinstance(value, dict):
-            items += _flatten(value, f"{prefix}{key}.")
-        else:
-            items.append((f"{prefix}{key}", value))
-    return items
+def _flatten(config: dict) -> list[tuple[str, object]]:
+    """The configuration's fields by dotted name, sorted."""
+    return sorted(flatten_settings(config).items())
 
 
 def _status(recording: Recording) -> str:

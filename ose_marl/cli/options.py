@@ -8,7 +8,7 @@ import argparse
 import sys
 import typing
 from collections.abc import Callable
-from dataclasses import fields, replace
+from dataclasses import fields
 from typing import Any
 
 from ose_marl.backends import BACKENDS, ENGINES, Backend, LocalBackend, make_backend
@@ -127,19 +127,16 @@ def add_config_flags(parser: argparse.ArgumentParser, *, per_config: bool = True
 
 
 def build_config(args: argparse.Namespace) -> TrainConfig:
-    """The ``--config`` file (or the defaults) with every explicitly given flag applied."""
+    """The ``--config`` file (or the defaults) with every explicitly given flag applied, through
+    :meth:`TrainConfig.override` (a flag's ``dest`` is its field's dotted name)."""
     base = TrainConfig.from_file(args.config) if args.config else TrainConfig()
-    given: dict[str, dict[str, Any]] = {section: {} for section, _ in SECTIONS}
+    sections = {section for section, _ in SECTIONS}
+    given: dict[str, Any] = {}
     for dest, value in vars(args).items():
         section, dot, name = dest.partition(".")
-        if dot and section in given:
-            given[section][name] = value
-    return replace(
-        base,
-        learner=replace(base.learner, **given["learner"]),
-        elimination=replace(base.elimination, **given["elimination"]),
-        **given["training"],
-    )
+        if dot and section in sections:
+            given[name if section == "training" else dest] = value
+    return base.override(given)
 
 
 # -- argument types ---------------------------------------------------------------------------
