@@ -33,6 +33,7 @@ from ose_marl.metrics import (
     run_excess,
 )
 from ose_marl.paper import paper_protocol
+from ose_marl.statistics import Statistics
 
 #: Episodes at the end of the curve that give y_c (SPEC 4), as in the summary.
 LAST = 10
@@ -79,7 +80,11 @@ def main() -> None:
     cutoff = pruned[0].learner.trace_cutoff
     exact = [replace(c, learner=replace(c.learner, trace_cutoff=0.0)) for c in pruned]
     result = run_experiment(
-        exact + pruned, args.runs, workers=args.workers, progress=False, confidence=confidence
+        exact + pruned,
+        args.runs,
+        workers=args.workers,
+        progress=False,
+        statistics=Statistics(confidence=confidence),
     )
     summary = {row["config"]: row for row in result.summary.iter_rows(named=True)}
     robots = pruned[0].map.n_robots

@@ -32,6 +32,7 @@ from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
 from ose_marl.experiment import run_experiment
 from ose_marl.io import write_atomic_text, write_parquet_atomic
 from ose_marl.paper import variant
+from ose_marl.statistics import Statistics
 
 #: The readings compared: name -> EliminationConfig overrides. "spec" is SPEC 3's decisions.
 READINGS: dict[str, dict[str, Any]] = {
@@ -128,8 +129,8 @@ def run_ablation(
     """Run the study (module docstring) and write ``ablation.parquet``, ``ablation.md`` and
     ``ablation.png`` into ``out``; each phase's experiment is kept in ``out/selection`` and
     ``out/confirmation`` (so ``resume`` continues an interrupted study). ``options`` go to
-    :func:`ose_marl.experiment.run_experiment` (workers, engine, resume, force, confidence,
-    window, backend)."""
+    :func:`ose_marl.experiment.run_experiment` (workers, engine, resume, force,
+    statistics, backend)."""
     began = time.perf_counter()
     base = TrainConfig() if base is None else base
     grid = settings() if grid is None else list(grid)
@@ -173,7 +174,7 @@ def run_ablation(
         phases.append(_with_settings(confirmation.summary, "confirmation", labelled))
     table = pl.concat(phases, how="vertical")
     write_parquet_atomic(table, out / "ablation.parquet")
-    confidence = options.get("confidence", 0.9)
+    confidence = (options.get("statistics") or Statistics()).confidence
     plot_ablation(table, out / "ablation.png", confidence=confidence)
     seconds = time.perf_counter() - began
     same = len({labelled[label] for label in chosen.values() if label is not None}) == 1

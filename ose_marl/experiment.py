@@ -31,7 +31,8 @@ from ose_marl.config import TrainConfig
 from ose_marl.envs.maps import shortest_paths
 from ose_marl.folder import ExperimentFolder, config_slug, folder_lock, label_slug
 from ose_marl.io import package_versions, write_atomic_text
-from ose_marl.metrics import CONFIDENCE, WINDOW, summarize
+from ose_marl.metrics import summarize
+from ose_marl.statistics import Statistics
 from ose_marl.tables import EXPERIMENT_SCHEMA
 
 #: What ``run_table1`` writes beside the experiment's own files.
@@ -67,10 +68,7 @@ def run_experiment(
     resume: bool = False,
     force: bool = False,
     progress: bool = True,
-    rel_tol: float = 0.05,
-    abs_tol: float = 1.0,
-    window: int = WINDOW,
-    confidence: float = CONFIDENCE,
+    statistics: Statistics | None = None,
     keep_eliminations: bool = False,
     extra_files: Sequence[str] = (),
     labels: Sequence[str] | None = None,
@@ -98,9 +96,10 @@ def run_experiment(
         or remove its results and start over. Without either such a folder is refused.
     progress
         Show a progress bar over runs on stderr (only when stderr is a terminal).
-    rel_tol, abs_tol, window, confidence
-        Convergence tolerances, the excess window W and the intervals' confidence level of the
-        summary (:func:`ose_marl.metrics.summarize`).
+    statistics
+        How the summary estimates (:class:`ose_marl.statistics.Statistics`: convergence
+        tolerances, the excess window W, the intervals' confidence level, resamples and seed;
+        default: the defaults), for :func:`ose_marl.metrics.summarize`.
     keep_eliminations
         Also return when each state was eliminated (for experiment recordings); needs every
         configuration to run in this call (no ``resume``).
@@ -140,19 +139,24 @@ def run_experiment(
     _check_arguments(configs, labels, groups, runs, workers, engine, resume, force)
     if keep_eliminations and resume:
         raise ValueError("keep_eliminations needs every configuration run now: not with resume")
+    statistics = Statistics() if statistics is None else statistics
     backend = backend if backend is not None else LocalBackend(workers)
     settings = {
         "configs": [config.to_dict() for config in configs],
         "labels": labels,
         "runs": runs,
         "engine": engine,
-        "rel_tol": rel_tol,
-        "abs_tol": abs_tol,
-        "window": window,
-        "confidence": confidence,
+        **statistics.tolerances,
+        "window": statistics.window,
+        "confidence": statistics.confidence,
         "seeds": "run i of a configuration uses seed config.seed + i",
         "versions": package_versions(),
     }
+    # The bootstrap's resamples and seed, recorded where they are not the defaults (an
+    # experiment.json of the default statistics stays as it was).
+    for name in ("resamples", "seed"):
+        if getattr(statistics, name) != getattr(Statistics(), name):
+            settings[f"bootstrap_{name}"] = getattr(statistics, name)
     if groups is not None:
         settings["groups"] = list(groups)
     baselines = _baseline_labels(configs, labels, groups)
@@ -182,10 +186,7 @@ def run_experiment(
             with bar:
                 backend.run(tasks, on_result, bar.set_description)
             table = pl.concat([done[index] for index in range(len(configs))])
-            summary = _summary(
-                table, labels, groups, rel_tol=rel_tol, abs_tol=abs_tol, window=window,
-                confidence=confidence,
-            )  # fmt: skip
+            summary = _summary(table, labels, groups, statistics=statistics)
             if folder is not None:
                 folder.save_tables(table, summary)
         except KeyboardInterrupt:
@@ -382,24 +383,22 @@ def run_table1(
     runs: int,
     *,
     out: str | os.PathLike[str],
-    rel_tol: float = 0.05,
-    abs_tol: float = 1.0,
-    window: int = WINDOW,
-    confidence: float = CONFIDENCE,
+    statistics: Statistics | None = None,
     force: bool = False,
     **options: Any,
 ) -> Table1Result:
     """The paper's protocol on ``base``: :func:`run_experiment` of
     :func:`ose_marl.paper.paper_protocol`, then ``table1.md``, ``figure6.png``, ``delta.png``
-    and ``config.json`` written into ``out`` beside the experiment's files. ``options`` go to
-    :func:`run_experiment`."""
+    and ``config.json`` written into ``out`` beside the experiment's files, all with the one
+    ``statistics``. ``options`` go to :func:`run_experiment`."""
     from ose_marl.paper import paper_protocol
     from ose_marl.report import LAST_EPISODES, plot_delta, plot_figure6, table1_markdown
 
+    statistics = Statistics() if statistics is None else statistics
     configs = paper_protocol(base)
     out = Path(out)
-    tolerances = {"rel_tol": rel_tol, "abs_tol": abs_tol}
-    statistics = {"window": window, "confidence": confidence}
+    tolerances = statistics.tolerances
+    shown = {"window": statistics.window, "confidence": statistics.confidence}
     episodes = base.episodes
     document = {
         "protocol": "paper Table 1 (SPEC section 4): q_lambda and sarsa_lambda, each as baseline "
@@ -409,7 +408,7 @@ def run_table1(
         "seed": base.seed,
         "seeds": "run i of every configuration uses seed + i",
         **tolerances,
-        **statistics,
+        **shown,
         "last": LAST_EPISODES,
         "engine": options.get("engine", "fast"),
         "configurations": [
@@ -422,16 +421,19 @@ def run_table1(
         ],
         "versions": package_versions(),
     }
+    for name in ("resamples", "seed"):
+        if getattr(statistics, name) != getattr(Statistics(), name):
+            document[f"bootstrap_{name}"] = getattr(statistics, name)
     with folder_lock(out):  # the report too is written while this process holds the folder
         result = run_experiment(
-            configs, runs, out=out, force=force, extra_files=TABLE1_FILES, **tolerances,
-            **statistics, **options,
+            configs, runs, out=out, force=force, extra_files=TABLE1_FILES,
+            statistics=statistics, **options,
         )  # fmt: skip
         markdown = table1_markdown(
-            result.summary, runs=runs, episodes=episodes, **tolerances, **statistics
+            result.summary, runs=runs, episodes=episodes, **tolerances, **shown
         )
         write_atomic_text(out / "table1.md", markdown)
         plot_figure6(result.table, out / "figure6.png", **tolerances)
-        plot_delta(result.summary, out / "delta.png", confidence=confidence)
+        plot_delta(result.summary, out / "delta.png", confidence=statistics.confidence)
         write_atomic_text(out / "config.json", json.dumps(document, indent=2) + "\n")
     return Table1Result(result, markdown)

@@ -32,23 +32,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
+from dataclasses import replace
 
 import numpy as np
 import polars as pl
 from scipy import stats
 
 from ose_marl.config import ALGORITHMS
+from ose_marl.statistics import BOOTSTRAP_SEED, CONFIDENCE, RESAMPLES, WINDOW, Statistics
 from ose_marl.tables import SUMMARY_SCHEMA
 
 _CURVE_COLUMNS = ("episode", "run", "robot", "steps")
 
-#: Defaults of the interval estimates (SPEC 4.1): one confidence level per table, resamples
-#: of the percentile bootstrap, and the window W of the excess metric, in episodes.
-CONFIDENCE = 0.9
-RESAMPLES = 2000
-WINDOW = 50
-#: The bootstrap's generator seed: fixed, so the same input always gives the same interval.
-BOOTSTRAP_SEED = 2014
+#: Defaults of the interval estimates (SPEC 4.1), at home in :mod:`ose_marl.statistics`: one
+#: confidence level per table, resamples of the percentile bootstrap, the window W of the
+#: excess metric in episodes, and the bootstrap's fixed generator seed.
 #: Resamples evaluated at once (bounds the bootstrap's memory).
 _BATCH = 500
 
@@ -270,28 +268,49 @@ def bootstrap_interval(
     confidence: float = CONFIDENCE,
     resamples: int = RESAMPLES,
     paired: bool = False,
+    seed: int = BOOTSTRAP_SEED,
 ) -> tuple[float, float] | tuple[None, None]:
-    """A percentile-bootstrap interval over observations (runs), seeded by
-    :data:`BOOTSTRAP_SEED`; ``(None, None)`` with fewer than two observations.
+    """A percentile-bootstrap interval over observations (runs) of a scalar statistic, its
+    generator seeded by ``seed``; ``(None, None)`` with fewer than two observations.
 
     ``statistic(*samples, axis=-1)`` must be vectorised (reduce the last axis), as
     :func:`scipy.stats.bootstrap` calls it on batches of resamples.
     """
     if len(samples[0]) < 2:
         return None, None
+    low, high = bootstrap_bounds(
+        samples, statistic, confidence=confidence, resamples=resamples, paired=paired,
+        rng=np.random.default_rng(seed), batch=_BATCH,
+    )  # fmt: skip
+    return float(low), float(high)
+
+
+def bootstrap_bounds(
+    samples: tuple[np.ndarray, ...],
+    statistic: Callable[..., np.ndarray],
+    *,
+    confidence: float,
+    resamples: int,
+    rng: np.random.Generator,
+    paired: bool = False,
+    batch: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The one percentile bootstrap (:func:`scipy.stats.bootstrap`) behind every interval, the
+    summary's and the recordings' (a statistic may be a vector, such as a mean curve): the
+    interval's ``(low, high)`` bounds. ``batch``: resamples evaluated at once (bounds memory)."""
     result = stats.bootstrap(
         samples,
         statistic,
         n_resamples=resamples,
-        batch=_BATCH,
+        batch=batch,
         vectorized=True,
         paired=paired,
         confidence_level=confidence,
         method="percentile",
-        rng=np.random.default_rng(BOOTSTRAP_SEED),
+        rng=rng,
     )
     interval = result.confidence_interval
-    return float(interval.low), float(interval.high)
+    return interval.low, interval.high
 
 
 def mean_interval(values: np.ndarray, **options) -> tuple[float, float] | tuple[None, None]:
@@ -356,12 +375,13 @@ def convergence_episode_interval(
 def summarize(
     episodes: pl.DataFrame,
     *,
-    rel_tol: float = 0.05,
-    abs_tol: float = 1.0,
+    statistics: Statistics | None = None,
     last: int = 10,
-    window: int = WINDOW,
-    confidence: float = CONFIDENCE,
-    resamples: int = RESAMPLES,
+    rel_tol: float | None = None,
+    abs_tol: float | None = None,
+    window: int | None = None,
+    confidence: float | None = None,
+    resamples: int | None = None,
 ) -> pl.DataFrame:
     """Table 1: one row per configuration (columns :data:`ose_marl.tables.SUMMARY_SCHEMA`).
 
@@ -373,11 +393,14 @@ def summarize(
         threshold, insignificant``,
         which are not needed). Each configuration has one ``algorithm`` and one
         ``elimination_start`` (null: the baseline without elimination).
-    rel_tol, abs_tol, last
+    statistics
+        The estimation settings (:class:`ose_marl.statistics.Statistics`; default: the
+        defaults): convergence tolerances, the excess metric's window W, the intervals'
+        confidence level (for the whole table), the bootstrap's resamples and seed (SPEC 4.1).
+    last
         Passed to :func:`convergence_episode` and :func:`convergence_value`.
-    window, confidence, resamples
-        The excess metric's window W, the intervals' confidence level (for the whole table) and
-        the bootstrap's resamples (SPEC 4.1).
+    rel_tol, abs_tol, window, confidence, resamples
+        Shorthands: each one given replaces that field of ``statistics``.
 
     Returns
     -------
@@ -410,11 +433,15 @@ def summarize(
         starts, an algorithm has several baselines (without a ``baseline`` column), or the runs
         of a configuration end at different episodes.
     """
-    _check_tolerances(rel_tol=rel_tol, abs_tol=abs_tol)
-    if not 0 < confidence < 1:
-        raise ValueError(f"confidence={confidence!r} is out of range: must be in (0, 1)")
-    if window < 1:
-        raise ValueError(f"window={window!r} is out of range: must be >= 1 episode")
+    given = {"rel_tol": rel_tol, "abs_tol": abs_tol, "window": window}
+    given.update(confidence=confidence, resamples=resamples)
+    if rel_tol is not None or abs_tol is not None:
+        _check_tolerances(rel_tol=rel_tol or 0.0, abs_tol=abs_tol or 0.0)
+    statistics = replace(
+        Statistics() if statistics is None else statistics,
+        **{name: value for name, value in given.items() if value is not None},
+    )
+    rel_tol, abs_tol, window = statistics.rel_tol, statistics.abs_tol, statistics.window
     needed = (
         "config",
         "algorithm",
@@ -430,7 +457,11 @@ def summarize(
         for name in ("baseline", "seed", "shortest_path")
         if name in episodes.columns and episodes[name].null_count() == 0
     ]
-    options = {"confidence": confidence, "resamples": resamples}
+    options = {
+        "confidence": statistics.confidence,
+        "resamples": statistics.resamples,
+        "seed": statistics.seed,
+    }
     rows, excess = [], {}
     columns = list(dict.fromkeys((*needed, *optional)))
     parts = _split_by_config(episodes.select(columns))
@@ -539,10 +570,11 @@ def _summarize_config(
     window: int,
     confidence: float,
     resamples: int,
+    seed: int,
 ) -> tuple[dict[str, object], dict[str, np.ndarray] | None]:
     """One summary row (without the columns that need the baseline's row), and the per-run
     excess (``run``, ``seed``, ``excess`` arrays) when the table has ``shortest_path``."""
-    options = {"confidence": confidence, "resamples": resamples}
+    options = {"confidence": confidence, "resamples": resamples, "seed": seed}
     curve = learning_curve(episodes)
     runs = episodes["run"].n_unique()
     successful = successful_runs(episodes)

@@ -51,7 +51,8 @@ from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
 from ose_marl.envs.maps import GridMap, load_map, reachable_from_goal
 from ose_marl.experiment import run_experiment
 from ose_marl.io import ensure_folder, write_atomic_text, write_parquet_atomic
-from ose_marl.metrics import CONFIDENCE, bootstrap_interval, run_excess, summarize
+from ose_marl.metrics import bootstrap_interval, run_excess, summarize
+from ose_marl.statistics import Statistics
 
 #: The worlds, smallest first: the paper's map, then random and rooms maps growing to 100 x 100.
 LADDER = (
@@ -219,7 +220,7 @@ def run_scaling(
     readings: Mapping[str, Mapping[str, Any]] | None = None,
     base: TrainConfig | None = None,
     force: bool = False,
-    confidence: float = CONFIDENCE,
+    statistics: Statistics | None = None,
     **options: Any,
 ) -> ScalingResult:
     """Run the study (module docstring) and write :data:`FILES` into ``out``.
@@ -232,6 +233,13 @@ def run_scaling(
     """
     began = time.perf_counter()
     base = TrainConfig() if base is None else base
+    statistics = Statistics(window=WINDOW) if statistics is None else statistics
+    if statistics.window != WINDOW:
+        raise ValueError(
+            f"statistics.window={statistics.window}: the scaling rule fixes the excess window "
+            f"W = {WINDOW} on every rung"
+        )
+    confidence = statistics.confidence
     readings = dict(READINGS if readings is None else readings)
     worlds = [load_map(world) for world in ladder]
     _check_arguments(worlds, runs, readings)
@@ -244,7 +252,7 @@ def run_scaling(
         )
     rows = []
     for rung, world in enumerate(worlds):
-        rows += _run_rung(rung, world, base, readings, runs, confidence, options)
+        rows += _run_rung(rung, world, base, readings, runs, statistics, options)
     table = pl.DataFrame(rows, schema=SCALING_SCHEMA, orient="row")
     seconds = time.perf_counter() - began
     markdown = scaling_markdown(
@@ -277,14 +285,14 @@ def _check_arguments(worlds: list[GridMap], runs: int, readings: dict) -> None:
         raise ValueError("two readings give the same OSE settings; give each one once")
 
 
-def _run_rung(rung, world, base, readings, runs, confidence, options) -> list[dict[str, Any]]:
+def _run_rung(rung, world, base, readings, runs, statistics, options) -> list[dict[str, Any]]:
     """One rung: every configuration's runs, then their summary and the study's columns."""
     free = reachable_from_goal(world.obstacle, world.goal).reshape(-1)
     tables, walls, eliminated, reading_of = [], {}, {}, {}
     for config, reading in rung_configs(world, base, readings):
         started = time.perf_counter()
         result = run_experiment(
-            [config], runs, out=None, window=WINDOW, confidence=confidence,
+            [config], runs, out=None, statistics=statistics,
             keep_eliminations=config.elimination.enabled, **options,
         )  # fmt: skip
         walls[config.label] = time.perf_counter() - started
@@ -295,7 +303,7 @@ def _run_rung(rung, world, base, readings, runs, confidence, options) -> list[di
             mask = result.eliminated_at[config.label][..., free] > 0
             eliminated[config.label] = float(mask.sum(axis=-1).mean() / free.sum())
     episodes = pl.concat(tables)
-    summary = summarize(episodes, window=WINDOW, confidence=confidence)
+    summary = summarize(episodes, statistics=statistics)
     rule = rung_config(world, base)
     rows = []
     for row in summary.iter_rows(named=True):
@@ -305,7 +313,7 @@ def _run_rung(rung, world, base, readings, runs, confidence, options) -> list[di
         relative = (None, None, None)
         if label != baseline:
             reference = episodes.filter(pl.col("config") == baseline)
-            relative = relative_delta(part, reference, confidence=confidence)
+            relative = relative_delta(part, reference, statistics=statistics)
         rows.append(
             {
                 "rung": rung,
@@ -345,7 +353,7 @@ def _run_rung(rung, world, base, readings, runs, confidence, options) -> list[di
 
 
 def relative_delta(
-    variant: pl.DataFrame, baseline: pl.DataFrame, *, confidence: float = CONFIDENCE
+    variant: pl.DataFrame, baseline: pl.DataFrame, *, statistics: Statistics | None = None
 ) -> tuple[float, float | None, float | None]:
     """The paired excess difference relative to the baseline's excess, mean(v - b) / mean(b)
     over runs, with its percentile-bootstrap interval (run indices resampled jointly).
@@ -370,7 +378,11 @@ def relative_delta(
     def ratio(x, y, axis=-1):
         return np.mean(x - y, axis=axis) / np.mean(y, axis=axis)
 
-    low, high = bootstrap_interval((x, y), ratio, paired=True, confidence=confidence)
+    statistics = Statistics(window=WINDOW) if statistics is None else statistics
+    low, high = bootstrap_interval(
+        (x, y), ratio, paired=True, confidence=statistics.confidence,
+        resamples=statistics.resamples, seed=statistics.seed,
+    )  # fmt: skip
     return float(ratio(x, y)), low, high
 
 

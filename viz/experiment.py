@@ -3,10 +3,11 @@
 It answers "where does OSE cut, and which cuts kill a run", which no single run's recording can:
 per configuration and robot, how often each cell has been eliminated by episode k across the runs
 (a heatmap that grows along the ``episode`` timeline), over all runs, the failed ones and the
-successful ones; the mean learning curve with a 90% percentile-bootstrap interval over runs; the
-fraction of successful runs by episode; and the cells eliminated much more often in failed runs
-than in successful ones. A run is *successful* when every robot reached the goal in its final
-episode. Entity paths: :mod:`ose_marl.viz.paths` (``configs/<slug>/...``).
+successful ones; the mean learning curve with a percentile-bootstrap interval over runs (at the
+experiment's confidence level, 90% by default); the fraction of successful runs by episode;
+and the cells eliminated much more often in failed runs than in successful ones. A run is
+*successful* when every robot reached the goal in its final episode. Entity paths:
+:mod:`ose_marl.viz.paths` (``configs/<slug>/...``).
 """
 
 from __future__ import annotations
@@ -22,10 +23,12 @@ import numpy as np
 import polars as pl
 import rerun as rr
 from rerun.encodings import ChannelDatatype, ImageFormat
-from scipy import stats
 
 from ose_marl.envs.palette import robot_colour
 from ose_marl.io import atomic_target
+from ose_marl.metrics import bootstrap_bounds
+from ose_marl.statistics import BOOTSTRAP_SEED, RESAMPLES, Statistics
+from ose_marl.statistics import CONFIDENCE as CONFIDENCE
 from ose_marl.viz import paths, style
 from ose_marl.viz.blueprint import (
     PANEL_GAP,
@@ -35,11 +38,11 @@ from ose_marl.viz.blueprint import (
     panel_origin,
 )
 
-BOOTSTRAP_RESAMPLES = 2000
-CONFIDENCE = 0.9
-#: The bootstrap's generator of a configuration derives from this and its label alone, so that
-#: its interval does not depend on the table's order or on the other configurations.
-BOOTSTRAP_SEED = 2014
+#: The defaults of the experiment's statistics (:class:`ose_marl.statistics.Statistics`, which
+#: ``record_experiment`` takes); a configuration's bootstrap generator derives from the seed and
+#: its label alone, so that its interval does not depend on the table's order or on the other
+#: configurations.
+BOOTSTRAP_RESAMPLES = RESAMPLES
 #: Cells listed per robot in a configuration's summary.
 TOP_CELLS = 5
 #: Opacity of the interval's bounds next to the opaque mean curve.
@@ -195,22 +198,23 @@ def elimination_frequency(eliminated_at: np.ndarray, episodes: int) -> np.ndarra
     return (np.cumsum(counts, axis=1) / n_runs).astype(np.float32)
 
 
-def bootstrap_generator(label: str) -> np.random.Generator:
-    """The generator of a configuration's bootstrap, from :data:`BOOTSTRAP_SEED` and its label."""
-    return np.random.default_rng(
-        np.random.SeedSequence([BOOTSTRAP_SEED, zlib.crc32(label.encode())])
-    )
+def bootstrap_generator(label: str, seed: int = BOOTSTRAP_SEED) -> np.random.Generator:
+    """The generator of a configuration's bootstrap, from ``seed`` and its label."""
+    return np.random.default_rng(np.random.SeedSequence([seed, zlib.crc32(label.encode())]))
 
 
 def mean_curve_interval(
-    curves: np.ndarray, rng: np.random.Generator
+    curves: np.ndarray, rng: np.random.Generator, statistics: Statistics | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean over runs of ``curves`` ``(R, K)`` and its percentile-bootstrap interval, each (K,).
+    """Mean over runs of ``curves`` ``(R, K)`` and its percentile-bootstrap interval, each (K,),
+    at ``statistics``' confidence level and resamples (default: the defaults).
 
-    Runs are resampled with ``scipy.stats.bootstrap``; its data are the run indices, and the
-    vectorised statistic turns each resample into run counts and the mean curve into one matrix
-    product (``counts @ curves``), instead of gathering ``resamples x R x K`` values.
+    Runs are resampled (:func:`ose_marl.metrics.bootstrap_bounds`); its data are the run
+    indices, and the vectorised statistic turns each resample into run counts and the mean curve
+    into one matrix product (``counts @ curves``), instead of gathering ``resamples x R x K``
+    values.
     """
+    statistics = Statistics() if statistics is None else statistics
     n_runs = curves.shape[0]
     mean = curves.mean(axis=0)
     if n_runs < 2:
@@ -228,16 +232,16 @@ def mean_curve_interval(
         means = counts.reshape(len(rows), n_runs).astype(np.float32) @ curves32 / n_runs
         return np.moveaxis(means.reshape(*batch, -1), -1, 0)  # (K, *batch)
 
-    result = stats.bootstrap(
-        (np.arange(n_runs),),
-        resampled_means,
-        n_resamples=BOOTSTRAP_RESAMPLES,
-        vectorized=True,
-        confidence_level=CONFIDENCE,
-        method="percentile",
-        rng=rng,
-    )
-    return mean, result.confidence_interval.low, result.confidence_interval.high
+    low, high = bootstrap_bounds(
+        (np.arange(n_runs),), resampled_means, confidence=statistics.confidence,
+        resamples=statistics.resamples, rng=rng,
+    )  # fmt: skip
+    return mean, low, high
+
+
+def bound_names(confidence: float) -> list[str]:
+    """The interval's bounds as percentiles: ``["5%", "95%"]`` at 90%."""
+    return [f"{100 * (1 - confidence) / 2:g}%", f"{100 * (1 + confidence) / 2:g}%"]
 
 
 def top_cells(runs: ConfigRuns, shape: tuple[int, int]) -> list[tuple[str, int, int, float, float]]:
@@ -348,13 +352,14 @@ def _send_config(
     agents: tuple[str, ...],
     grid: np.ndarray,
     rng: np.random.Generator,
+    statistics: Statistics,
 ) -> None:
     """A configuration's curves and summary, and with elimination its grid of heatmaps (each
     panel moved into place, the map's obstacles and goal drawn over it, a title above)."""
     shape = grid.shape
     n_episodes = runs.steps.shape[1]
     episodes = [rr.TimeColumn(paths.TIMELINE_EPISODE, sequence=np.arange(1, n_episodes + 1))]
-    mean, low, high = mean_curve_interval(runs.steps.mean(axis=2), rng)
+    mean, low, high = mean_curve_interval(runs.steps.mean(axis=2), rng, statistics)
     curve, interval = paths.learning_curve_entity(slug), paths.interval_entity(slug)
     stream.log(
         curve, rr.SeriesLines(colors=[colour], widths=[2.0], names=[runs.label]), static=True
@@ -363,7 +368,9 @@ def _send_config(
     faint = (*colour, INTERVAL_ALPHA)
     stream.log(
         interval,
-        rr.SeriesLines(colors=[faint, faint], widths=[1.0, 1.0], names=["5%", "95%"]),
+        rr.SeriesLines(
+            colors=[faint, faint], widths=[1.0, 1.0], names=bound_names(statistics.confidence)
+        ),
         static=True,
     )
     bounds = np.stack([low, high], axis=1).ravel()
@@ -410,6 +417,7 @@ def record_experiment(
     agents: tuple[str, ...] | list[str],
     table: pl.DataFrame,
     eliminated_at: dict[str, np.ndarray],
+    statistics: Statistics | None = None,
 ) -> Path:
     """Write the experiment recording ``path`` (never overwritten; whole or not at all).
 
@@ -427,7 +435,11 @@ def record_experiment(
     eliminated_at
         configuration label -> ``(n_runs, n_robots, H*W)`` int64: the episode after which robot r
         eliminated the state in that run, 0 = never.
+    statistics
+        The experiment's statistics (default: the defaults): the learning curves' intervals have
+        its confidence level, resamples and seed, as the summary's.
     """
+    statistics = Statistics() if statistics is None else statistics
     path = Path(path)
     if path.exists():
         raise FileExistsError(f"{path} already exists; delete it or choose another output folder")
@@ -454,7 +466,7 @@ def record_experiment(
         )
         for runs, slug in zip(all_runs, slugs, strict=True)
     ]
-    generators = [bootstrap_generator(runs.label) for runs in all_runs]
+    generators = [bootstrap_generator(runs.label, statistics.seed) for runs in all_runs]
     colours = _colours(all_runs)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_target(path) as partial:
@@ -484,7 +496,7 @@ def record_experiment(
             for archetype in archetypes:
                 stream.log(f"{paths.scale_entity('frequency')}/{part}", archetype, static=True)
         for runs, slug, rng in zip(all_runs, slugs, generators, strict=True):
-            _send_config(stream, runs, slug, colours[runs.label], agents, overlay, rng)
+            _send_config(stream, runs, slug, colours[runs.label], agents, overlay, rng, statistics)
         stream.flush()
         stream.disconnect()
     return path

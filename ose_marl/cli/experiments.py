@@ -25,12 +25,13 @@ from ose_marl.cli.options import (
     print_notes,
     show_list,
     start_or_none,
+    statistics_from_args,
 )
 from ose_marl.config import ALGORITHMS, TrainConfig
 from ose_marl.experiment import run_experiment, run_table1
-from ose_marl.metrics import CONFIDENCE
 from ose_marl.paper import PAPER_STARTS, variant
 from ose_marl.report import summary_table
+from ose_marl.statistics import CONFIDENCE, Statistics
 from ose_marl.sweep import DEFAULT_RUNS, read_sweep, run_sweep
 
 
@@ -48,7 +49,7 @@ def command_experiment(args: argparse.Namespace) -> int:
     )  # fmt: skip
     print_notes(result.notes)
     if args.record:
-        _record_experiment(result, configs, Path(out) / "experiment.rrd")
+        _record_experiment(result, configs, Path(out) / "experiment.rrd", args)
     print(summary_table(result.summary, episodes=base.episodes))
     print(
         f"\n{len(configs)} configurations x {args.runs} runs (run i: seed {base.seed} + i) "
@@ -63,8 +64,6 @@ def command_table1(args: argparse.Namespace) -> int:
         build_config(args),
         args.runs,
         out=args.out,
-        rel_tol=args.rel_tol,
-        abs_tol=args.abs_tol,
         force=args.force,
         keep_eliminations=args.record,
         **experiment_options(args),
@@ -74,7 +73,9 @@ def command_table1(args: argparse.Namespace) -> int:
         base = build_config(args)
         from ose_marl.paper import paper_protocol
 
-        _record_experiment(result.experiment, paper_protocol(base), Path(args.out) / "table1.rrd")
+        _record_experiment(
+            result.experiment, paper_protocol(base), Path(args.out) / "table1.rrd", args
+        )
     print(result.markdown)
     print(
         f"wrote {args.out}/: episodes.parquet, summary.parquet, table1.md, figure6.png, "
@@ -120,6 +121,7 @@ def command_sweep(args: argparse.Namespace) -> int:
 
 
 def command_scaling(args: argparse.Namespace) -> int:
+    from ose_marl import scaling
     from ose_marl.scaling import READINGS, parse_reading, run_scaling
 
     readings = dict(parse_reading(text) for text in args.reading) if args.reading else READINGS
@@ -130,7 +132,7 @@ def command_scaling(args: argparse.Namespace) -> int:
         readings=readings,
         base=TrainConfig(seed=args.seed),
         force=args.force,
-        confidence=args.confidence,
+        statistics=Statistics(window=scaling.WINDOW, confidence=args.confidence),
         backend=backend_from_args(args),
         workers=args.workers,
         engine=args.engine,
@@ -140,8 +142,11 @@ def command_scaling(args: argparse.Namespace) -> int:
     return 0
 
 
-def _record_experiment(result, configs: list[TrainConfig], path: Path) -> None:
-    """The experiment recording (``--record``): elimination across runs, per configuration."""
+def _record_experiment(
+    result, configs: list[TrainConfig], path: Path, args: argparse.Namespace
+) -> None:
+    """The experiment recording (``--record``): elimination across runs, per configuration,
+    its intervals with the command's statistics (those of the summary)."""
     from ose_marl import viz
 
     world = configs[0].map
@@ -151,6 +156,7 @@ def _record_experiment(result, configs: list[TrainConfig], path: Path) -> None:
         agents=tuple(f"robot_{i}" for i in range(world.n_robots)),
         table=result.table,
         eliminated_at=result.eliminated_at,
+        statistics=statistics_from_args(args),
     )
     print(f"wrote the experiment recording {path}; open it with: {PROG} view {path}")
 

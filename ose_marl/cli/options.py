@@ -13,7 +13,16 @@ from typing import Any
 
 from ose_marl.backends import BACKENDS, ENGINES, Backend, LocalBackend, make_backend
 from ose_marl.config import MAX_EPISODES, EliminationConfig, LearnerConfig, TrainConfig
-from ose_marl.metrics import CONFIDENCE, WINDOW
+from ose_marl.statistics import (
+    ABS_TOL,
+    BOOTSTRAP_SEED,
+    CONFIDENCE,
+    MAX_RESAMPLES,
+    REL_TOL,
+    RESAMPLES,
+    WINDOW,
+    Statistics,
+)
 
 PROG = "ose-marl"
 #: Exit status of a user mistake (argparse's own), of Ctrl-C (128 + SIGINT) and of a closed
@@ -235,9 +244,21 @@ def experiment_options(args: argparse.Namespace) -> dict[str, Any]:
         "workers": args.workers,
         "engine": args.engine,
         "resume": args.resume,
-        "window": args.window,
-        "confidence": args.confidence,
+        "statistics": statistics_from_args(args),
     }
+
+
+def statistics_from_args(args: argparse.Namespace) -> Statistics:
+    """The one :class:`~ose_marl.statistics.Statistics` of a command, from its statistics flags
+    (a command without a flag, such as ``--rel-tol`` outside ``table1``, has its default)."""
+    return Statistics(
+        window=getattr(args, "window", WINDOW),
+        confidence=getattr(args, "confidence", CONFIDENCE),
+        rel_tol=getattr(args, "rel_tol", REL_TOL),
+        abs_tol=getattr(args, "abs_tol", ABS_TOL),
+        resamples=getattr(args, "resamples", RESAMPLES),
+        seed=getattr(args, "bootstrap_seed", BOOTSTRAP_SEED),
+    )
 
 
 def print_notes(notes: list[str]) -> None:
@@ -306,8 +327,10 @@ def add_experiment_flags(
         "--confidence",
         type=confidence_level,
         default=CONFIDENCE,
-        help=f"confidence level of every interval in the summary (default: {CONFIDENCE})",
+        help="confidence level of every interval in the summary, the reports and the "
+        f"recording (default: {CONFIDENCE})",
     )
+    add_bootstrap_flags(statistics)
     exclusive = group.add_mutually_exclusive_group()
     exclusive.add_argument(
         "--resume",
@@ -318,6 +341,23 @@ def add_experiment_flags(
         "--force",
         action="store_true",
         help="start over in a non-empty --out, removing the files the experiment wrote",
+    )
+
+
+def add_bootstrap_flags(group) -> None:
+    """``--resamples`` and ``--bootstrap-seed``, of every interval's percentile bootstrap."""
+    group.add_argument(
+        "--resamples",
+        type=bounded_int(1, MAX_RESAMPLES),
+        default=RESAMPLES,
+        help=f"resamples of every percentile bootstrap (default: {RESAMPLES})",
+    )
+    group.add_argument(
+        "--bootstrap-seed",
+        type=bounded_int(0, 2**63 - 1),
+        default=BOOTSTRAP_SEED,
+        help="seed of the bootstrap's generator; the same input gives the same interval "
+        f"(default: {BOOTSTRAP_SEED})",
     )
 
 
