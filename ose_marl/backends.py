@@ -1,6 +1,7 @@
 """Where an experiment's tasks run: this process, or a pool of worker processes.
 
-An experiment is split into :class:`Task` s (one configuration, a chunk of its runs); a backend
+An experiment is split into :class:`~ose_marl.tasks.Task` s (one configuration, a chunk of its
+runs; :mod:`ose_marl.tasks`, which imports no backend); a backend
 runs them and hands each result to a callback as soon as it is in. Results do not depend on the
 backend, its number of workers or the order tasks finish in: a task's rows depend only on its
 configuration and run indices, and the experiment runner assembles them in a fixed order.
@@ -14,7 +15,6 @@ how tasks are scheduled, so another scheduler plugs in beside this one, as
 from __future__ import annotations
 
 import importlib.util
-import math
 import multiprocessing
 import os
 import signal
@@ -22,127 +22,41 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Protocol
 
-import numpy as np
-import polars as pl
-
-from ose_marl.config import TrainConfig
 from ose_marl.processes import DeferredInterrupt
-from ose_marl.recording import NullRecorder
 
-ENGINES = ("fast", "pettingzoo")
+# The tasks live in ose_marl.tasks (which imports no backend); their names are offered here too.
+from ose_marl.tasks import (
+    ENGINES,
+    MAX_FAST_CHUNK,
+    TASKS_PER_WORKER,
+    Task,
+    TaskResult,
+    plan_tasks,
+    run_task,
+)
+
+__all__ = [
+    "BACKENDS",
+    "ENGINES",
+    "MAX_FAST_CHUNK",
+    "TASKS_PER_WORKER",
+    "Backend",
+    "LocalBackend",
+    "Task",
+    "TaskResult",
+    "available_cores",
+    "make_backend",
+    "plan_tasks",
+    "run_task",
+]
+
 BACKENDS = ("local", "ray")
 
-#: Tasks per worker the runs are split into, so that no worker idles while another finishes.
-TASKS_PER_WORKER = 4
-#: Largest chunk of runs in one fast-engine task (keeps the progress bar moving).
-MAX_FAST_CHUNK = 200
 #: How often a worker checks that its parent still runs.
 ORPHAN_CHECK_SECONDS = 0.25
-
-
-@dataclass(frozen=True)
-class Task:
-    """Runs ``first_run .. first_run + n_runs - 1`` of configuration number ``index``."""
-
-    index: int
-    config: TrainConfig
-    first_run: int
-    n_runs: int
-    engine: str
-    keep_eliminations: bool = False
-    """Also return, per run and robot, the episode each state was eliminated after."""
-    threads: int = 1
-    """Threads of the fast engine's kernel for these runs: 1 where a worker process or a
-    cluster task is one core, every core where the runs are this process's only work."""
-
-
-@dataclass
-class TaskResult:
-    """A task's rows (columns ``run, seed`` + the run table's) and, if asked, its eliminations."""
-
-    task: Task
-    table: pl.DataFrame
-    eliminated_at: object | None = None
-    """``(n_runs, n_robots, n_states)`` int64 numpy array, or None."""
-
-
-def run_task(task: Task) -> TaskResult:
-    """Run one task in this process. Run ``i`` uses the seed ``config.seed + i``; the fast
-    engine spreads the task's runs over ``task.threads`` threads."""
-    # Imported here so that a worker loads (and compiles) only the engine it runs.
-    config = task.config
-    seeds = [config.seed + run for run in range(task.first_run, task.first_run + task.n_runs)]
-    if task.engine == "fast":
-        from ose_marl.engine import run_batch
-
-        batch = run_batch(
-            config,
-            seeds,
-            threads=task.threads,
-            keep_tables=False,
-            keep_eliminations=task.keep_eliminations,
-        )
-        table = batch.table().with_columns(pl.col("run") + task.first_run)
-        return TaskResult(task, table, batch.eliminated_at)
-    from ose_marl.training import train
-
-    watchers = [_EliminationTimes() for _ in seeds]
-    results = [
-        train(config.with_seed(seed), recorder=w) for seed, w in zip(seeds, watchers, strict=True)
-    ]
-    table = pl.concat(
-        [
-            result.table.select(
-                pl.lit(task.first_run + i, pl.Int64).alias("run"),
-                pl.lit(seed, pl.Int64).alias("seed"),
-                pl.all(),
-            )
-            for i, (seed, result) in enumerate(zip(seeds, results, strict=True))
-        ]
-    )
-    eliminated_at = None
-    if task.keep_eliminations:
-        eliminated_at = np.stack([watcher.eliminated_at for watcher in watchers])
-    return TaskResult(task, table, eliminated_at)
-
-
-class _EliminationTimes(NullRecorder):
-    """The episode after which each robot's states were eliminated, as the engine records it."""
-
-    def on_episode_end(self, episode, learners, rows) -> None:
-        masks = np.stack([learner.eliminated for learner in learners.values()])
-        if not hasattr(self, "eliminated_at"):
-            self.eliminated_at = np.zeros(masks.shape, dtype=np.int64)
-        self.eliminated_at[masks & (self.eliminated_at == 0)] = episode
-
-
-def plan_tasks(
-    configs: Sequence[TrainConfig],
-    pending: Sequence[int],
-    runs: int,
-    engine: str,
-    workers: int,
-    *,
-    keep_eliminations: bool = False,
-) -> list[Task]:
-    """Tasks for configurations ``pending`` (indices into ``configs``), enough to keep every
-    worker busy: one run each through PettingZoo (a second per run), chunks of up to
-    :data:`MAX_FAST_CHUNK` runs through the fast engine."""
-    if not pending:
-        return []
-    if engine == "pettingzoo":
-        chunk = 1
-    else:
-        chunks_per_config = math.ceil(TASKS_PER_WORKER * workers / len(pending))
-        chunk = min(MAX_FAST_CHUNK, math.ceil(runs / chunks_per_config))
-    return [
-        Task(index, configs[index], first, min(chunk, runs - first), engine, keep_eliminations)
-        for index in pending
-        for first in range(0, runs, chunk)
-    ]
 
 
 class Backend(Protocol):

@@ -6,9 +6,9 @@ configuration uses the seed ``config.seed + i``, so any single run can be repeat
 run's rows of the episodes table, whichever engine, backend or number of workers produced them.
 
 This module ties three parts together, each in its own module: the tasks and where they run
-(:mod:`ose_marl.backends`), the output folder's life cycle (:mod:`ose_marl.folder`) and the
-metrics (:mod:`ose_marl.metrics`). :func:`run_table1` adds the paper's protocol
-(:mod:`ose_marl.paper`) and its report (:mod:`ose_marl.report`).
+(:mod:`ose_marl.tasks`, :mod:`ose_marl.backends`), the output folder's life cycle
+(:mod:`ose_marl.folder`) and the metrics (:mod:`ose_marl.metrics`). :func:`run_table1` adds the
+paper's protocol (:mod:`ose_marl.paper`) and its report (:mod:`ose_marl.report`).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import numpy as np
 import polars as pl
 from tqdm import tqdm
 
-from ose_marl.backends import ENGINES, Backend, LocalBackend, TaskResult, plan_tasks
+from ose_marl.backends import Backend, LocalBackend
 from ose_marl.config import TrainConfig
 from ose_marl.envs.maps import shortest_paths
 from ose_marl.folder import ExperimentFolder, config_slug, folder_lock, label_slug
@@ -34,6 +34,7 @@ from ose_marl.io import package_versions, write_atomic_text
 from ose_marl.metrics import summarize
 from ose_marl.statistics import Statistics
 from ose_marl.tables import EXPERIMENT_SCHEMA
+from ose_marl.tasks import ENGINES, TaskResult, plan_tasks
 
 #: What ``run_table1`` writes beside the experiment's own files.
 TABLE1_FILES = ("table1.md", "figure6.png", "delta.png", "config.json")
