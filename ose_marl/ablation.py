@@ -30,6 +30,7 @@ import polars as pl
 
 from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
 from ose_marl.experiment import run_experiment
+from ose_marl.folder import folder_lock
 from ose_marl.io import write_atomic_text, write_parquet_atomic
 from ose_marl.paper import variant
 from ose_marl.statistics import Statistics
@@ -136,6 +137,11 @@ def run_ablation(
     grid = settings() if grid is None else list(grid)
     if not grid:
         raise ValueError("the ablation grid is empty")
+    if not isinstance(runs, int) or isinstance(runs, bool) or runs < 2:
+        raise ValueError(
+            f"runs={runs!r} is out of range: the ablation's rule compares intervals, which need "
+            "an integer >= 2 runs per setting"
+        )
     out = Path(out)
     labelled: dict[str, Setting] = {}
     configs = []
@@ -151,6 +157,13 @@ def run_ablation(
                 )
             labelled[config.label] = setting
             configs.append(config)
+    # One lock over the whole study (both phases and the report), held from before any run.
+    with folder_lock(out):
+        return _run_ablation(base, out, runs, configs, labelled, grid, algorithms, start, began,
+                             options)  # fmt: skip
+
+
+def _run_ablation(base, out, runs, configs, labelled, grid, algorithms, start, began, options):
     selection = run_experiment(configs, runs, out=out / "selection", **options)
     chosen = _select(selection.summary)
     held_out = []
@@ -180,7 +193,7 @@ def run_ablation(
     same = len({labelled[label] for label in chosen.values() if label is not None}) == 1
     markdown = ablation_markdown(
         table, chosen, confirmed, runs=runs, seed=base.seed, start=start, grid=grid,
-        confidence=confidence, seconds=seconds, same_winner=same,
+        confidence=confidence, seconds=seconds, same_winner=same, world=base.map.name,
     )  # fmt: skip
     write_atomic_text(out / "ablation.md", markdown)
     return AblationResult(table, chosen, confirmed, markdown, seconds)
@@ -240,14 +253,16 @@ def ablation_markdown(
     confidence: float,
     seconds: float,
     same_winner: bool,
+    world: str = "paper",
 ) -> str:
-    """The report: the rule, the best settings per algorithm, the confirmation, the verdict."""
+    """The report: the rule, the best settings per algorithm, the confirmation, the verdict;
+    ``world``: the name of the map the study ran on."""
     from ose_marl.report import greek, text_table
 
     lines = [
         "# Ablation of OSE's readings",
         "",
-        f"{len(grid)} settings per algorithm (readings x I0 x h, p = {start}) on the paper "
+        f"{len(grid)} settings per algorithm (readings x I0 x h, p = {start}) on the {world} "
         f"map, {runs} runs each; {confidence:.0%} intervals; {seconds:.0f} s wall for this "
         "invocation (a resumed one reads finished configurations back).",
         "",

@@ -29,12 +29,18 @@ from tqdm import tqdm
 from ose_marl.backends import Backend, LocalBackend
 from ose_marl.config import TrainConfig
 from ose_marl.envs.maps import shortest_paths
-from ose_marl.folder import ExperimentFolder, config_slug, folder_lock, label_slug
+from ose_marl.folder import (
+    ExperimentFolder,
+    check_label_file_name,
+    config_slug,
+    folder_lock,
+    label_slug,
+)
 from ose_marl.io import package_versions, write_atomic_text
 from ose_marl.metrics import summarize
 from ose_marl.statistics import Statistics
 from ose_marl.tables import EXPERIMENT_SCHEMA
-from ose_marl.tasks import ENGINES, TaskResult, plan_tasks
+from ose_marl.tasks import ENGINES, MAX_RUNS, TaskResult, plan_tasks
 
 #: What ``run_table1`` writes beside the experiment's own files.
 TABLE1_FILES = ("table1.md", "figure6.png", "delta.png", "config.json")
@@ -309,6 +315,8 @@ def _check_arguments(
         raise ValueError("run_experiment: no configurations given")
     if not isinstance(runs, int) or isinstance(runs, bool) or runs < 1:
         raise ValueError(f"runs={runs!r} is out of range: must be an integer >= 1")
+    if runs > MAX_RUNS:
+        raise ValueError(f"runs={runs!r} is out of range: at most {MAX_RUNS} per configuration")
     if workers is not None and (
         not isinstance(workers, int) or isinstance(workers, bool) or workers < 1
     ):
@@ -337,6 +345,8 @@ def _check_arguments(
             f"labels {', '.join(map(repr, clashing))} give the same file name; make them differ "
             "in letters or digits"
         )
+    for label in labels:
+        check_label_file_name(label)
 
 
 def _config_frame(

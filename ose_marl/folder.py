@@ -60,6 +60,24 @@ def label_slug(label: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", label.lower().replace("p=", "p")).strip("-")
 
 
+#: Longest file name, in bytes, that common file systems take (ext4, xfs, btrfs, APFS, NTFS).
+MAX_FILE_NAME = 255
+#: The longest configuration file stem: its file name is ``<stem>.parquet``.
+MAX_SLUG = MAX_FILE_NAME - len(".parquet")
+
+
+def check_label_file_name(label: str, *, what: str = "configuration") -> None:
+    """Refuse a label whose file (``configs/<slug>.parquet``) would have too long a name: checked
+    before any run, since a run's results could not be saved under it."""
+    slug = label_slug(label)
+    if len(slug.encode()) > MAX_SLUG:
+        shown = label if len(label) <= 60 else label[:57] + "..."
+        raise ValueError(
+            f"{what} label {shown!r} is too long for a file name ({len(slug.encode())} bytes of "
+            f"file stem, at most {MAX_SLUG}): give fewer or shorter settings"
+        )
+
+
 def config_slug(config: TrainConfig) -> str:
     """The file stem of a configuration labelled by ``TrainConfig.label``."""
     return label_slug(config.label)

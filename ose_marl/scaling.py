@@ -50,7 +50,8 @@ import polars as pl
 from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
 from ose_marl.envs.maps import GridMap, load_map, reachable_from_goal
 from ose_marl.experiment import run_experiment
-from ose_marl.io import ensure_folder, write_atomic_text, write_parquet_atomic
+from ose_marl.folder import folder_lock
+from ose_marl.io import write_atomic_text, write_parquet_atomic
 from ose_marl.metrics import bootstrap_interval, run_excess, summarize
 from ose_marl.statistics import Statistics
 
@@ -228,8 +229,9 @@ def run_scaling(
     Every configuration is one :func:`ose_marl.experiment.run_experiment` (timed on its own);
     run i of every configuration on every rung uses the seed ``base.seed + i``, so OSE and its
     baseline are paired. ``options`` go to ``run_experiment`` (``backend``, ``workers``,
-    ``engine``, ``progress``). Nothing is written until every rung has run; an existing study
-    in ``out`` is refused unless ``force``.
+    ``engine``, ``progress``). ``out`` is created, probed and locked
+    (:func:`ose_marl.folder.folder_lock`) before any run; the study's files are written once
+    every rung has run; an existing study in ``out`` is refused unless ``force``.
     """
     began = time.perf_counter()
     base = TrainConfig() if base is None else base
@@ -244,25 +246,26 @@ def run_scaling(
     worlds = [load_map(world) for world in ladder]
     _check_arguments(worlds, runs, readings)
     out = Path(out)
-    existing = [name for name in FILES if (out / name).exists()]
-    if existing and not force:
-        raise FileExistsError(
-            f"{out} already holds a scaling study ({', '.join(existing)}); pass --force to "
-            "replace it, or choose another --out"
-        )
-    rows = []
-    for rung, world in enumerate(worlds):
-        rows += _run_rung(rung, world, base, readings, runs, statistics, options)
-    table = pl.DataFrame(rows, schema=SCALING_SCHEMA, orient="row")
-    seconds = time.perf_counter() - began
-    markdown = scaling_markdown(
-        table, runs=runs, seed=base.seed, readings=readings, confidence=confidence,
-        seconds=seconds,
-    )  # fmt: skip
-    ensure_folder(out)
-    write_parquet_atomic(table, out / "scaling.parquet")
-    plot_scaling(table, out / "scaling.png", confidence=confidence)
-    write_atomic_text(out / "scaling.md", markdown)
+    # The folder is created, probed and locked before any run, and held until the last file.
+    with folder_lock(out):
+        existing = [name for name in FILES if (out / name).exists()]
+        if existing and not force:
+            raise FileExistsError(
+                f"{out} already holds a scaling study ({', '.join(existing)}); pass --force to "
+                "replace it, or choose another --out"
+            )
+        rows = []
+        for rung, world in enumerate(worlds):
+            rows += _run_rung(rung, world, base, readings, runs, statistics, options)
+        table = pl.DataFrame(rows, schema=SCALING_SCHEMA, orient="row")
+        seconds = time.perf_counter() - began
+        markdown = scaling_markdown(
+            table, runs=runs, seed=base.seed, readings=readings, confidence=confidence,
+            seconds=seconds,
+        )  # fmt: skip
+        write_parquet_atomic(table, out / "scaling.parquet")
+        plot_scaling(table, out / "scaling.png", confidence=confidence)
+        write_atomic_text(out / "scaling.md", markdown)
     return ScalingResult(table, markdown, out, seconds)
 
 

@@ -26,6 +26,10 @@ A field is named as in the configuration, ``section.field`` (``learner.alpha``,
 point's configuration is built, and so checked, before anything runs: an unknown field or a bad
 value is refused with its grid point.
 
+A sweep has at most :data:`MAX_POINTS` grid points (checked before any is built), its ``runs``
+at most :data:`ose_marl.tasks.MAX_RUNS` (as ``--runs``), and every label must fit a file
+name; a field is set either in ``[[points]]`` or in ``[grid]``, never in both.
+
 Baselines: a grid point with ``elimination.enabled = false`` is the baseline of the grid points
 that share all of its settings outside ``[elimination]`` (its *group*); each group is summarized
 on its own, so a variant's acceleration is relative to its own group's baseline, and a group may
@@ -41,6 +45,7 @@ A grid point's label, which names it in the tables and its file, is the configur
 from __future__ import annotations
 
 import itertools
+import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -54,6 +59,8 @@ from ose_marl.config import (
     flatten_settings,
     read_settings_file,
 )
+from ose_marl.folder import check_label_file_name
+from ose_marl.tasks import MAX_RUNS
 
 #: The configuration sections a dotted name can start with.
 SECTIONS = {"learner": LearnerConfig, "elimination": EliminationConfig}
@@ -66,6 +73,9 @@ KEEP_WHOLE = ("map",)
 BASELINE_OVERRIDE = {"elimination.enabled": False}
 #: Runs per grid point when neither the sweep file nor the caller says.
 DEFAULT_RUNS = 20
+#: The most grid points one sweep may have (points x grid combinations, before baselines),
+#: checked before any is built: each is a configuration run ``runs`` times.
+MAX_POINTS = 10_000
 
 
 def field_names() -> list[str]:
@@ -178,6 +188,20 @@ def make_sweep(
                 f"{source}: grid field {name!r} must be a non-empty list of values, got {values!r}"
             )
     points = [dict(point) for point in points] if points else [{}]
+    size = len(points) * math.prod(len(values) for values in grid.values())
+    if size > MAX_POINTS:
+        counts = " x ".join(str(len(values)) for values in grid.values())
+        raise ValueError(
+            f"{source}: {size} grid points ({len(points)} point(s) x {counts or 1} grid values) "
+            f"is more than the {MAX_POINTS} a sweep may have: split it into several sweeps"
+        )
+    for number, point in enumerate(points, start=1):
+        both = [name for name in point if name in grid]
+        if both:
+            raise ValueError(
+                f"{source}: {', '.join(both)} is set both in [[points]] (point {number}) and in "
+                "[grid]: set each field in one of them"
+            )
     combos = [dict(zip(grid, values, strict=True)) for values in itertools.product(*grid.values())]
     expanded: list[tuple[dict[str, Any], TrainConfig]] = []
     for number, overrides in enumerate(({**p, **c} for p in points for c in combos), start=1):
@@ -234,13 +258,18 @@ def _grid_points(
                 )
             baselines[group] = number
         points.append(GridPoint(overrides, config, point_label(config, overrides), group))
-    labels = [point.label for point in points]
-    for number, label in enumerate(labels, start=1):
-        if labels.count(label) > 1:
-            other = labels.index(label) + 1
+    numbers: dict[str, int] = {}
+    for number, point in enumerate(points, start=1):
+        if point.label in numbers:
             raise ValueError(
-                f"{source}: grid points {other} and {number} have the same label {label!r}"
+                f"{source}: grid points {numbers[point.label]} and {number} have the same label "
+                f"{point.label!r}"
             )
+        numbers[point.label] = number
+        try:
+            check_label_file_name(point.label, what=f"grid point {number}'s")
+        except ValueError as error:
+            raise ValueError(f"{source}: {error}") from None
     return tuple(points)
 
 
@@ -274,8 +303,13 @@ def sweep_from_dict(
     if not isinstance(baselines, bool):
         raise ValueError(f"{source}: baselines must be true or false, got {baselines!r}")
     runs = data.get("runs")
-    if runs is not None and (not isinstance(runs, int) or isinstance(runs, bool) or runs < 1):
-        raise ValueError(f"{source}: runs={runs!r} is out of range: must be an integer >= 1")
+    if runs is not None and (
+        not isinstance(runs, int) or isinstance(runs, bool) or not 1 <= runs <= MAX_RUNS
+    ):
+        raise ValueError(
+            f"{source}: runs={runs!r} is out of range: must be an integer in [1, {MAX_RUNS}] "
+            "(as --runs)"
+        )
     return make_sweep(
         base,
         grid=flatten_settings(grid, keep=KEEP_WHOLE),

@@ -33,6 +33,7 @@ from ose_marl.paper import PAPER_STARTS, variant
 from ose_marl.report import summary_table
 from ose_marl.statistics import CONFIDENCE, Statistics
 from ose_marl.sweep import DEFAULT_RUNS, read_sweep, run_sweep
+from ose_marl.tasks import MAX_RUNS
 
 
 def command_experiment(args: argparse.Namespace) -> int:
@@ -308,7 +309,7 @@ def add_parsers(commands) -> None:
     )
     study_parser.add_argument(
         "--runs",
-        type=bounded_int(2, 1_000_000),
+        type=bounded_int(2, MAX_RUNS),
         default=scaling.RUNS,
         help="runs per configuration and map; run i uses seed --seed + i (default: "
         f"{scaling.RUNS})",

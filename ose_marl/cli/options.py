@@ -23,6 +23,7 @@ from ose_marl.statistics import (
     WINDOW,
     Statistics,
 )
+from ose_marl.tasks import MAX_RUNS
 
 PROG = "ose-marl"
 #: Exit status of a user mistake (argparse's own), of Ctrl-C (128 + SIGINT) and of a closed
@@ -295,7 +296,7 @@ def add_experiment_flags(
     group = parser.add_argument_group("experiment")
     group.add_argument(
         "--runs",
-        type=bounded_int(1, 1_000_000),
+        type=bounded_int(1, MAX_RUNS),
         default=runs,
         help="independent runs per configuration; run i uses seed --seed + i "
         f"(default: {runs_help or runs})",
