@@ -7,14 +7,13 @@ run's rows of the episodes table, whichever engine, backend or number of workers
 
 This module ties three parts together, each in its own module: the tasks and where they run
 (:mod:`ose_marl.tasks`, :mod:`ose_marl.backends`), the output folder's life cycle
-(:mod:`ose_marl.folder`) and the metrics (:mod:`ose_marl.metrics`). :func:`run_table1` adds the
-paper's protocol (:mod:`ose_marl.paper`) and its report (:mod:`ose_marl.report`).
+(:mod:`ose_marl.folder`) and the metrics (:mod:`ose_marl.metrics`). The studies, Table 1 among
+them (:mod:`ose_marl.studies`), run on top of it.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import sys
 from collections.abc import Sequence
@@ -32,18 +31,13 @@ from ose_marl.envs.maps import shortest_paths
 from ose_marl.folder import (
     ExperimentFolder,
     check_label_file_name,
-    config_slug,
-    folder_lock,
     label_slug,
 )
-from ose_marl.io import package_versions, write_atomic_text
+from ose_marl.io import package_versions
 from ose_marl.metrics import summarize
 from ose_marl.statistics import Statistics
 from ose_marl.tables import EXPERIMENT_SCHEMA
 from ose_marl.tasks import ENGINES, MAX_RUNS, TaskResult, plan_tasks
-
-#: What ``run_table1`` writes beside the experiment's own files.
-TABLE1_FILES = ("table1.md", "figure6.png", "delta.png", "config.json")
 
 
 class ExperimentInterrupted(KeyboardInterrupt):
@@ -143,9 +137,10 @@ def run_experiment(
     """
     configs = list(configs)
     labels = [config.label for config in configs] if labels is None else list(labels)
-    _check_arguments(configs, labels, groups, runs, workers, engine, resume, force)
-    if keep_eliminations and resume:
-        raise ValueError("keep_eliminations needs every configuration run now: not with resume")
+    check_experiment(
+        configs, runs, labels=labels, groups=groups, workers=workers, engine=engine,
+        resume=resume, force=force, keep_eliminations=keep_eliminations,
+    )  # fmt: skip
     statistics = Statistics() if statistics is None else statistics
     backend = backend if backend is not None else LocalBackend(workers)
     settings = {
@@ -301,6 +296,27 @@ class _Collector:
             self.saved += 1  # only once the atomic write has finished
 
 
+def check_experiment(
+    configs: Sequence[TrainConfig],
+    runs: int,
+    *,
+    labels: Sequence[str] | None = None,
+    groups: Sequence[int] | None = None,
+    workers: int | None = None,
+    engine: str = "fast",
+    resume: bool = False,
+    force: bool = False,
+    keep_eliminations: bool = False,
+) -> None:
+    """Every check :func:`run_experiment` makes of its arguments, before it touches the disk:
+    a study's runner calls it before it creates its folder. Raises ``ValueError``."""
+    configs = list(configs)
+    labels = [config.label for config in configs] if labels is None else list(labels)
+    _check_arguments(configs, labels, groups, runs, workers, engine, resume, force)
+    if keep_eliminations and resume:
+        raise ValueError("keep_eliminations needs every configuration run now: not with resume")
+
+
 def _check_arguments(
     configs: list[TrainConfig],
     labels: list[str],
@@ -379,72 +395,3 @@ def _config_frame(
     # chunks in every column, and the summary's slices of it copy nothing (at Table 1, unevenly
     # chunked columns cost 500 MB more).
     return pl.DataFrame(frame.get_columns())
-
-
-@dataclass
-class Table1Result:
-    """The experiment behind Table 1 and the report written from it."""
-
-    experiment: ExperimentResult
-    markdown: str
-
-
-def run_table1(
-    base: TrainConfig,
-    runs: int,
-    *,
-    out: str | os.PathLike[str],
-    statistics: Statistics | None = None,
-    force: bool = False,
-    **options: Any,
-) -> Table1Result:
-    """The paper's protocol on ``base``: :func:`run_experiment` of
-    :func:`ose_marl.paper.paper_protocol`, then ``table1.md``, ``figure6.png``, ``delta.png``
-    and ``config.json`` written into ``out`` beside the experiment's files, all with the one
-    ``statistics``. ``options`` go to :func:`run_experiment`."""
-    from ose_marl.paper import paper_protocol
-    from ose_marl.report import LAST_EPISODES, plot_delta, plot_figure6, table1_markdown
-
-    statistics = Statistics() if statistics is None else statistics
-    configs = paper_protocol(base)
-    out = Path(out)
-    tolerances = statistics.tolerances
-    shown = {"window": statistics.window, "confidence": statistics.confidence}
-    episodes = base.episodes
-    document = {
-        "protocol": "paper Table 1 (SPEC section 4): q_lambda and sarsa_lambda, each as baseline "
-        "and with OSE for elimination start p in 1, 3, 5, 7, 9, 11",
-        "runs": runs,
-        "episodes": episodes,
-        "seed": base.seed,
-        "seeds": "run i of every configuration uses seed + i",
-        **tolerances,
-        **shown,
-        "last": LAST_EPISODES,
-        "engine": options.get("engine", "fast"),
-        "configurations": [
-            {
-                "label": config.label,
-                "file": f"configs/{config_slug(config)}.parquet",
-                "config": config.to_dict(),
-            }
-            for config in configs
-        ],
-        "versions": package_versions(),
-    }
-    for name in ("resamples", "seed"):
-        if getattr(statistics, name) != getattr(Statistics(), name):
-            document[f"bootstrap_{name}"] = getattr(statistics, name)
-    with folder_lock(out):  # the report too is written while this process holds the folder
-        result = run_experiment(
-            configs, runs, out=out, force=force, extra_files=TABLE1_FILES,
-            statistics=statistics, **options,
-        )  # fmt: skip
-        markdown = table1_markdown(
-            result.summary, runs=runs, episodes=episodes, **tolerances, **shown
-        )
-        write_atomic_text(out / "table1.md", markdown)
-        plot_figure6(result.table, out / "figure6.png", **tolerances)
-        plot_delta(result.summary, out / "delta.png", confidence=statistics.confidence)
-        write_atomic_text(out / "config.json", json.dumps(document, indent=2) + "\n")
-    return Table1Result(result, markdown)

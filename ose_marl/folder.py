@@ -184,7 +184,7 @@ _HELD: dict[Path, FolderLock] = {}
 @contextlib.contextmanager
 def folder_lock(folder: str | os.PathLike[str]) -> Iterator[FolderLock]:
     """Create ``folder`` if needed and hold its :class:`FolderLock` for the block. A process may
-    take a lock it already holds (``run_table1`` holds it around ``run_experiment``): the inner
+    take a lock it already holds (a study's runner holds it around ``run_experiment``): the inner
     block gets the same lock, and the outermost releases it."""
     folder = ensure_folder(folder)
     key = folder.resolve()
@@ -235,7 +235,7 @@ class ExperimentFolder:
 
     ``settings`` is what identifies the experiment (configurations, runs, ...): it is stored in
     ``experiment.json`` and compared on resume. ``extra_files`` are files a caller writes into
-    the folder beside the experiment's own (``run_table1``'s report), listed with them so that a
+    the folder beside the experiment's own (a study's report), listed with them so that a
     later ``force`` removes them too. ``labels`` name the configurations (default:
     ``TrainConfig.label``): the ``config`` column and the file names. ``notes`` collects what a
     user should be told (a corrupt file that will be re-run, a killed process's lock taken over).

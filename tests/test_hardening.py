@@ -25,8 +25,9 @@ import pytest
 
 from ose_marl.cli import main
 from ose_marl.config import TrainConfig
-from ose_marl.experiment import run_experiment, run_table1
+from ose_marl.experiment import run_experiment
 from ose_marl.folder import LOCK_FILE, FolderInUseError, FolderLock, folder_lock
+from ose_marl.studies.paper import run_table1
 
 CLI = [sys.executable, "-m", "ose_marl"]
 #: A small experiment of two configurations, in this process.

@@ -28,7 +28,7 @@ from ose_marl.cli.options import (
     statistics_from_args,
 )
 from ose_marl.config import ALGORITHMS, TrainConfig
-from ose_marl.experiment import run_experiment, run_table1
+from ose_marl.experiment import run_experiment
 from ose_marl.paper import PAPER_STARTS, variant
 from ose_marl.report import summary_table
 from ose_marl.statistics import CONFIDENCE, Statistics
@@ -61,23 +61,24 @@ def command_experiment(args: argparse.Namespace) -> int:
 
 
 def command_table1(args: argparse.Namespace) -> int:
-    result = run_table1(
-        build_config(args),
+    from ose_marl.studies import run_study
+    from ose_marl.studies.paper import Table1
+
+    result = run_study(
+        Table1(build_config(args)),
         args.runs,
         out=args.out,
         force=args.force,
-        keep_eliminations=args.record,
+        record="table1.rrd" if args.record else None,
         **experiment_options(args),
     )
-    print_notes(result.experiment.notes)
-    if args.record:
-        base = build_config(args)
-        from ose_marl.paper import paper_protocol
-
-        _record_experiment(
-            result.experiment, paper_protocol(base), Path(args.out) / "table1.rrd", args
+    print_notes(result.notes)
+    if result.recording is not None:
+        print(
+            f"wrote the experiment recording {result.recording}; open it with: "
+            f"{PROG} view {result.recording}"
         )
-    print(result.markdown)
+    print(result.report)
     print(
         f"wrote {args.out}/: episodes.parquet, summary.parquet, table1.md, figure6.png, "
         "delta.png, config.json (and experiment.json, configs/)"

@@ -1,0 +1,126 @@
+"""The study layer's runner (ose_marl.studies.runner) and table1 on it (issue 18)."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import polars as pl
+import pytest
+
+from ose_marl.cli import main
+from ose_marl.config import TrainConfig
+from ose_marl.folder import LOCK_FILE
+from ose_marl.statistics import Statistics
+from ose_marl.studies import StudyContext, run_study
+from ose_marl.studies.paper import TABLE1_FILES, Table1
+
+TINY = TrainConfig(episodes=3, map="corridor")
+
+
+@dataclass
+class Probe:
+    """A study of two configurations whose report looks at the folder while it is written."""
+
+    configs: list
+    files: tuple[str, ...] = ("probe.txt",)
+    seen: dict | None = None
+
+    def configurations(self):
+        return self.configs
+
+    def labels(self):
+        return None
+
+    def groups(self):
+        return None
+
+    def report(self, result, context: StudyContext):
+        lock = json.loads((context.out / LOCK_FILE).read_text())
+        self.seen = {"pid": lock["pid"], "statistics": context.statistics, "runs": context.runs}
+        (context.out / "probe.txt").write_text("ok\n")
+        return result.summary.height
+
+
+def two_configs():
+    return [TINY.override({"elimination.enabled": False}), TINY]
+
+
+def test_the_runner_holds_the_lock_over_the_report_and_hands_it_the_statistics(tmp_path):
+    study = Probe(two_configs())
+    statistics = Statistics(confidence=0.8, resamples=100)
+    result = run_study(study, 3, out=tmp_path, workers=1, progress=False, statistics=statistics)
+    assert result.report == 2
+    assert study.seen == {"pid": os.getpid(), "statistics": statistics, "runs": 3}
+    assert not (tmp_path / LOCK_FILE).exists()
+    settings = json.loads((tmp_path / "experiment.json").read_text())
+    assert settings["confidence"] == 0.8 and settings["bootstrap_resamples"] == 100
+    assert "probe.txt" in settings["files"]
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"runs": 0}, "runs=0 is out of range"),
+        ({"engine": "warp"}, "engine='warp' is unknown"),
+        ({"record": "x/y.rrd"}, "the recording's file name, without a folder"),
+        ({"resume": True, "record": "a.rrd"}, "not with resume"),
+    ],
+)
+def test_mistakes_are_refused_before_the_folder_is_made(tmp_path, options, message):
+    runs = options.pop("runs", 2)
+    with pytest.raises(ValueError, match=message):
+        run_study(Probe(two_configs()), runs, out=tmp_path / "out", progress=False, **options)
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_unwritable_folder_is_refused_before_any_run(monkeypatch):
+    def no_runs(*args, **kwargs):
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr("ose_marl.studies.runner.run_experiment", no_runs)
+    with pytest.raises(OSError, match="/proc/x"):
+        run_study(Probe(two_configs()), 2, out="/proc/x", progress=False)
+
+
+def test_table1_is_a_declaration_of_fourteen_configurations_and_four_files():
+    study = Table1(TINY)
+    assert len(study.configurations()) == 14 and study.files == TABLE1_FILES
+
+
+def test_table1_resumed_gives_the_same_files(tmp_path, capsys):
+    argv = ["table1", "--runs", "2", "--episodes", "3", "--map", "corridor", "--workers", "1"]
+    assert main([*argv, "--out", str(tmp_path / "a")]) == 0
+    assert main([*argv, "--out", str(tmp_path / "a"), "--resume"]) == 0
+    assert main([*argv, "--out", str(tmp_path / "b")]) == 0
+    for name in ("table1.md", "summary.parquet", "episodes.parquet", "figure6.png", "delta.png"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+
+
+def test_table1_records_with_the_commands_statistics(tmp_path, capsys):
+    from ose_marl.viz import read_experiment
+    from ose_marl.viz.experiment import bootstrap_generator, mean_curve_interval
+
+    out = tmp_path / "t1"
+    argv = ["table1", "--runs", "4", "--episodes", "3", "--map", "corridor", "--workers", "1",
+            "--out", out, "--record", "--confidence", "0.95"]  # fmt: skip
+    assert main([str(arg) for arg in argv]) == 0
+    assert f"wrote the experiment recording {out / 'table1.rrd'}" in capsys.readouterr().out
+    table = pl.read_parquet(out / "episodes.parquet")
+    label = "Q(lambda)"
+    rows = table.filter(pl.col("config") == label)
+    per_run = (
+        (rows.group_by("run", "episode").agg(pl.col("steps").mean()).sort("run", "episode"))[
+            "steps"
+        ]
+        .to_numpy()
+        .reshape(4, 3)
+    )
+    _, low, _ = mean_curve_interval(
+        per_run, bootstrap_generator(label), Statistics(confidence=0.95)
+    )
+    curves = read_experiment(out / "table1.rrd").learning_curves
+    recorded = curves.filter(pl.col("config") == label).sort("episode")["low"].to_numpy()
+    np.testing.assert_allclose(recorded, low, rtol=1e-6)
