@@ -14,6 +14,7 @@ how tasks are scheduled, so another scheduler plugs in beside this one, as
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import multiprocessing
 import os
@@ -23,7 +24,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import replace
-from typing import Protocol
+from typing import Any, Protocol
 
 from ose_marl.processes import DeferredInterrupt
 
@@ -48,6 +49,7 @@ __all__ = [
     "Task",
     "TaskResult",
     "available_cores",
+    "hold",
     "make_backend",
     "plan_tasks",
     "run_task",
@@ -136,6 +138,15 @@ class LocalBackend:
             raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+def hold(backend: Backend | None, *, start: bool = False) -> contextlib.AbstractContextManager[Any]:
+    """Keep ``backend`` up over a block of several experiments (a study): its ``held()`` if it
+    has one (:meth:`ose_marl.ray_backend.RayBackend.held` starts Ray once, not per
+    experiment; with ``start`` before the block, so that no experiment's time includes it),
+    else nothing to do."""
+    held = getattr(backend, "held", None)
+    return held(start=start) if held is not None else contextlib.nullcontext(backend)
 
 
 def make_backend(name: str, *, workers: int | None = None, address: str | None = None) -> Backend:

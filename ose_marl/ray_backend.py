@@ -232,6 +232,8 @@ class RayBackend:
         self._ray = None
         self._owned_temp: str | None = None
         self._joined_own_session = False
+        self._held = 0
+        """How many :meth:`held` blocks are open: while any is, :meth:`run` leaves Ray up."""
 
     def check(self) -> None:
         """Fail now, with one line, if Ray is missing or the address does not answer."""
@@ -267,7 +269,24 @@ class RayBackend:
             limit = self._workers if self.address is not None and self._workers else None
             self._run_tasks(tasks, limit or IN_FLIGHT_PER_CPU * cpus, gcs, on_result)
         finally:
-            self.close()
+            if not self._held:
+                self.close()
+
+    @contextlib.contextmanager
+    def held(self, *, start: bool = False) -> Iterator[RayBackend]:
+        """One connection over every :meth:`run` in the block (a study's many experiments):
+        Ray (a private instance, or the cluster joined) starts at the first run, or with
+        ``start`` now (so that no run's time includes it), and is left at the block's end, not
+        once per run."""
+        self._held += 1
+        try:
+            if start:
+                self._connect()
+            yield self
+        finally:
+            self._held -= 1
+            if not self._held:
+                self.close()
 
     def close(self) -> None:
         """Leave the cluster (a private instance is shut down and its files removed)."""

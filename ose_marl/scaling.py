@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from ose_marl.backends import hold
 from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
 from ose_marl.envs.maps import GridMap, load_map, reachable_from_goal
 from ose_marl.experiment import run_experiment
@@ -255,8 +256,10 @@ def run_scaling(
                 "replace it, or choose another --out"
             )
         rows = []
-        for rung, world in enumerate(worlds):
-            rows += _run_rung(rung, world, base, readings, runs, statistics, options)
+        # One Ray instance for the whole study, started before the first configuration's clock.
+        with hold(options.get("backend"), start=True):
+            for rung, world in enumerate(worlds):
+                rows += _run_rung(rung, world, base, readings, runs, statistics, options)
         table = pl.DataFrame(rows, schema=SCALING_SCHEMA, orient="row")
         seconds = time.perf_counter() - began
         markdown = scaling_markdown(

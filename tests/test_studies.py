@@ -124,3 +124,72 @@ def test_table1_records_with_the_commands_statistics(tmp_path, capsys):
     curves = read_experiment(out / "table1.rrd").learning_curves
     recorded = curves.filter(pl.col("config") == label).sort("episode")["low"].to_numpy()
     np.testing.assert_allclose(recorded, low, rtol=1e-6)
+
+
+def test_a_held_ray_backend_is_started_and_left_once_per_study(monkeypatch):
+    """Regression: ``scaling --backend ray`` started a private Ray instance per configuration
+    (here Ray itself is a stand-in: what is counted is the starts and stops)."""
+    from ose_marl.backends import hold
+    from ose_marl.ray_backend import RayBackend
+
+    backend = RayBackend(1)
+    events = []
+
+    class FakeRay:
+        class Runtime:
+            gcs_address = "x"
+
+        @classmethod
+        def get_runtime_context(cls):
+            return cls.Runtime()
+
+    def connect():
+        if backend._ray is None:
+            events.append("start")
+            backend._ray = FakeRay()
+
+    def close():
+        if backend._ray is not None:
+            events.append("stop")
+            backend._ray = None
+
+    monkeypatch.setattr(backend, "_connect", connect)
+    monkeypatch.setattr(backend, "close", close)
+    monkeypatch.setattr(backend, "_usable_nodes", lambda: [{"Resources": {"CPU": 1}}])
+    monkeypatch.setattr(backend, "_prepare_nodes", lambda *args: None)
+    monkeypatch.setattr(backend, "_run_tasks", lambda *args: events.append("run"))
+    task = object()
+    backend.run([task], lambda result: None)
+    backend.run([task], lambda result: None)
+    assert events == ["start", "run", "stop", "start", "run", "stop"]
+    events.clear()
+    with hold(backend, start=True):
+        assert events == ["start"]
+        backend.run([task], lambda result: None)
+        backend.run([task], lambda result: None)
+    assert events == ["start", "run", "run", "stop"]
+
+
+def test_scaling_holds_its_backend_over_the_study(tmp_path, monkeypatch):
+    held = []
+
+    class Backend:
+        workers = 1
+
+        def held(self, *, start=False):
+            import contextlib
+
+            held.append(start)
+            return contextlib.nullcontext(self)
+
+        def run(self, tasks, on_result, on_status=lambda message: None):
+            from ose_marl.tasks import run_task
+
+            for task in tasks:
+                on_result(run_task(task))
+
+    from ose_marl.scaling import run_scaling
+
+    run_scaling(["corridor"], 2, out=tmp_path, readings={"spec": {}}, backend=Backend(),
+                progress=False)  # fmt: skip
+    assert held == [True]

@@ -7,7 +7,8 @@ own), the files its report writes beside the experiment's, and the report itself
    labels and their file names, runs, workers, engine, the statistics);
 2. creates and probes the output folder, and holds its lock
    (:func:`ose_marl.folder.folder_lock`) over the whole study, the report included;
-3. runs the experiment once, on one backend (made here unless given), with resume / force and
+3. runs the experiment on one backend (made here unless given, and kept up over the whole
+   study: :func:`ose_marl.backends.hold`), with resume / force and
    the one :class:`~ose_marl.statistics.Statistics`;
 4. lets the study write its report, with the same statistics;
 5. with ``record``, writes the experiment recording, whose intervals have the same statistics.
@@ -21,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from ose_marl.backends import Backend, LocalBackend
+from ose_marl.backends import Backend, LocalBackend, hold
 from ose_marl.config import TrainConfig
 from ose_marl.experiment import ExperimentResult, check_experiment, run_experiment
 from ose_marl.folder import folder_lock
@@ -101,7 +102,9 @@ def run_study(
         raise ValueError(f"record={record!r}: the recording's file name, without a folder")
     out = Path(out)
     backend = backend if backend is not None else LocalBackend(workers)
-    with folder_lock(out):  # created, probed and held from before the first run to the last file
+    # The folder created, probed and held from before the first run to the last file; the
+    # backend up over the whole study.
+    with folder_lock(out), hold(backend):
         result = run_experiment(
             configs, runs, out=out, backend=backend, workers=workers, engine=engine,
             resume=resume, force=force, progress=progress, statistics=statistics,
