@@ -331,10 +331,21 @@ def read_sweep(path: str | os.PathLike[str]) -> Sweep:
 
 
 def run_sweep(sweep: Sweep, runs: int | None = None, **options: Any):
-    """:func:`ose_marl.experiment.run_experiment` of every grid point, ``runs`` times (default:
-    the sweep's, else 20), each group summarized with its own baseline; ``options`` go to
-    ``run_experiment`` (``out``, ``backend``, ``resume``, ...)."""
-    from ose_marl.experiment import run_experiment
-
+    """Every grid point ``runs`` times (default: the sweep's, else 20), each group summarized
+    with its own baseline, through the study runner
+    (:func:`ose_marl.studies.runner.run_study`); ``options`` go to it (``out``, ``backend``,
+    ``resume``, ``statistics``, ``record``, ...). Without ``out``, in memory only
+    (:func:`ose_marl.experiment.run_experiment`). Returns the experiment's result."""
     runs = runs if runs is not None else (sweep.runs or DEFAULT_RUNS)
-    return run_experiment(sweep.configs, runs, labels=sweep.labels, groups=sweep.groups, **options)
+    if options.get("out") is None:
+        from ose_marl.experiment import run_experiment
+
+        options.pop("out", None)
+        return run_experiment(
+            sweep.configs, runs, labels=sweep.labels, groups=sweep.groups, **options
+        )
+    from ose_marl.studies import run_study
+    from ose_marl.studies.experiment import Configurations
+
+    study = Configurations(sweep.configs, sweep.labels, sweep.groups)
+    return run_study(study, runs, **options).experiment

@@ -25,13 +25,13 @@ from ose_marl.cli.options import (
     print_notes,
     show_list,
     start_or_none,
-    statistics_from_args,
 )
 from ose_marl.config import ALGORITHMS, TrainConfig
-from ose_marl.experiment import run_experiment
 from ose_marl.paper import PAPER_STARTS, variant
 from ose_marl.report import summary_table
 from ose_marl.statistics import CONFIDENCE, Statistics
+from ose_marl.studies import run_study
+from ose_marl.studies.experiment import Configurations
 from ose_marl.sweep import DEFAULT_RUNS, read_sweep, run_sweep
 from ose_marl.tasks import MAX_RUNS
 
@@ -44,13 +44,13 @@ def command_experiment(args: argparse.Namespace) -> int:
         for start in args.elimination_starts
     ]
     out = args.out or f"results/experiment-{time.strftime('%Y%m%d-%H%M%S')}"
-    result = run_experiment(
-        configs, args.runs, out=out, force=args.force, keep_eliminations=args.record,
-        **experiment_options(args),
+    study = run_study(
+        Configurations(configs), args.runs, out=out, force=args.force,
+        record="experiment.rrd" if args.record else None, **experiment_options(args),
     )  # fmt: skip
+    result = study.experiment
     print_notes(result.notes)
-    if args.record:
-        _record_experiment(result, configs, Path(out) / "experiment.rrd", args)
+    _recorded(study.recording)
     print(summary_table(result.summary, episodes=base.episodes))
     print(
         f"\n{len(configs)} configurations x {args.runs} runs (run i: seed {base.seed} + i) "
@@ -61,7 +61,6 @@ def command_experiment(args: argparse.Namespace) -> int:
 
 
 def command_table1(args: argparse.Namespace) -> int:
-    from ose_marl.studies import run_study
     from ose_marl.studies.paper import Table1
 
     result = run_study(
@@ -73,11 +72,7 @@ def command_table1(args: argparse.Namespace) -> int:
         **experiment_options(args),
     )
     print_notes(result.notes)
-    if result.recording is not None:
-        print(
-            f"wrote the experiment recording {result.recording}; open it with: "
-            f"{PROG} view {result.recording}"
-        )
+    _recorded(result.recording)
     print(result.report)
     print(
         f"wrote {args.out}/: episodes.parquet, summary.parquet, table1.md, figure6.png, "
@@ -144,23 +139,9 @@ def command_scaling(args: argparse.Namespace) -> int:
     return 0
 
 
-def _record_experiment(
-    result, configs: list[TrainConfig], path: Path, args: argparse.Namespace
-) -> None:
-    """The experiment recording (``--record``): elimination across runs, per configuration,
-    its intervals with the command's statistics (those of the summary)."""
-    from ose_marl import viz
-
-    world = configs[0].map
-    viz.record_experiment(
-        path=path,
-        grid=world.cell_grid(),
-        agents=tuple(f"robot_{i}" for i in range(world.n_robots)),
-        table=result.table,
-        eliminated_at=result.eliminated_at,
-        statistics=statistics_from_args(args),
-    )
-    print(f"wrote the experiment recording {path}; open it with: {PROG} view {path}")
+def _recorded(recording: Path | None) -> None:
+    if recording is not None:
+        print(f"wrote the experiment recording {recording}; open it with: {PROG} view {recording}")
 
 
 def add_parsers(commands) -> None:
