@@ -28,12 +28,14 @@ from typing import Any
 
 import polars as pl
 
+from ose_marl.backends import hold
 from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
-from ose_marl.experiment import run_experiment
 from ose_marl.folder import folder_lock
 from ose_marl.io import write_atomic_text, write_parquet_atomic
 from ose_marl.paper import variant
 from ose_marl.statistics import Statistics
+from ose_marl.studies import run_study
+from ose_marl.studies.experiment import Configurations
 
 #: The readings compared: name -> EliminationConfig overrides. "spec" is SPEC 3's decisions.
 READINGS: dict[str, dict[str, Any]] = {
@@ -130,8 +132,8 @@ def run_ablation(
     """Run the study (module docstring) and write ``ablation.parquet``, ``ablation.md`` and
     ``ablation.png`` into ``out``; each phase's experiment is kept in ``out/selection`` and
     ``out/confirmation`` (so ``resume`` continues an interrupted study). ``options`` go to
-    :func:`ose_marl.experiment.run_experiment` (workers, engine, resume, force,
-    statistics, backend)."""
+    :func:`ose_marl.studies.runner.run_study` (workers, engine, resume, force,
+    statistics, backend, progress)."""
     began = time.perf_counter()
     base = TrainConfig() if base is None else base
     grid = settings() if grid is None else list(grid)
@@ -157,14 +159,15 @@ def run_ablation(
                 )
             labelled[config.label] = setting
             configs.append(config)
-    # One lock over the whole study (both phases and the report), held from before any run.
-    with folder_lock(out):
+    # One lock over the whole study (both phases and the report), held from before any run, and
+    # one backend over both phases.
+    with folder_lock(out), hold(options.get("backend")):
         return _run_ablation(base, out, runs, configs, labelled, grid, algorithms, start, began,
                              options)  # fmt: skip
 
 
 def _run_ablation(base, out, runs, configs, labelled, grid, algorithms, start, began, options):
-    selection = run_experiment(configs, runs, out=out / "selection", **options)
+    selection = _phase(configs, runs, out / "selection", options)
     chosen = _select(selection.summary)
     held_out = []
     for algorithm in algorithms:
@@ -173,9 +176,7 @@ def _run_ablation(base, out, runs, configs, labelled, grid, algorithms, start, b
             picked = next(c for c in configs if c.label == winner)
             held_out += [variant(base, algorithm, None), picked]
     held_out = [config.with_seed(base.seed + runs) for config in held_out]
-    confirmation = (
-        run_experiment(held_out, runs, out=out / "confirmation", **options) if held_out else None
-    )
+    confirmation = _phase(held_out, runs, out / "confirmation", options) if held_out else None
     confirmed = {
         algorithm: confirmation is not None
         and chosen.get(algorithm) is not None
@@ -197,6 +198,11 @@ def _run_ablation(base, out, runs, configs, labelled, grid, algorithms, start, b
     )  # fmt: skip
     write_atomic_text(out / "ablation.md", markdown)
     return AblationResult(table, chosen, confirmed, markdown, seconds)
+
+
+def _phase(configs: list[TrainConfig], runs: int, out: Path, options: dict[str, Any]):
+    """One phase's experiment, in its own folder, on the study runner."""
+    return run_study(Configurations(configs), runs, out=out, **options).experiment
 
 
 def _name(setting: Setting) -> str:

@@ -101,7 +101,7 @@ def test_the_ablation_runs_the_flags_it_accepts(monkeypatch, tmp_path, capsys):
         seen.extend(configs)
         raise Stop
 
-    monkeypatch.setattr("ose_marl.ablation.run_experiment", capture)
+    monkeypatch.setattr("ose_marl.studies.runner.run_experiment", capture)
     argv = ["ablation", "--mu", "2", "--connectivity", "8", "--minimum", "non-strict",
             "--readings", "spec,visited", "--initial-thresholds", "8", "--threshold-warmups",
             "0", "--runs", "2", "--out", str(tmp_path / "a"), "--episodes", "4"]  # fmt: skip
