@@ -250,7 +250,12 @@ def add_parsers(commands) -> None:
         default=study.ELIMINATION_START,
         help=f"elimination start p of every setting (default: {study.ELIMINATION_START})",
     )
-    add_config_flags(ablation, per_config=False)
+    # I0 and h are the grid's (--initial-thresholds, --threshold-warmups): no flag of their own.
+    add_config_flags(
+        ablation,
+        per_config=False,
+        study_sets=(("elimination", "initial_threshold"), ("elimination", "threshold_warmup")),
+    )
     ablation.set_defaults(handler=command_ablation, out="results/ablation")
     add_backend_flags(ablation)
 

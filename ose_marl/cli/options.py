@@ -99,9 +99,16 @@ def _show(value: Any) -> str:
     return str(getattr(value, "name", value))
 
 
-def add_config_flags(parser: argparse.ArgumentParser, *, per_config: bool = True) -> None:
+def add_config_flags(
+    parser: argparse.ArgumentParser,
+    *,
+    per_config: bool = True,
+    study_sets: tuple[tuple[str, str], ...] = (),
+) -> None:
     """One flag per configuration field, grouped by section; ``per_config=False`` leaves out
-    the fields an experiment sets per configuration (algorithm, elimination on/off and start)."""
+    the fields an experiment sets per configuration (algorithm, elimination on/off and start),
+    ``study_sets`` the (section, field)s a study sets from flags of its own (so they are refused,
+    never accepted and dropped)."""
     parser.add_argument(
         "--config",
         metavar="FILE",
@@ -114,6 +121,8 @@ def add_config_flags(parser: argparse.ArgumentParser, *, per_config: bool = True
         instance = defaults if section == "training" else getattr(defaults, section)
         for item, kind in _config_fields(section, cls):
             if not per_config and (section, item.name) in PER_CONFIG_FIELDS:
+                continue
+            if (section, item.name) in study_sets:
                 continue
             default = getattr(instance, item.name)
             help_text = item.metadata["help"]
