@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib
 import logging
 import os
 import shutil
@@ -68,7 +69,7 @@ LOOPBACK = "127.0.0.1"
 TEMP_PREFIX = "ose-ray-"
 INSTALL_HINT = "pip install 'ose-marl[ray]'"
 #: The packages whose sources must be the same on the driver and every node.
-SOURCE_PACKAGES = ("ose_marl", "envs")
+SOURCE_PACKAGES = ("ose_marl", "ose_marl.envs")
 
 
 class ClusterError(ConnectionError):
@@ -79,7 +80,7 @@ def source_fingerprint() -> str:
     """A hash of every source file of ose-marl's packages: the same on every node or not."""
     digest = hashlib.sha256()
     for package in SOURCE_PACKAGES:
-        folder = Path(__import__(package).__file__).parent
+        folder = Path(importlib.import_module(package).__file__).parent
         for path in sorted(folder.glob("*.py")):
             digest.update(path.name.encode())
             digest.update(path.read_bytes())

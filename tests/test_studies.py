@@ -193,3 +193,18 @@ def test_scaling_holds_its_backend_over_the_study(tmp_path, monkeypatch):
     run_scaling(["corridor"], 2, out=tmp_path, readings={"spec": {}}, backend=Backend(),
                 progress=False)  # fmt: skip
     assert held == [True]
+
+
+def test_the_source_fingerprint_needs_no_top_level_envs(tmp_path):
+    """Regression: ray_backend hashed a top-level package ``envs``, importable only from the
+    repository's root since envs/ installs as ose_marl.envs: ``--backend ray`` run anywhere else
+    ended in ModuleNotFoundError."""
+    import subprocess
+    import sys
+
+    code = "from ose_marl.ray_backend import source_fingerprint; print(len(source_fingerprint()))"
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == "64\n"
