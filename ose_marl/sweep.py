@@ -340,6 +340,8 @@ def run_sweep(sweep: Sweep, runs: int | None = None, **options: Any):
     if options.get("out") is None:
         from ose_marl.experiment import run_experiment
 
+        if options.pop("record", None) is not None:
+            raise ValueError("record needs an output folder (out)")
         options.pop("out", None)
         return run_experiment(
             sweep.configs, runs, labels=sweep.labels, groups=sweep.groups, **options

@@ -208,3 +208,31 @@ def test_the_source_fingerprint_needs_no_top_level_envs(tmp_path):
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout == "64\n"
+
+
+def test_sweep_records_like_every_study(tmp_path, capsys):
+    grid = tmp_path / "grid.toml"
+    grid.write_text(
+        'runs = 3\nbaselines = true\n[base]\nepisodes = 3\nmap = "corridor"\n'
+        "[grid]\nelimination.initial_threshold = [8, 16]\n"
+    )
+    out = tmp_path / "out"
+    argv = ["sweep", grid, "--workers", "1", "--out", out, "--record", "--confidence", "0.95"]
+    assert main([str(arg) for arg in argv]) == 0
+    assert f"wrote the experiment recording {out / 'sweep.rrd'}" in capsys.readouterr().out
+    from ose_marl.viz import read_experiment
+
+    recorded = read_experiment(out / "sweep.rrd")
+    assert len(recorded.configs) == 3
+
+
+def test_a_recording_of_several_maps_is_refused_before_any_run(tmp_path):
+    configs = [TINY, TINY.override({"map": "paper"})]
+
+    class TwoMaps(Probe):
+        def labels(self):
+            return ["on corridor", "on paper"]
+
+    with pytest.raises(ValueError, match="--record draws one map"):
+        run_study(TwoMaps(configs), 2, out=tmp_path / "out", record="x.rrd")
+    assert not (tmp_path / "out").exists()

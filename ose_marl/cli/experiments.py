@@ -105,8 +105,11 @@ def command_sweep(args: argparse.Namespace) -> int:
     sweep = read_sweep(args.grid)
     runs = args.runs or sweep.runs or DEFAULT_RUNS
     out = args.out or f"results/sweep-{time.strftime('%Y%m%d-%H%M%S')}"
-    result = run_sweep(sweep, runs, out=out, force=args.force, **experiment_options(args))
+    record = "sweep.rrd" if args.record else None
+    options = experiment_options(args)
+    result = run_sweep(sweep, runs, out=out, force=args.force, record=record, **options)
     print_notes(result.notes)
+    _recorded(None if record is None else Path(out) / record)
     print(summary_table(result.summary, episodes=max(c.episodes for c in sweep.configs)))
     groups = len(set(sweep.groups))
     print(
@@ -276,6 +279,7 @@ def add_parsers(commands) -> None:
         out_help="output folder (default: a new folder results/sweep-<timestamp>)",
     )
     add_backend_flags(sweep)
+    add_record_flag(sweep, "sweep.rrd")
     sweep.set_defaults(handler=command_sweep)
 
     from ose_marl import scaling

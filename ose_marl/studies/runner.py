@@ -100,6 +100,11 @@ def run_study(
     )  # fmt: skip
     if record is not None and Path(record).name != record:
         raise ValueError(f"record={record!r}: the recording's file name, without a folder")
+    if record is not None and len({config.map.to_text() for config in configs}) > 1:
+        raise ValueError(
+            "--record draws one map, and these configurations run on several: record a study "
+            "of one map"
+        )
     out = Path(out)
     backend = backend if backend is not None else LocalBackend(workers)
     # The folder created, probed and held from before the first run to the last file; the
