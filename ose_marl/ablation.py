@@ -22,16 +22,20 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import polars as pl
 
+from ose_marl.backends import hold
 from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
-from ose_marl.experiment import run_experiment
+from ose_marl.folder import folder_lock
 from ose_marl.io import write_atomic_text, write_parquet_atomic
 from ose_marl.paper import variant
+from ose_marl.statistics import Statistics
+from ose_marl.studies import run_study
+from ose_marl.studies.experiment import Configurations
 
 #: The readings compared: name -> EliminationConfig overrides. "spec" is SPEC 3's decisions.
 READINGS: dict[str, dict[str, Any]] = {
@@ -65,13 +69,22 @@ class Setting:
     initial_threshold: float
     threshold_warmup: float
 
-    def elimination(self, start: int) -> EliminationConfig:
-        return EliminationConfig(
-            start=start,
-            initial_threshold=self.initial_threshold,
-            threshold_warmup=self.threshold_warmup,
-            **READINGS[self.reading],
-        )
+    def overrides(self, start: int) -> dict[str, Any]:
+        """The setting as dotted overrides of a base configuration (OSE on from ``start``): the
+        base's other elimination settings (``--mu``, ``--minimum``, ...) stay."""
+        reading = {f"elimination.{name}": value for name, value in READINGS[self.reading].items()}
+        return {
+            "elimination.enabled": True,
+            "elimination.start": start,
+            "elimination.initial_threshold": self.initial_threshold,
+            "elimination.threshold_warmup": self.threshold_warmup,
+            **reading,
+        }
+
+    def elimination(self, start: int, base: TrainConfig | None = None) -> EliminationConfig:
+        """The setting's elimination settings over ``base``'s (default: the defaults)."""
+        base = TrainConfig() if base is None else base
+        return base.override(self.overrides(start)).elimination
 
 
 def settings(
@@ -119,27 +132,42 @@ def run_ablation(
     """Run the study (module docstring) and write ``ablation.parquet``, ``ablation.md`` and
     ``ablation.png`` into ``out``; each phase's experiment is kept in ``out/selection`` and
     ``out/confirmation`` (so ``resume`` continues an interrupted study). ``options`` go to
-    :func:`ose_marl.experiment.run_experiment` (workers, engine, resume, force, confidence,
-    window, backend)."""
+    :func:`ose_marl.studies.runner.run_study` (workers, engine, resume, force,
+    statistics, backend, progress)."""
     began = time.perf_counter()
     base = TrainConfig() if base is None else base
     grid = settings() if grid is None else list(grid)
     if not grid:
         raise ValueError("the ablation grid is empty")
+    if not isinstance(runs, int) or isinstance(runs, bool) or runs < 2:
+        raise ValueError(
+            f"runs={runs!r} is out of range: the ablation's rule compares intervals, which need "
+            "an integer >= 2 runs per setting"
+        )
     out = Path(out)
     labelled: dict[str, Setting] = {}
     configs = []
     for algorithm in algorithms:
         configs.append(variant(base, algorithm, None))
         for setting in grid:
-            config = replace(
-                base,
-                learner=replace(base.learner, algorithm=algorithm),
-                elimination=setting.elimination(start),
-            )
+            config = base.override({"learner.algorithm": algorithm, **setting.overrides(start)})
+            if config.label in labelled:
+                raise ValueError(
+                    f"the ablation's settings {_name(labelled[config.label])} and "
+                    f"{_name(setting)} are the same configuration over the base's settings "
+                    f"({config.label}); leave one out of --readings or change the base"
+                )
             labelled[config.label] = setting
             configs.append(config)
-    selection = run_experiment(configs, runs, out=out / "selection", **options)
+    # One lock over the whole study (both phases and the report), held from before any run, and
+    # one backend over both phases.
+    with folder_lock(out), hold(options.get("backend")):
+        return _run_ablation(base, out, runs, configs, labelled, grid, algorithms, start, began,
+                             options)  # fmt: skip
+
+
+def _run_ablation(base, out, runs, configs, labelled, grid, algorithms, start, began, options):
+    selection = _phase(configs, runs, out / "selection", options)
     chosen = _select(selection.summary)
     held_out = []
     for algorithm in algorithms:
@@ -148,9 +176,7 @@ def run_ablation(
             picked = next(c for c in configs if c.label == winner)
             held_out += [variant(base, algorithm, None), picked]
     held_out = [config.with_seed(base.seed + runs) for config in held_out]
-    confirmation = (
-        run_experiment(held_out, runs, out=out / "confirmation", **options) if held_out else None
-    )
+    confirmation = _phase(held_out, runs, out / "confirmation", options) if held_out else None
     confirmed = {
         algorithm: confirmation is not None
         and chosen.get(algorithm) is not None
@@ -162,16 +188,25 @@ def run_ablation(
         phases.append(_with_settings(confirmation.summary, "confirmation", labelled))
     table = pl.concat(phases, how="vertical")
     write_parquet_atomic(table, out / "ablation.parquet")
-    confidence = options.get("confidence", 0.9)
+    confidence = (options.get("statistics") or Statistics()).confidence
     plot_ablation(table, out / "ablation.png", confidence=confidence)
     seconds = time.perf_counter() - began
     same = len({labelled[label] for label in chosen.values() if label is not None}) == 1
     markdown = ablation_markdown(
         table, chosen, confirmed, runs=runs, seed=base.seed, start=start, grid=grid,
-        confidence=confidence, seconds=seconds, same_winner=same,
+        confidence=confidence, seconds=seconds, same_winner=same, world=base.map.name,
     )  # fmt: skip
     write_atomic_text(out / "ablation.md", markdown)
     return AblationResult(table, chosen, confirmed, markdown, seconds)
+
+
+def _phase(configs: list[TrainConfig], runs: int, out: Path, options: dict[str, Any]):
+    """One phase's experiment, in its own folder, on the study runner."""
+    return run_study(Configurations(configs), runs, out=out, **options).experiment
+
+
+def _name(setting: Setting) -> str:
+    return f"{setting.reading} (I0={setting.initial_threshold:g}, h={setting.threshold_warmup:g})"
 
 
 def _select(summary: pl.DataFrame) -> dict[str, str | None]:
@@ -224,14 +259,16 @@ def ablation_markdown(
     confidence: float,
     seconds: float,
     same_winner: bool,
+    world: str = "paper",
 ) -> str:
-    """The report: the rule, the best settings per algorithm, the confirmation, the verdict."""
+    """The report: the rule, the best settings per algorithm, the confirmation, the verdict;
+    ``world``: the name of the map the study ran on."""
     from ose_marl.report import greek, text_table
 
     lines = [
         "# Ablation of OSE's readings",
         "",
-        f"{len(grid)} settings per algorithm (readings x I0 x h, p = {start}) on the paper "
+        f"{len(grid)} settings per algorithm (readings x I0 x h, p = {start}) on the {world} "
         f"map, {runs} runs each; {confidence:.0%} intervals; {seconds:.0f} s wall for this "
         "invocation (a resumed one reads finished configurations back).",
         "",

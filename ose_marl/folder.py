@@ -36,7 +36,7 @@ from typing import Any
 
 import polars as pl
 
-from ose_marl.config import TrainConfig
+from ose_marl.config import TrainConfig, flatten_settings
 from ose_marl.io import (
     ensure_folder,
     remove_stale_temporaries,
@@ -58,6 +58,24 @@ NO_FLOCK = (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS)
 def label_slug(label: str) -> str:
     """A configuration's file stem, from its label: ``OSE-Q(lambda) p=5`` -> ``ose-q-lambda-p5``."""
     return re.sub(r"[^a-z0-9]+", "-", label.lower().replace("p=", "p")).strip("-")
+
+
+#: Longest file name, in bytes, that common file systems take (ext4, xfs, btrfs, APFS, NTFS).
+MAX_FILE_NAME = 255
+#: The longest configuration file stem: its file name is ``<stem>.parquet``.
+MAX_SLUG = MAX_FILE_NAME - len(".parquet")
+
+
+def check_label_file_name(label: str, *, what: str = "configuration") -> None:
+    """Refuse a label whose file (``configs/<slug>.parquet``) would have too long a name: checked
+    before any run, since a run's results could not be saved under it."""
+    slug = label_slug(label)
+    if len(slug.encode()) > MAX_SLUG:
+        shown = label if len(label) <= 60 else label[:57] + "..."
+        raise ValueError(
+            f"{what} label {shown!r} is too long for a file name ({len(slug.encode())} bytes of "
+            f"file stem, at most {MAX_SLUG}): give fewer or shorter settings"
+        )
 
 
 def config_slug(config: TrainConfig) -> str:
@@ -166,7 +184,7 @@ _HELD: dict[Path, FolderLock] = {}
 @contextlib.contextmanager
 def folder_lock(folder: str | os.PathLike[str]) -> Iterator[FolderLock]:
     """Create ``folder`` if needed and hold its :class:`FolderLock` for the block. A process may
-    take a lock it already holds (``run_table1`` holds it around ``run_experiment``): the inner
+    take a lock it already holds (a study's runner holds it around ``run_experiment``): the inner
     block gets the same lock, and the outermost releases it."""
     folder = ensure_folder(folder)
     key = folder.resolve()
@@ -217,7 +235,7 @@ class ExperimentFolder:
 
     ``settings`` is what identifies the experiment (configurations, runs, ...): it is stored in
     ``experiment.json`` and compared on resume. ``extra_files`` are files a caller writes into
-    the folder beside the experiment's own (``run_table1``'s report), listed with them so that a
+    the folder beside the experiment's own (a study's report), listed with them so that a
     later ``force`` removes them too. ``labels`` name the configurations (default:
     ``TrainConfig.label``): the ``config`` column and the file names. ``notes`` collects what a
     user should be told (a corrupt file that will be re-run, a killed process's lock taken over).
@@ -399,13 +417,8 @@ def _difference(key: str, there: Any, here: Any) -> str:
     return f"{key}: {_short(there)} there, {_short(here)} now"
 
 
-def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
-    if not isinstance(data, dict):
-        return {prefix.rstrip("."): data}
-    flat: dict[str, Any] = {}
-    for key, value in data.items():
-        flat.update(_flatten(value, f"{prefix}{key}."))
-    return flat
+def _flatten(data: Any) -> dict[str, Any]:
+    return flatten_settings(data) if isinstance(data, dict) else {"": data}
 
 
 def _short(value: Any) -> str:

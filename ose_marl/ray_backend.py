@@ -1,7 +1,7 @@
 """Experiments on a Ray cluster: :class:`RayBackend` runs the local backend's tasks on Ray.
 
-The tasks are the ones :func:`ose_marl.backends.plan_tasks` makes for the process pool (a
-configuration, a chunk of its runs), each run by :func:`ose_marl.backends.run_task` in a Ray
+The tasks are the ones :func:`ose_marl.tasks.plan_tasks` makes for the process pool (a
+configuration, a chunk of its runs), each run by :func:`ose_marl.tasks.run_task` in a Ray
 worker; the results come back to this process, where the experiment runner writes the output
 folder exactly as with the local backend. A task's rows depend only on its configuration and run
 indices, so the files are byte-identical whatever the backend, the nodes or the retries.
@@ -47,7 +47,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from ose_marl.backends import Task, TaskResult, run_task
+from ose_marl.tasks import Task, TaskResult, run_task
 
 #: Times Ray runs a task again after its worker process or node died.
 MAX_RETRIES = 3
@@ -241,6 +241,8 @@ class RayBackend:
         self._owned_temp: str | None = None
         self._joined_own_session = False
         self._set_token = False  # whether this instance put its token in the environment
+        self._held = 0
+        """How many :meth:`held` blocks are open: while any is, :meth:`run` leaves Ray up."""
 
     def check(self) -> None:
         """Fail now, with one line, if Ray is missing or the address does not answer."""
@@ -276,7 +278,24 @@ class RayBackend:
             limit = self._workers if self.address is not None and self._workers else None
             self._run_tasks(tasks, limit or IN_FLIGHT_PER_CPU * cpus, gcs, on_result)
         finally:
-            self.close()
+            if not self._held:
+                self.close()
+
+    @contextlib.contextmanager
+    def held(self, *, start: bool = False) -> Iterator[RayBackend]:
+        """One connection over every :meth:`run` in the block (a study's many experiments):
+        Ray (a private instance, or the cluster joined) starts at the first run, or with
+        ``start`` now (so that no run's time includes it), and is left at the block's end, not
+        once per run."""
+        self._held += 1
+        try:
+            if start:
+                self._connect()
+            yield self
+        finally:
+            self._held -= 1
+            if not self._held:
+                self.close()
 
     def close(self) -> None:
         """Leave the cluster (a private instance is shut down and its files removed)."""

@@ -26,6 +26,10 @@ A field is named as in the configuration, ``section.field`` (``learner.alpha``,
 point's configuration is built, and so checked, before anything runs: an unknown field or a bad
 value is refused with its grid point.
 
+A sweep has at most :data:`MAX_POINTS` grid points (checked before any is built), its ``runs``
+at most :data:`ose_marl.tasks.MAX_RUNS` (as ``--runs``), and every label must fit a file
+name; a field is set either in ``[[points]]`` or in ``[grid]``, never in both.
+
 Baselines: a grid point with ``elimination.enabled = false`` is the baseline of the grid points
 that share all of its settings outside ``[elimination]`` (its *group*); each group is summarized
 on its own, so a variant's acceleration is relative to its own group's baseline, and a group may
@@ -40,16 +44,23 @@ A grid point's label, which names it in the tables and its file, is the configur
 
 from __future__ import annotations
 
-import difflib
 import itertools
+import math
 import os
-import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
+from ose_marl.config import (
+    EliminationConfig,
+    LearnerConfig,
+    TrainConfig,
+    flatten_settings,
+    read_settings_file,
+)
+from ose_marl.folder import check_label_file_name
+from ose_marl.tasks import MAX_RUNS
 
 #: The configuration sections a dotted name can start with.
 SECTIONS = {"learner": LearnerConfig, "elimination": EliminationConfig}
@@ -57,42 +68,29 @@ SECTIONS = {"learner": LearnerConfig, "elimination": EliminationConfig}
 SWEEP_KEYS = ("runs", "base", "grid", "points", "baselines")
 #: Settings that ``TrainConfig.label`` already shows, left out of the bracket of a label.
 IN_CONFIG_LABEL = ("learner.algorithm", "elimination.enabled", "elimination.start")
+#: Settings whose value is a table (a map as ``{name, text}``), kept whole in a grid.
+KEEP_WHOLE = ("map",)
 BASELINE_OVERRIDE = {"elimination.enabled": False}
 #: Runs per grid point when neither the sweep file nor the caller says.
 DEFAULT_RUNS = 20
+#: The most grid points one sweep may have (points x grid combinations, before baselines),
+#: checked before any is built: each is a configuration run ``runs`` times.
+MAX_POINTS = 10_000
 
 
 def field_names() -> list[str]:
     """Every settable field by its dotted name (``learner.alpha``, ``episodes``, ...)."""
-    names = [f"{section}.{f.name}" for section, cls in SECTIONS.items() for f in fields(cls)]
-    return names + [f.name for f in fields(TrainConfig) if f.name not in SECTIONS]
+    return TrainConfig.setting_names()
 
 
 def apply_overrides(base: TrainConfig, overrides: Mapping[str, Any]) -> TrainConfig:
-    """``base`` with each dotted-name field of ``overrides`` set (and checked by the config).
+    """``base`` with each dotted-name field of ``overrides`` set: :meth:`TrainConfig.override`.
 
     >>> config = apply_overrides(TrainConfig(), {"elimination.initial_threshold": 8})
     >>> config.elimination.initial_threshold
     8
     """
-    known = field_names()
-    given: dict[str, dict[str, Any]] = {"learner": {}, "elimination": {}, "training": {}}
-    for name, value in overrides.items():
-        if name not in known:
-            close = difflib.get_close_matches(name, known, n=1)
-            hint = f"did you mean {close[0]}?" if close else f"fields: {', '.join(known)}"
-            raise ValueError(f"unknown field {name!r} ({hint})")
-        section, dot, field = name.partition(".")
-        if dot:
-            given[section][field] = value
-        else:
-            given["training"][name] = tuple(value) if isinstance(value, list) else value
-    return replace(
-        base,
-        learner=replace(base.learner, **given["learner"]),
-        elimination=replace(base.elimination, **given["elimination"]),
-        **given["training"],
-    )
+    return base.override(overrides)
 
 
 def _show(value: Any) -> str:
@@ -190,6 +188,20 @@ def make_sweep(
                 f"{source}: grid field {name!r} must be a non-empty list of values, got {values!r}"
             )
     points = [dict(point) for point in points] if points else [{}]
+    size = len(points) * math.prod(len(values) for values in grid.values())
+    if size > MAX_POINTS:
+        counts = " x ".join(str(len(values)) for values in grid.values())
+        raise ValueError(
+            f"{source}: {size} grid points ({len(points)} point(s) x {counts or 1} grid values) "
+            f"is more than the {MAX_POINTS} a sweep may have: split it into several sweeps"
+        )
+    for number, point in enumerate(points, start=1):
+        both = [name for name in point if name in grid]
+        if both:
+            raise ValueError(
+                f"{source}: {', '.join(both)} is set both in [[points]] (point {number}) and in "
+                "[grid]: set each field in one of them"
+            )
     combos = [dict(zip(grid, values, strict=True)) for values in itertools.product(*grid.values())]
     expanded: list[tuple[dict[str, Any], TrainConfig]] = []
     for number, overrides in enumerate(({**p, **c} for p in points for c in combos), start=1):
@@ -246,25 +258,19 @@ def _grid_points(
                 )
             baselines[group] = number
         points.append(GridPoint(overrides, config, point_label(config, overrides), group))
-    labels = [point.label for point in points]
-    for number, label in enumerate(labels, start=1):
-        if labels.count(label) > 1:
-            other = labels.index(label) + 1
+    numbers: dict[str, int] = {}
+    for number, point in enumerate(points, start=1):
+        if point.label in numbers:
             raise ValueError(
-                f"{source}: grid points {other} and {number} have the same label {label!r}"
+                f"{source}: grid points {numbers[point.label]} and {number} have the same label "
+                f"{point.label!r}"
             )
+        numbers[point.label] = number
+        try:
+            check_label_file_name(point.label, what=f"grid point {number}'s")
+        except ValueError as error:
+            raise ValueError(f"{source}: {error}") from None
     return tuple(points)
-
-
-def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """TOML's dotted keys become nested tables: ``{"learner": {"alpha": [..]}}`` -> dotted."""
-    flat: dict[str, Any] = {}
-    for key, value in table.items():
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
 
 
 def sweep_from_dict(
@@ -297,12 +303,17 @@ def sweep_from_dict(
     if not isinstance(baselines, bool):
         raise ValueError(f"{source}: baselines must be true or false, got {baselines!r}")
     runs = data.get("runs")
-    if runs is not None and (not isinstance(runs, int) or isinstance(runs, bool) or runs < 1):
-        raise ValueError(f"{source}: runs={runs!r} is out of range: must be an integer >= 1")
+    if runs is not None and (
+        not isinstance(runs, int) or isinstance(runs, bool) or not 1 <= runs <= MAX_RUNS
+    ):
+        raise ValueError(
+            f"{source}: runs={runs!r} is out of range: must be an integer in [1, {MAX_RUNS}] "
+            "(as --runs)"
+        )
     return make_sweep(
         base,
-        grid=_flatten(grid),
-        points=[_flatten(point) for point in points],
+        grid=flatten_settings(grid, keep=KEEP_WHOLE),
+        points=[flatten_settings(point, keep=KEEP_WHOLE) for point in points],
         baselines=baselines,
         runs=runs,
         source=source,
@@ -313,24 +324,30 @@ def read_sweep(path: str | os.PathLike[str]) -> Sweep:
     """A sweep file (TOML), every grid point built and checked."""
     path = Path(path)
     source = f"sweep file {path}"
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
-    except FileNotFoundError:
-        raise ValueError(f"{source} does not exist (check the path)") from None
-    except IsADirectoryError:
-        raise ValueError(f"{source} is a directory (pass a .toml file)") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"{source} is not a UTF-8 text file") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ValueError(f"{source}: invalid TOML: {error}") from None
+    data = read_settings_file(path, source=source)
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: expected a table of settings, got {type(data).__name__}")
     return sweep_from_dict(data, source=source, root=path.parent)
 
 
 def run_sweep(sweep: Sweep, runs: int | None = None, **options: Any):
-    """:func:`ose_marl.experiment.run_experiment` of every grid point, ``runs`` times (default:
-    the sweep's, else 20), each group summarized with its own baseline; ``options`` go to
-    ``run_experiment`` (``out``, ``backend``, ``resume``, ...)."""
-    from ose_marl.experiment import run_experiment
-
+    """Every grid point ``runs`` times (default: the sweep's, else 20), each group summarized
+    with its own baseline, through the study runner
+    (:func:`ose_marl.studies.runner.run_study`); ``options`` go to it (``out``, ``backend``,
+    ``resume``, ``statistics``, ``record``, ...). Without ``out``, in memory only
+    (:func:`ose_marl.experiment.run_experiment`). Returns the experiment's result."""
     runs = runs if runs is not None else (sweep.runs or DEFAULT_RUNS)
-    return run_experiment(sweep.configs, runs, labels=sweep.labels, groups=sweep.groups, **options)
+    if options.get("out") is None:
+        from ose_marl.experiment import run_experiment
+
+        if options.pop("record", None) is not None:
+            raise ValueError("record needs an output folder (out)")
+        options.pop("out", None)
+        return run_experiment(
+            sweep.configs, runs, labels=sweep.labels, groups=sweep.groups, **options
+        )
+    from ose_marl.studies import run_study
+    from ose_marl.studies.experiment import Configurations
+
+    study = Configurations(sweep.configs, sweep.labels, sweep.groups)
+    return run_study(study, runs, **options).experiment

@@ -534,7 +534,9 @@ def test_a_viewer_that_does_not_answer_is_refused_before_training(
     ("kind", "reason"),
     [
         ("stalls", "it took no data for 5 s (Flush timed out - not all log messages were sent)"),
-        ("drops", "gRPC connection severed"),
+        # rerun's own wording depends on when it notices: "gRPC connection severed", or "gRPC
+        # connection is open, but flush still failed" when the drop comes during a flush.
+        ("drops", "gRPC connection "),
     ],
 )
 def test_a_viewer_that_stops_taking_the_run_is_reported_and_the_run_is_kept(

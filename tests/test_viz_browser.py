@@ -5,6 +5,8 @@ scale, the test checks from the screenshots that the views are drawn (not blank,
 screen, no crash) and that the time panel opens paused on the last episode; for a run also that a
 click on the episode scrubber moves the cursor there and it stays, for the run at scale that a
 click on a robot's tab replaces the aggregates with that robot's maps. The browser may only reach 127.0.0.1.
+The module makes every recording first, then starts one web viewer serving them all and one
+browser; each test opens its recording alone in a tab of its own.
 
 Screenshots land in the test's output folder; with ``OSE_MARL_UPDATE_SCREENSHOTS=1`` they are also
 copied into ``docs/`` (the pictures of ``docs/dashboard.md``). Without Chromium the test is
@@ -148,13 +150,13 @@ def web_view(files: list[Path]) -> Iterator[str]:
 
 
 class Page:
-    """The viewer in headless Chromium, allowed to reach 127.0.0.1 only."""
+    """The viewer in a new tab of the module's headless Chromium, allowed to reach 127.0.0.1
+    only. The tabs share the browser's cache, so the viewer's code loads from the server once."""
 
-    def __init__(self, playwright, chromium: Path, url: str, folder: Path) -> None:
+    def __init__(self, browser, url: str, folder: Path) -> None:
         self.latest = folder / "latest.png"
         """Every screenshot taken lands here too: the picture behind a failed check."""
-        self.browser = playwright.chromium.launch(executable_path=str(chromium), args=CHROMIUM_ARGS)
-        self.page = self.browser.new_page(viewport=VIEWPORT)
+        self.page = browser.new_page(viewport=VIEWPORT)
         self.page.route(
             "**/*",
             lambda route: (
@@ -195,6 +197,9 @@ class Page:
     def save(self, path: Path) -> None:
         path.write_bytes(self.png)
 
+    def close(self) -> None:
+        self.page.close()
+
     def text(self) -> str:
         return self.page.inner_text("body")
 
@@ -229,67 +234,102 @@ def playwright_instance():
 
 
 @pytest.fixture(scope="module")
-def full_run(tmp_path_factory) -> Path:
-    """A 100-episode run on the paper map, recorded as ``ose-marl train`` records it."""
-    path = tmp_path_factory.mktemp("browser") / "paper.rrd"
-    train(TrainConfig(episodes=100), recorder=RunRecorder(path))
-    return path
+def browser(playwright_instance, chromium):
+    """One headless Chromium for the module (each test opens its own tab)."""
+    browser = playwright_instance.chromium.launch(executable_path=str(chromium), args=CHROMIUM_ARGS)
+    yield browser
+    browser.close()
 
 
-def test_run_opens_paused_on_the_last_episode_and_a_click_stays(
-    chromium, playwright_instance, full_run, tmp_path
-):
-    with web_view([full_run]) as url:
-        page = Page(playwright_instance, chromium, url, tmp_path)
-        image = page.paused_at_the_end()
-        check_views_drawn(page, image, blank_allowed=0.1)
-        check_paused_on_the_last_episode(image)
-        keep(page, tmp_path, "dashboard.png")
-        # The complaint: in follow mode a click on the scrubber jumped back to the end.
-        _, end, _ = time_panel(image)
-        height = VIEWPORT["height"]
-        target = end - (end - VIEWPORT["width"] // 4) // 2
-        page.page.mouse.click(target, height - 40 + timeline_row(image))
-        image = page.settled()
-        time.sleep(SETTLE_SECONDS)
-        image = page.settled()
-        cursor, end_after, lit = time_panel(image)
-        assert not lit and abs(cursor - target) <= 8 and abs(end_after - end) <= 2
-        # The metrics tabs, each on its own axis: return, then threshold I(k).
-        for tab in ("return", "threshold"):
-            page.page.mouse.click(*TAB_POSITIONS[tab])
-            check_views_drawn(page, page.settled(), blank_allowed=0.1)
-            keep(page, tmp_path, f"dashboard-{tab}.png")
-        page.browser.close()
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory) -> dict[str, Path]:
+    """Every recording the module opens, made before its one web viewer starts."""
+    from ose_marl.viz import compare_recordings, read_experiment, record_experiment
+
+    folder = tmp_path_factory.mktemp("browser")
+    made = {"run": folder / "paper.rrd", "baseline": folder / "baseline.rrd"}
+    # A 100-episode run on the paper map, recorded as ``ose-marl train`` records it, and the
+    # same without elimination.
+    train(TrainConfig(episodes=100), recorder=RunRecorder(made["run"]))
+    no_elimination = TrainConfig(episodes=100, elimination=EliminationConfig(enabled=False))
+    train(no_elimination, recorder=RunRecorder(made["baseline"]))
+    made["comparison"] = compare_recordings(
+        [made["baseline"], made["run"]], folder / "comparison.rrd"
+    )
+    base = TrainConfig(episodes=60)
+    configs = [
+        replace(base, elimination=EliminationConfig(enabled=False)),
+        # low thresholds, so that some runs fail (7 of 30, and 1 of 30, with the fast engine)
+        replace(base, elimination=EliminationConfig(start=3, initial_threshold=16.0)),
+        replace(base, elimination=EliminationConfig(start=5, initial_threshold=20.0)),
+    ]
+    grid, agents, table, eliminated_at = trained_experiment(configs, runs=30)
+    made["experiment"] = record_experiment(
+        path=folder / "experiment.rrd",
+        grid=grid,
+        agents=agents,
+        table=table,
+        eliminated_at=eliminated_at,
+    )
+    assert sum(read_experiment(made["experiment"]).failed.values()) > 0, "no failed run to show"
+    made["many"] = folder / "many.rrd"
+    train(TrainConfig(episodes=5, map="maze-30x30-r10-s1"), recorder=RunRecorder(made["many"]))
+    return made
 
 
-def test_run_without_elimination_fills_its_panels(chromium, playwright_instance, tmp_path):
-    path = tmp_path / "baseline.rrd"
-    config = TrainConfig(episodes=100, elimination=EliminationConfig(enabled=False))
-    train(config, recorder=RunRecorder(path))
-    with web_view([path]) as url:
-        page = Page(playwright_instance, chromium, url, tmp_path)
-        image = page.paused_at_the_end()
-        check_views_drawn(page, image, blank_allowed=0.3)  # margins beside the square maps
-        check_paused_on_the_last_episode(image)
-        keep(page, tmp_path, "dashboard-no-elimination.png")
-        page.browser.close()
+@pytest.fixture(scope="module")
+def urls(recordings) -> Iterator[dict[str, str]]:
+    """One ``view --web`` of every recording; per recording the URL that opens it alone."""
+    with web_view(list(recordings.values())) as url:
+        page, query = url.split("?", 1)
+        sources = [part for part in query.split("&") if part.startswith("url=")]
+        assert len(sources) == len(recordings), url
+        yield {
+            name: f"{page}?{source}&renderer=webgl"
+            for name, source in zip(recordings, sources, strict=True)
+        }
 
 
-def test_comparison_shows_the_runs_side_by_side(chromium, playwright_instance, full_run, tmp_path):
-    from ose_marl.viz import compare_recordings
+def test_run_opens_paused_on_the_last_episode_and_a_click_stays(browser, urls, tmp_path):
+    page = Page(browser, urls["run"], tmp_path)
+    image = page.paused_at_the_end()
+    check_views_drawn(page, image, blank_allowed=0.1)
+    check_paused_on_the_last_episode(image)
+    keep(page, tmp_path, "dashboard.png")
+    # The complaint: in follow mode a click on the scrubber jumped back to the end.
+    _, end, _ = time_panel(image)
+    height = VIEWPORT["height"]
+    target = end - (end - VIEWPORT["width"] // 4) // 2
+    page.page.mouse.click(target, height - 40 + timeline_row(image))
+    image = page.settled()
+    time.sleep(SETTLE_SECONDS)
+    image = page.settled()
+    cursor, end_after, lit = time_panel(image)
+    assert not lit and abs(cursor - target) <= 8 and abs(end_after - end) <= 2
+    # The metrics tabs, each on its own axis: return, then threshold I(k).
+    for tab in ("return", "threshold"):
+        page.page.mouse.click(*TAB_POSITIONS[tab])
+        check_views_drawn(page, page.settled(), blank_allowed=0.1)
+        keep(page, tmp_path, f"dashboard-{tab}.png")
+    page.close()
 
-    baseline = tmp_path / "baseline.rrd"
-    config = TrainConfig(episodes=100, elimination=EliminationConfig(enabled=False))
-    train(config, recorder=RunRecorder(baseline))
-    comparison = compare_recordings([baseline, full_run], tmp_path / "comparison.rrd")
-    with web_view([comparison]) as url:
-        page = Page(playwright_instance, chromium, url, tmp_path)
-        image = page.paused_at_the_end()
-        check_views_drawn(page, image, blank_allowed=0.3)  # margins beside the square maps
-        check_paused_on_the_last_episode(image)
-        keep(page, tmp_path, "dashboard-compare.png")
-        page.browser.close()
+
+def test_run_without_elimination_fills_its_panels(browser, urls, tmp_path):
+    page = Page(browser, urls["baseline"], tmp_path)
+    image = page.paused_at_the_end()
+    check_views_drawn(page, image, blank_allowed=0.3)  # margins beside the square maps
+    check_paused_on_the_last_episode(image)
+    keep(page, tmp_path, "dashboard-no-elimination.png")
+    page.close()
+
+
+def test_comparison_shows_the_runs_side_by_side(browser, urls, tmp_path):
+    page = Page(browser, urls["comparison"], tmp_path)
+    image = page.paused_at_the_end()
+    check_views_drawn(page, image, blank_allowed=0.3)  # margins beside the square maps
+    check_paused_on_the_last_episode(image)
+    keep(page, tmp_path, "dashboard-compare.png")
+    page.close()
 
 
 class EliminationWatcher:
@@ -319,6 +359,7 @@ def trained_experiment(configs: list[TrainConfig], runs: int):
     import polars as pl
 
     from ose_marl.envs.maps import shortest_paths
+    from ose_marl.metrics import walled_off
     from ose_marl.tables import EXPERIMENT_SCHEMA
 
     frames, eliminated_at = [], {}
@@ -328,8 +369,18 @@ def trained_experiment(configs: list[TrainConfig], runs: int):
             watcher = EliminationWatcher()
             result = train(config.with_seed(config.seed + run), recorder=watcher)
             start = config.elimination.start if config.elimination.enabled else None
+            # SPEC 4.2 on the run's last episode, as run_task adds it; null on the others.
+            walled = walled_off(config.map, (watcher.eliminated_at > 0)[None])[0]
+            robots = [f"robot_{i}" for i in range(config.map.n_robots)]
             frames.append(
                 result.table.with_columns(
+                    pl.when(pl.col("episode") == config.episodes)
+                    .then(
+                        pl.col("robot").replace_strict(
+                            robots, walled.tolist(), return_dtype=pl.Boolean
+                        )
+                    )
+                    .alias("walled_off"),
                     pl.lit(config.label).alias("config"),
                     pl.lit(config.learner.algorithm).alias("algorithm"),
                     pl.lit(start, pl.Int64).alias("elimination_start"),
@@ -351,53 +402,29 @@ def trained_experiment(configs: list[TrainConfig], runs: int):
     return watcher.grid, watcher.agents, table, eliminated_at
 
 
-def test_experiment_shows_where_elimination_cuts(chromium, playwright_instance, tmp_path):
-    from ose_marl.viz import read_experiment, record_experiment
-
-    base = TrainConfig(episodes=60)
-    configs = [
-        replace(base, elimination=EliminationConfig(enabled=False)),
-        # low thresholds, so that some runs fail (7 of 30, and 1 of 30, with the fast engine)
-        replace(base, elimination=EliminationConfig(start=3, initial_threshold=16.0)),
-        replace(base, elimination=EliminationConfig(start=5, initial_threshold=20.0)),
-    ]
-    grid, agents, table, eliminated_at = trained_experiment(configs, runs=30)
-    path = record_experiment(
-        path=tmp_path / "experiment.rrd",
-        grid=grid,
-        agents=agents,
-        table=table,
-        eliminated_at=eliminated_at,
-    )
-    assert sum(read_experiment(path).failed.values()) > 0, "no failed run to show"
-    with web_view([path]) as url:
-        page = Page(playwright_instance, chromium, url, tmp_path)
-        image = page.paused_at_the_end()
-        check_views_drawn(page, image, blank_allowed=0.15)
-        check_paused_on_the_last_episode(image)
-        keep(page, tmp_path, "dashboard-experiment.png")
-        page.browser.close()
+def test_experiment_shows_where_elimination_cuts(browser, urls, tmp_path):
+    page = Page(browser, urls["experiment"], tmp_path)
+    image = page.paused_at_the_end()
+    check_views_drawn(page, image, blank_allowed=0.15)
+    check_paused_on_the_last_episode(image)
+    keep(page, tmp_path, "dashboard-experiment.png")
+    page.close()
 
 
 #: Where the tab of robot_0 sits in a run at scale's tab bar, at :data:`VIEWPORT`'s size.
 ROBOT_0_TAB = (130, 50)
 
 
-def test_many_robots_open_on_the_aggregates_and_a_tab_shows_one_robot(
-    chromium, playwright_instance, tmp_path
-):
-    path = tmp_path / "many.rrd"
-    train(TrainConfig(episodes=5, map="maze-30x30-r10-s1"), recorder=RunRecorder(path))
-    with web_view([path]) as url:
-        page = Page(playwright_instance, chromium, url, tmp_path)
-        overview = page.paused_at_the_end()
-        check_views_drawn(page, overview, blank_allowed=0.3)  # margins beside the square maps
-        check_paused_on_the_last_episode(overview)
-        page.page.mouse.click(*ROBOT_0_TAB)
-        robot = page.settled()
-        check_views_drawn(page, robot, blank_allowed=0.3)
-        # the left side now holds robot_0's three maps and curves, not the two aggregates
-        left = (slice(80, -60), slice(0, VIEWPORT["width"] * 3 // 5))
-        changed = np.abs(robot[left] - overview[left]).sum(axis=2) > 30
-        assert changed.mean() > 0.2, "the robot's tab did not replace the aggregates"
-        page.browser.close()
+def test_many_robots_open_on_the_aggregates_and_a_tab_shows_one_robot(browser, urls, tmp_path):
+    page = Page(browser, urls["many"], tmp_path)
+    overview = page.paused_at_the_end()
+    check_views_drawn(page, overview, blank_allowed=0.3)  # margins beside the square maps
+    check_paused_on_the_last_episode(overview)
+    page.page.mouse.click(*ROBOT_0_TAB)
+    robot = page.settled()
+    check_views_drawn(page, robot, blank_allowed=0.3)
+    # the left side now holds robot_0's three maps and curves, not the two aggregates
+    left = (slice(80, -60), slice(0, VIEWPORT["width"] * 3 // 5))
+    changed = np.abs(robot[left] - overview[left]).sum(axis=2) > 30
+    assert changed.mean() > 0.2, "the robot's tab did not replace the aggregates"
+    page.close()

@@ -28,11 +28,13 @@ from ose_marl.cli.options import (
     start_or_none,
 )
 from ose_marl.config import ALGORITHMS, TrainConfig
-from ose_marl.experiment import run_experiment, run_table1
-from ose_marl.metrics import CONFIDENCE
 from ose_marl.paper import PAPER_STARTS, variant
 from ose_marl.report import summary_table
+from ose_marl.statistics import CONFIDENCE, Statistics
+from ose_marl.studies import run_study
+from ose_marl.studies.experiment import Configurations
 from ose_marl.sweep import DEFAULT_RUNS, read_sweep, run_sweep
+from ose_marl.tasks import MAX_RUNS
 
 
 def command_experiment(args: argparse.Namespace) -> int:
@@ -45,13 +47,13 @@ def command_experiment(args: argparse.Namespace) -> int:
         for start in args.elimination_starts
     ]
     out = args.out or f"results/experiment-{time.strftime('%Y%m%d-%H%M%S')}"
-    result = run_experiment(
-        configs, args.runs, out=out, force=args.force, keep_eliminations=args.record,
-        **experiment_options(args),
+    study = run_study(
+        Configurations(configs), args.runs, out=out, force=args.force,
+        record="experiment.rrd" if args.record else None, **experiment_options(args),
     )  # fmt: skip
+    result = study.experiment
     print_notes(result.notes)
-    if args.record:
-        _record_experiment(result, configs, Path(out) / "experiment.rrd")
+    _recorded(study.recording)
     print(summary_table(result.summary, episodes=base.episodes))
     print(
         f"\n{len(configs)} configurations x {args.runs} runs (run i: seed {base.seed} + i) "
@@ -62,23 +64,19 @@ def command_experiment(args: argparse.Namespace) -> int:
 
 
 def command_table1(args: argparse.Namespace) -> int:
-    result = run_table1(
-        build_config(args),
+    from ose_marl.studies.paper import Table1
+
+    result = run_study(
+        Table1(build_config(args)),
         args.runs,
         out=args.out,
-        rel_tol=args.rel_tol,
-        abs_tol=args.abs_tol,
         force=args.force,
-        keep_eliminations=args.record,
+        record="table1.rrd" if args.record else None,
         **experiment_options(args),
     )
-    print_notes(result.experiment.notes)
-    if args.record:
-        base = build_config(args)
-        from ose_marl.paper import paper_protocol
-
-        _record_experiment(result.experiment, paper_protocol(base), Path(args.out) / "table1.rrd")
-    print(result.markdown)
+    print_notes(result.notes)
+    _recorded(result.recording)
+    print(result.report)
     print(
         f"wrote {args.out}/: episodes.parquet, summary.parquet, table1.md, figure6.png, "
         "delta.png, config.json (and experiment.json, configs/)"
@@ -110,8 +108,11 @@ def command_sweep(args: argparse.Namespace) -> int:
     sweep = read_sweep(args.grid)
     runs = args.runs or sweep.runs or DEFAULT_RUNS
     out = args.out or f"results/sweep-{time.strftime('%Y%m%d-%H%M%S')}"
-    result = run_sweep(sweep, runs, out=out, force=args.force, **experiment_options(args))
+    record = "sweep.rrd" if args.record else None
+    options = experiment_options(args)
+    result = run_sweep(sweep, runs, out=out, force=args.force, record=record, **options)
     print_notes(result.notes)
+    _recorded(None if record is None else Path(out) / record)
     print(summary_table(result.summary, episodes=max(c.episodes for c in sweep.configs)))
     groups = len(set(sweep.groups))
     print(
@@ -123,6 +124,7 @@ def command_sweep(args: argparse.Namespace) -> int:
 
 
 def command_scaling(args: argparse.Namespace) -> int:
+    from ose_marl import scaling
     from ose_marl.scaling import READINGS, parse_reading, run_scaling
 
     readings = dict(parse_reading(text) for text in args.reading) if args.reading else READINGS
@@ -133,7 +135,7 @@ def command_scaling(args: argparse.Namespace) -> int:
         readings=readings,
         base=TrainConfig(seed=args.seed),
         force=args.force,
-        confidence=args.confidence,
+        statistics=Statistics(window=scaling.WINDOW, confidence=args.confidence),
         backend=backend_from_args(args),
         workers=args.workers,
         engine=args.engine,
@@ -143,19 +145,9 @@ def command_scaling(args: argparse.Namespace) -> int:
     return 0
 
 
-def _record_experiment(result, configs: list[TrainConfig], path: Path) -> None:
-    """The experiment recording (``--record``): elimination across runs, per configuration."""
-    from ose_marl import viz
-
-    world = configs[0].map
-    viz.record_experiment(
-        path=path,
-        grid=world.cell_grid(),
-        agents=tuple(f"robot_{i}" for i in range(world.n_robots)),
-        table=result.table,
-        eliminated_at=result.eliminated_at,
-    )
-    print(f"wrote the experiment recording {path}; open it with: {PROG} view {path}")
+def _recorded(recording: Path | None) -> None:
+    if recording is not None:
+        print(f"wrote the experiment recording {recording}; open it with: {PROG} view {recording}")
 
 
 def add_parsers(commands) -> None:
@@ -264,7 +256,12 @@ def add_parsers(commands) -> None:
         default=study.ELIMINATION_START,
         help=f"elimination start p of every setting (default: {study.ELIMINATION_START})",
     )
-    add_config_flags(ablation, per_config=False)
+    # I0 and h are the grid's (--initial-thresholds, --threshold-warmups): no flag of their own.
+    add_config_flags(
+        ablation,
+        per_config=False,
+        study_sets=(("elimination", "initial_threshold"), ("elimination", "threshold_warmup")),
+    )
     ablation.set_defaults(handler=command_ablation, out="results/ablation")
     add_backend_flags(ablation)
 
@@ -285,6 +282,7 @@ def add_parsers(commands) -> None:
         out_help="output folder (default: a new folder results/sweep-<timestamp>)",
     )
     add_backend_flags(sweep)
+    add_record_flag(sweep, "sweep.rrd")
     sweep.set_defaults(handler=command_sweep)
 
     from ose_marl import scaling
@@ -305,7 +303,7 @@ def add_parsers(commands) -> None:
     )
     study_parser.add_argument(
         "--runs",
-        type=bounded_int(2, 1_000_000),
+        type=bounded_int(2, MAX_RUNS),
         default=scaling.RUNS,
         help="runs per configuration and map; run i uses seed --seed + i (default: "
         f"{scaling.RUNS})",

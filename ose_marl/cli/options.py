@@ -8,12 +8,22 @@ import argparse
 import sys
 import typing
 from collections.abc import Callable
-from dataclasses import fields, replace
+from dataclasses import fields
 from typing import Any
 
 from ose_marl.backends import BACKENDS, ENGINES, Backend, LocalBackend, make_backend
 from ose_marl.config import MAX_EPISODES, EliminationConfig, LearnerConfig, TrainConfig
-from ose_marl.metrics import CONFIDENCE, WINDOW
+from ose_marl.statistics import (
+    ABS_TOL,
+    BOOTSTRAP_SEED,
+    CONFIDENCE,
+    MAX_RESAMPLES,
+    REL_TOL,
+    RESAMPLES,
+    WINDOW,
+    Statistics,
+)
+from ose_marl.tasks import MAX_RUNS
 
 PROG = "ose-marl"
 #: Exit status of a user mistake (argparse's own), of Ctrl-C (128 + SIGINT) and of a closed
@@ -89,9 +99,16 @@ def _show(value: Any) -> str:
     return str(getattr(value, "name", value))
 
 
-def add_config_flags(parser: argparse.ArgumentParser, *, per_config: bool = True) -> None:
+def add_config_flags(
+    parser: argparse.ArgumentParser,
+    *,
+    per_config: bool = True,
+    study_sets: tuple[tuple[str, str], ...] = (),
+) -> None:
     """One flag per configuration field, grouped by section; ``per_config=False`` leaves out
-    the fields an experiment sets per configuration (algorithm, elimination on/off and start)."""
+    the fields an experiment sets per configuration (algorithm, elimination on/off and start),
+    ``study_sets`` the (section, field)s a study sets from flags of its own (so they are refused,
+    never accepted and dropped)."""
     parser.add_argument(
         "--config",
         metavar="FILE",
@@ -104,6 +121,8 @@ def add_config_flags(parser: argparse.ArgumentParser, *, per_config: bool = True
         instance = defaults if section == "training" else getattr(defaults, section)
         for item, kind in _config_fields(section, cls):
             if not per_config and (section, item.name) in PER_CONFIG_FIELDS:
+                continue
+            if (section, item.name) in study_sets:
                 continue
             default = getattr(instance, item.name)
             help_text = item.metadata["help"]
@@ -127,19 +146,16 @@ def add_config_flags(parser: argparse.ArgumentParser, *, per_config: bool = True
 
 
 def build_config(args: argparse.Namespace) -> TrainConfig:
-    """The ``--config`` file (or the defaults) with every explicitly given flag applied."""
+    """The ``--config`` file (or the defaults) with every explicitly given flag applied, through
+    :meth:`TrainConfig.override` (a flag's ``dest`` is its field's dotted name)."""
     base = TrainConfig.from_file(args.config) if args.config else TrainConfig()
-    given: dict[str, dict[str, Any]] = {section: {} for section, _ in SECTIONS}
+    sections = {section for section, _ in SECTIONS}
+    given: dict[str, Any] = {}
     for dest, value in vars(args).items():
         section, dot, name = dest.partition(".")
-        if dot and section in given:
-            given[section][name] = value
-    return replace(
-        base,
-        learner=replace(base.learner, **given["learner"]),
-        elimination=replace(base.elimination, **given["elimination"]),
-        **given["training"],
-    )
+        if dot and section in sections:
+            given[name if section == "training" else dest] = value
+    return base.override(given)
 
 
 def check_starts(
@@ -261,9 +277,22 @@ def experiment_options(args: argparse.Namespace) -> dict[str, Any]:
         "workers": args.workers,
         "engine": args.engine,
         "resume": args.resume,
-        "window": window,
-        "confidence": args.confidence,
+        "statistics": statistics_from_args(args),
     }
+
+
+def statistics_from_args(args: argparse.Namespace) -> Statistics:
+    """The one :class:`~ose_marl.statistics.Statistics` of a command, from its statistics flags
+    (a command without a flag, such as ``--rel-tol`` outside ``table1``, has its default)."""
+    return Statistics(
+        # --window's default is None, so that a value given can be checked against --episodes.
+        window=WINDOW if getattr(args, "window", None) is None else args.window,
+        confidence=getattr(args, "confidence", CONFIDENCE),
+        rel_tol=getattr(args, "rel_tol", REL_TOL),
+        abs_tol=getattr(args, "abs_tol", ABS_TOL),
+        resamples=getattr(args, "resamples", RESAMPLES),
+        seed=getattr(args, "bootstrap_seed", BOOTSTRAP_SEED),
+    )
 
 
 def print_notes(notes: list[str]) -> None:
@@ -300,7 +329,7 @@ def add_experiment_flags(
     group = parser.add_argument_group("experiment")
     group.add_argument(
         "--runs",
-        type=bounded_int(1, 1_000_000),
+        type=bounded_int(1, MAX_RUNS),
         default=runs,
         help="independent runs per configuration; run i uses seed --seed + i "
         f"(default: {runs_help or runs})",
@@ -332,8 +361,10 @@ def add_experiment_flags(
         "--confidence",
         type=confidence_level,
         default=CONFIDENCE,
-        help=f"confidence level of every interval in the summary (default: {CONFIDENCE})",
+        help="confidence level of every interval in the summary, the reports and the "
+        f"recording (default: {CONFIDENCE})",
     )
+    add_bootstrap_flags(statistics)
     exclusive = group.add_mutually_exclusive_group()
     exclusive.add_argument(
         "--resume",
@@ -344,6 +375,23 @@ def add_experiment_flags(
         "--force",
         action="store_true",
         help="start over in a non-empty --out, removing the files the experiment wrote",
+    )
+
+
+def add_bootstrap_flags(group) -> None:
+    """``--resamples`` and ``--bootstrap-seed``, of every interval's percentile bootstrap."""
+    group.add_argument(
+        "--resamples",
+        type=bounded_int(1, MAX_RESAMPLES),
+        default=RESAMPLES,
+        help=f"resamples of every percentile bootstrap (default: {RESAMPLES})",
+    )
+    group.add_argument(
+        "--bootstrap-seed",
+        type=bounded_int(0, 2**63 - 1),
+        default=BOOTSTRAP_SEED,
+        help="seed of the bootstrap's generator; the same input gives the same interval "
+        f"(default: {BOOTSTRAP_SEED})",
     )
 
 
