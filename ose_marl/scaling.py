@@ -36,6 +36,7 @@ the paper's claim would be that size is what it needs.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
@@ -51,7 +52,7 @@ from ose_marl.backends import hold
 from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
 from ose_marl.envs.maps import GridMap, load_map, reachable_from_goal
 from ose_marl.experiment import run_experiment
-from ose_marl.folder import folder_lock
+from ose_marl.folder import folder_lock, label_slug
 from ose_marl.io import write_atomic_text, write_parquet_atomic
 from ose_marl.metrics import bootstrap_interval, run_excess, summarize
 from ose_marl.statistics import Statistics
@@ -80,6 +81,11 @@ READINGS: dict[str, dict[str, Any]] = {
 }
 #: What the study writes into its folder.
 FILES = ("scaling.parquet", "scaling.md", "scaling.png")
+#: Every configuration's experiment, in ``runs/<rung>-<map>/<configuration>/``, with what it
+#: measured (its wall time, the share of free cells eliminated) in :data:`MEASURES_FILE`, so
+#: that ``resume`` continues a killed study with the files of an uninterrupted one.
+RUNS_DIR = "runs"
+MEASURES_FILE = "scaling-config.json"
 
 #: scaling.parquet: one row per (rung, configuration).
 SCALING_SCHEMA: dict[str, pl.DataType] = {
@@ -222,17 +228,21 @@ def run_scaling(
     readings: Mapping[str, Mapping[str, Any]] | None = None,
     base: TrainConfig | None = None,
     force: bool = False,
+    resume: bool = False,
     statistics: Statistics | None = None,
     **options: Any,
 ) -> ScalingResult:
     """Run the study (module docstring) and write :data:`FILES` into ``out``.
 
-    Every configuration is one :func:`ose_marl.experiment.run_experiment` (timed on its own);
-    run i of every configuration on every rung uses the seed ``base.seed + i``, so OSE and its
-    baseline are paired. ``options`` go to ``run_experiment`` (``backend``, ``workers``,
-    ``engine``, ``progress``). ``out`` is created, probed and locked
-    (:func:`ose_marl.folder.folder_lock`) before any run; the study's files are written once
-    every rung has run; an existing study in ``out`` is refused unless ``force``.
+    Every configuration is one :func:`ose_marl.experiment.run_experiment` (timed on its own)
+    into its own folder under ``out/runs`` (:data:`RUNS_DIR`); run i of every configuration on
+    every rung uses the seed ``base.seed + i``, so OSE and its baseline are paired. ``options``
+    go to ``run_experiment`` (``backend``, ``workers``, ``engine``, ``progress``). ``out`` is
+    created, probed and locked (:func:`ose_marl.folder.folder_lock`) before any run; the
+    study's files are written once every rung has run; an existing study in ``out`` is refused
+    unless ``force`` (start over) or ``resume`` (finished configurations are read back, with
+    the wall time and eliminated share they measured: the files are those of an uninterrupted
+    run).
     """
     began = time.perf_counter()
     base = TrainConfig() if base is None else base
@@ -243,23 +253,28 @@ def run_scaling(
             f"W = {WINDOW} on every rung"
         )
     confidence = statistics.confidence
+    if force and resume:
+        raise ValueError("resume and force exclude each other: resume continues, force starts over")
     readings = dict(READINGS if readings is None else readings)
     worlds = [load_map(world) for world in ladder]
     _check_arguments(worlds, runs, readings)
     out = Path(out)
     # The folder is created, probed and locked before any run, and held until the last file.
     with folder_lock(out):
-        existing = [name for name in FILES if (out / name).exists()]
-        if existing and not force:
+        existing = [name for name in (*FILES, RUNS_DIR) if (out / name).exists()]
+        if existing and not (force or resume):
             raise FileExistsError(
-                f"{out} already holds a scaling study ({', '.join(existing)}); pass --force to "
-                "replace it, or choose another --out"
+                f"{out} already holds a scaling study ({', '.join(existing)}); pass --resume to "
+                "continue it, --force to replace it, or choose another --out"
             )
         rows = []
         # One Ray instance for the whole study, started before the first configuration's clock.
         with hold(options.get("backend"), start=True):
             for rung, world in enumerate(worlds):
-                rows += _run_rung(rung, world, base, readings, runs, statistics, options)
+                rows += _run_rung(
+                    rung, world, base, readings, runs, statistics, options, out=out,
+                    resume=resume,
+                )  # fmt: skip
         table = pl.DataFrame(rows, schema=SCALING_SCHEMA, orient="row")
         seconds = time.perf_counter() - began
         markdown = scaling_markdown(
@@ -291,23 +306,51 @@ def _check_arguments(worlds: list[GridMap], runs: int, readings: dict) -> None:
         raise ValueError("two readings give the same OSE settings; give each one once")
 
 
-def _run_rung(rung, world, base, readings, runs, statistics, options) -> list[dict[str, Any]]:
-    """One rung: every configuration's runs, then their summary and the study's columns."""
+def _read_measures(folder: Path) -> dict[str, Any] | None:
+    """What a finished configuration measured (its wall time and eliminated share), or None
+    where it has not finished (then it runs again, from the start)."""
+    try:
+        measured = json.loads((folder / MEASURES_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(measured, dict) or set(measured) != {"wall_seconds", "eliminated"}:
+        return None
+    return measured
+
+
+def _run_rung(
+    rung, world, base, readings, runs, statistics, options, *, out: Path, resume: bool
+) -> list[dict[str, Any]]:
+    """One rung: every configuration's runs (each an experiment in its own folder under
+    ``out/runs``, so a killed study resumes), then their summary and the study's columns."""
     free = reachable_from_goal(world.obstacle, world.goal).reshape(-1)
     tables, walls, eliminated, reading_of = [], {}, {}, {}
     for config, reading in rung_configs(world, base, readings):
-        started = time.perf_counter()
-        result = run_experiment(
-            [config], runs, out=None, statistics=statistics,
-            keep_eliminations=config.elimination.enabled, **options,
-        )  # fmt: skip
-        walls[config.label] = time.perf_counter() - started
+        folder = out / RUNS_DIR / f"{rung}-{label_slug(world.name)}" / label_slug(config.label)
+        measured = _read_measures(folder) if resume else None
+        if measured is not None:  # finished before: its runs read back, nothing runs again
+            result = run_experiment(
+                [config], runs, out=folder, statistics=statistics, resume=True,
+                extra_files=(MEASURES_FILE,), **options,
+            )  # fmt: skip
+        else:
+            started = time.perf_counter()
+            result = run_experiment(
+                [config], runs, out=folder, statistics=statistics, force=True,
+                keep_eliminations=config.elimination.enabled, extra_files=(MEASURES_FILE,),
+                **options,
+            )  # fmt: skip
+            measured = {"wall_seconds": time.perf_counter() - started, "eliminated": None}
+            if config.elimination.enabled:
+                # (runs, robots, states) -> each robot's share of the free cells, then the mean.
+                mask = result.eliminated_at[config.label][..., free] > 0
+                measured["eliminated"] = float(mask.sum(axis=-1).mean() / free.sum())
+            write_atomic_text(folder / MEASURES_FILE, json.dumps(measured) + "\n")
+        walls[config.label] = measured["wall_seconds"]
         tables.append(result.table)
         reading_of[config.label] = reading
         if config.elimination.enabled:
-            # (runs, robots, states) -> each robot's share of the free cells, then the mean.
-            mask = result.eliminated_at[config.label][..., free] > 0
-            eliminated[config.label] = float(mask.sum(axis=-1).mean() / free.sum())
+            eliminated[config.label] = measured["eliminated"]
     episodes = pl.concat(tables)
     summary = summarize(episodes, statistics=statistics)
     rule = rung_config(world, base)

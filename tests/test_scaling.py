@@ -115,7 +115,8 @@ def test_relative_delta_refuses_runs_of_other_seeds():
 def test_the_study_writes_one_row_per_rung_and_configuration(study):
     table = study.table
     assert dict(table.schema) == SCALING_SCHEMA
-    assert sorted(path.name for path in study.out.iterdir()) == sorted(FILES)
+    # runs/: every configuration's experiment, so that a killed study resumes (issue 18).
+    assert sorted(path.name for path in study.out.iterdir()) == sorted([*FILES, "runs"])
     assert pl.read_parquet(study.out / "scaling.parquet").equals(table)
     assert table.select("map", "config", "reading").rows() == [
         ("paper", "Q(lambda)", None),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
@@ -158,3 +159,42 @@ def test_a_label_too_long_for_a_file_name_is_refused_before_any_run(tmp_path, mo
     with pytest.raises(ValueError, match=r"is too long for a file name"):
         run_experiment([TINY.override(point)], 2, out=tmp_path / "x")
     assert not (tmp_path / "x").exists()
+
+
+def test_a_killed_scaling_study_resumes_with_the_files_of_an_uninterrupted_one(tmp_path,
+                                                                               monkeypatch):  # fmt: skip
+    """Regression: scaling ran with out=None, so a killed study started over."""
+    import polars as pl
+
+    import ose_marl.scaling as scaling
+
+    ladder, readings = ("corridor", "open-6x6-r2-s0"), {"spec": {}}
+    whole = run_scaling(ladder, 2, out=tmp_path / "whole", readings=readings, workers=1,
+                        progress=False)  # fmt: skip
+    real, calls, kills = scaling.run_experiment, [], [4]
+
+    def killed_at_the_fourth(*args, **kwargs):
+        calls.append(kwargs.get("resume", False))
+        if len(calls) in kills:
+            kills.clear()
+            raise RunStarted  # as a kill: the study ends in the fourth configuration
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(scaling, "run_experiment", killed_at_the_fourth)
+    out = tmp_path / "killed"
+    with pytest.raises(RunStarted):
+        run_scaling(ladder, 2, out=out, readings=readings, workers=1, progress=False)
+    with pytest.raises(FileExistsError, match="pass --resume to continue it"):
+        run_scaling(ladder, 2, out=out, readings=readings, workers=1, progress=False)
+    first = {path.parent.name: json.loads(path.read_text())
+             for path in sorted(out.glob("runs/*/*/scaling-config.json"))}  # fmt: skip
+    assert len(first) == 3
+    calls.clear()
+    resumed = run_scaling(ladder, 2, out=out, readings=readings, workers=1, progress=False,
+                          resume=True)  # fmt: skip
+    assert calls == [True, True, True, False, False, False, False, False]  # 3 read back, 5 run
+    columns = [name for name in whole.table.columns if name != "wall_seconds"]
+    assert resumed.table.select(columns).equals(whole.table.select(columns))
+    walls = resumed.table["wall_seconds"].to_list()
+    assert sorted(walls[:3]) == sorted(measured["wall_seconds"] for measured in first.values())
+    assert pl.read_parquet(out / "scaling.parquet").equals(resumed.table)

@@ -132,6 +132,7 @@ def command_scaling(args: argparse.Namespace) -> int:
         readings=readings,
         base=TrainConfig(seed=args.seed),
         force=args.force,
+        resume=args.resume,
         statistics=Statistics(window=scaling.WINDOW, confidence=args.confidence),
         backend=backend_from_args(args),
         workers=args.workers,
@@ -334,8 +335,14 @@ def add_parsers(commands) -> None:
     study_parser.add_argument(
         "--engine", choices=ENGINES, default="fast", help="fast or pettingzoo (default: fast)"
     )
-    study_parser.add_argument(
+    exclusive = study_parser.add_mutually_exclusive_group()
+    exclusive.add_argument(
         "--force", action="store_true", help="replace a scaling study already in --out"
+    )
+    exclusive.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the scaling study in --out: finished configurations are kept",
     )
     study_parser.set_defaults(handler=command_scaling)
     add_backend_flags(study_parser)
