@@ -40,7 +40,7 @@ from ose_marl.viz.reader import (
     read_recording,
     written_by,
 )
-from ose_marl.viz.style import ELIMINATED, ELIMINATED_OBSTACLE
+from ose_marl.viz.style import ELIMINATED, ELIMINATED_CLASSES, ELIMINATED_OBSTACLE, FILLED
 
 STREAM_HINT = "stream a training run into it with: ose-marl train --connect {url}"
 #: The summary's table over all robots has about this many rows (every k-th episode, the last).
@@ -72,6 +72,13 @@ def _cells(cells: np.ndarray) -> str:
     return ", ".join(f"({row}, {col})" for row, col in cells)
 
 
+def _growth(new: np.ndarray, mask: np.ndarray) -> str:
+    """``+3``, or in a run with dead-end filling ``+3; 9 by dead-end filling`` (of all its
+    eliminated cells, how many the fill eliminated; OSE's runs print as before)."""
+    filled = int((mask == FILLED).sum())
+    return f"+{int(new.sum())}; {filled} by dead-end filling" if filled else f"+{int(new.sum())}"
+
+
 def elimination_summary(recording: Recording) -> list[str]:
     """Per robot, the episodes after which states were newly eliminated, and which cells."""
     lines = []
@@ -81,7 +88,7 @@ def elimination_summary(recording: Recording) -> list[str]:
         before = np.zeros(recording.grid.shape, dtype=bool)
         changed = False
         for episode, mask in zip(recording.episodes, classes, strict=True):
-            gone = np.isin(mask, (ELIMINATED, ELIMINATED_OBSTACLE))
+            gone = np.isin(mask, ELIMINATED_CLASSES)
             new = gone & ~before
             before = gone
             if not new.any():
@@ -89,9 +96,12 @@ def elimination_summary(recording: Recording) -> list[str]:
             changed = True
             free = np.argwhere(new & (mask == ELIMINATED))
             obstacle = np.argwhere(new & (mask == ELIMINATED_OBSTACLE))
-            parts = [f"  episode {episode}: {int(gone.sum())} eliminated (+{int(new.sum())})"]
+            filled = np.argwhere(new & (mask == FILLED))
+            parts = [f"  episode {episode}: {int(gone.sum())} eliminated ({_growth(new, mask)})"]
             if len(free):
                 parts.append(f"free {_cells(free)}")
+            if len(filled):
+                parts.append(f"filled {_cells(filled)}")
             if len(obstacle):
                 parts.append(f"obstacle {_cells(obstacle)}")
             lines.append("; ".join(parts))
@@ -141,7 +151,7 @@ def robot_summary(recording: Recording) -> list[str]:
     lines = []
     for robot in recording.robots:
         classes = recording.images[paths.MASK][robot]  # (n_episodes, H, W)
-        gone = np.isin(classes, (ELIMINATED, ELIMINATED_OBSTACLE)).reshape(len(classes), -1)
+        gone = np.isin(classes, ELIMINATED_CLASSES).reshape(len(classes), -1)
         totals = gone.sum(axis=1)  # (n_episodes,)
         grew = np.flatnonzero(np.diff(totals, prepend=0) > 0)
         if not len(grew):
@@ -149,9 +159,13 @@ def robot_summary(recording: Recording) -> list[str]:
             continue
         final = classes[-1]
         free, obstacle = int((final == ELIMINATED).sum()), int((final == ELIMINATED_OBSTACLE).sum())
+        filled = int((final == FILLED).sum())
+        reasons = f"{free} free, {obstacle} obstacle"
+        if filled:
+            reasons = f"{free} free by OSE, {obstacle} obstacle, {filled} by dead-end filling"
         first, last = recording.episodes[grew[0]], recording.episodes[grew[-1]]
         lines.append(
-            f"  {robot}: {free + obstacle} eliminated ({free} free, {obstacle} obstacle); "
+            f"  {robot}: {free + obstacle + filled} eliminated ({reasons}); "
             f"eliminated after {len(grew)} of {len(classes)} episodes: first {first}, last {last}"
         )
     return lines
@@ -173,7 +187,7 @@ def episode_summary(recording: Recording) -> list[str]:
         return []
     masks = np.stack([recording.images[paths.MASK][robot] for robot in recording.robots])
     # (robots, n_episodes, H, W) -> (n_episodes,): cells eliminated by at least one robot
-    by_any = np.isin(masks, (ELIMINATED, ELIMINATED_OBSTACLE)).any(axis=0).sum(axis=(1, 2))
+    by_any = np.isin(masks, ELIMINATED_CLASSES).any(axis=0).sum(axis=(1, 2))
     metrics = recording.metrics
     every = max(1, -(-len(recording.episodes) // SUMMARY_ROWS))
     picked = sorted({*range(0, len(recording.episodes), every), len(recording.episodes) - 1})

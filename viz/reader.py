@@ -31,7 +31,7 @@ from rerun.error_utils import RerunWarning
 
 from ose_marl.tables import RUN_SCHEMA
 from ose_marl.viz import paths
-from ose_marl.viz.style import ELIMINATED, ELIMINATED_OBSTACLE
+from ose_marl.viz.style import ELIMINATED_CLASSES
 
 #: Per-episode images of a robot: layer -> (archetype, numpy dtype of the pixels).
 IMAGE_ARCHETYPES = {
@@ -498,10 +498,7 @@ def read_metrics(path: str | os.PathLike[str]) -> pl.DataFrame:
 def read_masks(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """robot -> ``(n_episodes, H, W)`` bool: the states eliminated after each finished episode."""
     masks = load_recording(path).images[paths.MASK]
-    return {
-        robot: np.isin(classes, (ELIMINATED, ELIMINATED_OBSTACLE))
-        for robot, classes in masks.items()
-    }
+    return {robot: np.isin(classes, ELIMINATED_CLASSES) for robot, classes in masks.items()}
 
 
 def read_values(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:

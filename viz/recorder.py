@@ -162,6 +162,7 @@ class RunRecorder:
         self._stream: rr.RecordingStream | None = None
         self._info: RunInfo | None = None
         self._elimination = False
+        self._fills = False
         self._at_scale = False
         self._labels = True
         self._eliminated_by_top = 0.0
@@ -189,6 +190,10 @@ class RunRecorder:
         self._path = path
         self._info = info
         self._elimination = bool(info.config["elimination"]["enabled"])
+        # Dead-end filling's cells get their own mask class (style.FILLED); an OSE run's masks
+        # and legend stay as they were.
+        rule = info.config["elimination"].get("rule", "ose")
+        self._fills = self._elimination and rule != "ose"
         self._at_scale = at_scale(len(info.agents))
         # On a large map a cell is a few pixels: its label would cover its neighbours' cells.
         self._labels = info.grid.size <= LARGE_MAP_CELLS
@@ -241,7 +246,8 @@ class RunRecorder:
         stream.log(
             paths.MAP, rr.TextDocument(describe_run(info), media_type="text/markdown"), static=True
         )
-        stream.log(paths.ROBOTS, rr.AnnotationContext(style.MASK_CLASSES), static=True)
+        classes = style.FILL_MASK_CLASSES if self._fills else style.MASK_CLASSES
+        stream.log(paths.ROBOTS, rr.AnnotationContext(classes), static=True)
         low, high = style.value_range(info.config)
         self._log_scale(paths.VALUE, low, high, style.VALUE_COLORMAP)
         threshold_max = getattr(info, "threshold_max", None)
@@ -405,9 +411,10 @@ class RunRecorder:
                         paths.labels_entity(robot, paths.INSIGNIFICANCE),
                         style.cell_labels(iota, self._insignificance_top),
                     )
+                reasons = learner.eliminated_by if self._fills else None
                 stream.log(
                     paths.image_entity(robot, paths.MASK),
-                    rr.SegmentationImage(style.mask_image(info.grid, learner.eliminated)),
+                    rr.SegmentationImage(style.mask_image(info.grid, learner.eliminated, reasons)),
                 )
             for name in paths.ROBOT_METRICS:
                 stream.log(paths.metric_entity(robot, name), rr.Scalars(float(row[name])))

@@ -1,7 +1,8 @@
 """How recordings look: mask classes, colormaps and their ranges, colour scales, cell labels.
 
 Colours come from ``envs.palette`` (the env's frames and the dashboard draw the same world); the
-two classes only the dashboard has (an eliminated cell, an eliminated obstacle) are defined here.
+classes only the dashboard has (an eliminated cell, an eliminated obstacle, a cell filled by
+dead-end filling) are defined here.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
+from ose_marl.deadend import BY_DEAD_END
 from ose_marl.envs.core import Cell
 from ose_marl.envs.palette import FREE_COLOUR, GOAL_COLOUR, OBSTACLE_COLOUR
 from ose_marl.viz.blueprint import LARGE_MAP_CELLS, SCALE_GAP, SCALE_LABELS, SCALE_WIDTH, scale_unit
@@ -21,6 +23,14 @@ ELIMINATED = 3
 ELIMINATED_OBSTACLE = 4
 ELIMINATED_COLOUR = (220, 40, 40)
 ELIMINATED_OBSTACLE_COLOUR = (120, 30, 110)
+#: A cell eliminated by dead-end filling (SPEC 5), in runs whose rule fills dead ends. It has no
+#: obstacle twin: the rule fills only cells the robot has stood on, and no robot stands on an
+#: obstacle (an obstacle in E is always OSE's: class 4). Blue against OSE's red: the two differ in
+#: lightness and along the blue-yellow axis, which the common red-green deficiencies keep.
+FILLED = 5
+FILLED_COLOUR = (30, 100, 200)
+#: Every class of an eliminated state (what the readers and ``inspect`` count as eliminated).
+ELIMINATED_CLASSES = (ELIMINATED, ELIMINATED_OBSTACLE, FILLED)
 
 MAP_CLASSES = (
     (Cell.FREE, "free", FREE_COLOUR),
@@ -32,6 +42,8 @@ MASK_CLASSES = (
     (ELIMINATED, "eliminated", ELIMINATED_COLOUR),
     (ELIMINATED_OBSTACLE, "eliminated-but-obstacle", ELIMINATED_OBSTACLE_COLOUR),
 )
+#: The classes of a run whose rule fills dead ends: OSE's classes (unchanged ids) and the fill's.
+FILL_MASK_CLASSES = (*MASK_CLASSES, (FILLED, "eliminated by dead-end filling", FILLED_COLOUR))
 #: The map drawn over a heatmap: free cells transparent, obstacles and the goal opaque.
 OVERLAY_CLASSES = (
     (Cell.FREE, "free", (*FREE_COLOUR, 0)),
@@ -92,12 +104,22 @@ def radii(shape: tuple[int, int]) -> tuple[float, float]:
     return ROBOT_RADIUS, PATH_RADIUS
 
 
-def mask_image(grid: np.ndarray, eliminated: np.ndarray) -> np.ndarray:
-    """``(H, W)`` uint8 mask classes from the map ``grid`` and a flat ``(H*W,)`` eliminated mask."""
+def mask_image(
+    grid: np.ndarray, eliminated: np.ndarray, reasons: np.ndarray | None = None
+) -> np.ndarray:
+    """``(H, W)`` uint8 mask classes from the map ``grid`` and a flat ``(H*W,)`` eliminated mask.
+
+    With ``reasons`` (the learner's flat ``eliminated_by``, given for runs whose rule fills dead
+    ends), a free cell filled by dead-end filling is :data:`FILLED`; without it every eliminated
+    free cell is :data:`ELIMINATED`, as in OSE's runs.
+    """
     classes = grid.astype(np.uint8)
     gone = np.asarray(eliminated, dtype=bool).reshape(grid.shape)
     classes[gone & (grid == Cell.OBSTACLE)] = ELIMINATED_OBSTACLE
     classes[gone & (grid != Cell.OBSTACLE)] = ELIMINATED
+    if reasons is not None:
+        filled = np.asarray(reasons).reshape(grid.shape) == BY_DEAD_END
+        classes[gone & filled & (grid != Cell.OBSTACLE)] = FILLED
     return classes
 
 
