@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import polars as pl
 import pytest
 from rerun.chunk import RrdReader
 from short_run import SHORT
@@ -19,10 +20,14 @@ from ose_marl.viz import (
     RunRecorder,
     load_recording,
     paths,
+    read_elimination_frequency,
+    read_experiment,
     read_masks,
+    record_experiment,
     style,
 )
-from ose_marl.viz.commands import elimination_summary, robot_summary
+from ose_marl.viz.commands import elimination_summary, inspect_recording, robot_summary
+from ose_marl.viz.experiment import by_reason, elimination_frequency
 
 FREE, OBSTACLE, GOAL = Cell.FREE, Cell.OBSTACLE, Cell.GOAL
 GRID = np.array(
@@ -195,3 +200,172 @@ def test_an_ose_run_keeps_its_classes_and_legend(tmp_path):
     summary = robot_summary(load_recording(path))
     assert all(" free, " in line and "by OSE" not in line for line in summary)
     assert "by dead-end filling" not in "\n".join(elimination_summary(load_recording(path)))
+
+
+# --- experiment recordings: how often each cell is filled by episode k ---------------------------
+
+OSE_LABEL = "OSE-Q(lambda) p=2"
+BOTH = "OSE+DeadEnd-Q(lambda) p=2"
+
+
+@pytest.fixture(scope="module")
+def reason_inputs(experiment_inputs):
+    """conftest's hand-checked experiment with its OSE configuration run with both rules: robot_0
+    fills cell 0 (after episode 2, 3, 2 in runs 0, 1, 2) and OSE eliminates its cell 1 (run 1,
+    episode 4); robot_1's cell 4 (the obstacle) is OSE's, its cell 2 filled (run 2, episode 3)."""
+    grid, agents, table, eliminated_at = experiment_inputs
+    table = table.with_columns(pl.col("config").replace(OSE_LABEL, BOTH))
+    at = {"Q(lambda)": eliminated_at["Q(lambda)"], BOTH: eliminated_at[OSE_LABEL]}
+    codes = np.zeros((3, 2, 6), dtype=np.int8)
+    codes[:, 0, 0] = BY_DEAD_END
+    codes[1, 0, 1] = BY_OSE
+    codes[2, 1, 4], codes[2, 1, 2] = BY_OSE, BY_DEAD_END
+    assert ((codes > 0) == (at[BOTH] > 0)).all()
+    return grid, agents, table, at, {BOTH: codes}
+
+
+def test_an_experiment_with_both_rules_shows_each_reasons_frequency(reason_inputs, tmp_path):
+    grid, agents, table, at, codes = reason_inputs
+    path = record_experiment(
+        path=tmp_path / "x.rrd", grid=grid, agents=agents, table=table, eliminated_at=at,
+        eliminated_by=codes, rules={BOTH: "ose+dead_end"},
+    )  # fmt: skip
+    filled = read_elimination_frequency(path, "filled")
+    ose = read_elimination_frequency(path, "ose")
+    assert set(filled) == set(ose) == {BOTH}
+    np.testing.assert_allclose(filled[BOTH]["robot_0"][:, 0, 0], [0, 2 / 3, 1, 1])
+    np.testing.assert_allclose(filled[BOTH]["robot_0"][:, 0, 1], [0, 0, 0, 0])
+    np.testing.assert_allclose(ose[BOTH]["robot_0"][:, 0, 1], [0, 0, 0, 1 / 3])
+    np.testing.assert_allclose(ose[BOTH]["robot_0"][:, 0, 0], [0, 0, 0, 0])
+    np.testing.assert_allclose(filled[BOTH]["robot_1"][:, 0, 2], [0, 0, 1 / 3, 1 / 3])
+    np.testing.assert_allclose(ose[BOTH]["robot_1"][:, 1, 1], [0, 1 / 3, 1 / 3, 1 / 3])
+    # The reasons add up to "all runs", which stays as it was.
+    every = read_elimination_frequency(path, "all")[BOTH]
+    for robot in agents:
+        np.testing.assert_allclose(filled[BOTH][robot] + ose[BOTH][robot], every[robot])
+    experiment = read_experiment(path)
+    assert "reasons" in property_columns(path)
+    summary = describe_summary(path, BOTH)
+    assert "| robot | filled by dead-end filling | by OSE |" in summary
+    # robot_0 fills cell 0 in all 3 runs, OSE cuts its cell 1 in one; robot_1: 1 fill, 1 cut.
+    assert "| robot_0 | 1.0 | 0.3 |" in summary and "| robot_1 | 0.3 | 0.3 |" in summary
+    text = inspect_recording(path)
+    assert "why cells were eliminated, by the last episode (mean per run and robot):" in text
+    assert f"  {BOTH}: 0.7 filled by dead-end filling, 0.3 by OSE" in text
+    assert experiment.frequency["filled"].keys() == {BOTH}
+
+
+def describe_summary(path: Path, label: str) -> str:
+    """The configuration's summary markdown, as recorded."""
+    slug = paths.config_slug(label)
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == "/" + paths.summary_entity(slug):
+            batch = chunk.to_record_batch()
+            return batch.column("TextDocument:text")[-1].as_py()[0]
+    raise AssertionError("no summary")
+
+
+def test_a_dead_end_configuration_has_the_fill_layer_only(reason_inputs, tmp_path):
+    grid, agents, table, at, codes = reason_inputs
+    only_fill = {BOTH: np.where(codes[BOTH] > 0, BY_DEAD_END, 0).astype(np.int8)}
+    path = record_experiment(
+        path=tmp_path / "d.rrd", grid=grid, agents=agents, table=table, eliminated_at=at,
+        eliminated_by=only_fill, rules={BOTH: "dead_end"},
+    )  # fmt: skip
+    assert read_elimination_frequency(path, "ose") == {}
+    filled = read_elimination_frequency(path, "filled")[BOTH]
+    every = read_elimination_frequency(path, "all")[BOTH]
+    for robot in agents:
+        np.testing.assert_array_equal(filled[robot], every[robot])
+
+
+def test_an_ose_experiment_records_no_reason_layers(experiment):
+    assert read_elimination_frequency(experiment, "filled") == {}
+    assert read_elimination_frequency(experiment, "ose") == {}
+    assert "reasons" not in property_columns(experiment)
+
+
+def property_columns(path: Path) -> str:
+    """The column names of the experiment's recording property, joined."""
+    return " ".join(
+        " ".join(chunk.to_record_batch().schema.names)
+        for chunk in RrdReader(path).stream()
+        if chunk.entity_path == "/__properties/experiment"
+    )
+
+
+def test_reasons_are_refused_when_missing_or_unknown(reason_inputs, tmp_path):
+    grid, agents, table, at, codes = reason_inputs
+    common = {"grid": grid, "agents": agents, "table": table, "eliminated_at": at}
+    with pytest.raises(ValueError, match="eliminated_by lacks"):
+        record_experiment(path=tmp_path / "a.rrd", rules={BOTH: "dead_end"}, **common)
+    with pytest.raises(ValueError, match="unknown configuration"):
+        record_experiment(path=tmp_path / "b.rrd", rules={"nope": "dead_end"}, **common)
+    with pytest.raises(ValueError, match="must be one of"):
+        record_experiment(path=tmp_path / "c.rrd", rules={BOTH: "both"}, **common)
+    wrong = {BOTH: codes[BOTH][:2]}
+    with pytest.raises(ValueError, match="has shape"):
+        record_experiment(
+            path=tmp_path / "d.rrd", rules={BOTH: "dead_end"}, eliminated_by=wrong, **common
+        )
+
+
+def fill_frequency_by_hand(at: np.ndarray, codes: np.ndarray, episodes: int) -> np.ndarray:
+    """``(N, K, S)``: for each robot, episode k and cell, the share of runs whose cell was filled
+    by dead-end filling after an episode <= k, counted run by run."""
+    n_runs, n_robots, n_cells = at.shape
+    out = np.zeros((n_robots, episodes, n_cells))
+    for run in range(n_runs):
+        for robot in range(n_robots):
+            for cell in range(n_cells):
+                if codes[run, robot, cell] == BY_DEAD_END:
+                    out[robot, at[run, robot, cell] - 1 :, cell] += 1 / n_runs
+    return out
+
+
+def test_a_real_dead_end_experiment_records_the_fill_as_its_runs_did(tmp_path):
+    from ose_marl.cli.experiments import _record_experiment
+    from ose_marl.experiment import run_experiment
+
+    configs = [
+        TrainConfig(map=MAZE, episodes=8, elimination=EliminationConfig(rule=rule, **FAST_OSE))
+        for rule in ("dead_end", "ose+dead_end", "ose")
+    ]
+    result = run_experiment(
+        configs, 4, engine="pettingzoo", keep_eliminations=True, progress=False, workers=1
+    )
+    path = tmp_path / "experiment.rrd"
+    _record_experiment(result, configs, path)
+    filled = read_elimination_frequency(path, "filled")
+    ose = read_elimination_frequency(path, "ose")
+    dead_end, both, plain = (config.label for config in configs)
+    assert set(filled) == {dead_end, both} and set(ose) == {both}
+    assert plain in read_elimination_frequency(path, "all")  # OSE's: the three layers only
+    grid_shape = configs[0].map.cell_grid().shape
+    total = 0.0
+    for label in (dead_end, both):
+        at, codes = result.eliminated_at[label], result.eliminated_by[label]
+        expected = fill_frequency_by_hand(at, codes, 8)
+        recorded = filled[label]["robot_0"].reshape(8, -1)
+        np.testing.assert_allclose(recorded, expected[0], atol=1e-6)
+        total += recorded[-1].sum()
+    assert total > 0  # the fill did fill cells in these runs
+    by_ose = np.where(result.eliminated_by[both] == BY_OSE, result.eliminated_at[both], 0)
+    np.testing.assert_allclose(
+        ose[both]["robot_0"], elimination_frequency(by_ose, 8)[0].reshape(8, *grid_shape)
+    )
+    assert by_reason(result.eliminated_at[both], result.eliminated_by[both], "ose") == {}
+
+
+def test_a_configuration_with_reasons_gets_wider_heatmaps_and_its_own_scale():
+    from ose_marl.viz.blueprint import PANEL_GAP, ExperimentConfig, heatmap_view
+
+    shape = (2, 3)
+    plain = heatmap_view(ExperimentConfig("A", "a", "q_lambda", True, 3, 1), 2, shape)
+    both = ExperimentConfig("B", "b", "q_lambda", True, 3, 1, ("filled", "ose"))
+    wide = heatmap_view(both, 2, shape)
+    assert plain.contents[-1] == "/scales/frequency/**"  # as before
+    assert wide.contents == ["/configs/b/robots/**", "/configs/b/titles", "/configs/b/scale/**"]
+    x_plain = plain.properties["VisualBounds2D"].range.as_arrow_array().to_pylist()[0]["x_range"]
+    x_wide = wide.properties["VisualBounds2D"].range.as_arrow_array().to_pylist()[0]["x_range"]
+    assert x_wide[1] - x_plain[1] == pytest.approx(2 * (shape[1] + PANEL_GAP))

@@ -410,6 +410,13 @@ class ExperimentConfig:
     elimination: bool
     runs: int
     failed: int
+    reasons: tuple[str, ...] = ()
+    """Its reason layers (``paths.RULE_REASON_LAYERS``): heatmap columns after the three."""
+
+    @property
+    def columns(self) -> int:
+        """Heatmap columns: all, failed, successful runs, then one per reason layer."""
+        return len(paths.FREQUENCY_LAYERS) + len(self.reasons)
 
 
 def panel_origin(row: int, column: int, shape: tuple[int, int]) -> tuple[float, float]:
@@ -418,10 +425,11 @@ def panel_origin(row: int, column: int, shape: tuple[int, int]) -> tuple[float, 
     return column * (width + PANEL_GAP), row * (height + PANEL_GAP) + PANEL_GAP
 
 
-def heatmaps_shape(robots: int, shape: tuple[int, int]) -> tuple[float, float]:
+def heatmaps_shape(
+    robots: int, shape: tuple[int, int], columns: int = len(paths.FREQUENCY_LAYERS)
+) -> tuple[float, float]:
     """Height and width of a configuration's grid of heatmaps, titles included."""
     height, width = shape
-    columns = len(paths.FREQUENCY_LAYERS)
     return robots * (height + PANEL_GAP), columns * width + (columns - 1) * PANEL_GAP
 
 
@@ -429,17 +437,19 @@ def heatmap_view(
     config: ExperimentConfig, robots: int, shape: tuple[int, int]
 ) -> rrb.Spatial2DView:
     """One view with a configuration's heatmaps: a row per robot, a column per runs layer (all,
-    failed, successful), the map's obstacles and goal on top, and the shared colour scale.
+    failed, successful, then its reason layers: filled by dead-end filling, eliminated by OSE),
+    the map's obstacles and goal on top, and the colour scale.
 
     One view, not one per heatmap: a blueprint of a hundred views stalls the web viewer.
     """
-    height, width = heatmaps_shape(robots, shape)
+    height, width = heatmaps_shape(robots, shape, config.columns)
+    scale = paths.config_scale_entity(config.slug) if config.reasons else None
     return rrb.Spatial2DView(
         origin="/",
         contents=[
             paths.query(paths.heatmaps_entity(config.slug), recursive=True),
             paths.query(paths.titles_entity(config.slug)),
-            paths.query(paths.scale_entity("frequency"), recursive=True),
+            paths.query(scale or paths.scale_entity("frequency"), recursive=True),
         ],
         name=f"{config.label}: where it eliminated by episode k",
         visual_bounds=rrb.VisualBounds2D(

@@ -262,7 +262,24 @@ def _inspect_experiment(experiment: ExperimentRecording) -> list[str]:
         f"({1 - success[label]:.1%})"
         for label in experiment.configs
     ]
+    filled = experiment.frequency.get(paths.FILLED_LAYER, {})
+    if filled:
+        by_ose = experiment.frequency.get(paths.OSE_LAYER, {})
+        lines += ["", "why cells were eliminated, by the last episode (mean per run and robot):"]
+        for label in experiment.configs:
+            if label not in filled:
+                continue
+            parts = [f"{_mean_cells(filled[label]):.1f} filled by dead-end filling"]
+            if label in by_ose:
+                parts.append(f"{_mean_cells(by_ose[label]):.1f} by OSE")
+            lines.append(f"  {label}: {', '.join(parts)}")
     return lines
+
+
+def _mean_cells(frequency: dict[str, np.ndarray]) -> float:
+    """The mean over runs and robots of the cells eliminated by the last episode, from each
+    robot's ``(K, H, W)`` frequencies (a cell's frequency is its share of the runs)."""
+    return float(np.mean([robot[-1].sum() for robot in frequency.values()]))
 
 
 def inspect_recording(path: str | os.PathLike[str], *, details: bool = False) -> str:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 import uuid
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ import rerun as rr
 from rerun.encodings import ChannelDatatype, ImageFormat
 from scipy import stats
 
+from ose_marl.deadend import BY_DEAD_END, BY_OSE
 from ose_marl.envs.palette import robot_colour
 from ose_marl.io import atomic_target
 from ose_marl.viz import paths, style
@@ -58,6 +59,9 @@ class ConfigRuns:
     steps: np.ndarray  # (R, K, N) int64
     reached: np.ndarray  # (R, K, N) bool
     eliminated_at: np.ndarray  # (R, N, S) int64, the episode after which, 0 = never
+    by_reason: dict[str, np.ndarray] = field(default_factory=dict)
+    """Reason layer (``paths.RULE_REASON_LAYERS``) -> ``(R, N, S)`` int64: ``eliminated_at`` of
+    the cells eliminated for that reason, 0 elsewhere; empty for OSE's configurations."""
 
     @property
     def successful(self) -> np.ndarray:
@@ -110,17 +114,63 @@ def _sorted_columns(
     return columns
 
 
+#: The ``eliminated_by`` code behind each reason layer.
+REASON_CODES = {paths.FILLED_LAYER: BY_DEAD_END, paths.OSE_LAYER: BY_OSE}
+
+
+def by_reason(
+    eliminated_at: np.ndarray, eliminated_by: np.ndarray, rule: str
+) -> dict[str, np.ndarray]:
+    """Reason layer -> ``(R, N, S)``: ``eliminated_at`` where ``eliminated_by`` names that reason,
+    0 elsewhere (a state enters E once, for one reason, and stays), for the layers of ``rule``."""
+    return {
+        layer: np.where(eliminated_by == REASON_CODES[layer], eliminated_at, 0)
+        for layer in paths.RULE_REASON_LAYERS[rule]
+    }
+
+
+def _check_reasons(
+    labels: list[str],
+    rules: dict[str, str] | None,
+    eliminated_by: dict[str, np.ndarray] | None,
+) -> dict[str, str]:
+    """label -> rule for every configuration (``ose`` unless ``rules`` says otherwise)."""
+    rules = dict(rules or {})
+    unknown = sorted(set(rules) - set(labels))
+    if unknown:
+        raise ValueError(f"record_experiment: rules names unknown configuration(s) {unknown}")
+    bad = {label: rule for label, rule in rules.items() if rule not in paths.RULE_REASON_LAYERS}
+    if bad:
+        raise ValueError(
+            f"record_experiment: rules {bad}: each must be one of "
+            f"{', '.join(paths.RULE_REASON_LAYERS)}"
+        )
+    needed = [label for label, rule in rules.items() if paths.RULE_REASON_LAYERS[rule]]
+    missing = [label for label in needed if label not in (eliminated_by or {})]
+    if missing:
+        raise ValueError(
+            f"record_experiment: eliminated_by lacks {missing}, whose rule fills dead ends; pass "
+            "the experiment's eliminated_by (run it with keep_eliminations)"
+        )
+    return {label: rules.get(label, "ose") for label in labels}
+
+
 def config_runs(
     table: pl.DataFrame,
     agents: tuple[str, ...],
     eliminated_at: dict[str, np.ndarray],
     n_cells: int,
+    *,
+    eliminated_by: dict[str, np.ndarray] | None = None,
+    rules: dict[str, str] | None = None,
 ) -> list[ConfigRuns]:
     """Each configuration's rows of ``table`` (in table order) as complete arrays.
 
     ValueError naming the configuration when its rows are not every (run, episode, robot) once,
     when ``eliminated_at`` lacks it or has another shape than ``(runs, robots, H*W)``, or holds an
-    episode outside ``0..K``.
+    episode outside ``0..K``; when ``rules`` (label -> ``EliminationConfig.rule``, ``ose`` for the
+    ones it leaves out) names a rule that fills dead ends and ``eliminated_by`` (label -> ``(runs,
+    robots, H*W)`` reason codes, ``ose_marl.deadend``) lacks it or has another shape.
     """
     _check_columns(table)
     firsts = table.select("config", "algorithm", "elimination_start").unique(
@@ -139,6 +189,7 @@ def config_runs(
         raise ValueError(
             f"record_experiment: robots {sorted(strays)} of the table are not in agents {agents}"
         )
+    rule_of = _check_reasons(labels, rules, eliminated_by)
     columns = _sorted_columns(table, labels, agents)
     bounds = np.searchsorted(columns["config"], np.arange(len(labels) + 1))
     n_robots = len(agents)
@@ -168,6 +219,16 @@ def config_runs(
                 f"record_experiment: eliminated_at[{label!r}] holds episodes outside "
                 f"0..{n_episodes} (0 means never eliminated)"
             )
+        reasons = {}
+        if paths.RULE_REASON_LAYERS[rule_of[label]]:
+            assert eliminated_by is not None  # _check_reasons
+            codes = np.asarray(eliminated_by[label])
+            if codes.shape != at.shape:
+                raise ValueError(
+                    f"record_experiment: eliminated_by[{label!r}] has shape {codes.shape}, "
+                    f"expected (runs, robots, H*W) = {at.shape}"
+                )
+            reasons = by_reason(at, codes, rule_of[label])
         result.append(
             ConfigRuns(
                 label=label,
@@ -176,6 +237,7 @@ def config_runs(
                 steps=columns["steps"][rows].reshape(shape),
                 reached=columns["reached"][rows].reshape(shape),
                 eliminated_at=at,
+                by_reason=reasons,
             )
         )
     return result
@@ -286,7 +348,29 @@ def describe_config(runs: ConfigRuns, agents: tuple[str, ...], shape: tuple[int,
             f"| {agents[robot]} | ({row}, {col}) | {bad:.0%} | {ok:.0%} |"
             for robot, row, col, bad, ok in cells
         ]
+    if runs.by_reason:
+        lines += ["", *reason_lines(runs, agents)]
     return "\n".join(lines) + "\n"
+
+
+#: How the summary and the heatmaps' titles name a reason layer.
+REASON_NAMES = {paths.FILLED_LAYER: "filled by dead-end filling", paths.OSE_LAYER: "by OSE"}
+
+
+def reason_lines(runs: ConfigRuns, agents: tuple[str, ...]) -> list[str]:
+    """Markdown: per robot, the cells eliminated by the last episode for each reason (mean over
+    runs)."""
+    layers = list(runs.by_reason)
+    lines = [
+        "## Why cells were eliminated (by the last episode, mean over runs)",
+        "",
+        "| robot | " + " | ".join(REASON_NAMES[layer] for layer in layers) + " |",
+        "| --- |" + " --- |" * len(layers),
+    ]
+    for index, robot in enumerate(agents):
+        means = [(runs.by_reason[layer][:, index] > 0).sum(axis=1).mean() for layer in layers]
+        lines.append(f"| {robot} | " + " | ".join(f"{mean:.1f}" for mean in means) + " |")
+    return lines
 
 
 def describe_experiment(all_runs: list[ConfigRuns], agents: tuple[str, ...]) -> str:
@@ -385,9 +469,11 @@ def _send_config(
         return  # every frequency would be 0
     subsets = {"all": np.ones_like(runs.successful), "failed": ~runs.successful}
     subsets["successful"] = runs.successful
+    layers = [(layer, runs.eliminated_at[selected]) for layer, selected in subsets.items()]
+    layers += list(runs.by_reason.items())  # over all runs
     positions, titles = [], []
-    for column, (layer, selected) in enumerate(subsets.items()):
-        frequency = elimination_frequency(runs.eliminated_at[selected], n_episodes)
+    for column, (layer, at) in enumerate(layers):
+        frequency = elimination_frequency(at, n_episodes)
         for row, robot in enumerate(agents):
             entity = paths.frequency_entity(slug, robot, layer)
             x, y = panel_origin(row, column, shape)
@@ -395,12 +481,38 @@ def _send_config(
             stream.log(f"{entity}/map", rr.SegmentationImage(grid, draw_order=1.0), static=True)
             _send_frequency(stream, entity, frequency[row], shape)
             positions.append([x + shape[1] / 2, y - PANEL_GAP + 0.1])
-            titles.append(f"{robot}, {layer} runs ({int(selected.sum())})")
+            if layer in REASON_NAMES:
+                titles.append(f"{robot}, {REASON_NAMES[layer]}, all runs ({len(at)})")
+            else:
+                titles.append(f"{robot}, {layer} runs ({len(at)})")
+    if runs.by_reason:
+        _log_scale(stream, paths.config_scale_entity(slug), len(agents), shape, len(layers))
     stream.log(
         paths.titles_entity(slug),
         rr.Points2D(positions, radii=0.01, labels=titles, show_labels=True),
         static=True,
     )
+
+
+def _log_scale(
+    stream: rr.RecordingStream,
+    entity: str,
+    robots: int,
+    shape: tuple[int, int],
+    columns: int = len(paths.FREQUENCY_LAYERS),
+) -> None:
+    """The frequencies' colour scale right of a grid of heatmaps ``columns`` wide."""
+    _, grid_width = heatmaps_shape(robots, shape, columns)
+    scale = style.colour_scale(
+        0.0,
+        1.0,
+        style.FREQUENCY_COLORMAP,
+        (shape[0], grid_width),
+        top=panel_origin(0, 0, shape)[1],
+    )
+    for part, archetypes in scale.items():
+        for archetype in archetypes:
+            stream.log(f"{entity}/{part}", archetype, static=True)
 
 
 def record_experiment(
@@ -410,6 +522,8 @@ def record_experiment(
     agents: tuple[str, ...] | list[str],
     table: pl.DataFrame,
     eliminated_at: dict[str, np.ndarray],
+    eliminated_by: dict[str, np.ndarray] | None = None,
+    rules: dict[str, str] | None = None,
 ) -> Path:
     """Write the experiment recording ``path`` (never overwritten; whole or not at all).
 
@@ -427,6 +541,14 @@ def record_experiment(
     eliminated_at
         configuration label -> ``(n_runs, n_robots, H*W)`` int64: the episode after which robot r
         eliminated the state in that run, 0 = never.
+    eliminated_by
+        configuration label -> ``(n_runs, n_robots, H*W)`` int8: why the state is in E
+        (``ose_marl.deadend``: 0 not, 1 OSE, 2 dead-end filling), needed for the configurations
+        whose rule fills dead ends (``ExperimentResult.eliminated_by``).
+    rules
+        configuration label -> ``EliminationConfig.rule`` (``ose`` for the labels left out). A
+        configuration with ``dead_end`` gets the heatmaps of the cells filled by dead-end filling
+        by episode k; with ``ose+dead_end`` those and the ones eliminated by OSE.
     """
     path = Path(path)
     if path.exists():
@@ -434,7 +556,9 @@ def record_experiment(
     grid = np.asarray(grid)
     agents = tuple(agents)
     shape = (int(grid.shape[0]), int(grid.shape[1]))
-    all_runs = config_runs(table, agents, eliminated_at, grid.size)
+    all_runs = config_runs(
+        table, agents, eliminated_at, grid.size, eliminated_by=eliminated_by, rules=rules
+    )
     if not all_runs:
         raise ValueError("record_experiment: the table has no rows; run the experiment first")
     slugs = [paths.config_slug(runs.label) for runs in all_runs]
@@ -451,6 +575,7 @@ def record_experiment(
             elimination=runs.elimination,
             runs=len(runs.successful),
             failed=int((~runs.successful).sum()),
+            reasons=tuple(runs.by_reason),
         )
         for runs, slug in zip(all_runs, slugs, strict=True)
     ]
@@ -472,17 +597,7 @@ def record_experiment(
             rr.TextDocument(describe_experiment(all_runs, agents), media_type="text/markdown"),
             static=True,
         )
-        _, grid_width = heatmaps_shape(len(agents), shape)
-        scale = style.colour_scale(
-            0.0,
-            1.0,
-            style.FREQUENCY_COLORMAP,
-            (shape[0], grid_width),
-            top=panel_origin(0, 0, shape)[1],
-        )
-        for part, archetypes in scale.items():
-            for archetype in archetypes:
-                stream.log(f"{paths.scale_entity('frequency')}/{part}", archetype, static=True)
+        _log_scale(stream, paths.scale_entity("frequency"), len(agents), shape)
         for runs, slug, rng in zip(all_runs, slugs, generators, strict=True):
             _send_config(stream, runs, slug, colours[runs.label], agents, overlay, rng)
         stream.flush()
@@ -503,4 +618,8 @@ def _property(
         "robots": list(agents),
         "episodes": episodes,
     }
+    if any(config.reasons for config in layout):
+        # Each configuration's reason layers, comma-separated ("" for OSE's): only when some
+        # configuration fills dead ends, so an OSE experiment's property stays as it was.
+        values["reasons"] = [",".join(config.reasons) for config in layout]
     return rr.AnyValues(**values)

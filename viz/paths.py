@@ -159,6 +159,13 @@ EXPERIMENT_MAP = "map"
 #: Per (configuration, robot, episode k): the fraction of runs in which the robot had eliminated
 #: the cell by episode k, over all runs, over the failed runs, over the successful runs.
 FREQUENCY_LAYERS = ("all", "failed", "successful")
+#: Per reason, for configurations whose rule fills dead ends (over all runs): the fraction of runs
+#: in which the robot had filled the cell by dead-end filling by episode k (``filled``), and with
+#: rule ``ose+dead_end`` also the fraction in which OSE had eliminated it (``ose``).
+FILLED_LAYER, OSE_LAYER = "filled", "ose"
+REASON_LAYERS = (FILLED_LAYER, OSE_LAYER)
+#: The reason layers of each elimination rule (``EliminationConfig.rule``).
+RULE_REASON_LAYERS = {"ose": (), "dead_end": (FILLED_LAYER,), "ose+dead_end": REASON_LAYERS}
 
 
 def config_slug(label: str) -> str:
@@ -176,7 +183,8 @@ def config_root(slug: str) -> str:
 
 
 def frequency_entity(slug: str, robot: str, runs: str = "all") -> str:
-    """``configs/<slug>/robots/<robot>/eliminated_frequency[_failed|_successful]``, a DepthImage."""
+    """``configs/<slug>/robots/<robot>/eliminated_frequency[_failed|_successful|_filled|_ose]``,
+    a DepthImage (``runs``: one of :data:`FREQUENCY_LAYERS` or :data:`REASON_LAYERS`)."""
     suffix = "" if runs == "all" else f"_{runs}"
     return f"{config_root(slug)}/{ROBOTS}/{robot}/eliminated_frequency{suffix}"
 
@@ -184,6 +192,12 @@ def frequency_entity(slug: str, robot: str, runs: str = "all") -> str:
 def heatmaps_entity(slug: str) -> str:
     """The subtree of a configuration's heatmaps: each robot's three, laid out as a grid."""
     return f"{config_root(slug)}/{ROBOTS}"
+
+
+def config_scale_entity(slug: str) -> str:
+    """The colour scale of a configuration with reason layers, right of its wider grid (the
+    shared ``scales/frequency`` sits right of the three-column grids)."""
+    return f"{config_root(slug)}/scale"
 
 
 def titles_entity(slug: str) -> str:

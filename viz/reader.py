@@ -131,7 +131,8 @@ class ExperimentRecording:
     frequency: dict[str, dict[str, dict[str, np.ndarray]]] = field(repr=False)
     """runs (``all``, ``failed``, ``successful``) -> configuration -> robot -> ``(K, H, W)``
     float32: the fraction of those runs in which the robot had eliminated the cell by episode k.
-    Only configurations with elimination."""
+    Only configurations with elimination. Also ``filled`` (by dead-end filling) and ``ose`` (by
+    OSE), over all runs, for the configurations whose rule has those layers."""
     learning_curves: pl.DataFrame
     """``config, episode, mean, low, high``: steps per episode (mean over robots), mean over runs
     and its 90% bootstrap interval."""
@@ -580,10 +581,19 @@ def _experiment(path: Path, store: _Store) -> ExperimentRecording:
     eliminating = [
         label for label, flag in zip(configs, experiment["elimination"], strict=True) if flag
     ]
+    # A configuration's reason layers (filled by dead-end filling, by OSE); none in recordings
+    # of OSE's experiments and in those made before the layers.
+    listed = experiment.get("reasons", [""] * len(configs))
+    reasons = {
+        label: tuple(filter(None, str(value).split(",")))
+        for label, value in zip(configs, listed, strict=True)
+    }
     frequency: dict[str, dict[str, dict[str, np.ndarray]]] = {}
-    for runs in paths.FREQUENCY_LAYERS:
+    for runs in (*paths.FREQUENCY_LAYERS, *paths.REASON_LAYERS):
         frequency[runs] = {}
         for label in eliminating:
+            if runs in paths.REASON_LAYERS and runs not in reasons[label]:
+                continue
             frequency[runs][label] = {}
             for robot in robots:
                 entity = store.images[paths.frequency_entity(slugs[label], robot, runs)]
@@ -621,10 +631,13 @@ def read_elimination_frequency(
 ) -> dict[str, dict[str, np.ndarray]]:
     """configuration -> robot -> ``(K, H, W)``: how often the cell was eliminated by episode k.
 
-    ``runs``: over ``all`` runs, the ``failed`` ones, or the ``successful`` ones.
+    ``runs``: over ``all`` runs, the ``failed`` ones, or the ``successful`` ones; or over all
+    runs, the cells ``filled`` by dead-end filling or eliminated by ``ose``, for the
+    configurations that have those layers (rules ``dead_end``, ``ose+dead_end``).
     """
-    if runs not in paths.FREQUENCY_LAYERS:
-        raise ValueError(f"runs={runs!r}: must be one of {', '.join(paths.FREQUENCY_LAYERS)}")
+    layers = (*paths.FREQUENCY_LAYERS, *paths.REASON_LAYERS)
+    if runs not in layers:
+        raise ValueError(f"runs={runs!r}: must be one of {', '.join(layers)}")
     return read_experiment(path).frequency[runs]
 
 

@@ -145,12 +145,16 @@ def _record_experiment(result, configs: list[TrainConfig], path: Path) -> None:
     from ose_marl import viz
 
     world = configs[0].map
+    # Configurations that fill dead ends get heatmaps of the fill (and of OSE's cuts with both).
+    rules = {c.label: c.elimination.rule for c in configs if c.elimination.fills_dead_ends}
     viz.record_experiment(
         path=path,
         grid=world.cell_grid(),
         agents=tuple(f"robot_{i}" for i in range(world.n_robots)),
         table=result.table,
         eliminated_at=result.eliminated_at,
+        eliminated_by={label: result.eliminated_by[label] for label in rules},
+        rules=rules,
     )
     print(f"wrote the experiment recording {path}; open it with: {PROG} view {path}")
 
