@@ -369,3 +369,44 @@ def test_a_configuration_with_reasons_gets_wider_heatmaps_and_its_own_scale():
     x_plain = plain.properties["VisualBounds2D"].range.as_arrow_array().to_pylist()[0]["x_range"]
     x_wide = wide.properties["VisualBounds2D"].range.as_arrow_array().to_pylist()[0]["x_range"]
     assert x_wide[1] - x_plain[1] == pytest.approx(2 * (shape[1] + PANEL_GAP))
+
+
+@pytest.mark.parametrize(
+    ("failed", "active"),
+    [((0, 0, 0), "DeadEnd"), ((0, 2, 0), "OSE p=5"), ((0, 0, 1), "OSE+DeadEnd p=5")],
+)
+def test_the_experiment_opens_on_the_most_failed_runs_else_on_the_fill(failed, active):
+    from ose_marl.viz.blueprint import ExperimentConfig, experiment_blueprint
+
+    configs = [
+        ExperimentConfig("DeadEnd", "deadend", "q_lambda", True, 3, failed[0], ("filled",)),
+        ExperimentConfig("OSE p=5", "ose-p5", "q_lambda", True, 3, failed[1]),
+        ExperimentConfig("OSE+DeadEnd p=5", "both", "q_lambda", True, 3, failed[2], REASONS),
+    ]
+    tabs = experiment_blueprint(configs, ("robot_0",), (2, 3), 4).root_container
+    assert tabs.contents[tabs.active_tab].name == active
+    # Without a configuration that fills, and without failed runs: the overview, as before.
+    plain = experiment_blueprint(configs[1:2], ("robot_0",), (2, 3), 4).root_container
+    assert plain.active_tab == 0 or configs[1].failed > 0
+
+
+REASONS = ("filled", "ose")
+
+
+def test_experiment_record_with_the_dead_end_rule_records_the_fill(tmp_path, capsys):
+    from ose_marl.cli import main
+
+    out = tmp_path / "exp"
+    argv = [
+        "experiment", "--runs", "2", "--episodes", "4", "--map", MAZE, "--rule", "dead_end",
+        "--elimination-starts", "none,1", "--algorithms", "q_lambda", "--workers", "1",
+        "--out", str(out), "--record",
+    ]  # fmt: skip
+    assert main(argv) == 0, capsys.readouterr().err
+    path = out / "experiment.rrd"
+    filled = read_elimination_frequency(path, "filled")
+    assert set(filled) == {"DeadEnd-Q(lambda)"} and read_elimination_frequency(path, "ose") == {}
+    every = read_elimination_frequency(path, "all")["DeadEnd-Q(lambda)"]["robot_0"]
+    np.testing.assert_array_equal(filled["DeadEnd-Q(lambda)"]["robot_0"], every)
+    assert every[-1].sum() > 0  # the fill filled cells within 4 episodes
+    assert "DeadEnd-Q(lambda): " in inspect_recording(path).split("why cells")[1]

@@ -521,12 +521,17 @@ def experiment_blueprint(
     """The overview tab, then one tab per configuration with elimination.
 
     The tab shown first is the configuration with the most failed runs (where the question "which
-    cuts kill a run" has answers), else the overview.
+    cuts kill a run" has answers); without failed runs the first configuration that fills dead
+    ends (where the fill spreads along the episodes), else the overview.
     """
     eliminating = [config for config in configs if config.elimination]
     tabs = [overview_tab(configs), *(config_tab(c, robots, shape) for c in eliminating)]
     worst = max(eliminating, key=lambda config: config.failed, default=None)
-    active = 0 if worst is None or worst.failed == 0 else 1 + eliminating.index(worst)
+    filling = [config for config in eliminating if config.reasons]
+    if worst is not None and worst.failed > 0:
+        active = 1 + eliminating.index(worst)
+    else:
+        active = 1 + eliminating.index(filling[0]) if filling else 0
     return dashboard(
         rrb.Tabs(*tabs, active_tab=active),
         episodes,

@@ -269,17 +269,20 @@ def _inspect_experiment(experiment: ExperimentRecording) -> list[str]:
         for label in experiment.configs:
             if label not in filled:
                 continue
-            parts = [f"{_mean_cells(filled[label]):.1f} filled by dead-end filling"]
+            runs = experiment.runs[label]
+            parts = [f"{_mean_cells(filled[label], runs):.1f} filled by dead-end filling"]
             if label in by_ose:
-                parts.append(f"{_mean_cells(by_ose[label]):.1f} by OSE")
+                parts.append(f"{_mean_cells(by_ose[label], runs):.1f} by OSE")
             lines.append(f"  {label}: {', '.join(parts)}")
     return lines
 
 
-def _mean_cells(frequency: dict[str, np.ndarray]) -> float:
+def _mean_cells(frequency: dict[str, np.ndarray], runs: int) -> float:
     """The mean over runs and robots of the cells eliminated by the last episode, from each
-    robot's ``(K, H, W)`` frequencies (a cell's frequency is its share of the runs)."""
-    return float(np.mean([robot[-1].sum() for robot in frequency.values()]))
+    robot's ``(K, H, W)`` float32 frequencies (a cell's share of the ``runs``: counted back as
+    whole runs, so that the mean is the summary's)."""
+    counts = [np.rint(robot[-1].astype(np.float64) * runs).sum() for robot in frequency.values()]
+    return float(np.mean(counts)) / runs
 
 
 def inspect_recording(path: str | os.PathLike[str], *, details: bool = False) -> str:

@@ -353,8 +353,10 @@ def describe_config(runs: ConfigRuns, agents: tuple[str, ...], shape: tuple[int,
     return "\n".join(lines) + "\n"
 
 
-#: How the summary and the heatmaps' titles name a reason layer.
+#: How the summary names a reason layer, and (short: a title wider than its heatmap runs into
+#: the next one's) the heatmaps' titles.
 REASON_NAMES = {paths.FILLED_LAYER: "filled by dead-end filling", paths.OSE_LAYER: "by OSE"}
+REASON_TITLES = {paths.FILLED_LAYER: "filled", paths.OSE_LAYER: "by OSE"}
 
 
 def reason_lines(runs: ConfigRuns, agents: tuple[str, ...]) -> list[str]:
@@ -481,8 +483,8 @@ def _send_config(
             stream.log(f"{entity}/map", rr.SegmentationImage(grid, draw_order=1.0), static=True)
             _send_frequency(stream, entity, frequency[row], shape)
             positions.append([x + shape[1] / 2, y - PANEL_GAP + 0.1])
-            if layer in REASON_NAMES:
-                titles.append(f"{robot}, {REASON_NAMES[layer]}, all runs ({len(at)})")
+            if layer in REASON_TITLES:
+                titles.append(f"{robot}, {REASON_TITLES[layer]} ({len(at)} runs)")
             else:
                 titles.append(f"{robot}, {layer} runs ({len(at)})")
     if runs.by_reason:
