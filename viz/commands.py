@@ -41,7 +41,7 @@ from ose_marl.viz.reader import (
     read_recording,
     written_by,
 )
-from ose_marl.viz.style import ELIMINATED, ELIMINATED_OBSTACLE
+from ose_marl.viz.style import ELIMINATED, ELIMINATED_CLASSES, ELIMINATED_OBSTACLE, FILLED
 
 STREAM_HINT = "stream a training run into it with: ose-marl train --connect {url}"
 #: The summary's table over all robots has about this many rows (every k-th episode, the last).
@@ -67,6 +67,13 @@ def _cells(cells: np.ndarray) -> str:
     return ", ".join(f"({row}, {col})" for row, col in cells)
 
 
+def _growth(new: np.ndarray, mask: np.ndarray) -> str:
+    """``+3``, or in a run with dead-end filling ``+3; 9 by dead-end filling`` (of all its
+    eliminated cells, how many the fill eliminated; OSE's runs print as before)."""
+    filled = int((mask == FILLED).sum())
+    return f"+{int(new.sum())}; {filled} by dead-end filling" if filled else f"+{int(new.sum())}"
+
+
 def elimination_summary(recording: Recording) -> list[str]:
     """Per robot, the episodes after which states were newly eliminated, and which cells."""
     lines = []
@@ -76,7 +83,7 @@ def elimination_summary(recording: Recording) -> list[str]:
         before = np.zeros(recording.grid.shape, dtype=bool)
         changed = False
         for episode, mask in zip(recording.episodes, classes, strict=True):
-            gone = np.isin(mask, (ELIMINATED, ELIMINATED_OBSTACLE))
+            gone = np.isin(mask, ELIMINATED_CLASSES)
             new = gone & ~before
             before = gone
             if not new.any():
@@ -84,9 +91,12 @@ def elimination_summary(recording: Recording) -> list[str]:
             changed = True
             free = np.argwhere(new & (mask == ELIMINATED))
             obstacle = np.argwhere(new & (mask == ELIMINATED_OBSTACLE))
-            parts = [f"  episode {episode}: {int(gone.sum())} eliminated (+{int(new.sum())})"]
+            filled = np.argwhere(new & (mask == FILLED))
+            parts = [f"  episode {episode}: {int(gone.sum())} eliminated ({_growth(new, mask)})"]
             if len(free):
                 parts.append(f"free {_cells(free)}")
+            if len(filled):
+                parts.append(f"filled {_cells(filled)}")
             if len(obstacle):
                 parts.append(f"obstacle {_cells(obstacle)}")
             lines.append("; ".join(parts))
@@ -136,7 +146,7 @@ def robot_summary(recording: Recording) -> list[str]:
     lines = []
     for robot in recording.robots:
         classes = recording.images[paths.MASK][robot]  # (n_episodes, H, W)
-        gone = np.isin(classes, (ELIMINATED, ELIMINATED_OBSTACLE)).reshape(len(classes), -1)
+        gone = np.isin(classes, ELIMINATED_CLASSES).reshape(len(classes), -1)
         totals = gone.sum(axis=1)  # (n_episodes,)
         grew = np.flatnonzero(np.diff(totals, prepend=0) > 0)
         if not len(grew):
@@ -144,9 +154,13 @@ def robot_summary(recording: Recording) -> list[str]:
             continue
         final = classes[-1]
         free, obstacle = int((final == ELIMINATED).sum()), int((final == ELIMINATED_OBSTACLE).sum())
+        filled = int((final == FILLED).sum())
+        reasons = f"{free} free, {obstacle} obstacle"
+        if filled:
+            reasons = f"{free} free by OSE, {obstacle} obstacle, {filled} by dead-end filling"
         first, last = recording.episodes[grew[0]], recording.episodes[grew[-1]]
         lines.append(
-            f"  {robot}: {free + obstacle} eliminated ({free} free, {obstacle} obstacle); "
+            f"  {robot}: {free + obstacle + filled} eliminated ({reasons}); "
             f"eliminated after {len(grew)} of {len(classes)} episodes: first {first}, last {last}"
         )
     return lines
@@ -168,7 +182,7 @@ def episode_summary(recording: Recording) -> list[str]:
         return []
     masks = np.stack([recording.images[paths.MASK][robot] for robot in recording.robots])
     # (robots, n_episodes, H, W) -> (n_episodes,): cells eliminated by at least one robot
-    by_any = np.isin(masks, (ELIMINATED, ELIMINATED_OBSTACLE)).any(axis=0).sum(axis=(1, 2))
+    by_any = np.isin(masks, ELIMINATED_CLASSES).any(axis=0).sum(axis=(1, 2))
     metrics = recording.metrics
     every = max(1, -(-len(recording.episodes) // SUMMARY_ROWS))
     picked = sorted({*range(0, len(recording.episodes), every), len(recording.episodes) - 1})
@@ -243,7 +257,27 @@ def _inspect_experiment(experiment: ExperimentRecording) -> list[str]:
         f"({1 - success[label]:.1%})"
         for label in experiment.configs
     ]
+    filled = experiment.frequency.get(paths.FILLED_LAYER, {})
+    if filled:
+        by_ose = experiment.frequency.get(paths.OSE_LAYER, {})
+        lines += ["", "why cells were eliminated, by the last episode (mean per run and robot):"]
+        for label in experiment.configs:
+            if label not in filled:
+                continue
+            runs = experiment.runs[label]
+            parts = [f"{_mean_cells(filled[label], runs):.1f} filled by dead-end filling"]
+            if label in by_ose:
+                parts.append(f"{_mean_cells(by_ose[label], runs):.1f} by OSE")
+            lines.append(f"  {label}: {', '.join(parts)}")
     return lines
+
+
+def _mean_cells(frequency: dict[str, np.ndarray], runs: int) -> float:
+    """The mean over runs and robots of the cells eliminated by the last episode, from each
+    robot's ``(K, H, W)`` float32 frequencies (a cell's share of the ``runs``: counted back as
+    whole runs, so that the mean is the summary's)."""
+    counts = [np.rint(robot[-1].astype(np.float64) * runs).sum() for robot in frequency.values()]
+    return float(np.mean(counts)) / runs
 
 
 def inspect_recording(path: str | os.PathLike[str], *, details: bool = False) -> str:

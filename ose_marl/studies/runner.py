@@ -138,6 +138,8 @@ def _record(
     from ose_marl import viz
 
     world = configs[0].map
+    # Configurations that fill dead ends get heatmaps of the fill (and of OSE's cuts with both).
+    rules = {c.label: c.elimination.rule for c in configs if c.elimination.fills_dead_ends}
     return viz.record_experiment(
         path=path,
         grid=world.cell_grid(),
@@ -145,4 +147,6 @@ def _record(
         table=result.table,
         eliminated_at=result.eliminated_at,
         statistics=statistics,
+        eliminated_by={label: result.eliminated_by[label] for label in rules},
+        rules=rules,
     )
