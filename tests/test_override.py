@@ -32,8 +32,8 @@ def test_dotted_fields_of_every_section_are_set_and_checked():
     ("overrides", "message"),
     [
         (
-            {"elimination.mu": 2},
-            r"unknown field 'elimination.mu' \(did you mean elimination.minimum\?\): "
+            {"elimination.minimun": 2},
+            r"unknown field 'elimination.minimun' \(did you mean elimination.minimum\?\): "
             r"\[elimination\] has the fields enabled, start, insignificance_step,",
         ),
         (

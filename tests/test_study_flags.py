@@ -100,7 +100,10 @@ CASES = [(command, field, action) for command in COMMANDS for field, _, action i
     ("command", "field", "action"), CASES, ids=[f"{c}-{f}" for c, f, _ in CASES]
 )
 def test_every_config_flag_changes_what_the_study_runs(command, field, action, tmp_path,
-                                                       monkeypatch):  # fmt: skip
+                                                       monkeypatch, capsys):  # fmt: skip
+    """Each flag changes every configuration the study runs, or the study refuses it in one
+    line naming the flag (``table1 --rule dead_end``: a rule without OSE's start p, which the
+    paper's protocol varies); never accepted and dropped."""
     seen = []
 
     def capture(configs, runs, **options):
@@ -110,9 +113,14 @@ def test_every_config_flag_changes_what_the_study_runs(command, field, action, t
     monkeypatch.setattr("ose_marl.studies.runner.run_experiment", capture)
     words, value = other_value(field, action)
     argv = [command, *COMMANDS[command], "--out", str(tmp_path / "out"), *words]
-    with pytest.raises(Stop):
-        main(argv)
-    assert seen and all(read(config, field) == value for config in seen), (field, words)
+    try:
+        status = main(argv)
+    except Stop:
+        assert seen and all(read(config, field) == value for config in seen), (field, words)
+        return
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1 and words[0] in err, (status, err)
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize(

@@ -36,6 +36,14 @@ class Table1:
     base: TrainConfig
     files: tuple[str, ...] = TABLE1_FILES
 
+    def __post_init__(self) -> None:
+        if self.base.elimination.rule == "dead_end":
+            raise ValueError(
+                "table1 varies OSE's elimination start p over 1, 3, ..., 11, and --rule dead_end "
+                "has no start (it fills from episode 1): its six variants would be one; use "
+                "--rule ose+dead_end, or `ose-marl experiment --rule dead_end`"
+            )
+
     def configurations(self) -> list[TrainConfig]:
         return paper_protocol(self.base)
 
