@@ -324,14 +324,16 @@ class raw_env(ParallelEnv):
         if max_cycles < 1:
             raise ValueError(f"max_cycles must be >= 1, got {max_cycles}")
         reward_values = _check_rewards(rewards)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+        if render_mode is not None and (
+            not isinstance(render_mode, str) or render_mode not in self.metadata["render_modes"]
+        ):
             raise ValueError(
                 f"unknown render_mode {render_mode!r} (use one of "
                 f"{self.metadata['render_modes']} or None)"
             )
-        if obs_type not in OBS_TYPES:
+        if not isinstance(obs_type, str) or obs_type not in OBS_TYPES:
             raise ValueError(f"unknown obs_type {obs_type!r} (use one of {list(OBS_TYPES)})")
-        if finished not in FINISHED_MODES:
+        if not isinstance(finished, str) or finished not in FINISHED_MODES:
             raise ValueError(
                 f"unknown finished {finished!r} (use 'remove' to take a finished robot out of "
                 f"env.agents, or 'absorb' to keep it until the episode ends)"

@@ -376,6 +376,8 @@ def parse_map(text: str, name: str | None = None) -> GridMap:
     ...
     ValueError: map line 1, column 2: unknown character 'x' (expected one of . # G 0-9 @)
     """
+    if not isinstance(text, str):
+        raise TypeError(f"map text must be a string, got {type(text).__name__} {text!r}")
     lines = [line.rstrip() for line in text.split("\n")]
     first = next((i for i, line in enumerate(lines) if line), None)
     if first is None:
@@ -574,7 +576,7 @@ def generated_map_name(
     >>> generated_map_name("random", 40, 40, 8, 1, density=0.3)
     'random-40x40-r8-s1-density0.3'
     """
-    if kind not in GENERATOR_KINDS:
+    if not isinstance(kind, str) or kind not in GENERATOR_KINDS:
         raise ValueError(f"unknown map kind {kind!r} (kinds: {', '.join(GENERATOR_KINDS)})")
     for what, value in (("height", height), ("width", width), ("robots", n_robots)):
         if not isinstance(value, int | np.integer) or isinstance(value, bool):
@@ -925,8 +927,15 @@ def generate_random_map(
     >>> generate_random_map(4, 5, 2, seed=7) == generate_random_map(4, 5, 2, seed=7)
     True
     """
+    for what, value in (("height", height), ("width", width), ("n_robots", n_robots)):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+            raise TypeError(f"{what} must be an integer, got {value!r}")
     if height < 1 or width < 1:
         raise ValueError(f"height and width must be >= 1, got {height} x {width}")
+    if max(height, width) > MAX_GENERATED_SIDE:
+        raise ValueError(
+            f"height and width must be at most {MAX_GENERATED_SIDE}, got {height} x {width}"
+        )
     if n_robots < 1:
         raise ValueError(f"n_robots must be >= 1, got {n_robots}")
     if n_robots + 1 > height * width:
@@ -934,8 +943,18 @@ def generate_random_map(
             f"a {height} x {width} grid has {height * width} cells, too few for {n_robots} "
             f"robots and a goal (make the grid larger)"
         )
-    if not 0.0 <= obstacle_density < 1.0:
-        raise ValueError(f"obstacle_density must be in [0, 1), got {obstacle_density}")
+    if (
+        isinstance(obstacle_density, (bool, np.bool_))
+        or not isinstance(obstacle_density, (int, float, np.number))
+        or not 0.0 <= obstacle_density < 1.0
+    ):
+        raise ValueError(f"obstacle_density must be in [0, 1), got {obstacle_density!r}")
+    if seed is not None and (
+        isinstance(seed, (bool, np.bool_))
+        or not isinstance(seed, (int, np.integer))
+        or not 0 <= seed <= MAX_GENERATED_SEED
+    ):
+        raise ValueError(f"seed must be None or an integer in [0, 2^62], got {seed!r}")
     rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
     n_cells = height * width
     goal = np.zeros((height, width), dtype=bool)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import sys
 from collections.abc import Sequence
@@ -137,6 +138,11 @@ def run_experiment(
         Ctrl-C; finished configurations are on disk.
     """
     configs = _check_configs(configs)
+    _check_options(
+        rel_tol=rel_tol, abs_tol=abs_tol, window=window, confidence=confidence,
+        keep_eliminations=keep_eliminations, resume=resume, force=force, progress=progress,
+        labels=labels, groups=groups,
+    )  # fmt: skip
     labels = [config.label for config in configs] if labels is None else list(labels)
     _check_arguments(configs, labels, groups, runs, workers, engine, resume, force)
     if keep_eliminations and resume:
@@ -323,6 +329,34 @@ def _check_memory(
     )
 
 
+def _check_options(
+    *, rel_tol, abs_tol, window, confidence, labels, groups, **switches: Any
+) -> None:
+    """The keyword options' types and ranges, each refused naming it (what the summary and the
+    folder would otherwise meet deep inside)."""
+    for name, value in (("rel_tol", rel_tol), ("abs_tol", abs_tol)):
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not (number and math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name}={value!r} is out of range: must be a finite number >= 0")
+    if not isinstance(window, int) or isinstance(window, bool) or window < 1:
+        raise ValueError(f"window={window!r} is out of range: must be an integer >= 1 episode")
+    number = isinstance(confidence, (int, float)) and not isinstance(confidence, bool)
+    if not (number and 0 < confidence < 1):
+        raise ValueError(f"confidence={confidence!r} is out of range: must be in (0, 1)")
+    for name, value in switches.items():
+        if not isinstance(value, bool):
+            raise TypeError(f"{name}={value!r} must be True or False")
+    for name, value in (("labels", labels), ("groups", groups)):
+        if value is not None and (
+            isinstance(value, (str, bytes, dict, set, frozenset)) or not hasattr(value, "__len__")
+        ):
+            raise TypeError(f"{name}={value!r} must be a list, one item per configuration")
+    if groups is not None and not all(
+        isinstance(group, int) and not isinstance(group, bool) for group in groups
+    ):
+        raise TypeError(f"groups={groups!r}: each group number must be an integer")
+
+
 def _check_configs(configs: Sequence[TrainConfig]) -> list[TrainConfig]:
     if isinstance(configs, (TrainConfig, str, bytes, dict)) or not hasattr(configs, "__iter__"):
         raise TypeError(
@@ -357,7 +391,7 @@ def _check_arguments(
         not isinstance(workers, int) or isinstance(workers, bool) or workers < 1
     ):
         raise ValueError(f"workers={workers!r} is out of range: must be an integer >= 1")
-    if engine not in ENGINES:
+    if not isinstance(engine, str) or engine not in ENGINES:
         raise ValueError(f"engine={engine!r} is unknown: must be one of {', '.join(ENGINES)}")
     if resume and force:
         raise ValueError("resume and force exclude each other: resume continues, force starts over")
