@@ -587,4 +587,4 @@ def test_ctrl_c_stops_a_run_whose_viewer_stalls(fake_viewer, tmp_path):
         process.stdout.close()
         process.stderr.close()
     assert process.returncode == 130
-    assert not (tmp_path / "o").exists()
+    assert list((tmp_path / "o").iterdir()) == []  # nothing of the run

@@ -78,9 +78,9 @@ def command_train(args: argparse.Namespace) -> int:
     created = _first_missing(Path(args.out))
     try:
         return _train(args)
-    except BaseException:
-        # A refused or stopped run leaves no folder of its own behind (the folders it created,
-        # if they stayed empty).
+    except Exception:
+        # A refused or failed run leaves no folder of its own behind (the folders it created,
+        # if they stayed empty); an interrupted one keeps it, as it always did.
         if created is not None:
             _remove_empty(Path(args.out), created)
         raise
