@@ -140,6 +140,10 @@ def run_experiment(
         Ctrl-C; finished configurations are on disk.
     """
     configs = _check_configs(configs)
+    _check_options(
+        statistics=statistics, keep_eliminations=keep_eliminations, resume=resume, force=force,
+        progress=progress, labels=labels, groups=groups,
+    )  # fmt: skip
     labels = [config.label for config in configs] if labels is None else list(labels)
     check_experiment(
         configs, runs, labels=labels, groups=groups, workers=workers, engine=engine,
@@ -334,6 +338,28 @@ def check_memory_of(
     )
 
 
+def _check_options(*, statistics, labels, groups, **switches: Any) -> None:
+    """The keyword options' types, each refused naming it (what the summary and the folder would
+    otherwise meet deep inside); a :class:`Statistics` checks its own ranges."""
+    if statistics is not None and not isinstance(statistics, Statistics):
+        raise TypeError(
+            f"statistics={statistics!r} must be a Statistics (ose_marl.statistics.Statistics("
+            "window=..., confidence=..., rel_tol=..., abs_tol=...)) or None for the defaults"
+        )
+    for name, value in switches.items():
+        if not isinstance(value, bool):
+            raise TypeError(f"{name}={value!r} must be True or False")
+    for name, value in (("labels", labels), ("groups", groups)):
+        if value is not None and (
+            isinstance(value, (str, bytes, dict, set, frozenset)) or not hasattr(value, "__len__")
+        ):
+            raise TypeError(f"{name}={value!r} must be a list, one item per configuration")
+    if groups is not None and not all(
+        isinstance(group, int) and not isinstance(group, bool) for group in groups
+    ):
+        raise TypeError(f"groups={groups!r}: each group number must be an integer")
+
+
 def _check_configs(configs: Sequence[TrainConfig]) -> list[TrainConfig]:
     if isinstance(configs, (TrainConfig, str, bytes, dict)) or not hasattr(configs, "__iter__"):
         raise TypeError(
@@ -391,7 +417,7 @@ def _check_arguments(
         not isinstance(workers, int) or isinstance(workers, bool) or workers < 1
     ):
         raise ValueError(f"workers={workers!r} is out of range: must be an integer >= 1")
-    if engine not in ENGINES:
+    if not isinstance(engine, str) or engine not in ENGINES:
         raise ValueError(f"engine={engine!r} is unknown: must be one of {', '.join(ENGINES)}")
     if resume and force:
         raise ValueError("resume and force exclude each other: resume continues, force starts over")
