@@ -153,9 +153,18 @@ def test_run_batch_takes_or_names_its_seeds_and_threads(seeds, threads):
         assert batch.table().height == len(batch.seeds) * TINY.episodes
 
 
-EXPERIMENT_ARGUMENTS = ["runs", "workers", "engine", "labels", "groups", "backend", "window",
-                        "confidence", "rel_tol", "abs_tol", "keep_eliminations", "resume",
-                        "force"]  # fmt: skip
+EXPERIMENT_ARGUMENTS = ["runs", "workers", "engine", "labels", "groups", "backend", "statistics",
+                        "keep_eliminations", "resume", "force"]  # fmt: skip
+STATISTICS_ARGUMENTS = ["window", "confidence", "rel_tol", "abs_tol", "resamples", "seed"]
+
+
+@pytest.mark.parametrize("name", STATISTICS_ARGUMENTS)
+@DEFAULT
+@given(value=anything)
+def test_statistics_takes_or_names_every_field(name, value):
+    from ose_marl.statistics import Statistics
+
+    check_section(Statistics, name, value)
 
 
 @pytest.mark.parametrize("name", EXPERIMENT_ARGUMENTS)
