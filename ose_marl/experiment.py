@@ -332,6 +332,13 @@ def check_memory_of(
             * memory.run_bytes(largest),
             f"the experiment's table of {rows} rows": rows * memory.ROW_BYTES,
             "the elimination episodes (--record)": keep_eliminations * states * 8,
+            "the experiment recording's heatmaps (--record)": keep_eliminations
+            * max(
+                memory.experiment_recording_bytes(
+                    c.episodes, c.map.n_robots, c.map.height * c.map.width
+                )
+                for c in configs
+            ),
         },
         "use fewer --workers (each holds one run) or fewer --runs or --episodes; or "
         + memory.RUN_HINT.removeprefix("use "),

@@ -87,6 +87,19 @@ def recording_bytes(episodes: int, n_robots: int, n_cells: int, *, elimination: 
     return episodes * n_robots * n_cells * per_cell
 
 
+#: Bytes per cell, robot and episode of one configuration's heatmaps in an experiment
+#: recording (``viz.experiment``): the counts by episode (int64) and their running sum, then up
+#: to five float32 layers (all, failed and successful runs; the fill's and OSE's), the whole
+#: held once more by rerun while it is encoded.
+EXPERIMENT_FRAME_CELL_BYTES = 2 * (2 * 8 + 5 * 4)
+
+
+def experiment_recording_bytes(episodes: int, n_robots: int, n_cells: int) -> int:
+    """The heatmaps of the largest configuration of an experiment recording (``--record``):
+    the configurations are recorded one after the other."""
+    return episodes * n_robots * n_cells * EXPERIMENT_FRAME_CELL_BYTES
+
+
 def describe_recording(episodes: int, n_robots: int, n_cells: int) -> str:
     return f"the recording's frames ({episodes} episodes x {n_robots} robots x {n_cells} cells)"
 

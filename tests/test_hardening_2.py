@@ -590,3 +590,16 @@ def test_ctrl_c_stops_a_run_whose_viewer_stalls(fake_viewer, tmp_path):
         process.stderr.close()
     assert process.returncode == 130
     assert list((tmp_path / "o").iterdir()) == []  # nothing of the run
+
+
+def test_an_experiment_recording_too_large_for_memory_is_refused_before_any_run():
+    """--record holds one configuration's heatmaps at a time: 1000 episodes x 8 robots x 10^6
+    cells x 72 bytes (two int64 and five float32 layers, twice) = 576.0 GB."""
+    from ose_marl.experiment import check_memory_of
+    from ose_marl.memory import MemoryEstimateError
+
+    config = TrainConfig(map="open-1000x1000-r8-s1", episodes=1000)
+    check_memory_of([config], 1, 1, False)  # the run itself fits (about 0.4 GB)
+    with pytest.raises(MemoryEstimateError) as caught:
+        check_memory_of([config], 1, 1, True)
+    assert "the experiment recording's heatmaps (--record): 576.0 GB" in str(caught.value)
