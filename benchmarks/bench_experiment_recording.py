@@ -82,6 +82,11 @@ def synthetic_protocol(runs: int, seed: int = 0):
                         "eliminated": np.zeros(n, dtype=np.int64),
                         "insignificant": np.zeros(n, dtype=np.int64),
                         "shortest_path": shortest[robot_index],
+                        # SPEC 4.2, filled on the last episode only: nobody walled off here.
+                        "walled_off": pl.Series(
+                            [False if e == EPISODES else None for e in episode_index],
+                            dtype=pl.Boolean,
+                        ),
                     }
                 )
             )
@@ -90,7 +95,12 @@ def synthetic_protocol(runs: int, seed: int = 0):
                 chosen = rng.random(at.shape) < 0.15
                 at[chosen] = rng.integers(start, EPISODES + 1, int(chosen.sum()))
             eliminated_at[name] = at
-    return grid, agents, pl.concat(frames).cast(EXPERIMENT_SCHEMA), eliminated_at
+    return (
+        grid,
+        agents,
+        pl.concat(frames).select(list(EXPERIMENT_SCHEMA)).cast(EXPERIMENT_SCHEMA),
+        eliminated_at,
+    )
 
 
 def main() -> None:
