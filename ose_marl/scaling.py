@@ -336,10 +336,15 @@ def _run_rung(rung, world, base, readings, runs, confidence, options) -> list[di
 
 
 def relative_delta(
-    variant: pl.DataFrame, baseline: pl.DataFrame, *, confidence: float = CONFIDENCE
+    variant: pl.DataFrame,
+    baseline: pl.DataFrame,
+    *,
+    confidence: float = CONFIDENCE,
+    window: int = WINDOW,
 ) -> tuple[float, float | None, float | None]:
     """The paired excess difference relative to the baseline's excess, mean(v - b) / mean(b)
-    over runs, with its percentile-bootstrap interval (run indices resampled jointly).
+    over runs, with its percentile-bootstrap interval (run indices resampled jointly); the excess
+    over episodes 1..``window``.
 
     ``variant``, ``baseline``: one configuration's rows each (``run, seed, episode, steps,
     shortest_path``), with the same seeds.
@@ -353,7 +358,7 @@ def relative_delta(
     >>> relative_delta(ose, base)[0]
     -0.25
     """
-    ours, theirs = run_excess(variant, window=WINDOW), run_excess(baseline, window=WINDOW)
+    ours, theirs = run_excess(variant, window=window), run_excess(baseline, window=window)
     if ours["seed"].to_list() != theirs["seed"].to_list():
         raise ValueError("relative_delta: the variant's runs and the baseline's have other seeds")
     x, y = ours["excess"].to_numpy(), theirs["excess"].to_numpy()

@@ -1,5 +1,6 @@
-"""The commands that run experiments: ``experiment``, ``table1``, ``ablation``, ``sweep`` and
-``scaling``. Each builds its configurations, calls one library function and prints its report."""
+"""The commands that run experiments: ``experiment``, ``table1``, ``ablation``, ``sweep``,
+``scaling`` and ``deadends``. Each builds its configurations, calls one library function and
+prints its report."""
 
 from __future__ import annotations
 
@@ -137,6 +138,33 @@ def command_scaling(args: argparse.Namespace) -> int:
     )
     print(result.markdown)
     print(f"wrote {args.out}/: scaling.parquet, scaling.md, scaling.png ({result.seconds:.0f} s)")
+    return 0
+
+
+def command_deadends(args: argparse.Namespace) -> int:
+    from ose_marl.deadends import FILES, run_deadends
+
+    if args.backend == "ray" and args.address is None:
+        raise ValueError(
+            "deadends runs one experiment per configuration, and a private Ray instance would "
+            "start for each: start a cluster (ray start --head) and pass --address auto"
+        )
+    result = run_deadends(
+        args.ladder,
+        args.runs,
+        out=args.out,
+        base=TrainConfig(seed=args.seed),
+        force=args.force,
+        resume=args.resume,
+        confidence=args.confidence,
+        backend=backend_from_args(args),
+        workers=args.workers,
+        engine=args.engine,
+    )
+    print_notes(result.notes)
+    print(result.markdown)
+    print(f"wrote {args.out}/: {', '.join(FILES)} (and experiment.json, configs/, "
+          f"episodes.parquet, summary.parquet; {result.seconds:.0f} s of runs)")  # fmt: skip
     return 0
 
 
@@ -341,3 +369,61 @@ def add_parsers(commands) -> None:
     )
     study_parser.set_defaults(handler=command_scaling)
     add_backend_flags(study_parser)
+
+    from ose_marl import deadends
+
+    deadends_parser = commands.add_parser(
+        "deadends",
+        help="the pre-registered dead-ends study: dead-end filling and a count bonus on mazes "
+        "and null worlds, with held-out confirmation",
+        description="On every map of --ladder, both algorithms as baseline, OSE, dead-end "
+        "filling (k=3 after each episode; k=1 after each step), a count bonus and bonus + "
+        "dead-end filling, --runs runs on selection seeds and --runs more on held-out "
+        "confirmation seeds; judged by the rule in ose_marl/deadends.py. Writes "
+        "deadends.parquet, deadends.md and deadends.png into --out.",
+    )
+    deadends_parser.add_argument(
+        "--ladder",
+        type=comma_list(str),
+        default=list(deadends.LADDER),
+        metavar="LIST",
+        help=f"comma-separated maps (default: {','.join(deadends.LADDER)}; the pre-registered "
+        "full ladder is ose_marl.deadends.FULL_LADDER)",
+    )
+    deadends_parser.add_argument(
+        "--runs",
+        type=bounded_int(1, 1_000_000),
+        default=deadends.RUNS,
+        help="runs per configuration and phase: selection seeds --seed..--seed+R-1, "
+        f"confirmation --seed+R..--seed+2R-1 (default: {deadends.RUNS})",
+    )
+    deadends_parser.add_argument(
+        "--seed", type=bounded_int(0, 2**62), default=0, help="seed of run 0 (default: 0)"
+    )
+    deadends_parser.add_argument(
+        "--confidence",
+        type=confidence_level,
+        default=CONFIDENCE,
+        help=f"confidence level of every interval (default: {CONFIDENCE})",
+    )
+    deadends_parser.add_argument(
+        "--out", metavar="DIR", default="results/deadends", help="default: results/deadends"
+    )
+    deadends_parser.add_argument(
+        "--workers",
+        type=bounded_int(1, MAX_WORKERS),
+        default=None,
+        help="cores to use (default: every core)",
+    )
+    deadends_parser.add_argument(
+        "--engine", choices=ENGINES, default="fast", help="fast or pettingzoo (default: fast)"
+    )
+    again = deadends_parser.add_mutually_exclusive_group()
+    again.add_argument("--force", action="store_true", help="replace the study already in --out")
+    again.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the same study in --out: finished configurations are read back",
+    )
+    deadends_parser.set_defaults(handler=command_deadends)
+    add_backend_flags(deadends_parser)
