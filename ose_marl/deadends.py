@@ -626,11 +626,21 @@ def recommendation(table: pl.DataFrame) -> str:
             'the default stays rule = "ose".'
         )
     helped = mazes.filter(pl.col("verdict") == "helps").height == mazes.height
+    crowded = verdicts.filter(
+        (pl.col("kind") == "maze") & (pl.col("robots") > 1)
+        & (pl.col("configuration") == "dead_end-k3") & (pl.col("verdict") == "hurts")
+    )["map"].unique(maintain_order=True).to_list()  # fmt: skip
     if helped and nulls.is_empty():
+        caveat = (
+            f" With several robots it hurts on {', '.join(crowded)}: the recommendation is "
+            "for one robot."
+            if crowded
+            else ""
+        )
         return (
             "Default: dead_end-k3 helps for both algorithms on every one-robot maze run and "
             'hurts on no null world: the rule recommends rule = "dead_end" on maps with dead '
-            'ends; the default of ose-marl train stays rule = "ose" (the paper\'s).'
+            'ends; the default of ose-marl train stays rule = "ose" (the paper\'s).' + caveat
         )
     return (
         "Default: the bar for recommending rule = dead_end is not met (it must help on every "
