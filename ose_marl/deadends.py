@@ -78,7 +78,13 @@ from ose_marl.envs.maps import GridMap, load_map, reachable_from_goal
 from ose_marl.experiment import run_experiment
 from ose_marl.folder import ExperimentFolder
 from ose_marl.io import write_atomic_text, write_parquet_atomic
-from ose_marl.metrics import CONFIDENCE, paired_difference_interval, run_excess, summarize
+from ose_marl.metrics import (
+    CONFIDENCE,
+    mean_interval,
+    paired_difference_interval,
+    run_excess,
+    summarize,
+)
 from ose_marl.scaling import _columns, _interval, relative_delta
 
 # --------------------------------------------------------------------------------------------
@@ -388,7 +394,7 @@ def deadends_table(
         for window in WINDOWS:
             ours = run_excess(mine, window=window)["excess"].to_numpy()
             reference = run_excess(theirs, window=window)["excess"].to_numpy()
-            low, high = _mean_interval(ours, confidence)
+            low, high = mean_interval(ours, confidence=confidence)
             values.update({f"excess_{window}": float(ours.mean()), f"excess_{window}_low": low,
                            f"excess_{window}_high": high})  # fmt: skip
             if cell is base_cell:
@@ -434,12 +440,6 @@ def deadends_table(
         )
     table = pl.DataFrame(rows, schema=DEADENDS_SCHEMA, orient="row")
     return _with_verdicts(table), pl.concat(summaries)
-
-
-def _mean_interval(values: np.ndarray, confidence: float):
-    from ose_marl.metrics import mean_interval
-
-    return mean_interval(values, confidence=confidence)
 
 
 def _openings(name: str) -> float:
