@@ -86,6 +86,7 @@ from ose_marl.metrics import (
     summarize,
 )
 from ose_marl.scaling import _columns, _interval, relative_delta
+from ose_marl.statistics import Statistics
 
 # --------------------------------------------------------------------------------------------
 # The declaration: data only (worlds, configurations, phases, protocol), so that the study can
@@ -321,8 +322,8 @@ def run_deadends(
                 continue
             started = time.perf_counter()
             result = run_experiment(
-                [cell.config], runs, out=None, labels=[cell.label], confidence=confidence,
-                **options,
+                [cell.config], runs, out=None, labels=[cell.label],
+                statistics=Statistics(confidence=confidence), **options,
             )  # fmt: skip
             times[cell.label] = time.perf_counter() - started
             write_atomic_text(folder.path / TIMES_FILE, json.dumps(times, indent=2) + "\n")
@@ -402,7 +403,9 @@ def deadends_table(
                                for end in ("", "_low", "_high")})  # fmt: skip
                 continue
             low, high = paired_difference_interval(ours, reference, confidence=confidence)
-            relative = relative_delta(mine, theirs, confidence=confidence, window=window)
+            relative = relative_delta(
+                mine, theirs, statistics=Statistics(confidence=confidence), window=window
+            )
             values.update({f"delta_{window}": float(np.mean(ours - reference)),
                            f"delta_{window}_low": low, f"delta_{window}_high": high,
                            f"relative_{window}": relative[0],

@@ -27,6 +27,7 @@ import ose_marl.deadend
 import ose_marl.elimination
 import ose_marl.envs.core
 import ose_marl.episode
+import ose_marl.memory
 import ose_marl.rng
 import ose_marl.td
 from ose_marl.config import TrainConfig
@@ -258,6 +259,29 @@ def _compile_run_batch(fingerprint: str):
 _run_batch = _compile_run_batch(kernel_fingerprint())
 
 
+#: Largest seed of a run: its generators' seed is a signed 64-bit integer.
+MAX_RUN_SEED = 2**63 - 1
+
+
+def check_seeds(seeds) -> np.ndarray:
+    """``seeds`` as an int64 array, after checking that each is an integer in [0, 2^63 - 1]:
+    a float (``1.5``, ``2.0``), a bool or a string is refused, not rounded."""
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+        raise TypeError(f"seeds must be a sequence of integers, got {seeds!r}")
+    values = seeds.reshape(-1).tolist() if isinstance(seeds, np.ndarray) else list(seeds)
+    for index, seed in enumerate(values):
+        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+            raise TypeError(
+                f"seeds[{index}]={seed!r} is not an integer (seeds must be integers in "
+                f"[0, 2^63 - 1])"
+            )
+        if not 0 <= seed <= MAX_RUN_SEED:
+            raise ValueError(
+                f"seeds[{index}]={seed!r} is out of range: must be an integer in [0, 2^63 - 1]"
+            )
+    return np.array([int(seed) for seed in values], dtype=np.int64)
+
+
 def run_batch(
     config: TrainConfig,
     seeds,
@@ -282,7 +306,12 @@ def run_batch(
         not isinstance(threads, int) or isinstance(threads, bool) or threads < 1
     ):
         raise ValueError(f"threads={threads!r} is out of range: must be an integer >= 1")
-    seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+    if not isinstance(config, TrainConfig):
+        raise TypeError(
+            f"config must be a TrainConfig, got {type(config).__name__} (build one with "
+            "TrainConfig(...) or TrainConfig.from_dict(...))"
+        )
+    seeds = check_seeds(seeds)
     world = config.map
     height, width = world.height, world.width
     targets = make_action_targets(height, width)
@@ -300,6 +329,7 @@ def run_batch(
     thresholds = np.array([elimination.threshold(k) for k in episodes], dtype=np.float64)
     td = td_params(config.learner)
     keep_eliminations = keep_eliminations or keep_tables
+    _check_batch_memory(config, len(seeds), threads, keep_tables, keep_eliminations)
     previous_threads = numba.get_num_threads()
     if threads is not None:
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
@@ -335,4 +365,39 @@ def run_batch(
         q if keep_tables else None,
         eliminated_at if keep_eliminations else None,
         eliminated_by,
+    )
+
+
+def _check_batch_memory(
+    config: TrainConfig,
+    n_runs: int,
+    threads: int | None,
+    keep_tables: bool,
+    keep_eliminations: bool,
+) -> None:
+    """Refuse a batch whose arrays do not fit, before the kernel allocates them."""
+    world = config.map
+    n_states, n_robots = world.height * world.width, world.n_robots
+    n_actions = ose_marl.envs.core.N_ACTIONS
+    at_once = min(n_runs, threads or numba.get_num_threads())
+    parts = {
+        f"{ose_marl.memory.describe_run(config)}, for {at_once} run(s) at once": at_once
+        * ose_marl.memory.run_bytes(config),
+        f"the per-episode counts of {n_runs} run(s)": n_runs
+        * config.episodes
+        * n_robots
+        * TALLY_SIZE
+        * 8,
+        "the final Q tables (keep_tables)": keep_tables
+        * n_runs
+        * n_robots
+        * n_states
+        * n_actions
+        * 8,
+        "the elimination episodes": keep_eliminations * n_runs * n_robots * n_states * 8,
+    }
+    ose_marl.memory.check_memory(
+        parts,
+        "run fewer runs at once (threads=, or --workers) or keep_tables=False; or "
+        + ose_marl.memory.RUN_HINT.removeprefix("use "),
     )

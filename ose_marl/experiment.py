@@ -6,15 +6,14 @@ configuration uses the seed ``config.seed + i``, so any single run can be repeat
 run's rows of the episodes table, whichever engine, backend or number of workers produced them.
 
 This module ties three parts together, each in its own module: the tasks and where they run
-(:mod:`ose_marl.backends`), the output folder's life cycle (:mod:`ose_marl.folder`) and the
-metrics (:mod:`ose_marl.metrics`). :func:`run_table1` adds the paper's protocol
-(:mod:`ose_marl.paper`) and its report (:mod:`ose_marl.report`).
+(:mod:`ose_marl.tasks`, :mod:`ose_marl.backends`), the output folder's life cycle
+(:mod:`ose_marl.folder`) and the metrics (:mod:`ose_marl.metrics`). The studies, Table 1 among
+them (:mod:`ose_marl.studies`), run on top of it.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import sys
 from collections.abc import Sequence
@@ -26,16 +25,20 @@ import numpy as np
 import polars as pl
 from tqdm import tqdm
 
-from ose_marl.backends import ENGINES, Backend, LocalBackend, TaskResult, plan_tasks
+from ose_marl import memory
+from ose_marl.backends import Backend, LocalBackend
 from ose_marl.config import TrainConfig
 from ose_marl.envs.maps import shortest_paths
-from ose_marl.folder import ExperimentFolder, config_slug, folder_lock, label_slug
-from ose_marl.io import package_versions, write_atomic_text
-from ose_marl.metrics import CONFIDENCE, WINDOW, summarize
+from ose_marl.folder import (
+    ExperimentFolder,
+    check_label_file_name,
+    label_slug,
+)
+from ose_marl.io import package_versions
+from ose_marl.metrics import summarize
+from ose_marl.statistics import Statistics
 from ose_marl.tables import EXPERIMENT_SCHEMA
-
-#: What ``run_table1`` writes beside the experiment's own files.
-TABLE1_FILES = ("table1.md", "figure6.png", "delta.png", "config.json")
+from ose_marl.tasks import ENGINES, MAX_RUNS, TaskResult, plan_tasks
 
 
 class ExperimentInterrupted(KeyboardInterrupt):
@@ -70,10 +73,7 @@ def run_experiment(
     resume: bool = False,
     force: bool = False,
     progress: bool = True,
-    rel_tol: float = 0.05,
-    abs_tol: float = 1.0,
-    window: int = WINDOW,
-    confidence: float = CONFIDENCE,
+    statistics: Statistics | None = None,
     keep_eliminations: bool = False,
     extra_files: Sequence[str] = (),
     labels: Sequence[str] | None = None,
@@ -101,9 +101,10 @@ def run_experiment(
         or remove its results and start over. Without either such a folder is refused.
     progress
         Show a progress bar over runs on stderr (only when stderr is a terminal).
-    rel_tol, abs_tol, window, confidence
-        Convergence tolerances, the excess window W and the intervals' confidence level of the
-        summary (:func:`ose_marl.metrics.summarize`).
+    statistics
+        How the summary estimates (:class:`ose_marl.statistics.Statistics`: convergence
+        tolerances, the excess window W, the intervals' confidence level, resamples and seed;
+        default: the defaults), for :func:`ose_marl.metrics.summarize`.
     keep_eliminations
         Also return when each state was eliminated (for experiment recordings); needs every
         configuration to run in this call (no ``resume``).
@@ -138,24 +139,42 @@ def run_experiment(
     ExperimentInterrupted
         Ctrl-C; finished configurations are on disk.
     """
-    configs = list(configs)
+    configs = _check_configs(configs)
+    _check_options(
+        statistics=statistics, keep_eliminations=keep_eliminations, resume=resume, force=force,
+        progress=progress, labels=labels, groups=groups,
+    )  # fmt: skip
     labels = [config.label for config in configs] if labels is None else list(labels)
-    _check_arguments(configs, labels, groups, runs, workers, engine, resume, force)
-    if keep_eliminations and resume:
-        raise ValueError("keep_eliminations needs every configuration run now: not with resume")
+    check_experiment(
+        configs, runs, labels=labels, groups=groups, workers=workers, engine=engine,
+        resume=resume, force=force, keep_eliminations=keep_eliminations,
+    )  # fmt: skip
+    if backend is not None and not callable(getattr(backend, "run", None)):
+        raise TypeError(
+            f"backend={backend!r} is not a backend: pass None (worker processes on this "
+            "machine), ose_marl.backends.LocalBackend(workers) or "
+            "ose_marl.ray_backend.RayBackend(...) (make_backend('local' or 'ray') builds one)"
+        )
+    statistics = Statistics() if statistics is None else statistics
     backend = backend if backend is not None else LocalBackend(workers)
+    if isinstance(backend, LocalBackend):  # a cluster's memory is on its nodes
+        check_memory_of(configs, runs, backend.workers, keep_eliminations)
     settings = {
         "configs": [config.to_dict() for config in configs],
         "labels": labels,
         "runs": runs,
         "engine": engine,
-        "rel_tol": rel_tol,
-        "abs_tol": abs_tol,
-        "window": window,
-        "confidence": confidence,
+        **statistics.tolerances,
+        "window": statistics.window,
+        "confidence": statistics.confidence,
         "seeds": "run i of a configuration uses seed config.seed + i",
         "versions": package_versions(),
     }
+    # The bootstrap's resamples and seed, recorded where they are not the defaults (an
+    # experiment.json of the default statistics stays as it was).
+    for name in ("resamples", "seed"):
+        if getattr(statistics, name) != getattr(Statistics(), name):
+            settings[f"bootstrap_{name}"] = getattr(statistics, name)
     if groups is not None:
         settings["groups"] = list(groups)
     baselines = _baseline_labels(configs, labels, groups)
@@ -185,10 +204,7 @@ def run_experiment(
             with bar:
                 backend.run(tasks, on_result, bar.set_description)
             table = pl.concat([done[index] for index in range(len(configs))])
-            summary = _summary(
-                table, labels, groups, rel_tol=rel_tol, abs_tol=abs_tol, window=window,
-                confidence=confidence,
-            )  # fmt: skip
+            summary = _summary(table, labels, groups, statistics=statistics)
             if folder is not None:
                 folder.save_tables(table, summary)
         except KeyboardInterrupt:
@@ -300,6 +316,94 @@ class _Collector:
             self.saved += 1  # only once the atomic write has finished
 
 
+def check_memory_of(
+    configs: list[TrainConfig], runs: int, workers: int, keep_eliminations: bool
+) -> None:
+    """Refuse an experiment whose runs or tables do not fit, before any run starts: ``workers``
+    runs are in memory at once (threads or processes), and the whole table at the end. Only for
+    a backend on this machine (a cluster's memory is on its nodes)."""
+    largest = max(configs, key=memory.run_bytes)
+    at_once = min(workers, runs * len(configs))
+    rows = sum(runs * config.episodes * config.map.n_robots for config in configs)
+    states = sum(runs * c.map.n_robots * c.map.height * c.map.width for c in configs)
+    memory.check_memory(
+        {
+            f"{memory.describe_run(largest)}, for {at_once} run(s) at once": at_once
+            * memory.run_bytes(largest),
+            f"the experiment's table of {rows} rows": rows * memory.ROW_BYTES,
+            "the elimination episodes (--record)": keep_eliminations * states * 8,
+            "the experiment recording's heatmaps (--record)": keep_eliminations
+            * max(
+                memory.experiment_recording_bytes(
+                    c.episodes, c.map.n_robots, c.map.height * c.map.width
+                )
+                for c in configs
+            ),
+        },
+        "use fewer --workers (each holds one run) or fewer --runs or --episodes; or "
+        + memory.RUN_HINT.removeprefix("use "),
+    )
+
+
+def _check_options(*, statistics, labels, groups, **switches: Any) -> None:
+    """The keyword options' types, each refused naming it (what the summary and the folder would
+    otherwise meet deep inside); a :class:`Statistics` checks its own ranges."""
+    if statistics is not None and not isinstance(statistics, Statistics):
+        raise TypeError(
+            f"statistics={statistics!r} must be a Statistics (ose_marl.statistics.Statistics("
+            "window=..., confidence=..., rel_tol=..., abs_tol=...)) or None for the defaults"
+        )
+    for name, value in switches.items():
+        if not isinstance(value, bool):
+            raise TypeError(f"{name}={value!r} must be True or False")
+    for name, value in (("labels", labels), ("groups", groups)):
+        if value is not None and (
+            isinstance(value, (str, bytes, dict, set, frozenset)) or not hasattr(value, "__len__")
+        ):
+            raise TypeError(f"{name}={value!r} must be a list, one item per configuration")
+    if groups is not None and not all(
+        isinstance(group, int) and not isinstance(group, bool) for group in groups
+    ):
+        raise TypeError(f"groups={groups!r}: each group number must be an integer")
+
+
+def _check_configs(configs: Sequence[TrainConfig]) -> list[TrainConfig]:
+    if isinstance(configs, (TrainConfig, str, bytes, dict)) or not hasattr(configs, "__iter__"):
+        raise TypeError(
+            f"configs must be a list of TrainConfig, got {type(configs).__name__} (wrap a single "
+            "configuration in a list: [config])"
+        )
+    configs = list(configs)
+    for index, config in enumerate(configs):
+        if not isinstance(config, TrainConfig):
+            raise TypeError(
+                f"configs[{index}] is a {type(config).__name__}, not a TrainConfig (build it "
+                "with TrainConfig(...), or TrainConfig.from_dict(...) from plain data)"
+            )
+    return configs
+
+
+def check_experiment(
+    configs: Sequence[TrainConfig],
+    runs: int,
+    *,
+    labels: Sequence[str] | None = None,
+    groups: Sequence[int] | None = None,
+    workers: int | None = None,
+    engine: str = "fast",
+    resume: bool = False,
+    force: bool = False,
+    keep_eliminations: bool = False,
+) -> None:
+    """Every check :func:`run_experiment` makes of its arguments, before it touches the disk:
+    a study's runner calls it before it creates its folder. Raises ``ValueError``."""
+    configs = _check_configs(configs)
+    labels = [config.label for config in configs] if labels is None else list(labels)
+    _check_arguments(configs, labels, groups, runs, workers, engine, resume, force)
+    if keep_eliminations and resume:
+        raise ValueError("keep_eliminations needs every configuration run now: not with resume")
+
+
 def _check_arguments(
     configs: list[TrainConfig],
     labels: list[str],
@@ -314,11 +418,13 @@ def _check_arguments(
         raise ValueError("run_experiment: no configurations given")
     if not isinstance(runs, int) or isinstance(runs, bool) or runs < 1:
         raise ValueError(f"runs={runs!r} is out of range: must be an integer >= 1")
+    if runs > MAX_RUNS:
+        raise ValueError(f"runs={runs!r} is out of range: at most {MAX_RUNS} per configuration")
     if workers is not None and (
         not isinstance(workers, int) or isinstance(workers, bool) or workers < 1
     ):
         raise ValueError(f"workers={workers!r} is out of range: must be an integer >= 1")
-    if engine not in ENGINES:
+    if not isinstance(engine, str) or engine not in ENGINES:
         raise ValueError(f"engine={engine!r} is unknown: must be one of {', '.join(ENGINES)}")
     if resume and force:
         raise ValueError("resume and force exclude each other: resume continues, force starts over")
@@ -342,6 +448,8 @@ def _check_arguments(
             f"labels {', '.join(map(repr, clashing))} give the same file name; make them differ "
             "in letters or digits"
         )
+    for label in labels:
+        check_label_file_name(label)
 
 
 def _config_frame(
@@ -374,71 +482,3 @@ def _config_frame(
     # chunks in every column, and the summary's slices of it copy nothing (at Table 1, unevenly
     # chunked columns cost 500 MB more).
     return pl.DataFrame(frame.get_columns())
-
-
-@dataclass
-class Table1Result:
-    """The experiment behind Table 1 and the report written from it."""
-
-    experiment: ExperimentResult
-    markdown: str
-
-
-def run_table1(
-    base: TrainConfig,
-    runs: int,
-    *,
-    out: str | os.PathLike[str],
-    rel_tol: float = 0.05,
-    abs_tol: float = 1.0,
-    window: int = WINDOW,
-    confidence: float = CONFIDENCE,
-    force: bool = False,
-    **options: Any,
-) -> Table1Result:
-    """The paper's protocol on ``base``: :func:`run_experiment` of
-    :func:`ose_marl.paper.paper_protocol`, then ``table1.md``, ``figure6.png``, ``delta.png``
-    and ``config.json`` written into ``out`` beside the experiment's files. ``options`` go to
-    :func:`run_experiment`."""
-    from ose_marl.paper import paper_protocol
-    from ose_marl.report import LAST_EPISODES, plot_delta, plot_figure6, table1_markdown
-
-    configs = paper_protocol(base)
-    out = Path(out)
-    tolerances = {"rel_tol": rel_tol, "abs_tol": abs_tol}
-    statistics = {"window": window, "confidence": confidence}
-    episodes = base.episodes
-    document = {
-        "protocol": "paper Table 1 (SPEC section 4): q_lambda and sarsa_lambda, each as baseline "
-        "and with OSE for elimination start p in 1, 3, 5, 7, 9, 11",
-        "runs": runs,
-        "episodes": episodes,
-        "seed": base.seed,
-        "seeds": "run i of every configuration uses seed + i",
-        **tolerances,
-        **statistics,
-        "last": LAST_EPISODES,
-        "engine": options.get("engine", "fast"),
-        "configurations": [
-            {
-                "label": config.label,
-                "file": f"configs/{config_slug(config)}.parquet",
-                "config": config.to_dict(),
-            }
-            for config in configs
-        ],
-        "versions": package_versions(),
-    }
-    with folder_lock(out):  # the report too is written while this process holds the folder
-        result = run_experiment(
-            configs, runs, out=out, force=force, extra_files=TABLE1_FILES, **tolerances,
-            **statistics, **options,
-        )  # fmt: skip
-        markdown = table1_markdown(
-            result.summary, runs=runs, episodes=episodes, **tolerances, **statistics
-        )
-        write_atomic_text(out / "table1.md", markdown)
-        plot_figure6(result.table, out / "figure6.png", **tolerances)
-        plot_delta(result.summary, out / "delta.png", confidence=confidence)
-        write_atomic_text(out / "config.json", json.dumps(document, indent=2) + "\n")
-    return Table1Result(result, markdown)

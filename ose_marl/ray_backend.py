@@ -1,7 +1,7 @@
 """Experiments on a Ray cluster: :class:`RayBackend` runs the local backend's tasks on Ray.
 
-The tasks are the ones :func:`ose_marl.backends.plan_tasks` makes for the process pool (a
-configuration, a chunk of its runs), each run by :func:`ose_marl.backends.run_task` in a Ray
+The tasks are the ones :func:`ose_marl.tasks.plan_tasks` makes for the process pool (a
+configuration, a chunk of its runs), each run by :func:`ose_marl.tasks.run_task` in a Ray
 worker; the results come back to this process, where the experiment runner writes the output
 folder exactly as with the local backend. A task's rows depend only on its configuration and run
 indices, so the files are byte-identical whatever the backend, the nodes or the retries.
@@ -36,6 +36,7 @@ import hashlib
 import importlib
 import logging
 import os
+import secrets
 import shutil
 import socket
 import tempfile
@@ -46,7 +47,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from ose_marl.backends import Task, TaskResult, run_task
+from ose_marl.tasks import Task, TaskResult, run_task
 
 #: Times Ray runs a task again after its worker process or node died.
 MAX_RETRIES = 3
@@ -67,6 +68,12 @@ IN_FLIGHT_PER_CPU = 2
 LOOPBACK = "127.0.0.1"
 #: Where Ray's own files go (sockets included, whose paths must stay under 108 bytes).
 TEMP_PREFIX = "ose-ray-"
+#: Where Ray looks for a token before it makes one in ~/.ray/auth_token.
+TOKEN_VARIABLES = ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
+#: The private instances' token: made here, so that Ray writes none into the home folder; passed
+#: in the environment (which the instance's processes inherit), never written to a file; one per
+#: process, because Ray keeps the first token it loads for the life of the process.
+_PRIVATE_TOKEN = secrets.token_hex(16)
 INSTALL_HINT = "pip install 'ose-marl[ray]'"
 #: The packages whose sources must be the same on the driver and every node.
 SOURCE_PACKAGES = ("ose_marl", "ose_marl.envs")
@@ -233,6 +240,9 @@ class RayBackend:
         self._ray = None
         self._owned_temp: str | None = None
         self._joined_own_session = False
+        self._set_token = False  # whether this instance put its token in the environment
+        self._held = 0
+        """How many :meth:`held` blocks are open: while any is, :meth:`run` leaves Ray up."""
 
     def check(self) -> None:
         """Fail now, with one line, if Ray is missing or the address does not answer."""
@@ -268,7 +278,24 @@ class RayBackend:
             limit = self._workers if self.address is not None and self._workers else None
             self._run_tasks(tasks, limit or IN_FLIGHT_PER_CPU * cpus, gcs, on_result)
         finally:
-            self.close()
+            if not self._held:
+                self.close()
+
+    @contextlib.contextmanager
+    def held(self, *, start: bool = False) -> Iterator[RayBackend]:
+        """One connection over every :meth:`run` in the block (a study's many experiments):
+        Ray (a private instance, or the cluster joined) starts at the first run, or with
+        ``start`` now (so that no run's time includes it), and is left at the block's end, not
+        once per run."""
+        self._held += 1
+        try:
+            if start:
+                self._connect()
+            yield self
+        finally:
+            self._held -= 1
+            if not self._held:
+                self.close()
 
     def close(self) -> None:
         """Leave the cluster (a private instance is shut down and its files removed)."""
@@ -280,6 +307,7 @@ class RayBackend:
         if self._owned_temp is not None:
             shutil.rmtree(self._owned_temp, ignore_errors=True)
             self._owned_temp = None
+        self._forget_token()
 
     # -- connecting -------------------------------------------------------------------------
 
@@ -326,6 +354,9 @@ class RayBackend:
 
     def _start_private(self, ray, options: dict[str, Any]) -> None:
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no reports from a private run
+        if not any(os.environ.get(name) for name in TOKEN_VARIABLES):  # the user's is kept
+            os.environ["RAY_AUTH_TOKEN"] = _PRIVATE_TOKEN
+            self._set_token = True
         self._owned_temp = tempfile.mkdtemp(prefix=TEMP_PREFIX, dir=self.temp_dir)
         try:
             with _loopback_kept():
@@ -341,7 +372,13 @@ class RayBackend:
         except BaseException:
             shutil.rmtree(self._owned_temp, ignore_errors=True)
             self._owned_temp = None
+            self._forget_token()
             raise
+
+    def _forget_token(self) -> None:
+        if self._set_token:
+            os.environ.pop("RAY_AUTH_TOKEN", None)
+            self._set_token = False
 
     # -- running ----------------------------------------------------------------------------
 

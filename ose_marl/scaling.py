@@ -36,22 +36,26 @@ the paper's claim would be that size is what it needs.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import polars as pl
 
+from ose_marl.backends import hold
 from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
 from ose_marl.envs.maps import GridMap, load_map, reachable_from_goal
 from ose_marl.experiment import run_experiment
-from ose_marl.io import ensure_folder, write_atomic_text, write_parquet_atomic
-from ose_marl.metrics import CONFIDENCE, bootstrap_interval, run_excess, summarize
+from ose_marl.folder import folder_lock, label_slug
+from ose_marl.io import write_atomic_text, write_parquet_atomic
+from ose_marl.metrics import bootstrap_interval, run_excess, summarize
+from ose_marl.statistics import Statistics
 
 #: The worlds, smallest first: the paper's map, then random and rooms maps growing to 100 x 100.
 LADDER = (
@@ -77,6 +81,11 @@ READINGS: dict[str, dict[str, Any]] = {
 }
 #: What the study writes into its folder.
 FILES = ("scaling.parquet", "scaling.md", "scaling.png")
+#: Every configuration's experiment, in ``runs/<rung>-<map>/<configuration>/``, with what it
+#: measured (its wall time, the share of free cells eliminated) in :data:`MEASURES_FILE`, so
+#: that ``resume`` continues a killed study with the files of an uninterrupted one.
+RUNS_DIR = "runs"
+MEASURES_FILE = "scaling-config.json"
 
 #: scaling.parquet: one row per (rung, configuration).
 SCALING_SCHEMA: dict[str, pl.DataType] = {
@@ -122,7 +131,7 @@ def rung_config(world: GridMap, base: TrainConfig) -> TrainConfig:
     (100, 500)
     """
     cycles = CYCLES_PER_CELL * world.height * world.width
-    return replace(base, map=world, episodes=EPISODES, max_cycles=cycles)
+    return base.override({"map": world, "episodes": EPISODES, "max_cycles": cycles})
 
 
 def rung_configs(
@@ -132,13 +141,19 @@ def rung_configs(
     config = rung_config(world, base)
     configs: list[tuple[TrainConfig, str | None]] = []
     for algorithm in ALGORITHMS:
-        learner = replace(config.learner, algorithm=algorithm)
-        baseline = replace(config.elimination, enabled=False)
-        configs.append((replace(config, learner=learner, elimination=baseline), None))
+        learner = {"learner.algorithm": algorithm}
+        configs.append((config.override({**learner, "elimination.enabled": False}), None))
         for name, overrides in readings.items():
-            elimination = replace(config.elimination, **{**overrides, "enabled": True})
-            configs.append((replace(config, learner=learner, elimination=elimination), name))
+            reading = {**learner, **elimination_overrides(overrides), "elimination.enabled": True}
+            configs.append((config.override(reading), name))
     return configs
+
+
+def elimination_overrides(reading: Mapping[str, Any]) -> dict[str, Any]:
+    """A reading's :class:`~ose_marl.config.EliminationConfig` fields as dotted names, for
+    :meth:`TrainConfig.override`: ``{"counters": "visited"}`` ->
+    ``{"elimination.counters": "visited"}``."""
+    return {f"elimination.{name}": value for name, value in reading.items()}
 
 
 def parse_reading(text: str) -> tuple[str, dict[str, Any]]:
@@ -173,8 +188,8 @@ def parse_reading(text: str) -> tuple[str, dict[str, Any]]:
                 f"reading {text!r}: unknown setting {name!r} (known: {', '.join(kinds)})"
             )
         overrides[name] = _setting_value(text, name, value, kinds[name])
-    try:
-        EliminationConfig(**overrides)  # every value checked, with the config's own messages
+    try:  # every value checked, with the config's own messages
+        TrainConfig().override(elimination_overrides(overrides))
     except ValueError as error:
         raise ValueError(f"reading {text!r}: {error}") from None
     return text, overrides
@@ -213,42 +228,62 @@ def run_scaling(
     readings: Mapping[str, Mapping[str, Any]] | None = None,
     base: TrainConfig | None = None,
     force: bool = False,
-    confidence: float = CONFIDENCE,
+    resume: bool = False,
+    statistics: Statistics | None = None,
     **options: Any,
 ) -> ScalingResult:
     """Run the study (module docstring) and write :data:`FILES` into ``out``.
 
-    Every configuration is one :func:`ose_marl.experiment.run_experiment` (timed on its own);
-    run i of every configuration on every rung uses the seed ``base.seed + i``, so OSE and its
-    baseline are paired. ``options`` go to ``run_experiment`` (``backend``, ``workers``,
-    ``engine``, ``progress``). Nothing is written until every rung has run; an existing study
-    in ``out`` is refused unless ``force``.
+    Every configuration is one :func:`ose_marl.experiment.run_experiment` (timed on its own)
+    into its own folder under ``out/runs`` (:data:`RUNS_DIR`); run i of every configuration on
+    every rung uses the seed ``base.seed + i``, so OSE and its baseline are paired. ``options``
+    go to ``run_experiment`` (``backend``, ``workers``, ``engine``, ``progress``). ``out`` is
+    created, probed and locked (:func:`ose_marl.folder.folder_lock`) before any run; the
+    study's files are written once every rung has run; an existing study in ``out`` is refused
+    unless ``force`` (start over) or ``resume`` (finished configurations are read back, with
+    the wall time and eliminated share they measured: the files are those of an uninterrupted
+    run).
     """
     began = time.perf_counter()
     base = TrainConfig() if base is None else base
+    statistics = Statistics(window=WINDOW) if statistics is None else statistics
+    if statistics.window != WINDOW:
+        raise ValueError(
+            f"statistics.window={statistics.window}: the scaling rule fixes the excess window "
+            f"W = {WINDOW} on every rung"
+        )
+    confidence = statistics.confidence
+    if force and resume:
+        raise ValueError("resume and force exclude each other: resume continues, force starts over")
     readings = dict(READINGS if readings is None else readings)
     worlds = [load_map(world) for world in ladder]
     _check_arguments(worlds, runs, readings)
     out = Path(out)
-    existing = [name for name in FILES if (out / name).exists()]
-    if existing and not force:
-        raise FileExistsError(
-            f"{out} already holds a scaling study ({', '.join(existing)}); pass --force to "
-            "replace it, or choose another --out"
-        )
-    rows = []
-    for rung, world in enumerate(worlds):
-        rows += _run_rung(rung, world, base, readings, runs, confidence, options)
-    table = pl.DataFrame(rows, schema=SCALING_SCHEMA, orient="row")
-    seconds = time.perf_counter() - began
-    markdown = scaling_markdown(
-        table, runs=runs, seed=base.seed, readings=readings, confidence=confidence,
-        seconds=seconds,
-    )  # fmt: skip
-    ensure_folder(out)
-    write_parquet_atomic(table, out / "scaling.parquet")
-    plot_scaling(table, out / "scaling.png", confidence=confidence)
-    write_atomic_text(out / "scaling.md", markdown)
+    # The folder is created, probed and locked before any run, and held until the last file.
+    with folder_lock(out):
+        existing = [name for name in (*FILES, RUNS_DIR) if (out / name).exists()]
+        if existing and not (force or resume):
+            raise FileExistsError(
+                f"{out} already holds a scaling study ({', '.join(existing)}); pass --resume to "
+                "continue it, --force to replace it, or choose another --out"
+            )
+        rows = []
+        # One Ray instance for the whole study, started before the first configuration's clock.
+        with hold(options.get("backend"), start=True):
+            for rung, world in enumerate(worlds):
+                rows += _run_rung(
+                    rung, world, base, readings, runs, statistics, options, out=out,
+                    resume=resume,
+                )  # fmt: skip
+        table = pl.DataFrame(rows, schema=SCALING_SCHEMA, orient="row")
+        seconds = time.perf_counter() - began
+        markdown = scaling_markdown(
+            table, runs=runs, seed=base.seed, readings=readings, confidence=confidence,
+            seconds=seconds,
+        )  # fmt: skip
+        write_parquet_atomic(table, out / "scaling.parquet")
+        plot_scaling(table, out / "scaling.png", confidence=confidence)
+        write_atomic_text(out / "scaling.md", markdown)
     return ScalingResult(table, markdown, out, seconds)
 
 
@@ -263,30 +298,61 @@ def _check_arguments(worlds: list[GridMap], runs: int, readings: dict) -> None:
     repeated = sorted({name for name in names if names.count(name) > 1})
     if repeated:
         raise ValueError(f"the ladder names a map twice: {', '.join(repeated)}")
-    settings = [replace(EliminationConfig(), **overrides) for overrides in readings.values()]
+    settings = [
+        TrainConfig().override(elimination_overrides(overrides)).elimination
+        for overrides in readings.values()
+    ]
     if len(set(settings)) < len(settings):
         raise ValueError("two readings give the same OSE settings; give each one once")
 
 
-def _run_rung(rung, world, base, readings, runs, confidence, options) -> list[dict[str, Any]]:
-    """One rung: every configuration's runs, then their summary and the study's columns."""
+def _read_measures(folder: Path) -> dict[str, Any] | None:
+    """What a finished configuration measured (its wall time and eliminated share), or None
+    where it has not finished (then it runs again, from the start)."""
+    try:
+        measured = json.loads((folder / MEASURES_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(measured, dict) or set(measured) != {"wall_seconds", "eliminated"}:
+        return None
+    return measured
+
+
+def _run_rung(
+    rung, world, base, readings, runs, statistics, options, *, out: Path, resume: bool
+) -> list[dict[str, Any]]:
+    """One rung: every configuration's runs (each an experiment in its own folder under
+    ``out/runs``, so a killed study resumes), then their summary and the study's columns."""
     free = reachable_from_goal(world.obstacle, world.goal).reshape(-1)
     tables, walls, eliminated, reading_of = [], {}, {}, {}
     for config, reading in rung_configs(world, base, readings):
-        started = time.perf_counter()
-        result = run_experiment(
-            [config], runs, out=None, window=WINDOW, confidence=confidence,
-            keep_eliminations=config.elimination.enabled, **options,
-        )  # fmt: skip
-        walls[config.label] = time.perf_counter() - started
+        folder = out / RUNS_DIR / f"{rung}-{label_slug(world.name)}" / label_slug(config.label)
+        measured = _read_measures(folder) if resume else None
+        if measured is not None:  # finished before: its runs read back, nothing runs again
+            result = run_experiment(
+                [config], runs, out=folder, statistics=statistics, resume=True,
+                extra_files=(MEASURES_FILE,), **options,
+            )  # fmt: skip
+        else:
+            started = time.perf_counter()
+            result = run_experiment(
+                [config], runs, out=folder, statistics=statistics, force=True,
+                keep_eliminations=config.elimination.enabled, extra_files=(MEASURES_FILE,),
+                **options,
+            )  # fmt: skip
+            measured = {"wall_seconds": time.perf_counter() - started, "eliminated": None}
+            if config.elimination.enabled:
+                # (runs, robots, states) -> each robot's share of the free cells, then the mean.
+                mask = result.eliminated_at[config.label][..., free] > 0
+                measured["eliminated"] = float(mask.sum(axis=-1).mean() / free.sum())
+            write_atomic_text(folder / MEASURES_FILE, json.dumps(measured) + "\n")
+        walls[config.label] = measured["wall_seconds"]
         tables.append(result.table)
         reading_of[config.label] = reading
         if config.elimination.enabled:
-            # (runs, robots, states) -> each robot's share of the free cells, then the mean.
-            mask = result.eliminated_at[config.label][..., free] > 0
-            eliminated[config.label] = float(mask.sum(axis=-1).mean() / free.sum())
+            eliminated[config.label] = measured["eliminated"]
     episodes = pl.concat(tables)
-    summary = summarize(episodes, window=WINDOW, confidence=confidence)
+    summary = summarize(episodes, statistics=statistics)
     rule = rung_config(world, base)
     rows = []
     for row in summary.iter_rows(named=True):
@@ -296,7 +362,7 @@ def _run_rung(rung, world, base, readings, runs, confidence, options) -> list[di
         relative = (None, None, None)
         if label != baseline:
             reference = episodes.filter(pl.col("config") == baseline)
-            relative = relative_delta(part, reference, confidence=confidence)
+            relative = relative_delta(part, reference, statistics=statistics)
         rows.append(
             {
                 "rung": rung,
@@ -339,7 +405,7 @@ def relative_delta(
     variant: pl.DataFrame,
     baseline: pl.DataFrame,
     *,
-    confidence: float = CONFIDENCE,
+    statistics: Statistics | None = None,
     window: int = WINDOW,
 ) -> tuple[float, float | None, float | None]:
     """The paired excess difference relative to the baseline's excess, mean(v - b) / mean(b)
@@ -366,7 +432,11 @@ def relative_delta(
     def ratio(x, y, axis=-1):
         return np.mean(x - y, axis=axis) / np.mean(y, axis=axis)
 
-    low, high = bootstrap_interval((x, y), ratio, paired=True, confidence=confidence)
+    statistics = Statistics(window=WINDOW) if statistics is None else statistics
+    low, high = bootstrap_interval(
+        (x, y), ratio, paired=True, confidence=statistics.confidence,
+        resamples=statistics.resamples, seed=statistics.seed,
+    )  # fmt: skip
     return float(ratio(x, y)), low, high
 
 

@@ -3,10 +3,11 @@
 It answers "where does OSE cut, and which cuts kill a run", which no single run's recording can:
 per configuration and robot, how often each cell has been eliminated by episode k across the runs
 (a heatmap that grows along the ``episode`` timeline), over all runs, the failed ones and the
-successful ones; the mean learning curve with a 90% percentile-bootstrap interval over runs; the
-fraction of successful runs by episode; and the cells eliminated much more often in failed runs
-than in successful ones. A run is *successful* when every robot reached the goal in its final
-episode. Entity paths: :mod:`ose_marl.viz.paths` (``configs/<slug>/...``).
+successful ones; the mean learning curve with a percentile-bootstrap interval over runs (at the
+experiment's confidence level, 90% by default); the fraction of successful runs by episode;
+and the cells eliminated much more often in failed runs than in successful ones. A run is
+*successful* when every robot reached the goal in its final episode. Entity paths:
+:mod:`ose_marl.viz.paths` (``configs/<slug>/...``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from __future__ import annotations
 import os
 import uuid
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +23,13 @@ import numpy as np
 import polars as pl
 import rerun as rr
 from rerun.encodings import ChannelDatatype, ImageFormat
-from scipy import stats
 
+from ose_marl.deadend import BY_DEAD_END, BY_OSE
 from ose_marl.envs.palette import robot_colour
 from ose_marl.io import atomic_target
+from ose_marl.metrics import bootstrap_bounds
+from ose_marl.statistics import BOOTSTRAP_SEED, RESAMPLES, Statistics
+from ose_marl.statistics import CONFIDENCE as CONFIDENCE
 from ose_marl.viz import paths, style
 from ose_marl.viz.blueprint import (
     PANEL_GAP,
@@ -35,11 +39,11 @@ from ose_marl.viz.blueprint import (
     panel_origin,
 )
 
-BOOTSTRAP_RESAMPLES = 2000
-CONFIDENCE = 0.9
-#: The bootstrap's generator of a configuration derives from this and its label alone, so that
-#: its interval does not depend on the table's order or on the other configurations.
-BOOTSTRAP_SEED = 2014
+#: The defaults of the experiment's statistics (:class:`ose_marl.statistics.Statistics`, which
+#: ``record_experiment`` takes); a configuration's bootstrap generator derives from the seed and
+#: its label alone, so that its interval does not depend on the table's order or on the other
+#: configurations.
+BOOTSTRAP_RESAMPLES = RESAMPLES
 #: Cells listed per robot in a configuration's summary.
 TOP_CELLS = 5
 #: Opacity of the interval's bounds next to the opaque mean curve.
@@ -58,6 +62,9 @@ class ConfigRuns:
     steps: np.ndarray  # (R, K, N) int64
     reached: np.ndarray  # (R, K, N) bool
     eliminated_at: np.ndarray  # (R, N, S) int64, the episode after which, 0 = never
+    by_reason: dict[str, np.ndarray] = field(default_factory=dict)
+    """Reason layer (``paths.RULE_REASON_LAYERS``) -> ``(R, N, S)`` int64: ``eliminated_at`` of
+    the cells eliminated for that reason, 0 elsewhere; empty for OSE's configurations."""
 
     @property
     def successful(self) -> np.ndarray:
@@ -110,17 +117,63 @@ def _sorted_columns(
     return columns
 
 
+#: The ``eliminated_by`` code behind each reason layer.
+REASON_CODES = {paths.FILLED_LAYER: BY_DEAD_END, paths.OSE_LAYER: BY_OSE}
+
+
+def by_reason(
+    eliminated_at: np.ndarray, eliminated_by: np.ndarray, rule: str
+) -> dict[str, np.ndarray]:
+    """Reason layer -> ``(R, N, S)``: ``eliminated_at`` where ``eliminated_by`` names that reason,
+    0 elsewhere (a state enters E once, for one reason, and stays), for the layers of ``rule``."""
+    return {
+        layer: np.where(eliminated_by == REASON_CODES[layer], eliminated_at, 0)
+        for layer in paths.RULE_REASON_LAYERS[rule]
+    }
+
+
+def _check_reasons(
+    labels: list[str],
+    rules: dict[str, str] | None,
+    eliminated_by: dict[str, np.ndarray] | None,
+) -> dict[str, str]:
+    """label -> rule for every configuration (``ose`` unless ``rules`` says otherwise)."""
+    rules = dict(rules or {})
+    unknown = sorted(set(rules) - set(labels))
+    if unknown:
+        raise ValueError(f"record_experiment: rules names unknown configuration(s) {unknown}")
+    bad = {label: rule for label, rule in rules.items() if rule not in paths.RULE_REASON_LAYERS}
+    if bad:
+        raise ValueError(
+            f"record_experiment: rules {bad}: each must be one of "
+            f"{', '.join(paths.RULE_REASON_LAYERS)}"
+        )
+    needed = [label for label, rule in rules.items() if paths.RULE_REASON_LAYERS[rule]]
+    missing = [label for label in needed if label not in (eliminated_by or {})]
+    if missing:
+        raise ValueError(
+            f"record_experiment: eliminated_by lacks {missing}, whose rule fills dead ends; pass "
+            "the experiment's eliminated_by (run it with keep_eliminations)"
+        )
+    return {label: rules.get(label, "ose") for label in labels}
+
+
 def config_runs(
     table: pl.DataFrame,
     agents: tuple[str, ...],
     eliminated_at: dict[str, np.ndarray],
     n_cells: int,
+    *,
+    eliminated_by: dict[str, np.ndarray] | None = None,
+    rules: dict[str, str] | None = None,
 ) -> list[ConfigRuns]:
     """Each configuration's rows of ``table`` (in table order) as complete arrays.
 
     ValueError naming the configuration when its rows are not every (run, episode, robot) once,
     when ``eliminated_at`` lacks it or has another shape than ``(runs, robots, H*W)``, or holds an
-    episode outside ``0..K``.
+    episode outside ``0..K``; when ``rules`` (label -> ``EliminationConfig.rule``, ``ose`` for the
+    ones it leaves out) names a rule that fills dead ends and ``eliminated_by`` (label -> ``(runs,
+    robots, H*W)`` reason codes, ``ose_marl.deadend``) lacks it or has another shape.
     """
     _check_columns(table)
     firsts = table.select("config", "algorithm", "elimination_start").unique(
@@ -139,6 +192,7 @@ def config_runs(
         raise ValueError(
             f"record_experiment: robots {sorted(strays)} of the table are not in agents {agents}"
         )
+    rule_of = _check_reasons(labels, rules, eliminated_by)
     columns = _sorted_columns(table, labels, agents)
     bounds = np.searchsorted(columns["config"], np.arange(len(labels) + 1))
     n_robots = len(agents)
@@ -168,6 +222,16 @@ def config_runs(
                 f"record_experiment: eliminated_at[{label!r}] holds episodes outside "
                 f"0..{n_episodes} (0 means never eliminated)"
             )
+        reasons = {}
+        if paths.RULE_REASON_LAYERS[rule_of[label]]:
+            assert eliminated_by is not None  # _check_reasons
+            codes = np.asarray(eliminated_by[label])
+            if codes.shape != at.shape:
+                raise ValueError(
+                    f"record_experiment: eliminated_by[{label!r}] has shape {codes.shape}, "
+                    f"expected (runs, robots, H*W) = {at.shape}"
+                )
+            reasons = by_reason(at, codes, rule_of[label])
         result.append(
             ConfigRuns(
                 label=label,
@@ -176,6 +240,7 @@ def config_runs(
                 steps=columns["steps"][rows].reshape(shape),
                 reached=columns["reached"][rows].reshape(shape),
                 eliminated_at=at,
+                by_reason=reasons,
             )
         )
     return result
@@ -195,22 +260,23 @@ def elimination_frequency(eliminated_at: np.ndarray, episodes: int) -> np.ndarra
     return (np.cumsum(counts, axis=1) / n_runs).astype(np.float32)
 
 
-def bootstrap_generator(label: str) -> np.random.Generator:
-    """The generator of a configuration's bootstrap, from :data:`BOOTSTRAP_SEED` and its label."""
-    return np.random.default_rng(
-        np.random.SeedSequence([BOOTSTRAP_SEED, zlib.crc32(label.encode())])
-    )
+def bootstrap_generator(label: str, seed: int = BOOTSTRAP_SEED) -> np.random.Generator:
+    """The generator of a configuration's bootstrap, from ``seed`` and its label."""
+    return np.random.default_rng(np.random.SeedSequence([seed, zlib.crc32(label.encode())]))
 
 
 def mean_curve_interval(
-    curves: np.ndarray, rng: np.random.Generator
+    curves: np.ndarray, rng: np.random.Generator, statistics: Statistics | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean over runs of ``curves`` ``(R, K)`` and its percentile-bootstrap interval, each (K,).
+    """Mean over runs of ``curves`` ``(R, K)`` and its percentile-bootstrap interval, each (K,),
+    at ``statistics``' confidence level and resamples (default: the defaults).
 
-    Runs are resampled with ``scipy.stats.bootstrap``; its data are the run indices, and the
-    vectorised statistic turns each resample into run counts and the mean curve into one matrix
-    product (``counts @ curves``), instead of gathering ``resamples x R x K`` values.
+    Runs are resampled (:func:`ose_marl.metrics.bootstrap_bounds`); its data are the run
+    indices, and the vectorised statistic turns each resample into run counts and the mean curve
+    into one matrix product (``counts @ curves``), instead of gathering ``resamples x R x K``
+    values.
     """
+    statistics = Statistics() if statistics is None else statistics
     n_runs = curves.shape[0]
     mean = curves.mean(axis=0)
     if n_runs < 2:
@@ -228,16 +294,16 @@ def mean_curve_interval(
         means = counts.reshape(len(rows), n_runs).astype(np.float32) @ curves32 / n_runs
         return np.moveaxis(means.reshape(*batch, -1), -1, 0)  # (K, *batch)
 
-    result = stats.bootstrap(
-        (np.arange(n_runs),),
-        resampled_means,
-        n_resamples=BOOTSTRAP_RESAMPLES,
-        vectorized=True,
-        confidence_level=CONFIDENCE,
-        method="percentile",
-        rng=rng,
-    )
-    return mean, result.confidence_interval.low, result.confidence_interval.high
+    low, high = bootstrap_bounds(
+        (np.arange(n_runs),), resampled_means, confidence=statistics.confidence,
+        resamples=statistics.resamples, rng=rng,
+    )  # fmt: skip
+    return mean, low, high
+
+
+def bound_names(confidence: float) -> list[str]:
+    """The interval's bounds as percentiles: ``["5%", "95%"]`` at 90%."""
+    return [f"{100 * (1 - confidence) / 2:g}%", f"{100 * (1 + confidence) / 2:g}%"]
 
 
 def top_cells(runs: ConfigRuns, shape: tuple[int, int]) -> list[tuple[str, int, int, float, float]]:
@@ -286,7 +352,31 @@ def describe_config(runs: ConfigRuns, agents: tuple[str, ...], shape: tuple[int,
             f"| {agents[robot]} | ({row}, {col}) | {bad:.0%} | {ok:.0%} |"
             for robot, row, col, bad, ok in cells
         ]
+    if runs.by_reason:
+        lines += ["", *reason_lines(runs, agents)]
     return "\n".join(lines) + "\n"
+
+
+#: How the summary names a reason layer, and (short: a title wider than its heatmap runs into
+#: the next one's) the heatmaps' titles.
+REASON_NAMES = {paths.FILLED_LAYER: "filled by dead-end filling", paths.OSE_LAYER: "by OSE"}
+REASON_TITLES = {paths.FILLED_LAYER: "filled", paths.OSE_LAYER: "by OSE"}
+
+
+def reason_lines(runs: ConfigRuns, agents: tuple[str, ...]) -> list[str]:
+    """Markdown: per robot, the cells eliminated by the last episode for each reason (mean over
+    runs)."""
+    layers = list(runs.by_reason)
+    lines = [
+        "## Why cells were eliminated (by the last episode, mean over runs)",
+        "",
+        "| robot | " + " | ".join(REASON_NAMES[layer] for layer in layers) + " |",
+        "| --- |" + " --- |" * len(layers),
+    ]
+    for index, robot in enumerate(agents):
+        means = [(runs.by_reason[layer][:, index] > 0).sum(axis=1).mean() for layer in layers]
+        lines.append(f"| {robot} | " + " | ".join(f"{mean:.1f}" for mean in means) + " |")
+    return lines
 
 
 def describe_experiment(all_runs: list[ConfigRuns], agents: tuple[str, ...]) -> str:
@@ -348,13 +438,14 @@ def _send_config(
     agents: tuple[str, ...],
     grid: np.ndarray,
     rng: np.random.Generator,
+    statistics: Statistics,
 ) -> None:
     """A configuration's curves and summary, and with elimination its grid of heatmaps (each
     panel moved into place, the map's obstacles and goal drawn over it, a title above)."""
     shape = grid.shape
     n_episodes = runs.steps.shape[1]
     episodes = [rr.TimeColumn(paths.TIMELINE_EPISODE, sequence=np.arange(1, n_episodes + 1))]
-    mean, low, high = mean_curve_interval(runs.steps.mean(axis=2), rng)
+    mean, low, high = mean_curve_interval(runs.steps.mean(axis=2), rng, statistics)
     curve, interval = paths.learning_curve_entity(slug), paths.interval_entity(slug)
     stream.log(
         curve, rr.SeriesLines(colors=[colour], widths=[2.0], names=[runs.label]), static=True
@@ -363,7 +454,9 @@ def _send_config(
     faint = (*colour, INTERVAL_ALPHA)
     stream.log(
         interval,
-        rr.SeriesLines(colors=[faint, faint], widths=[1.0, 1.0], names=["5%", "95%"]),
+        rr.SeriesLines(
+            colors=[faint, faint], widths=[1.0, 1.0], names=bound_names(statistics.confidence)
+        ),
         static=True,
     )
     bounds = np.stack([low, high], axis=1).ravel()
@@ -385,9 +478,11 @@ def _send_config(
         return  # every frequency would be 0
     subsets = {"all": np.ones_like(runs.successful), "failed": ~runs.successful}
     subsets["successful"] = runs.successful
+    layers = [(layer, runs.eliminated_at[selected]) for layer, selected in subsets.items()]
+    layers += list(runs.by_reason.items())  # over all runs
     positions, titles = [], []
-    for column, (layer, selected) in enumerate(subsets.items()):
-        frequency = elimination_frequency(runs.eliminated_at[selected], n_episodes)
+    for column, (layer, at) in enumerate(layers):
+        frequency = elimination_frequency(at, n_episodes)
         for row, robot in enumerate(agents):
             entity = paths.frequency_entity(slug, robot, layer)
             x, y = panel_origin(row, column, shape)
@@ -395,12 +490,38 @@ def _send_config(
             stream.log(f"{entity}/map", rr.SegmentationImage(grid, draw_order=1.0), static=True)
             _send_frequency(stream, entity, frequency[row], shape)
             positions.append([x + shape[1] / 2, y - PANEL_GAP + 0.1])
-            titles.append(f"{robot}, {layer} runs ({int(selected.sum())})")
+            if layer in REASON_TITLES:
+                titles.append(f"{robot}, {REASON_TITLES[layer]} ({len(at)} runs)")
+            else:
+                titles.append(f"{robot}, {layer} runs ({len(at)})")
+    if runs.by_reason:
+        _log_scale(stream, paths.config_scale_entity(slug), len(agents), shape, len(layers))
     stream.log(
         paths.titles_entity(slug),
         rr.Points2D(positions, radii=0.01, labels=titles, show_labels=True),
         static=True,
     )
+
+
+def _log_scale(
+    stream: rr.RecordingStream,
+    entity: str,
+    robots: int,
+    shape: tuple[int, int],
+    columns: int = len(paths.FREQUENCY_LAYERS),
+) -> None:
+    """The frequencies' colour scale right of a grid of heatmaps ``columns`` wide."""
+    _, grid_width = heatmaps_shape(robots, shape, columns)
+    scale = style.colour_scale(
+        0.0,
+        1.0,
+        style.FREQUENCY_COLORMAP,
+        (shape[0], grid_width),
+        top=panel_origin(0, 0, shape)[1],
+    )
+    for part, archetypes in scale.items():
+        for archetype in archetypes:
+            stream.log(f"{entity}/{part}", archetype, static=True)
 
 
 def record_experiment(
@@ -410,6 +531,9 @@ def record_experiment(
     agents: tuple[str, ...] | list[str],
     table: pl.DataFrame,
     eliminated_at: dict[str, np.ndarray],
+    statistics: Statistics | None = None,
+    eliminated_by: dict[str, np.ndarray] | None = None,
+    rules: dict[str, str] | None = None,
 ) -> Path:
     """Write the experiment recording ``path`` (never overwritten; whole or not at all).
 
@@ -427,14 +551,28 @@ def record_experiment(
     eliminated_at
         configuration label -> ``(n_runs, n_robots, H*W)`` int64: the episode after which robot r
         eliminated the state in that run, 0 = never.
+    statistics
+        The experiment's statistics (default: the defaults): the learning curves' intervals have
+        its confidence level, resamples and seed, as the summary's.
+    eliminated_by
+        configuration label -> ``(n_runs, n_robots, H*W)`` int8: why the state is in E
+        (``ose_marl.deadend``: 0 not, 1 OSE, 2 dead-end filling), needed for the configurations
+        whose rule fills dead ends (``ExperimentResult.eliminated_by``).
+    rules
+        configuration label -> ``EliminationConfig.rule`` (``ose`` for the labels left out). A
+        configuration with ``dead_end`` gets the heatmaps of the cells filled by dead-end filling
+        by episode k; with ``ose+dead_end`` those and the ones eliminated by OSE.
     """
+    statistics = Statistics() if statistics is None else statistics
     path = Path(path)
     if path.exists():
         raise FileExistsError(f"{path} already exists; delete it or choose another output folder")
     grid = np.asarray(grid)
     agents = tuple(agents)
     shape = (int(grid.shape[0]), int(grid.shape[1]))
-    all_runs = config_runs(table, agents, eliminated_at, grid.size)
+    all_runs = config_runs(
+        table, agents, eliminated_at, grid.size, eliminated_by=eliminated_by, rules=rules
+    )
     if not all_runs:
         raise ValueError("record_experiment: the table has no rows; run the experiment first")
     slugs = [paths.config_slug(runs.label) for runs in all_runs]
@@ -451,10 +589,11 @@ def record_experiment(
             elimination=runs.elimination,
             runs=len(runs.successful),
             failed=int((~runs.successful).sum()),
+            reasons=tuple(runs.by_reason),
         )
         for runs, slug in zip(all_runs, slugs, strict=True)
     ]
-    generators = [bootstrap_generator(runs.label) for runs in all_runs]
+    generators = [bootstrap_generator(runs.label, statistics.seed) for runs in all_runs]
     colours = _colours(all_runs)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_target(path) as partial:
@@ -472,19 +611,9 @@ def record_experiment(
             rr.TextDocument(describe_experiment(all_runs, agents), media_type="text/markdown"),
             static=True,
         )
-        _, grid_width = heatmaps_shape(len(agents), shape)
-        scale = style.colour_scale(
-            0.0,
-            1.0,
-            style.FREQUENCY_COLORMAP,
-            (shape[0], grid_width),
-            top=panel_origin(0, 0, shape)[1],
-        )
-        for part, archetypes in scale.items():
-            for archetype in archetypes:
-                stream.log(f"{paths.scale_entity('frequency')}/{part}", archetype, static=True)
+        _log_scale(stream, paths.scale_entity("frequency"), len(agents), shape)
         for runs, slug, rng in zip(all_runs, slugs, generators, strict=True):
-            _send_config(stream, runs, slug, colours[runs.label], agents, overlay, rng)
+            _send_config(stream, runs, slug, colours[runs.label], agents, overlay, rng, statistics)
         stream.flush()
         stream.disconnect()
     return path
@@ -503,4 +632,8 @@ def _property(
         "robots": list(agents),
         "episodes": episodes,
     }
+    if any(config.reasons for config in layout):
+        # Each configuration's reason layers, comma-separated ("" for OSE's): only when some
+        # configuration fills dead ends, so an OSE experiment's property stays as it was.
+        values["reasons"] = [",".join(config.reasons) for config in layout]
     return rr.AnyValues(**values)

@@ -19,6 +19,7 @@ from ose_marl.cli.options import (
     backend_from_args,
     bounded_int,
     build_config,
+    check_starts,
     comma_list,
     confidence_level,
     experiment_options,
@@ -28,28 +29,32 @@ from ose_marl.cli.options import (
     start_or_none,
 )
 from ose_marl.config import ALGORITHMS, TrainConfig
-from ose_marl.experiment import run_experiment, run_table1
-from ose_marl.metrics import CONFIDENCE
 from ose_marl.paper import PAPER_STARTS, variant
 from ose_marl.report import summary_table
+from ose_marl.statistics import CONFIDENCE, Statistics
+from ose_marl.studies import run_study
+from ose_marl.studies.experiment import Configurations
 from ose_marl.sweep import DEFAULT_RUNS, read_sweep, run_sweep
+from ose_marl.tasks import MAX_RUNS
 
 
 def command_experiment(args: argparse.Namespace) -> int:
     base = build_config(args)
+    if args.elimination_starts != list(PAPER_STARTS):  # given: the paper's list is the default
+        check_starts(args.elimination_starts, base.episodes, flag="--elimination-starts")
     configs = [
         variant(base, algorithm, start)
         for algorithm in args.algorithms
         for start in args.elimination_starts
     ]
     out = args.out or f"results/experiment-{time.strftime('%Y%m%d-%H%M%S')}"
-    result = run_experiment(
-        configs, args.runs, out=out, force=args.force, keep_eliminations=args.record,
-        **experiment_options(args),
+    study = run_study(
+        Configurations(configs), args.runs, out=out, force=args.force,
+        record="experiment.rrd" if args.record else None, **experiment_options(args),
     )  # fmt: skip
+    result = study.experiment
     print_notes(result.notes)
-    if args.record:
-        _record_experiment(result, configs, Path(out) / "experiment.rrd")
+    _recorded(study.recording)
     print(summary_table(result.summary, episodes=base.episodes))
     print(
         f"\n{len(configs)} configurations x {args.runs} runs (run i: seed {base.seed} + i) "
@@ -60,23 +65,19 @@ def command_experiment(args: argparse.Namespace) -> int:
 
 
 def command_table1(args: argparse.Namespace) -> int:
-    result = run_table1(
-        build_config(args),
+    from ose_marl.studies.paper import Table1
+
+    result = run_study(
+        Table1(build_config(args)),
         args.runs,
         out=args.out,
-        rel_tol=args.rel_tol,
-        abs_tol=args.abs_tol,
         force=args.force,
-        keep_eliminations=args.record,
+        record="table1.rrd" if args.record else None,
         **experiment_options(args),
     )
-    print_notes(result.experiment.notes)
-    if args.record:
-        base = build_config(args)
-        from ose_marl.paper import paper_protocol
-
-        _record_experiment(result.experiment, paper_protocol(base), Path(args.out) / "table1.rrd")
-    print(result.markdown)
+    print_notes(result.notes)
+    _recorded(result.recording)
+    print(result.report)
     print(
         f"wrote {args.out}/: episodes.parquet, summary.parquet, table1.md, figure6.png, "
         "delta.png, config.json (and experiment.json, configs/)"
@@ -108,8 +109,11 @@ def command_sweep(args: argparse.Namespace) -> int:
     sweep = read_sweep(args.grid)
     runs = args.runs or sweep.runs or DEFAULT_RUNS
     out = args.out or f"results/sweep-{time.strftime('%Y%m%d-%H%M%S')}"
-    result = run_sweep(sweep, runs, out=out, force=args.force, **experiment_options(args))
+    record = "sweep.rrd" if args.record else None
+    options = experiment_options(args)
+    result = run_sweep(sweep, runs, out=out, force=args.force, record=record, **options)
     print_notes(result.notes)
+    _recorded(None if record is None else Path(out) / record)
     print(summary_table(result.summary, episodes=max(c.episodes for c in sweep.configs)))
     groups = len(set(sweep.groups))
     print(
@@ -121,6 +125,7 @@ def command_sweep(args: argparse.Namespace) -> int:
 
 
 def command_scaling(args: argparse.Namespace) -> int:
+    from ose_marl import scaling
     from ose_marl.scaling import READINGS, parse_reading, run_scaling
 
     readings = dict(parse_reading(text) for text in args.reading) if args.reading else READINGS
@@ -131,7 +136,8 @@ def command_scaling(args: argparse.Namespace) -> int:
         readings=readings,
         base=TrainConfig(seed=args.seed),
         force=args.force,
-        confidence=args.confidence,
+        resume=args.resume,
+        statistics=Statistics(window=scaling.WINDOW, confidence=args.confidence),
         backend=backend_from_args(args),
         workers=args.workers,
         engine=args.engine,
@@ -168,19 +174,9 @@ def command_deadends(args: argparse.Namespace) -> int:
     return 0
 
 
-def _record_experiment(result, configs: list[TrainConfig], path: Path) -> None:
-    """The experiment recording (``--record``): elimination across runs, per configuration."""
-    from ose_marl import viz
-
-    world = configs[0].map
-    viz.record_experiment(
-        path=path,
-        grid=world.cell_grid(),
-        agents=tuple(f"robot_{i}" for i in range(world.n_robots)),
-        table=result.table,
-        eliminated_at=result.eliminated_at,
-    )
-    print(f"wrote the experiment recording {path}; open it with: {PROG} view {path}")
+def _recorded(recording: Path | None) -> None:
+    if recording is not None:
+        print(f"wrote the experiment recording {recording}; open it with: {PROG} view {recording}")
 
 
 def add_parsers(commands) -> None:
@@ -289,7 +285,12 @@ def add_parsers(commands) -> None:
         default=study.ELIMINATION_START,
         help=f"elimination start p of every setting (default: {study.ELIMINATION_START})",
     )
-    add_config_flags(ablation, per_config=False)
+    # I0 and h are the grid's (--initial-thresholds, --threshold-warmups): no flag of their own.
+    add_config_flags(
+        ablation,
+        per_config=False,
+        study_sets=(("elimination", "initial_threshold"), ("elimination", "threshold_warmup")),
+    )
     ablation.set_defaults(handler=command_ablation, out="results/ablation")
     add_backend_flags(ablation)
 
@@ -310,6 +311,7 @@ def add_parsers(commands) -> None:
         out_help="output folder (default: a new folder results/sweep-<timestamp>)",
     )
     add_backend_flags(sweep)
+    add_record_flag(sweep, "sweep.rrd")
     sweep.set_defaults(handler=command_sweep)
 
     from ose_marl import scaling
@@ -330,7 +332,7 @@ def add_parsers(commands) -> None:
     )
     study_parser.add_argument(
         "--runs",
-        type=bounded_int(2, 1_000_000),
+        type=bounded_int(2, MAX_RUNS),
         default=scaling.RUNS,
         help="runs per configuration and map; run i uses seed --seed + i (default: "
         f"{scaling.RUNS})",
@@ -364,8 +366,14 @@ def add_parsers(commands) -> None:
     study_parser.add_argument(
         "--engine", choices=ENGINES, default="fast", help="fast or pettingzoo (default: fast)"
     )
-    study_parser.add_argument(
+    exclusive = study_parser.add_mutually_exclusive_group()
+    exclusive.add_argument(
         "--force", action="store_true", help="replace a scaling study already in --out"
+    )
+    exclusive.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the scaling study in --out: finished configurations are kept",
     )
     study_parser.set_defaults(handler=command_scaling)
     add_backend_flags(study_parser)

@@ -8,7 +8,15 @@ import shlex
 import shutil
 from pathlib import Path
 
-from ose_marl.cli.options import PROG, add_config_flags, build_config, print_notes, progress_bar
+from ose_marl import memory
+from ose_marl.cli.options import (
+    PROG,
+    add_config_flags,
+    build_config,
+    check_starts,
+    print_notes,
+    progress_bar,
+)
 from ose_marl.processes import DeferredInterrupt
 from ose_marl.recording import EpisodeCounter, FanOut
 from ose_marl.report import train_summary
@@ -67,7 +75,42 @@ class _GuardedRecording:
 
 
 def command_train(args: argparse.Namespace) -> int:
+    created = _first_missing(Path(args.out))
+    try:
+        return _train(args)
+    except Exception:
+        # A refused or failed run leaves no folder of its own behind (the folders it created,
+        # if they stayed empty); an interrupted one keeps it, as it always did.
+        if created is not None:
+            _remove_empty(Path(args.out), created)
+        raise
+
+
+def _first_missing(folder: Path) -> Path | None:
+    """The outermost of ``folder`` and its parents that does not exist yet (None: it exists)."""
+    missing = None
+    for candidate in (folder, *folder.parents):
+        if candidate.exists():
+            break
+        missing = candidate
+    return missing
+
+
+def _remove_empty(folder: Path, top: Path) -> None:
+    for candidate in (folder, *folder.parents):
+        try:
+            candidate.rmdir()  # only an empty folder
+        except OSError:
+            return
+        if candidate == top:
+            return
+
+
+def _train(args: argparse.Namespace) -> int:
     config = build_config(args)
+    if "elimination.start" in vars(args) and config.elimination.enabled:
+        check_starts([config.elimination.start], config.episodes)
+    _check_memory(config, record=args.record)
     files = run_files(config, args.out)
     removed = check_run_files(files, force=args.force)
     print_notes([f"removed {path}, left half-written by a killed run" for path in removed])
@@ -83,7 +126,13 @@ def command_train(args: argparse.Namespace) -> int:
         if live == CONNECT_DEFAULT:
             live = viz.DEFAULT_VIEWER_URL
         dashboard = _GuardedRecording(
-            viz.RunRecorder(partial, record_steps=args.record_steps, live=live), files.recording
+            viz.RunRecorder(
+                partial,
+                record_steps=args.record_steps,
+                live=live,
+                notify=lambda message: print_notes([message]),
+            ),
+            files.recording,
         )
     elif args.spawn or args.connect:
         raise ValueError("--spawn and --connect stream the recording: drop --no-record")
@@ -114,6 +163,25 @@ def command_train(args: argparse.Namespace) -> int:
     if args.record:
         print(f"\nopen the recording with: {PROG} view {shlex.quote(str(files.recording))}")
     return 0
+
+
+def _check_memory(config, *, record: bool) -> None:
+    """The run and its recording, estimated together before anything is allocated or written."""
+    world = config.map
+    cells, robots = world.height * world.width, world.n_robots
+    run = memory.run_bytes(config)
+    parts = {memory.describe_run(config): run}
+    hint = memory.RUN_HINT
+    if record:
+        parts[memory.describe_recording(config.episodes, robots, cells)] = memory.recording_bytes(
+            config.episodes, robots, cells, elimination=config.elimination.enabled
+        )
+        available, _ = memory.available_memory()
+        if available is None or run <= available:
+            hint = "train without a recording (--no-record), or fewer --episodes"
+        else:
+            hint += ", and train without a recording (--no-record) or fewer --episodes"
+    memory.check_memory(parts, hint)
 
 
 def add_parser(commands) -> None:
