@@ -2,7 +2,8 @@
 
 Expected layouts are counted by hand from each generator's documented rule (cells of a lattice,
 walls of rooms); the placement rule is checked against an independent count of the farthest
-cells; reproducibility compares two calls and two processes, never a pinned hash.
+cells; reproducibility compares two calls and two processes, and :data:`PINNED_DIGESTS` pins the
+digests of a few maps (the project's figures depend on every generated map staying the same).
 """
 
 from __future__ import annotations
@@ -341,3 +342,25 @@ def test_64_robots_step_through_the_env_without_sharing_a_tile() -> None:
         env.step({agent: int(rng.integers(5)) for agent in env.agents})
         cells = list(env.cells.values())
         assert len(set(cells)) == len(cells)
+
+
+#: The digests of a few generated maps, computed before the maps module was split in three
+#: (``envs/grid.py``, ``envs/maps.py``, ``envs/generators.py``): a generator's change of output
+#: shows here. A deliberate change updates them and says so (figures and results change with it).
+PINNED_DIGESTS = {
+    "maze-21x21-r1-s0": "c4f6856785ffe5ccde3cc3c67afe97e3b2e369dec582b880d7fed126f30674ee",
+    "maze-21x21-r1-s0-openings0": "809514a358c8e9f12baa5a0e5d95cad750052142f833532bdead3237cabe44b9",
+    "maze-31x41-r8-s3-openings0.3": "3fcffb0df72c94dcf707c5e4aada9b099e386dd57cbfaf013e965d4ff9b862d7",
+    "maze-200x200-r64-s5": "41f45deb48f461049d723ce8b6c8e213c59902d83d73c661047d3af62f4763cd",
+    "rooms-30x30-r4-s1": "9d86e6bacfc604c4e61989af65de6141338619fe11544a224feb4815f21e8609",
+    "rooms-24x37-r6-s2-room5": "fd1f0aef546cf4494c6e4d348d9481a50471fdb878462b35bc275563abecf747",
+    "random-25x25-r5-s7": "4cb52ee21c2d7c21c7816009b84fa625e79d94ffb2a0474a8228d5a7a2a854d5",
+    "random-40x40-r8-s1-density0.3": "2e15992a1b16da5a2968f6c4e176446aef032f7a92120e0fcfd21bc380e2e5cb",
+    "open-9x13-r3-s4": "71f2e2db80cf2f5e8ad85237143c13981d74fbece909b8c1f7b048bf0cb42035",
+    "open-50x50-r64-s2": "014b5fb946bc7118aadb15ea85b69fe601deae9244abc5da27575e88f30cffc0",
+}
+
+
+@pytest.mark.parametrize("name", PINNED_DIGESTS)
+def test_generated_maps_keep_their_pinned_digests(name: str) -> None:
+    assert load_map(name).digest == PINNED_DIGESTS[name]
