@@ -21,11 +21,12 @@ from ose_marl.engine import run_batch
 from ose_marl.envs import grid_navigation_v0
 from ose_marl.envs.maps import (
     GENERATOR_KINDS,
+    GENERATOR_OPTIONS,
     GridMap,
     generate_map,
-    generate_random_map,
     generated_map_name,
     load_map,
+    parse_generated_name,
     parse_map,
 )
 from ose_marl.experiment import run_experiment
@@ -213,25 +214,32 @@ def test_generate_map_takes_or_names_every_argument(name, value):
         assert load_map(world.name) == world
 
 
+#: Every option of every kind, and one that none has.
+OPTION_NAMES = sorted({option for options in GENERATOR_OPTIONS.values() for option in options})
+OPTION_NAMES.append("walls")
+
+
 @pytest.mark.parametrize("kind", GENERATOR_KINDS)
 @DEFAULT
-@given(options=st.dictionaries(st.sampled_from(["openings", "room", "density", "walls"]),
-                               anything, max_size=2))  # fmt: skip
+@given(options=st.dictionaries(st.sampled_from(OPTION_NAMES), anything, max_size=2))
 def test_generator_options_are_taken_or_named(kind, options):
     outcome(lambda: generate_map(kind, 7, 7, 2, 0, **options), *options, "option")
 
 
-@DEFAULT
-@given(
-    size=st.tuples(anything, anything, anything),
-    density=anything,
-    seed=st.one_of(st.none(), anything),
+#: Names of generated maps, right and wrong: every kind and option and some that do not exist.
+NAMES = st.from_regex(
+    rf"({'|'.join(GENERATOR_KINDS)}|mazes)-0?[0-9]{{1,3}}x[0-9]{{1,3}}-r[0-9]{{1,2}}-s[0-9]{{1,3}}"
+    rf"(-({'|'.join(OPTION_NAMES)})[0-9.]{{1,4}})?",
+    fullmatch=True,
 )
-def test_generate_random_map_takes_or_names_every_argument(size, density, seed):
-    outcome(
-        lambda: generate_random_map(*size, obstacle_density=density, seed=seed),
-        "height", "width", "robots", "density", "seed", "map",
-    )  # fmt: skip
+
+
+@DEFAULT
+@given(name=st.one_of(NAMES, anything))
+def test_parse_generated_name_takes_or_names_every_name(name):
+    arguments = outcome(lambda: parse_generated_name(name), "map")
+    if arguments is not None:
+        assert generated_map_name(**arguments) == name
 
 
 # -- the readers -----------------------------------------------------------------------------

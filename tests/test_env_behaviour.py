@@ -332,6 +332,15 @@ def test_registered_with_pettingzoo_on_import() -> None:
     assert aec_env.unwrapped.grid_map.name == "paper"
 
 
+def random_world(height: int, width: int, n_robots: int, density: float, seed: int):
+    """A ``random`` map, or the ``open`` one when its largest region is too small for the robots."""
+    try:
+        return envs.generate_map("random", height, width, n_robots, seed, density=density)
+    except ValueError as error:
+        assert "too few" in str(error) or "every cell is an obstacle" in str(error)
+        return envs.generate_map("open", height, width, n_robots, seed)
+
+
 @settings(max_examples=100, deadline=None)
 @given(
     height=st.integers(1, 7),
@@ -344,7 +353,7 @@ def test_random_worlds_keep_robots_apart_off_obstacles_and_one_step_at_a_time(
     height: int, width: int, n_robots: int, density: float, seed: int
 ) -> None:
     n_robots = min(n_robots, height * width - 1)
-    grid = envs.generate_random_map(height, width, n_robots, obstacle_density=density, seed=seed)
+    grid = random_world(height, width, n_robots, density, seed)
     env = grid_navigation_v0.parallel_env(map=grid, max_cycles=30)
     env.reset()
     rng = np.random.default_rng(seed)

@@ -1,5 +1,5 @@
-"""Map text: built-in maps, parsing and its error messages, ``@`` starts, loading, the random
-generator. The named generators are tested in ``tests/test_generators.py``."""
+"""Map text: built-in maps, parsing and its error messages, ``@`` starts, loading. The generators
+are tested in ``tests/test_generators.py``."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from ose_marl.envs.maps import (
     MAPS,
     GridMap,
-    generate_random_map,
+    generate_map,
     goal_distances,
     load_map,
     parse_map,
@@ -310,51 +310,35 @@ def test_goal_distances_count_steps_around_obstacles() -> None:
 
 
 @pytest.mark.parametrize("seed", range(20))
-def test_random_maps_are_valid_and_deterministic_per_seed(seed: int) -> None:
-    grid = generate_random_map(6, 7, 3, obstacle_density=0.35, seed=seed)
+def test_random_maps_are_valid_and_parse_back_to_themselves(seed: int) -> None:
+    grid = generate_map("random", 6, 7, 3, seed, density=0.35)
     assert (grid.height, grid.width, grid.n_robots) == (6, 7, 3)
-    assert grid == generate_random_map(6, 7, 3, obstacle_density=0.35, seed=seed)
     assert grid.goal.sum() == 1
     assert parse_map(grid.to_text(), name=grid.name) == grid
+    assert load_map(grid.name) == grid
     assert reachable_from_goal(grid.obstacle, grid.goal).flat[grid.starts].all()
 
 
 def test_random_maps_differ_between_seeds() -> None:
-    texts = {generate_random_map(6, 6, 2, seed=seed).to_text() for seed in range(10)}
+    texts = {generate_map("random", 6, 6, 2, seed).to_text() for seed in range(10)}
     assert len(texts) == 10
 
 
-def test_random_maps_number_robots_in_reading_order_also_beyond_ten() -> None:
-    grid = generate_random_map(12, 12, 64, obstacle_density=0.1, seed=3)
+def test_generated_maps_number_robots_in_reading_order_also_beyond_ten() -> None:
+    grid = generate_map("random", 12, 12, 64, 3, density=0.1)
     assert grid.n_robots == 64
     assert np.all(np.diff(grid.starts) > 0)
     assert parse_map(grid.to_text(), name=grid.name) == grid
 
 
-def test_random_map_with_hopeless_density_falls_back_to_an_open_grid() -> None:
-    grid = generate_random_map(2, 2, 3, obstacle_density=0.99, seed=0)
-    assert grid.obstacle.sum() == 0
-    assert grid.n_robots == 3
-
-
-@pytest.mark.parametrize(
-    ("args", "kwargs", "message"),
-    [
-        ((0, 3, 1), {}, "height and width must be >= 1"),
-        ((3, 3, 0), {}, "n_robots must be >= 1"),
-        ((1, 2, 2), {}, "a 1 x 2 grid has 2 cells, too few for 2 robots and a goal"),
-        ((3, 3, 1), {"obstacle_density": 1.0}, r"obstacle_density must be in \[0, 1\)"),
-    ],
-)
-def test_random_map_refuses_impossible_requests(args: tuple, kwargs: dict, message: str) -> None:
-    with pytest.raises(ValueError, match=message):
-        generate_random_map(*args, **kwargs)
-
-
 def test_docstring_examples_run() -> None:
     import doctest
 
-    import ose_marl.envs.maps
+    from ose_marl.envs import generators, grid, maps
 
-    result = doctest.testmod(ose_marl.envs.maps)
-    assert (result.failed, result.attempted) == (0, 15)  # 14 + shortest_paths
+    results = {module.__name__: doctest.testmod(module) for module in (grid, maps, generators)}
+    assert {name: tuple(result) for name, result in results.items()} == {
+        "ose_marl.envs.grid": (0, 2),
+        "ose_marl.envs.maps": (0, 10),
+        "ose_marl.envs.generators": (0, 7),
+    }

@@ -64,6 +64,8 @@ def test_importing_the_world_loads_no_learning_code() -> None:
         "ose_marl",
         "ose_marl.envs",
         "ose_marl.envs.core",
+        "ose_marl.envs.generators",
+        "ose_marl.envs.grid",
         "ose_marl.envs.grid_navigation_v0",
         "ose_marl.envs.maps",
         "ose_marl.envs.palette",
