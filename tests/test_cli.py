@@ -13,6 +13,7 @@ import pytest
 
 from ose_marl.cli import main
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
+from ose_marl.envs.maps import GENERATORS, generated_map_name, load_map, parse_generated_name
 from ose_marl.paper import PAPER_TABLE1
 from ose_marl.training import train
 
@@ -495,6 +496,47 @@ def test_maps_generate_prints_what_the_name_gives(tmp_path, capsys):
     assert status == 2 and "needs a KIND" in err
     status, _, err = run(["maps", "generate", "maze", "--size", "5by5"], capsys)
     assert status == 2 and "is not a size HxW" in err
+
+
+#: Every option of every generator kind, from the registry: a new kind or option is covered.
+KIND_OPTIONS = [(kind, option) for kind, generator in GENERATORS.items() for option in generator.options]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("kind", "option"), KIND_OPTIONS, ids=[f"{k}-{o.name}" for k, o in KIND_OPTIONS]
+)
+def test_maps_generate_takes_every_option_of_every_kind(kind, option, capsys):
+    value = option.low if option.low != option.default else option.high
+    name = generated_map_name(kind, 11, 11, 2, 1, **{option.name: value})
+    assert name.startswith(f"{kind}-11x11-r2-s1-{option.name}")
+    assert generated_map_name(**parse_generated_name(name)) == name
+    argv = ["maps", "generate", kind, "--size", "11x11", "--robots", "2", "--seed", "1"]
+    status, out, err = run([*argv, f"--{option.name}", value], capsys)
+    assert status == 0, err
+    assert out == load_map(name).to_text()
+    assert out != load_map(generated_map_name(kind, 11, 11, 2, 1)).to_text()
+    status, _, err = run([*argv, f"--{option.name}", "x"], capsys)
+    assert status == 2 and "is not" in err
+    # The low value too (0 for openings and density): a flag equal to False is given all the same.
+    for flag, flag_value in ((f"--{option.name}", value), ("--seed", 0)):
+        status, _, err = run(["maps", "paper", flag, flag_value], capsys)
+        assert status == 2 and flag in err and "only apply to" in err
+    for other, generator in GENERATORS.items():
+        if option.name not in generator.defaults:
+            status, _, err = run(["maps", "generate", other, f"--{option.name}", value], capsys)
+            assert status == 2 and f"--{option.name} applies to" in err and repr(other) in err
+
+
+def test_maps_generate_names_the_dead_end_study_mazes(tmp_path, capsys):
+    for openings, suffix in ((0, "-openings0"), (0.1, ""), (0.3, "-openings0.3")):
+        target = tmp_path / f"maze{openings}.txt"
+        argv = ["maps", "generate", "maze", "--size", "21x21", "--robots", "4", "--seed", "3",
+                "--openings", openings, "--out", target]  # fmt: skip
+        status, out, err = run(argv, capsys)
+        assert status == 0, err
+        name = f"maze-21x21-r4-s3{suffix}"
+        assert out.startswith(f"wrote {name} ")
+        assert target.read_text() == load_map(name).to_text()
 
 
 def test_experiment_record_writes_an_experiment_recording(tmp_path, capsys):

@@ -22,11 +22,13 @@ from ose_marl.envs import grid_navigation_v0
 from ose_marl.envs.maps import (
     GENERATOR_KINDS,
     GENERATOR_OPTIONS,
+    GENERATORS,
     START_POOL_FRACTION,
     generate_map,
     generated_map_name,
     goal_distances,
     load_map,
+    parse_generated_name,
     parse_map,
 )
 
@@ -364,3 +366,31 @@ PINNED_DIGESTS = {
 @pytest.mark.parametrize("name", PINNED_DIGESTS)
 def test_generated_maps_keep_their_pinned_digests(name: str) -> None:
     assert load_map(name).digest == PINNED_DIGESTS[name]
+
+
+@pytest.mark.parametrize("kind", GENERATORS)
+def test_every_option_of_every_kind_is_in_the_name_and_read_back(kind: str) -> None:
+    generator = GENERATORS[kind]
+    assert tuple(GENERATORS) == GENERATOR_KINDS
+    assert GENERATOR_OPTIONS[kind] == {o.name: o.default for o in generator.options}
+    plain = generated_map_name(kind, 11, 13, 2, 5)
+    assert plain == f"{kind}-11x13-r2-s5"
+    assert parse_generated_name(plain) == {
+        "kind": kind, "height": 11, "width": 13, "n_robots": 2, "seed": 5,
+    }  # fmt: skip
+    # Every option at its default is left out of the name; every other value is written.
+    assert generated_map_name(kind, 11, 13, 2, 5, **generator.defaults) == plain
+    others = {o.name: o.low if o.low != o.default else o.high for o in generator.options}
+    name = generated_map_name(kind, 11, 13, 2, 5, **others)
+    for option in generator.options:
+        assert f"-{option.name}" in name
+        one = generated_map_name(kind, 11, 13, 2, 5, **{option.name: others[option.name]})
+        assert generated_map_name(**parse_generated_name(one)) == one
+        assert parse_generated_name(one)[option.name] == others[option.name]
+        assert type(parse_generated_name(one)[option.name]) is type(option.default)
+        with pytest.raises(ValueError, match=f"{option.name}.* is outside"):
+            beyond = option.high + 1 if option.high_included else option.high
+            generate_map(kind, 11, 13, 2, 5, **{option.name: beyond})
+    assert generated_map_name(**parse_generated_name(name)) == name
+    assert load_map(name) == generate_map(kind, 11, 13, 2, 5, **others)
+    assert load_map(name).name == name

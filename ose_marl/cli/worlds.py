@@ -6,14 +6,30 @@ import argparse
 from pathlib import Path
 
 from ose_marl.cli.options import PROG, bounded_int
-from ose_marl.envs.maps import GENERATOR_KINDS, MAPS, generate_map, load_map
+from ose_marl.envs.maps import GENERATOR_KINDS, GENERATORS, MAPS, generate_map, load_map
 from ose_marl.io import write_atomic_text
 from ose_marl.report import text_table
 
 DEFAULT_SIZE, DEFAULT_ROBOTS = (20, 20), 3
-#: The flags of 'maps generate' (flag, argparse dest), refused for any other map.
-GENERATOR_FLAGS = (("--size", "size"), ("--robots", "robots"), ("--seed", "seed"),
-                   ("--out", "out"), ("--force", "force"))  # fmt: skip
+
+
+def _option_kinds() -> dict[str, list[str]]:
+    kinds: dict[str, list[str]] = {}
+    for kind, generator in GENERATORS.items():
+        for option in generator.options:
+            kinds.setdefault(option.name, []).append(kind)
+    return kinds
+
+
+#: Every option of every generator kind: name -> the kinds that take it (the registry's order).
+GENERATOR_OPTION_KINDS = _option_kinds()
+#: The flags of 'maps generate' (flag, argparse dest), refused for any other map: the generic
+#: ones and one per generator option (--openings, --room, --density, ...).
+GENERATOR_FLAGS = (
+    *(("--size", "size"), ("--robots", "robots"), ("--seed", "seed")),
+    *(("--out", "out"), ("--force", "force")),
+    *((f"--{name}", f"option_{name}") for name in GENERATOR_OPTION_KINDS),
+)
 
 
 def command_maps(args: argparse.Namespace) -> int:
@@ -21,7 +37,12 @@ def command_maps(args: argparse.Namespace) -> int:
         return _generate_map(args)
     if args.kind is not None:
         raise ValueError(f"maps takes one NAME, got {args.name!r} and {args.kind!r}")
-    given = [flag for flag, dest in GENERATOR_FLAGS if getattr(args, dest) not in (None, False)]
+    # "is", not "in (None, False)": --seed 0 or --openings 0 equals False and is given all the same.
+    given = [
+        flag
+        for flag, dest in GENERATOR_FLAGS
+        if getattr(args, dest) is not None and getattr(args, dest) is not False
+    ]
     if given:
         raise ValueError(
             f"{', '.join(given)} only apply to 'maps generate KIND'; 'maps {args.name or ''}' "
@@ -45,7 +66,22 @@ def _generate_map(args: argparse.Namespace) -> int:
         raise ValueError(f"maps generate needs a KIND: one of {', '.join(GENERATOR_KINDS)}")
     height, width = args.size or DEFAULT_SIZE
     robots = DEFAULT_ROBOTS if args.robots is None else args.robots
-    world = generate_map(args.kind, height, width, robots, args.seed or 0)
+    options = {}
+    for name, kinds in GENERATOR_OPTION_KINDS.items():
+        value = getattr(args, f"option_{name}")
+        if value is None:
+            continue
+        if args.kind not in kinds:
+            takes = (
+                f"options: {', '.join('--' + o.name for o in GENERATORS[args.kind].options)}"
+                if args.kind in GENERATORS and GENERATORS[args.kind].options
+                else "no options"
+            )
+            raise ValueError(
+                f"--{name} applies to {', '.join(kinds)} maps, not to {args.kind!r} ({takes})"
+            )
+        options[name] = value
+    world = generate_map(args.kind, height, width, robots, args.seed or 0, **options)
     if args.out is None:
         print(world.to_text(), end="")
         return 0
@@ -65,6 +101,21 @@ def seed(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
 
 
+def _option_value(option):
+    """The argparse type of a generator option: an integer or a number; its range is the
+    generator's (one bound, one message)."""
+    wanted_int = isinstance(option.default, int)
+
+    def value(text: str) -> float | int:
+        try:
+            return int(text) if wanted_int else float(text)
+        except ValueError:
+            what = "an integer" if wanted_int else "a number"
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+
+    return value
+
+
 def map_size(text: str) -> tuple[int, int]:
     height, x, width = text.lower().partition("x")
     if not (x and height.isdigit() and width.isdigit()):
@@ -77,9 +128,9 @@ def add_parser(commands) -> None:
         "maps",
         help="list the built-in maps, print one, or generate one",
         description="List the built-in maps; with NAME print that map (a built-in, generated "
-        "or file map) as text; 'maps generate KIND --size HxW --robots N --seed S' prints (or "
-        "with --out writes) a generated map, the same text as the name "
-        "KIND-HxW-rN-sS gives everywhere a map is accepted.",
+        "or file map) as text; 'maps generate KIND --size HxW --robots N --seed S [--OPTION "
+        "VALUE ...]' prints (or with --out writes) a generated map, the same text as the name "
+        "KIND-HxW-rN-sS[-OPTIONVALUE...] gives everywhere a map is accepted.",
     )
     maps.add_argument(
         "name", nargs="?", metavar="NAME", help="a map name or file path, or 'generate'"
@@ -97,6 +148,18 @@ def add_parser(commands) -> None:
     generator.add_argument(
         "--seed", type=seed, default=None, help="an integer in [0, 2^62] (default: 0)"
     )
+    for name, kinds in GENERATOR_OPTION_KINDS.items():
+        # The first kind that takes the option gives its type, range and help.
+        option = next(o for o in GENERATORS[kinds[0]].options if o.name == name)
+        generator.add_argument(
+            f"--{name}",
+            dest=f"option_{name}",
+            type=_option_value(option),
+            default=None,
+            metavar="N" if isinstance(option.default, int) else "X",
+            help=f"{', '.join(kinds)}: {option.doc}, {option.interval} (default: "
+            f"{option.default}; a value other than the default is part of the map's name)",
+        )
     generator.add_argument("--out", metavar="FILE", default=None, help="write the map text here")
     generator.add_argument("--force", action="store_true", help="overwrite --out")
     maps.set_defaults(handler=command_maps)
