@@ -59,3 +59,9 @@ def test_the_documents_python_blocks_run(path, tmp_path, monkeypatch):
                 f"{path.relative_to(ROOT)}, the python block at line {line} fails: "
                 f"{type(error).__name__}: {error}"
             ) from error
+
+
+def test_the_maps_page_has_the_registry_s_table_of_kinds():
+    from ose_marl.envs.generators import kinds_table
+
+    assert kinds_table() in (ROOT / "docs" / "maps.md").read_text(encoding="utf-8")
