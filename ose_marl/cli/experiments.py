@@ -179,6 +179,32 @@ def _recorded(recording: Path | None) -> None:
         print(f"wrote the experiment recording {recording}; open it with: {PROG} view {recording}")
 
 
+def add_study_run_flags(
+    parser, *, out: str, workers_help: str, force_help: str, resume_help: str
+) -> None:
+    """The flags of a study that runs its own ladder of experiments (``scaling``,
+    ``deadends``): seed of run 0, confidence, --out, workers, engine, --force or --resume."""
+    parser.add_argument(
+        "--seed", type=bounded_int(0, 2**62), default=0, help="seed of run 0 (default: 0)"
+    )
+    parser.add_argument(
+        "--confidence",
+        type=confidence_level,
+        default=CONFIDENCE,
+        help=f"confidence level of every interval (default: {CONFIDENCE})",
+    )
+    parser.add_argument("--out", metavar="DIR", default=out, help=f"default: {out}")
+    parser.add_argument(
+        "--workers", type=bounded_int(1, MAX_WORKERS), default=None, help=workers_help
+    )
+    parser.add_argument(
+        "--engine", choices=ENGINES, default="fast", help="fast or pettingzoo (default: fast)"
+    )
+    exclusive = parser.add_mutually_exclusive_group()
+    exclusive.add_argument("--force", action="store_true", help=force_help)
+    exclusive.add_argument("--resume", action="store_true", help=resume_help)
+
+
 def add_parsers(commands) -> None:
     experiment = commands.add_parser(
         "experiment",
@@ -345,35 +371,12 @@ def add_parsers(commands) -> None:
         "visited+protect-starts) or FIELD=VALUE,... of the elimination settings; repeat for "
         "several (default: spec and ablation-best, see ose_marl/scaling.py)",
     )
-    study_parser.add_argument(
-        "--seed", type=bounded_int(0, 2**62), default=0, help="seed of run 0 (default: 0)"
-    )
-    study_parser.add_argument(
-        "--confidence",
-        type=confidence_level,
-        default=CONFIDENCE,
-        help=f"confidence level of every interval (default: {CONFIDENCE})",
-    )
-    study_parser.add_argument(
-        "--out", metavar="DIR", default="results/scaling", help="default: results/scaling"
-    )
-    study_parser.add_argument(
-        "--workers",
-        type=bounded_int(1, MAX_WORKERS),
-        default=None,
-        help="cores to use (default: every core); with --backend ray as for experiment",
-    )
-    study_parser.add_argument(
-        "--engine", choices=ENGINES, default="fast", help="fast or pettingzoo (default: fast)"
-    )
-    exclusive = study_parser.add_mutually_exclusive_group()
-    exclusive.add_argument(
-        "--force", action="store_true", help="replace a scaling study already in --out"
-    )
-    exclusive.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue the scaling study in --out: finished configurations are kept",
+    add_study_run_flags(
+        study_parser,
+        out="results/scaling",
+        workers_help="cores to use (default: every core); with --backend ray as for experiment",
+        force_help="replace a scaling study already in --out",
+        resume_help="continue the scaling study in --out: finished configurations are kept",
     )
     study_parser.set_defaults(handler=command_scaling)
     add_backend_flags(study_parser)
@@ -405,33 +408,12 @@ def add_parsers(commands) -> None:
         help="runs per configuration and phase: selection seeds --seed..--seed+R-1, "
         f"confirmation --seed+R..--seed+2R-1 (default: {deadends.RUNS})",
     )
-    deadends_parser.add_argument(
-        "--seed", type=bounded_int(0, 2**62), default=0, help="seed of run 0 (default: 0)"
-    )
-    deadends_parser.add_argument(
-        "--confidence",
-        type=confidence_level,
-        default=CONFIDENCE,
-        help=f"confidence level of every interval (default: {CONFIDENCE})",
-    )
-    deadends_parser.add_argument(
-        "--out", metavar="DIR", default="results/deadends", help="default: results/deadends"
-    )
-    deadends_parser.add_argument(
-        "--workers",
-        type=bounded_int(1, MAX_WORKERS),
-        default=None,
-        help="cores to use (default: every core)",
-    )
-    deadends_parser.add_argument(
-        "--engine", choices=ENGINES, default="fast", help="fast or pettingzoo (default: fast)"
-    )
-    again = deadends_parser.add_mutually_exclusive_group()
-    again.add_argument("--force", action="store_true", help="replace the study already in --out")
-    again.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue the same study in --out: finished configurations are read back",
+    add_study_run_flags(
+        deadends_parser,
+        out="results/deadends",
+        workers_help="cores to use (default: every core)",
+        force_help="replace the study already in --out",
+        resume_help="continue the same study in --out: finished configurations are read back",
     )
     deadends_parser.set_defaults(handler=command_deadends)
     add_backend_flags(deadends_parser)
