@@ -209,6 +209,7 @@ def test_options_other_than_the_defaults_are_written_into_the_name() -> None:
     assert set(GENERATOR_OPTIONS) == set(GENERATOR_KINDS)
 
 
+@pytest.mark.slow  # a second Python process
 def test_the_same_name_gives_the_same_text_in_another_process() -> None:
     names = [
         "maze-50x50-r16-s3",

@@ -675,6 +675,7 @@ def test_a_full_disk_stops_train_with_one_line_naming_the_table(full_disk, capsy
     assert list(out.iterdir()) == []
 
 
+@pytest.mark.slow  # CLI runs in subprocesses
 def test_a_full_disk_stops_a_recorded_train_with_one_line_naming_the_recording(
     full_disk, tmp_path, capsys, monkeypatch
 ):
@@ -816,6 +817,7 @@ def unwritable_command(argv) -> list[str]:
             'exec "$@"', "capsh", *argv]  # fmt: skip
 
 
+@pytest.mark.slow  # CLI runs in subprocesses
 @pytest.mark.parametrize("record", [True, False], ids=["recorded", "no-record"])
 def test_train_into_a_read_only_folder_fails_before_training(record, tmp_path):
     folder = tmp_path / "ro"
@@ -910,6 +912,7 @@ def test_workers_beyond_the_cores_are_capped_with_the_reason(tmp_path, capsys):
 # -- 15. the small ones ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # CLI runs in subprocesses
 @pytest.mark.parametrize("command", ["maps", "inspect"])
 def test_a_closed_output_pipe_ends_the_command_quietly(command, recorded):
     argv = [*CLI, command, "paper" if command == "maps" else str(recorded[0])]

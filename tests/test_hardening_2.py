@@ -303,6 +303,7 @@ def test_the_library_raises_a_memory_error_that_is_a_value_error(tmp_path, one_m
     assert not (tmp_path / "big.rrd").exists()
 
 
+@pytest.mark.slow  # a CLI run in a subprocess
 def test_an_experiment_past_the_address_space_limit_is_refused_in_one_line(tmp_path):
     """The issue's case: a 1000 x 1000 world of 64 robots under `ulimit -v` of 3.5 GB, which
     ended in numba's SystemError."""
@@ -501,6 +502,7 @@ def train_process(out, url, *extra, episodes=3):
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow  # a CLI run in a subprocess against a viewer that waits out its 5 s timeout
 @pytest.mark.parametrize(
     ("kind", "problem"),
     [
@@ -530,6 +532,7 @@ def test_a_viewer_that_does_not_answer_is_refused_before_training(
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow  # a CLI run in a subprocess against a viewer that waits out its 5 s timeout
 @pytest.mark.parametrize(
     ("kind", "reason"),
     [
@@ -569,6 +572,7 @@ def test_a_viewer_that_stops_taking_the_run_is_reported_and_the_run_is_kept(
     assert "wrote recording:" in out
 
 
+@pytest.mark.slow  # a CLI run in a subprocess against a viewer that waits out its 5 s timeout
 def test_ctrl_c_stops_a_run_whose_viewer_stalls(fake_viewer, tmp_path):
     import signal
 

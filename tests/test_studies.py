@@ -90,6 +90,7 @@ def test_table1_is_a_declaration_of_fourteen_configurations_and_four_files():
     assert len(study.configurations()) == 14 and study.files == TABLE1_FILES
 
 
+@pytest.mark.slow  # a whole study, twice
 def test_table1_resumed_gives_the_same_files(tmp_path, capsys):
     argv = ["table1", "--runs", "2", "--episodes", "3", "--map", "corridor", "--workers", "1"]
     assert main([*argv, "--out", str(tmp_path / "a")]) == 0

@@ -583,6 +583,7 @@ def test_config_and_blueprint_are_embedded(recorded):
     assert "/time_panel" in blueprint
 
 
+@pytest.mark.slow  # a run in a subprocess, killed
 def test_killed_run_keeps_its_finished_episodes(tmp_path: Path):
     path = tmp_path / "killed.rrd"
     script = (
