@@ -10,8 +10,8 @@ from pathlib import Path
 
 import polars as pl
 import pytest
+from cli_run import run
 
-from ose_marl.cli import main
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.envs.maps import GENERATORS, generated_map_name, load_map, parse_generated_name
 from ose_marl.paper import PAPER_TABLE1
@@ -20,16 +20,6 @@ from ose_marl.training import train
 TINY = ["--episodes", "3", "--map", "corridor"]
 TINY_CONFIG = TrainConfig(episodes=3, map="corridor")
 RUN_NAME = "corridor__q_lambda__p5__seed0"
-
-
-def run(argv, capsys):
-    """``main(argv)`` in this process: (exit status, stdout, stderr)."""
-    try:
-        status = main([str(arg) for arg in argv])
-    except SystemExit as exit_:  # argparse: --help, --version and its own usage errors
-        status = exit_.code
-    captured = capsys.readouterr()
-    return status, captured.out, captured.err
 
 
 def flat(text: str) -> str:

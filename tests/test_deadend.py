@@ -8,6 +8,7 @@ import math
 import numpy as np
 import polars as pl
 import pytest
+from cli_run import run as run_cli
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -419,17 +420,6 @@ def test_config_files_carry_the_new_settings():
 
 
 # -- the command line -------------------------------------------------------------------------
-
-
-def run_cli(argv, capsys):
-    from ose_marl.cli import main
-
-    try:
-        status = main([str(arg) for arg in argv])
-    except SystemExit as exit_:
-        status = exit_.code
-    captured = capsys.readouterr()
-    return status, captured.out, captured.err
 
 
 def test_every_new_flag_reaches_the_config(tmp_path, capsys):

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import polars as pl
 import pytest
+from cli_run import run
 
-from ose_marl.cli import main
 from ose_marl.config import TrainConfig
 from ose_marl.experiment import run_experiment
 from ose_marl.folder import LOCK_FILE, FolderInUseError, FolderLock, folder_lock
@@ -43,16 +43,6 @@ LONG = ["experiment", "--runs", "200", "--episodes", "50", "--epsilon-schedule",
         "--elimination-starts", "none,1"]  # fmt: skip
 #: Seconds a test waits at most for a process to reach a state or end.
 PATIENCE = 120
-
-
-def run(argv, capsys):
-    """``main(argv)`` in this process: (exit status, stdout, stderr)."""
-    try:
-        status = main([str(arg) for arg in argv])
-    except SystemExit as exit_:
-        status = exit_.code
-    captured = capsys.readouterr()
-    return status, captured.out, captured.err
 
 
 def files_under(folder: Path) -> dict[str, bytes]:

@@ -12,8 +12,8 @@ import time
 from pathlib import Path
 
 import pytest
+from cli_run import run
 
-from ose_marl.cli import main
 from ose_marl.config import TrainConfig
 from ose_marl.engine import run_batch
 from ose_marl.envs import grid_navigation_v0
@@ -21,16 +21,6 @@ from ose_marl.experiment import run_experiment
 
 #: A run that takes a fraction of a second.
 TINY = TrainConfig(episodes=2, max_cycles=20)
-
-
-def run(argv, capsys):
-    """``main(argv)`` in this process: (exit status, stdout, stderr)."""
-    try:
-        status = main([str(arg) for arg in argv])
-    except SystemExit as exit_:
-        status = exit_.code
-    captured = capsys.readouterr()
-    return status, captured.out, captured.err
 
 
 def one_error_line(err: str) -> str:
