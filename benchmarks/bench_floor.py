@@ -40,7 +40,7 @@ from machine import describe_machine
 from ose_marl.config import TrainConfig
 from ose_marl.elimination import eliminate_step, ose_params
 from ose_marl.engine import run_batch
-from ose_marl.envs.core import NO_ROBOT, N_ACTIONS, STAY, resolve_moves_into
+from ose_marl.envs.core import N_ACTIONS, NO_ROBOT, STAY, resolve_moves_into
 from ose_marl.envs.core import action_targets as make_action_targets
 from ose_marl.envs.core import neighbours as make_neighbours
 from ose_marl.rng import next_double, robot_states
@@ -144,7 +144,11 @@ def make_floor(rule: bool = False, streams: bool = False, tally: bool = False, o
                             continue
                         robot_steps += 1
                         cell, action, next_cell = cells[i], actions[i], new_cells[i]
-                        reward = rewards[1] if reached[i] else rewards[2] if bumped[i] else rewards[0]
+                        reward = rewards[0]
+                        if reached[i]:
+                            reward = rewards[1]
+                        elif bumped[i]:
+                            reward = rewards[2]
                         if tally:
                             tallies[i, 0] += 1.0
                             tallies[i, 1] += reward
@@ -169,8 +173,9 @@ def make_floor(rule: bool = False, streams: bool = False, tally: bool = False, o
                         else:
                             best = -np.inf
                             for a in range(N_ACTIONS):
-                                if (not ose or allowed[i, next_cell, a]) and q[i, next_cell, a] > best:
-                                    best = q[i, next_cell, a]
+                                value = q[i, next_cell, a]
+                                if (not ose or allowed[i, next_cell, a]) and value > best:
+                                    best = value
                             goal_target = reward + gamma * best
                             exploratory = q[i, next_cell, next_action] < best
                         step = alpha * (goal_target - q[i, cell, action])

@@ -22,6 +22,9 @@ from pathlib import Path
 import numba
 import numpy as np
 import polars as pl
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 import ose_marl.deadend
 import ose_marl.elimination
@@ -141,13 +144,180 @@ class BatchResult:
         return frame.cast({"run": pl.Int64, "seed": pl.Int64, **RUN_SCHEMA})
 
 
+@intrinsic
+def unowned(typingctx, arrays):
+    """The arrays of the tuple ``arrays`` as views that own nothing: the same data, shapes and
+    strides, with no reference count.
+
+    numba counts references to every array it binds to a name, and the protocol's inlined
+    functions bind each array they take at every call: with the ~20 arrays a robot-step passes,
+    the atomic increments and decrements were about three quarters of the step's time (perf:
+    75-80% of the kernel's samples in ``NRT_incref``/``NRT_decref``). Counting a view that owns
+    nothing costs a test for null. The caller keeps the owners alive for as long as the views
+    are used (see :func:`keep_alive`).
+    """
+    if not isinstance(arrays, types.BaseTuple) or not all(
+        isinstance(t, types.Array) for t in arrays.types
+    ):
+        return None
+
+    def codegen(context, builder, signature, args):
+        (tuple_value,) = args
+        out = cgutils.get_null_value(context.get_value_type(signature.return_type))
+        for k, array_type in enumerate(signature.args[0].types):
+            array = context.make_array(array_type)(
+                context, builder, value=builder.extract_value(tuple_value, k)
+            )
+            array.meminfo = cgutils.get_null_value(array.meminfo.type)
+            array.parent = cgutils.get_null_value(array.parent.type)
+            out = builder.insert_value(out, array._getvalue(), k)
+        return out
+
+    return arrays(arrays), codegen
+
+
+@numba.njit(cache=True)
+def keep_alive(owners):
+    """Nothing; a use of ``owners`` after the last use of their :func:`unowned` views, so that
+    numba does not free them earlier (it frees an array after its name's last use)."""
+    return len(owners)
+
+
 def _compile_run_batch(fingerprint: str):
     """The engine's kernel: runs in parallel (``prange``), each with its own arrays and generators.
 
     numba's on-disk cache tracks only this file, but the loop inlines kernels from other files;
     ``fingerprint`` (a hash of all of them, a closure variable, which numba puts in the cache key)
     makes an edit anywhere recompile instead of reusing stale code.
+
+    **Where a robot-step's time goes, and why the loop is written so** (docs/performance.md has
+    the measured breakdown). One robot-step is the collision rule's share of the step, the
+    episode protocol's :func:`~ose_marl.episode.transition` (tally, visit and move records, two
+    draws from the robot's xoshiro stream, the epsilon-greedy choice, the TD update over the
+    pruned trace list) and the loop's own bookkeeping. Every one of these is a compiled function
+    inlined into :func:`run_one`, taking per-robot views (``q[i]``) of the run's arrays. numba
+    counts references to each array it binds, atomically, and the views and inlined arguments
+    of one step came to dozens of such counts, most of the step's time. So :func:`run_one`
+    runs on :func:`unowned` views of its arrays (owned by the same function, kept alive to its
+    end), whose counts cost nothing, and the protocol stays the one function both engines call.
+    One run is one non-parallel function, so the views never cross the ``prange`` boundary.
     """
+
+    @numba.njit(cache=True, error_model="numpy")
+    def run_one(
+        obstacle, goal, starts, action_targets, neighbours, rewards, max_cycles, epsilons,
+        active, thresholds, td, ose, rng_states, trace_capacity, keep_q, keep_eliminations,
+        run, out_tally, out_q, out_eliminated_at, out_eliminated_by,
+    ):  # fmt: skip
+        """Run ``run`` (generator states ``rng_states: (n_robots, 4)``), written into its rows
+        of the outputs."""
+        n_robots = rng_states.shape[0]
+        n_episodes = epsilons.shape[0]
+        n_states, n_actions = action_targets.shape
+        move_reward, goal_reward, bump_reward = rewards[0], rewards[1], rewards[2]
+        learning = (
+            np.zeros((n_robots, n_states, n_actions)),
+            np.zeros((n_robots, trace_capacity)),
+            np.zeros((n_robots, trace_capacity, 2), dtype=np.int64),
+            np.zeros((n_robots, 1), dtype=np.int64),
+            np.ones((n_robots, n_states, n_actions), dtype=np.bool_),
+            np.zeros((n_robots, n_states, n_actions), dtype=np.int64),
+            np.zeros((n_robots, n_states, n_actions), dtype=np.bool_),
+        )
+        records = (
+            np.zeros((n_robots, n_states)),
+            np.zeros((n_robots, n_states), dtype=np.bool_),
+            np.zeros((n_robots, n_states), dtype=np.bool_),
+            np.zeros((n_robots, n_states), dtype=np.int64),
+            np.zeros((n_robots if keep_eliminations else 0, n_states), np.int64),
+            np.zeros((n_robots, n_states), dtype=np.int8),
+            np.zeros((n_robots, n_states), dtype=np.bool_),
+            np.zeros((n_robots, TALLY_SIZE)),
+        )
+        scratch = (
+            rng_states.copy(),
+            np.empty(n_robots, dtype=np.int64),
+            np.empty(n_robots, dtype=np.int64),
+            np.empty(n_robots, dtype=np.bool_),
+            np.empty(n_robots, dtype=np.int64),
+            np.empty(n_robots, dtype=np.bool_),
+            np.empty(n_robots, dtype=np.bool_),
+            np.empty(n_robots, dtype=np.int64),
+            np.empty((2, n_robots), dtype=np.bool_),
+            np.full(n_states, NO_ROBOT, dtype=np.int64),
+        )
+        q, e, trace, trace_len, allowed, counts, left = unowned(learning)
+        (
+            insignificance, eliminated, protected, last_visit, eliminated_at, eliminated_by,
+            started, tally,
+        ) = unowned(records)  # fmt: skip
+        states, cells, actions, live, new_cells, bumped, reached, target, flags, claim = unowned(
+            scratch
+        )
+        obstacle, goal, action_targets, neighbours = unowned(
+            (obstacle, goal, action_targets, neighbours)
+        )
+
+        for k in range(n_episodes):
+            episode = k + 1
+            epsilon = epsilons[k]
+            for i in range(n_robots):
+                cells[i] = starts[i]
+                live[i] = True
+                actions[i] = begin_episode(
+                    q[i], trace_len[i], allowed[i], protected[i], started[i], last_visit[i],
+                    tally[i], cells[i], episode, epsilon, states[i], ose,
+                )  # fmt: skip
+            t = 0
+            n_live = n_robots
+            while n_live > 0:
+                resolve_moves_into(
+                    cells, actions, live, obstacle, goal, new_cells, bumped, reached, target,
+                    flags, claim,
+                )  # fmt: skip
+                t += 1
+                for i in range(n_robots):
+                    if not live[i]:
+                        continue
+                    reward = step_reward(
+                        bumped[i], reached[i], move_reward, goal_reward, bump_reward
+                    )
+                    # The env's episode end: the goal terminates, max_cycles truncates.
+                    action = transition(
+                        q[i], e[i], trace[i], trace_len[i], allowed[i], protected[i],
+                        last_visit[i], tally[i], cells[i], actions[i], reward, new_cells[i],
+                        bumped[i], reached[i], t >= max_cycles, episode, epsilon, states[i],
+                        td, counts[i], left[i], started[i], eliminated[i], eliminated_by[i],
+                        action_targets, neighbours, ose,
+                    )  # fmt: skip
+                    cells[i] = new_cells[i]
+                    if action == DONE:
+                        live[i] = False
+                        n_live -= 1
+                    else:
+                        actions[i] = action
+            for i in range(n_robots):
+                end_episode(
+                    q[i], insignificance[i], eliminated[i], protected[i], allowed[i],
+                    last_visit[i], neighbours, action_targets, episode, active[k],
+                    thresholds[k], ose, tally[i], counts[i], left[i], started[i],
+                    eliminated_by[i],
+                )  # fmt: skip
+                # Not only when the sweep eliminated: with timing "step" states also go
+                # during the episode.
+                if keep_eliminations:
+                    for s in range(n_states):
+                        if eliminated[i, s] and eliminated_at[i, s] == 0:
+                            eliminated_at[i, s] = episode
+                out_tally[run, k, i] = tally[i]
+        if keep_q:
+            out_q[run] = q
+        if keep_eliminations:
+            out_eliminated_at[run] = eliminated_at
+        out_eliminated_by[run] = eliminated_by
+        keep_alive(learning)
+        keep_alive(records)
+        keep_alive(scratch)
 
     @numba.njit(cache=True, error_model="numpy", parallel=True)
     def run_batch_kernel(
@@ -158,99 +328,18 @@ def _compile_run_batch(fingerprint: str):
         n_runs, n_robots = rng_states.shape[0], rng_states.shape[1]
         n_episodes = epsilons.shape[0]
         n_states, n_actions = action_targets.shape
-        move_reward, goal_reward, bump_reward = rewards[0], rewards[1], rewards[2]
-
         out_tally = np.zeros((n_runs, n_episodes, n_robots, TALLY_SIZE))
         out_q = np.zeros((n_runs if keep_q else 0, n_robots, n_states, n_actions))
         out_eliminated_at = np.zeros(
             (n_runs if keep_eliminations else 0, n_robots, n_states), dtype=np.int64
         )
         out_eliminated_by = np.zeros((n_runs, n_robots, n_states), dtype=np.int8)
-
         for run in numba.prange(n_runs):
-            q = np.zeros((n_robots, n_states, n_actions))
-            e = np.zeros((n_robots, trace_capacity))
-            trace = np.zeros((n_robots, trace_capacity, 2), dtype=np.int64)
-            trace_len = np.zeros((n_robots, 1), dtype=np.int64)
-            insignificance = np.zeros((n_robots, n_states))
-            eliminated = np.zeros((n_robots, n_states), dtype=np.bool_)
-            protected = np.zeros((n_robots, n_states), dtype=np.bool_)
-            allowed = np.ones((n_robots, n_states, n_actions), dtype=np.bool_)
-            last_visit = np.zeros((n_robots, n_states), dtype=np.int64)
-            eliminated_at = np.zeros((n_robots if keep_eliminations else 0, n_states), np.int64)
-            eliminated_by = np.zeros((n_robots, n_states), dtype=np.int8)
-            counts = np.zeros((n_robots, n_states, n_actions), dtype=np.int64)
-            left = np.zeros((n_robots, n_states, n_actions), dtype=np.bool_)
-            started = np.zeros((n_robots, n_states), dtype=np.bool_)
-            tally = np.zeros((n_robots, TALLY_SIZE))
-            states = rng_states[run].copy()
-            cells = np.empty(n_robots, dtype=np.int64)
-            actions = np.empty(n_robots, dtype=np.int64)
-            live = np.empty(n_robots, dtype=np.bool_)
-            new_cells = np.empty(n_robots, dtype=np.int64)
-            bumped = np.empty(n_robots, dtype=np.bool_)
-            reached = np.empty(n_robots, dtype=np.bool_)
-            target = np.empty(n_robots, dtype=np.int64)
-            flags = np.empty((2, n_robots), dtype=np.bool_)
-            claim = np.full(n_states, NO_ROBOT, dtype=np.int64)
-
-            for k in range(n_episodes):
-                episode = k + 1
-                epsilon = epsilons[k]
-                for i in range(n_robots):
-                    cells[i] = starts[i]
-                    live[i] = True
-                    actions[i] = begin_episode(
-                        q[i], trace_len[i], allowed[i], protected[i], started[i], last_visit[i],
-                        tally[i], cells[i], episode, epsilon, states[i], ose,
-                    )  # fmt: skip
-                t = 0
-                n_live = n_robots
-                while n_live > 0:
-                    resolve_moves_into(
-                        cells, actions, live, obstacle, goal, new_cells, bumped, reached, target,
-                        flags, claim,
-                    )  # fmt: skip
-                    t += 1
-                    for i in range(n_robots):
-                        if not live[i]:
-                            continue
-                        reward = step_reward(
-                            bumped[i], reached[i], move_reward, goal_reward, bump_reward
-                        )
-                        # The env's episode end: the goal terminates, max_cycles truncates.
-                        action = transition(
-                            q[i], e[i], trace[i], trace_len[i], allowed[i], protected[i],
-                            last_visit[i], tally[i], cells[i], actions[i], reward, new_cells[i],
-                            bumped[i], reached[i], t >= max_cycles, episode, epsilon, states[i],
-                            td, counts[i], left[i], started[i], eliminated[i], eliminated_by[i],
-                            action_targets, neighbours, ose,
-                        )  # fmt: skip
-                        cells[i] = new_cells[i]
-                        if action == DONE:
-                            live[i] = False
-                            n_live -= 1
-                        else:
-                            actions[i] = action
-                for i in range(n_robots):
-                    end_episode(
-                        q[i], insignificance[i], eliminated[i], protected[i], allowed[i],
-                        last_visit[i], neighbours, action_targets, episode, active[k],
-                        thresholds[k], ose, tally[i], counts[i], left[i], started[i],
-                        eliminated_by[i],
-                    )  # fmt: skip
-                    # Not only when the sweep eliminated: with timing "step" states also go
-                    # during the episode.
-                    if keep_eliminations:
-                        for s in range(n_states):
-                            if eliminated[i, s] and eliminated_at[i, s] == 0:
-                                eliminated_at[i, s] = episode
-                    out_tally[run, k, i] = tally[i]
-            if keep_q:
-                out_q[run] = q
-            if keep_eliminations:
-                out_eliminated_at[run] = eliminated_at
-            out_eliminated_by[run] = eliminated_by
+            run_one(
+                obstacle, goal, starts, action_targets, neighbours, rewards, max_cycles,
+                epsilons, active, thresholds, td, ose, rng_states[run], trace_capacity, keep_q,
+                keep_eliminations, run, out_tally, out_q, out_eliminated_at, out_eliminated_by,
+            )  # fmt: skip
         return out_tally, out_q, out_eliminated_at, out_eliminated_by
 
     return run_batch_kernel
