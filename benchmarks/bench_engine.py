@@ -8,7 +8,8 @@
 Prints robot-steps per second of each, the ratio (b)/(a), wall times and peak memory.
 
     python benchmarks/bench_engine.py            # the full measurement
-    python benchmarks/bench_engine.py --smoke    # a few runs, to keep the script working (CI)
+    python benchmarks/bench_engine.py --smoke    # every part once on a few short runs (CI), in
+                                                 # a few seconds beyond compiling
 """
 
 from __future__ import annotations
@@ -46,26 +47,34 @@ def best_of(repeats: int, job):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--smoke", action="store_true", help="a few runs only (CI)")
-    parser.add_argument("--workers", type=int, default=os.cpu_count())
+    parser.add_argument("--smoke", action="store_true", help="a few short runs only (CI)")
+    parser.add_argument("--workers", type=int, help="default: every core; 1 with --smoke")
     args = parser.parse_args()
     runs_a, runs_c = (2, 4) if args.smoke else (20, 400)
+    # The smoke run is every part of the measurement once, on 12-episode runs (every p of the
+    # protocol eliminates) in this process
+    # (a pool's workers would each load the compiled kernels again): seconds, not a minute.
+    repeats_a, repeats_b = (1, 1) if args.smoke else (3, 10)
+    workers = args.workers or (1 if args.smoke else os.cpu_count())
 
-    config = TrainConfig()
+    config = TrainConfig().override({"episodes": 12}) if args.smoke else TrainConfig()
     seeds = range(runs_a)
     train(config.with_seed(10**6))  # compile the kernels before timing
     run_batch(config, [10**6])
 
     time_a, steps_a = best_of(
-        3, lambda: sum(int(train(config.with_seed(seed)).table["steps"].sum()) for seed in seeds)
+        repeats_a,
+        lambda: sum(int(train(config.with_seed(seed)).table["steps"].sum()) for seed in seeds),
     )
-    time_b, steps_b = best_of(10, lambda: int(run_batch(config, seeds, threads=1).steps.sum()))
-    time_b_all, _ = best_of(10, lambda: int(run_batch(config, seeds).steps.sum()))
+    time_b, steps_b = best_of(
+        repeats_b, lambda: int(run_batch(config, seeds, threads=1).steps.sum())
+    )
+    time_b_all, _ = best_of(repeats_b, lambda: int(run_batch(config, seeds).steps.sum()))
     assert steps_a == steps_b, "the two paths disagree: run tests/test_engine_equivalence.py"
 
     configs = paper_protocol(config)
     started = time.perf_counter()
-    result = run_experiment(configs, runs_c, workers=args.workers, progress=False)
+    result = run_experiment(configs, runs_c, workers=workers, progress=False)
     time_c = time.perf_counter() - started
     steps_c = int(result.table["steps"].sum())
     own, child = peak_memory_mb()
@@ -82,7 +91,7 @@ def main() -> None:
         f"= {steps_b / time_b_all:,.0f} robot-steps/s ({time_a / time_b_all:.1f}x)"
     )
     print(
-        f"(c) Table 1 protocol, {len(configs)} configurations x {runs_c} runs, {args.workers} "
+        f"(c) Table 1 protocol, {len(configs)} configurations x {runs_c} runs, {workers} "
         f"workers: {steps_c:,} robot-steps in {time_c:.1f} s wall = {steps_c / time_c:,.0f} "
         "robot-steps/s"
     )

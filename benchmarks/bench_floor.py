@@ -39,7 +39,7 @@ from machine import describe_machine
 
 from ose_marl.config import TrainConfig
 from ose_marl.elimination import eliminate_step, ose_params
-from ose_marl.engine import run_batch
+from ose_marl.engine import keep_alive, run_batch, unowned
 from ose_marl.envs.core import N_ACTIONS, NO_ROBOT, STAY, resolve_moves_into
 from ose_marl.envs.core import action_targets as make_action_targets
 from ose_marl.envs.core import neighbours as make_neighbours
@@ -77,6 +77,7 @@ def make_floor(rule: bool = False, streams: bool = False, tally: bool = False, o
         width = obstacle.shape[1]
         decay = gamma * trace_decay
         robot_steps = 0
+        obstacle, goal = unowned((obstacle, goal))
         for run in range(n_runs):
             q = np.zeros((n_robots, n_states, N_ACTIONS))
             e = np.zeros((n_robots, capacity))
@@ -102,6 +103,17 @@ def make_floor(rule: bool = False, streams: bool = False, tally: bool = False, o
             claim = np.full(n_states, NO_ROBOT, dtype=np.int64)
             claims = np.zeros(n_states, dtype=np.int64)
             holder = np.full(n_states, -1, dtype=np.int64)
+            # The engine's trick (ose_marl.engine.unowned): no reference counts in the loop.
+            owners = (
+                q, e, trace, trace_len, states, allowed, last_visit, counts, left,
+                insignificance, eliminated, protected, tallies, cells, actions, live, new_cells,
+                bumped, reached, target, flags, claim, claims, holder,
+            )  # fmt: skip
+            (
+                q, e, trace, trace_len, states, allowed, last_visit, counts, left,
+                insignificance, eliminated, protected, tallies, cells, actions, live, new_cells,
+                bumped, reached, target, flags, claim, claims, holder,
+            ) = unowned(owners)  # fmt: skip
             for k in range(epsilons.shape[0]):
                 epsilon = epsilons[k]
                 for i in range(n_robots):
@@ -112,7 +124,7 @@ def make_floor(rule: bool = False, streams: bool = False, tally: bool = False, o
                         tallies[i, :] = 0.0
                     if ose:
                         last_visit[i, cells[i]] = k + 1
-                    actions[i] = _choose(q[i, cells[i]], allowed[i, cells[i]], epsilon, states[i])
+                    actions[i] = _choose(q, allowed, i, cells[i], epsilon, states)
                 t = 0
                 n_live = n_robots
                 while n_live > 0:
@@ -162,9 +174,7 @@ def make_floor(rule: bool = False, streams: bool = False, tally: bool = False, o
                         done = reached[i] or t >= max_cycles
                         next_action = STAY
                         if not reached[i]:
-                            next_action = _choose(
-                                q[i, next_cell], allowed[i, next_cell], epsilon, states[i]
-                            )
+                            next_action = _choose(q, allowed, i, next_cell, epsilon, states)
                         if reached[i]:
                             if ose:
                                 protected[i, next_cell] = True
@@ -213,41 +223,44 @@ def make_floor(rule: bool = False, streams: bool = False, tally: bool = False, o
                             q[i], insignificance[i], eliminated[i], protected[i], allowed[i],
                             neighbours, targets, thresholds[k], last_visit[i], k + 1, ose_settings,
                         )  # fmt: skip
+            keep_alive(owners)
         return robot_steps
 
     @numba.njit(inline="always")
-    def _draw(state):
-        return next_double(state) if streams else np.random.random()
+    def _draw(states, i):
+        return next_double(states[i]) if streams else np.random.random()
 
     @numba.njit(inline="always")
-    def _choose(q_row, allowed_row, epsilon, state):
-        """epsilon-greedy with a uniform tie-break; over the allowed actions with ``ose``."""
-        coin = _draw(state)
-        pick = _draw(state)
+    def _choose(q, allowed, i, cell, epsilon, states):
+        """epsilon-greedy with a uniform tie-break; over the allowed actions with ``ose``. It
+        indexes the robot's row rather than taking a view of it, as the engine's kernels do."""
+        coin = _draw(states, i)
+        pick = _draw(states, i)
         if coin < epsilon:
             if not ose:
                 return int(pick * N_ACTIONS)
             n_allowed = 0
             for a in range(N_ACTIONS):
-                n_allowed += allowed_row[a]
+                n_allowed += allowed[i, cell, a]
             choice = int(pick * n_allowed)
             for a in range(N_ACTIONS):
-                if allowed_row[a]:
+                if allowed[i, cell, a]:
                     if choice == 0:
                         return a
                     choice -= 1
         best = -np.inf
         n_best = 0
         for a in range(N_ACTIONS):
-            if not ose or allowed_row[a]:
-                if q_row[a] > best:
-                    best = q_row[a]
+            if not ose or allowed[i, cell, a]:
+                value = q[i, cell, a]
+                if value > best:
+                    best = value
                     n_best = 1
-                elif q_row[a] == best:
+                elif value == best:
                     n_best += 1
         choice = int(pick * n_best)
         for a in range(N_ACTIONS):
-            if (not ose or allowed_row[a]) and q_row[a] == best:
+            if (not ose or allowed[i, cell, a]) and q[i, cell, a] == best:
                 if choice == 0:
                     return a
                 choice -= 1

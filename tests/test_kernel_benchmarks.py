@@ -1,0 +1,102 @@
+"""The engine's unowned views, and a smoke run of the floor benchmark (benchmarks/bench_floor.py)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+from ose_marl.engine import keep_alive, unowned
+
+BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+@numba.njit
+def _write_through_views(q, counts):
+    """Write through unowned views of ``q`` and ``counts``; returns what the views see."""
+    owners = (q, counts)
+    view_q, view_counts = unowned(owners)
+    view_q[1, 2] = 7.5
+    view_counts[0] += 3
+    seen = (view_q.shape[0], view_q.shape[1], view_q.strides[0], view_q[0, 1], view_counts[1])
+    keep_alive(owners)
+    return seen
+
+
+def test_unowned_views_share_the_owners_data_shapes_and_strides():
+    q = np.arange(6.0).reshape(2, 3)
+    counts = np.array([1, 2], dtype=np.int64)
+    assert _write_through_views(q, counts) == (2, 3, 24, 1.0, 2)
+    assert q[1, 2] == 7.5 and q[0, 1] == 1.0
+    assert counts.tolist() == [4, 2]
+
+
+def test_unowned_views_of_a_strided_slice_keep_its_strides():
+    base = np.arange(12.0).reshape(3, 4)
+    column = base[:, 1]  # strides (32,): not contiguous
+    assert _column_sum(column) == 1.0 + 5.0 + 9.0
+
+
+@numba.njit
+def _column_sum(column):
+    owners = (column,)
+    (view,) = unowned(owners)
+    total = 0.0
+    for k in range(view.shape[0]):
+        total += view[k]
+    keep_alive(owners)
+    return total
+
+
+def test_unowned_refuses_what_is_not_a_tuple_of_arrays():
+    @numba.njit
+    def bad(x):
+        return unowned(x)
+
+    with pytest.raises(numba.core.errors.TypingError):
+        bad(np.zeros(3))
+
+
+@pytest.mark.slow
+def test_floor_benchmark_smoke_prints_every_row(tmp_path):
+    env = {**os.environ, "CI": "true", "XDG_CONFIG_HOME": str(tmp_path)}
+    completed = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "bench_floor.py"), "--smoke"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=900,
+        check=False,
+    )
+    assert completed.returncode == 0, completed.stderr
+    out = completed.stdout
+    assert "machine:" in out
+    rows = {}
+    for line in out.splitlines():
+        # A row: its name in the first 34 columns, then the rate and its ratio to the floor.
+        figures = line[34:].split()
+        if len(figures) == 2 and all(f.replace(".", "", 1).isdigit() for f in figures):
+            rows[line[:34].strip()] = (float(figures[0]), float(figures[1]))
+    expected = {
+        "floor, lambda = 0",
+        "floor, lambda = 0.5",
+        "floor + rule",
+        "floor + streams",
+        "floor + tally",
+        "floor + ose",
+        "floor + every part (OSE-Q)",
+        "engine Q(lambda)",
+        "engine SARSA(lambda)",
+        "engine OSE-Q(lambda) p=5",
+        "engine OSE-SARSA(lambda) p=5",
+        "engine DeadEnd-Q(lambda)",
+    }
+    assert expected <= set(rows), out
+    assert rows["floor, lambda = 0.5"][1] == 1.0  # the reference row of the ratios
+    assert all(rate > 0 for rate, _ in rows.values())
