@@ -39,12 +39,13 @@ from machine import describe_machine
 
 from ose_marl.config import TrainConfig
 from ose_marl.elimination import eliminate_step, ose_params
-from ose_marl.engine import keep_alive, run_batch, unowned
+from ose_marl.engine import run_batch
 from ose_marl.envs.core import N_ACTIONS, NO_ROBOT, STAY, resolve_moves_into
 from ose_marl.envs.core import action_targets as make_action_targets
 from ose_marl.envs.core import neighbours as make_neighbours
 from ose_marl.rng import next_double, robot_states
 from ose_marl.td import td_params, trace_capacity
+from ose_marl.views import keep_alive, unowned
 
 #: The parts the floor can take from the engine, in the order of the breakdown.
 PARTS = ("rule", "streams", "tally", "ose")
@@ -103,7 +104,7 @@ def make_floor(rule: bool = False, streams: bool = False, tally: bool = False, o
             claim = np.full(n_states, NO_ROBOT, dtype=np.int64)
             claims = np.zeros(n_states, dtype=np.int64)
             holder = np.full(n_states, -1, dtype=np.int64)
-            # The engine's trick (ose_marl.engine.unowned): no reference counts in the loop.
+            # The engine's trick (ose_marl.views.unowned): no reference counts in the loop.
             owners = (
                 q, e, trace, trace_len, states, allowed, last_visit, counts, left,
                 insignificance, eliminated, protected, tallies, cells, actions, live, new_cells,

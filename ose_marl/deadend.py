@@ -22,6 +22,7 @@ import numpy as np
 
 from ose_marl.elimination import forbid_entering
 from ose_marl.envs.core import STAY
+from ose_marl.views import keep_alive, unowned
 
 #: ``eliminated_by`` codes: why a state is in E (SPEC 5.6: the recording tells which).
 NOT_ELIMINATED, BY_OSE, BY_DEAD_END = 0, 1, 2
@@ -97,8 +98,9 @@ def fill_dead_ends(
     E grows, so the fixpoint (the set of states filled) does not depend on the order.
     """
     n_states = eliminated.shape[0]
-    pending = np.empty(n_states, dtype=np.int64)
-    queued = np.zeros(n_states, dtype=np.bool_)
+    # Unowned (ose_marl.views): the tests below bind ``queued`` once per cell examined.
+    owners = (np.empty(n_states, dtype=np.int64), np.zeros(n_states, dtype=np.bool_))
+    pending, queued = unowned(owners)
     n_pending = 0
     if first_seed < 0:
         for s in range(n_states - 1, -1, -1):
@@ -137,4 +139,5 @@ def fill_dead_ends(
                 pending[n_pending] = other
                 queued[other] = True
                 n_pending += 1
+    keep_alive(owners)
     return n_new

@@ -17,6 +17,7 @@ import numba
 import numpy as np
 
 from ose_marl.envs.core import STAY
+from ose_marl.views import keep_alive, unowned
 
 
 class OSEParams(NamedTuple):
@@ -104,14 +105,15 @@ def eliminate_step(
     ``episode`` say which states the robot visited in this episode.
     """
     n_states, n_actions = q.shape
-    values = np.empty(n_states)
+    # Unowned (ose_marl.views): the test below binds ``values`` once per state.
+    owners = (np.empty(n_states), np.empty(n_states, dtype=np.int64))
+    values, newly = unowned(owners)
     for s in range(n_states):
         value = q[s, 0]
         for a in range(1, n_actions):
             if q[s, a] > value:
                 value = q[s, a]
         values[s] = value
-    newly = np.empty(n_states, dtype=np.int64)
     n_new = 0
     for s in range(n_states):
         if eliminated[s] or protected[s]:
@@ -129,4 +131,5 @@ def eliminate_step(
     for k in range(n_new):
         eliminated[newly[k]] = True
         forbid_entering(allowed, action_targets, neighbours, newly[k])
+    keep_alive(owners)
     return n_new

@@ -22,9 +22,6 @@ from pathlib import Path
 import numba
 import numpy as np
 import polars as pl
-from numba import types
-from numba.core import cgutils
-from numba.extending import intrinsic
 
 import ose_marl.deadend
 import ose_marl.elimination
@@ -33,6 +30,7 @@ import ose_marl.episode
 import ose_marl.memory
 import ose_marl.rng
 import ose_marl.td
+import ose_marl.views
 from ose_marl.config import TrainConfig
 from ose_marl.elimination import ose_params
 from ose_marl.envs.core import NO_ROBOT, resolve_moves_into, step_reward
@@ -54,6 +52,7 @@ from ose_marl.episode import (
 from ose_marl.rng import robot_states
 from ose_marl.tables import RUN_SCHEMA
 from ose_marl.td import td_params, trace_capacity
+from ose_marl.views import keep_alive, unowned
 
 #: The modules whose compiled functions the engine's loop inlines (see :func:`kernel_fingerprint`).
 INLINED_MODULES = (
@@ -63,6 +62,7 @@ INLINED_MODULES = (
     ose_marl.elimination,
     ose_marl.deadend,
     ose_marl.episode,
+    ose_marl.views,
 )
 
 
@@ -142,45 +142,6 @@ class BatchResult:
             }
         )
         return frame.cast({"run": pl.Int64, "seed": pl.Int64, **RUN_SCHEMA})
-
-
-@intrinsic
-def unowned(typingctx, arrays):
-    """The arrays of the tuple ``arrays`` as views that own nothing: the same data, shapes and
-    strides, with no reference count.
-
-    numba counts references to every array it binds to a name, and the protocol's inlined
-    functions bind each array they take at every call: with the ~20 arrays a robot-step passes,
-    the atomic increments and decrements were about three quarters of the step's time (perf:
-    75-80% of the kernel's samples in ``NRT_incref``/``NRT_decref``). Counting a view that owns
-    nothing costs a test for null. The caller keeps the owners alive for as long as the views
-    are used (see :func:`keep_alive`).
-    """
-    if not isinstance(arrays, types.BaseTuple) or not all(
-        isinstance(t, types.Array) for t in arrays.types
-    ):
-        return None
-
-    def codegen(context, builder, signature, args):
-        (tuple_value,) = args
-        out = cgutils.get_null_value(context.get_value_type(signature.return_type))
-        for k, array_type in enumerate(signature.args[0].types):
-            array = context.make_array(array_type)(
-                context, builder, value=builder.extract_value(tuple_value, k)
-            )
-            array.meminfo = cgutils.get_null_value(array.meminfo.type)
-            array.parent = cgutils.get_null_value(array.parent.type)
-            out = builder.insert_value(out, array._getvalue(), k)
-        return out
-
-    return arrays(arrays), codegen
-
-
-@numba.njit(cache=True)
-def keep_alive(owners):
-    """Nothing; a use of ``owners`` after the last use of their :func:`unowned` views, so that
-    numba does not free them earlier (it frees an array after its name's last use)."""
-    return len(owners)
 
 
 def _compile_run_batch(fingerprint: str):

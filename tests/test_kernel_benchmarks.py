@@ -11,7 +11,7 @@ import numba
 import numpy as np
 import pytest
 
-from ose_marl.engine import keep_alive, unowned
+from ose_marl.views import keep_alive, unowned
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 

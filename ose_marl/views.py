@@ -1,0 +1,63 @@
+"""Array views without reference counts, for the hot loops of compiled code.
+
+numba keeps every array alive by counting references to it, with atomic instructions, each time
+an array is bound to a name: a view ``q[i]``, an argument of an inlined function. In a loop that
+passes many arrays to small inlined functions, as the engine's step does, that counting can
+cost more than the work. :func:`unowned` gives views of arrays that own nothing, whose counting
+is a test for null; whoever holds the owners keeps them alive with :func:`keep_alive` after the
+last use of the views::
+
+    owners = (np.zeros(n), np.empty(m))
+    values, scratch = unowned(owners)
+    ...                       # the loop, on values and scratch only
+    keep_alive(owners)
+
+An unowned view must not outlive its owner: never return one or store it beyond the function
+that holds the owner.
+"""
+
+from __future__ import annotations
+
+import numba
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+
+@intrinsic
+def unowned(typingctx, arrays):
+    """The arrays of the tuple ``arrays`` as views that own nothing: the same data, shapes and
+    strides, with no reference count.
+
+    numba counts references to every array it binds to a name, and an inlined function binds
+    each array it takes at every call: with the ~20 arrays a robot-step passes, the atomic
+    increments and decrements were about three quarters of the step's time (perf: 75-80% of
+    the engine's samples in ``NRT_incref``/``NRT_decref``). Counting a view that owns nothing
+    costs a test for null. The caller keeps the owners alive for as long as the views are used
+    (see :func:`keep_alive`).
+    """
+    if not isinstance(arrays, types.BaseTuple) or not all(
+        isinstance(t, types.Array) for t in arrays.types
+    ):
+        return None
+
+    def codegen(context, builder, signature, args):
+        (tuple_value,) = args
+        out = cgutils.get_null_value(context.get_value_type(signature.return_type))
+        for k, array_type in enumerate(signature.args[0].types):
+            array = context.make_array(array_type)(
+                context, builder, value=builder.extract_value(tuple_value, k)
+            )
+            array.meminfo = cgutils.get_null_value(array.meminfo.type)
+            array.parent = cgutils.get_null_value(array.parent.type)
+            out = builder.insert_value(out, array._getvalue(), k)
+        return out
+
+    return arrays(arrays), codegen
+
+
+@numba.njit(cache=True)
+def keep_alive(owners):
+    """Nothing; a use of ``owners`` after the last use of their :func:`unowned` views, so that
+    numba does not free them earlier (it frees an array after its name's last use)."""
+    return len(owners)
