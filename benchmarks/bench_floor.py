@@ -25,7 +25,8 @@ of ``--repeats``; every row of one run is measured alternately in the same proce
 compare with each other even on a busy machine, and the ratio to the floor is the figure to quote.
 
     python benchmarks/bench_floor.py             # 100 runs x 100 episodes per row
-    python benchmarks/bench_floor.py --smoke     # 2 runs x 5 episodes: keeps the script working
+    python benchmarks/bench_floor.py --smoke     # 2 runs x 5 episodes, a 20 x 20 world: keeps
+                                                 # the script working
 """
 
 from __future__ import annotations
@@ -43,7 +44,9 @@ from ose_marl.engine import run_batch
 from ose_marl.envs.core import N_ACTIONS, NO_ROBOT, STAY, resolve_moves_into
 from ose_marl.envs.core import action_targets as make_action_targets
 from ose_marl.envs.core import neighbours as make_neighbours
+from ose_marl.envs.maps import load_map
 from ose_marl.rng import next_double, robot_states
+from ose_marl.scaling import rung_config
 from ose_marl.td import td_params, trace_capacity
 from ose_marl.views import keep_alive, unowned
 
@@ -308,8 +311,13 @@ def rate(job, repeats: int) -> float:
     return best
 
 
-def rows(runs: int, episodes: int) -> list[tuple[str, object]]:
-    """(name, job) of every row of the table: the floor, each part added, the real kernel."""
+#: The large world of the scaling target (issue 21: at least 0.8x the paper map's rate).
+LARGE = "random-100x100-r32-s1"
+
+
+def rows(runs: int, episodes: int, large: str) -> list[tuple[str, object]]:
+    """(name, job) of every row of the table: the floor, each part added, the real kernel, and
+    the kernel on ``large`` (one run, the scaling study's episodes and max_cycles)."""
     seeds = list(range(runs))
     base = TrainConfig().override(
         {"episodes": episodes, "elimination.enabled": False, "learner.algorithm": "q_lambda"}
@@ -325,8 +333,10 @@ def rows(runs: int, episodes: int) -> list[tuple[str, object]]:
         arguments = floor_arguments(config, seeds)
         return lambda: kernel(*arguments)
 
-    def engine_job(config):
-        return lambda: int(run_batch(config, seeds, threads=1, keep_tables=False).steps.sum())
+    def engine_job(config, runs=seeds):
+        return lambda: int(run_batch(config, runs, threads=1, keep_tables=False).steps.sum())
+
+    world = rung_config(load_map(large), base).override({"episodes": episodes})
 
     table = [
         ("floor, lambda = 0", floor_job(lambda0)),
@@ -343,6 +353,11 @@ def rows(runs: int, episodes: int) -> list[tuple[str, object]]:
         ("engine OSE-Q(lambda) p=5", engine_job(ose)),
         ("engine OSE-SARSA(lambda) p=5", engine_job(sarsa_ose)),
         ("engine DeadEnd-Q(lambda)", engine_job(dead_end)),
+        ("engine Q(lambda), large world", engine_job(world, [0])),
+        (
+            "engine SARSA(lambda), large world",
+            engine_job(world.override({"learner.algorithm": "sarsa_lambda"}), [0]),
+        ),
     ]
     return table
 
@@ -356,7 +371,8 @@ def main() -> None:
     args = parser.parse_args()
     runs, episodes, repeats = (2, 5, 1) if args.smoke else (args.runs, args.episodes, args.repeats)
     numba.set_num_threads(1)
-    table = rows(runs, episodes)
+    large = "open-20x20-r10-s0" if args.smoke else LARGE
+    table = rows(runs, episodes, large)
     for _, job in table:
         job()  # compile before timing
     rates = {name: 0.0 for name, _ in table}
@@ -366,10 +382,16 @@ def main() -> None:
             rates[name] = max(rates[name], rate(job, 1))
     floor = rates["floor, lambda = 0.5"]
     print(f"machine: {describe_machine()}")
-    print(f"paper map, {runs} runs x {episodes} episodes, one thread, best of {repeats}")
+    print(
+        f"paper map, {runs} runs x {episodes} episodes, one thread, best of {repeats}; large "
+        f"world: {large}, one run, max_cycles 5 x cells"
+    )
     print(f"{'':34} {'M robot-steps / CPU s':>22} {'x floor':>8}")
     for name, value in rates.items():
         print(f"{name:34} {value / 1e6:22.2f} {value / floor:8.2f}")
+    for algorithm in ("Q(lambda)", "SARSA(lambda)"):
+        ratio = rates[f"engine {algorithm}, large world"] / rates[f"engine {algorithm}"]
+        print(f"{algorithm}: large world / paper map = {ratio:.2f} (target >= 0.8)")
 
 
 if __name__ == "__main__":

@@ -96,7 +96,10 @@ def test_floor_benchmark_smoke_prints_every_row(tmp_path):
         "engine OSE-Q(lambda) p=5",
         "engine OSE-SARSA(lambda) p=5",
         "engine DeadEnd-Q(lambda)",
+        "engine Q(lambda), large world",
+        "engine SARSA(lambda), large world",
     }
     assert expected <= set(rows), out
     assert rows["floor, lambda = 0.5"][1] == 1.0  # the reference row of the ratios
     assert all(rate > 0 for rate, _ in rows.values())
+    assert "Q(lambda): large world / paper map = " in out
