@@ -176,45 +176,42 @@ def _compile_run_batch(fingerprint: str):
         n_episodes = epsilons.shape[0]
         n_states, n_actions = action_targets.shape
         move_reward, goal_reward, bump_reward = rewards[0], rewards[1], rewards[2]
-        learning = (
-            np.zeros((n_robots, n_states, n_actions)),
-            np.zeros((n_robots, trace_capacity)),
-            np.zeros((n_robots, trace_capacity, 2), dtype=np.int64),
-            np.zeros((n_robots, 1), dtype=np.int64),
-            np.ones((n_robots, n_states, n_actions), dtype=np.bool_),
-            np.zeros((n_robots, n_states, n_actions), dtype=np.int64),
-            np.zeros((n_robots, n_states, n_actions), dtype=np.bool_),
-        )
-        records = (
-            np.zeros((n_robots, n_states)),
-            np.zeros((n_robots, n_states), dtype=np.bool_),
-            np.zeros((n_robots, n_states), dtype=np.bool_),
-            np.zeros((n_robots, n_states), dtype=np.int64),
-            np.zeros((n_robots if keep_eliminations else 0, n_states), np.int64),
-            np.zeros((n_robots, n_states), dtype=np.int8),
-            np.zeros((n_robots, n_states), dtype=np.bool_),
-            np.zeros((n_robots, TALLY_SIZE)),
-        )
-        scratch = (
-            rng_states.copy(),
-            np.empty(n_robots, dtype=np.int64),
-            np.empty(n_robots, dtype=np.int64),
-            np.empty(n_robots, dtype=np.bool_),
-            np.empty(n_robots, dtype=np.int64),
-            np.empty(n_robots, dtype=np.bool_),
-            np.empty(n_robots, dtype=np.bool_),
-            np.empty(n_robots, dtype=np.int64),
-            np.empty((2, n_robots), dtype=np.bool_),
-            np.full(n_states, NO_ROBOT, dtype=np.int64),
-        )
-        q, e, trace, trace_len, allowed, counts, left = unowned(learning)
+        q = np.zeros((n_robots, n_states, n_actions))
+        e = np.zeros((n_robots, trace_capacity))
+        trace = np.zeros((n_robots, trace_capacity, 2), dtype=np.int64)
+        trace_len = np.zeros((n_robots, 1), dtype=np.int64)
+        insignificance = np.zeros((n_robots, n_states))
+        eliminated = np.zeros((n_robots, n_states), dtype=np.bool_)
+        protected = np.zeros((n_robots, n_states), dtype=np.bool_)
+        allowed = np.ones((n_robots, n_states, n_actions), dtype=np.bool_)
+        last_visit = np.zeros((n_robots, n_states), dtype=np.int64)
+        eliminated_at = np.zeros((n_robots if keep_eliminations else 0, n_states), np.int64)
+        eliminated_by = np.zeros((n_robots, n_states), dtype=np.int8)
+        counts = np.zeros((n_robots, n_states, n_actions), dtype=np.int64)
+        left = np.zeros((n_robots, n_states, n_actions), dtype=np.bool_)
+        started = np.zeros((n_robots, n_states), dtype=np.bool_)
+        tally = np.zeros((n_robots, TALLY_SIZE))
+        states = rng_states.copy()
+        cells = np.empty(n_robots, dtype=np.int64)
+        actions = np.empty(n_robots, dtype=np.int64)
+        live = np.empty(n_robots, dtype=np.bool_)
+        new_cells = np.empty(n_robots, dtype=np.int64)
+        bumped = np.empty(n_robots, dtype=np.bool_)
+        reached = np.empty(n_robots, dtype=np.bool_)
+        target = np.empty(n_robots, dtype=np.int64)
+        flags = np.empty((2, n_robots), dtype=np.bool_)
+        claim = np.full(n_states, NO_ROBOT, dtype=np.int64)
+        # From here on every name is an unowned view of its array (see the docstring above).
+        owners = (
+            q, e, trace, trace_len, insignificance, eliminated, protected, allowed, last_visit,
+            eliminated_at, eliminated_by, counts, left, started, tally, states, cells, actions,
+            live, new_cells, bumped, reached, target, flags, claim,
+        )  # fmt: skip
         (
-            insignificance, eliminated, protected, last_visit, eliminated_at, eliminated_by,
-            started, tally,
-        ) = unowned(records)  # fmt: skip
-        states, cells, actions, live, new_cells, bumped, reached, target, flags, claim = unowned(
-            scratch
-        )
+            q, e, trace, trace_len, insignificance, eliminated, protected, allowed, last_visit,
+            eliminated_at, eliminated_by, counts, left, started, tally, states, cells, actions,
+            live, new_cells, bumped, reached, target, flags, claim,
+        ) = unowned(owners)  # fmt: skip
         obstacle, goal, action_targets, neighbours = unowned(
             (obstacle, goal, action_targets, neighbours)
         )
@@ -276,9 +273,7 @@ def _compile_run_batch(fingerprint: str):
         if keep_eliminations:
             out_eliminated_at[run] = eliminated_at
         out_eliminated_by[run] = eliminated_by
-        keep_alive(learning)
-        keep_alive(records)
-        keep_alive(scratch)
+        keep_alive(owners)
 
     @numba.njit(cache=True, error_model="numpy", parallel=True)
     def run_batch_kernel(
