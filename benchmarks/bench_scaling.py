@@ -2,7 +2,7 @@
 
 (a) the targets: the paper's map with its 3 robots, Table 1's runs (100 episodes, 500 steps),
     against ``random-100x100-r32-s1`` with 32 robots under the scaling rule
-    (:func:`ose_marl.scaling.rung_config`: 100 episodes, max_cycles = 5 x cells), one run;
+    (:func:`ose_marl.studies.scaling.rung_config`: 100 episodes, max_cycles = 5 x cells), one run;
     both algorithms (OSE in the SPEC's reading, p = 5). Target: the large world at least half
     the paper map's robot-steps/s.
 (b) the table: ``open-<S>x<S>-r<N>-s0`` for sides 10, 30, 100, 200 and robots 3, 10, 32, 64,
@@ -29,7 +29,7 @@ from machine import describe_machine
 from ose_marl.config import ALGORITHMS, LearnerConfig, TrainConfig
 from ose_marl.engine import run_batch
 from ose_marl.envs.maps import load_map
-from ose_marl.scaling import rung_config
+from ose_marl.studies.scaling import rung_config
 
 SIDES = (10, 30, 100, 200)
 ROBOTS = (3, 10, 32, 64)

@@ -1,7 +1,7 @@
 """Calibrate the parameters the paper does not give: the epsilon schedule, I0 and h (issue 5).
 
 The grid is the sweep file ``benchmarks/calibration.toml`` (``ose-marl sweep`` runs it too, on
-either backend); this script runs it through :func:`ose_marl.sweep.run_sweep` and turns the
+either backend); this script runs it through :func:`ose_marl.studies.sweep.run_sweep` and turns the
 summary into the markdown table of docs/calibration-sweep.md with the chosen setting.
 
 Criterion, fixed before looking at results: among the settings whose OSE-Q(lambda) p=5 succeeds in
@@ -21,7 +21,7 @@ import polars as pl
 from machine import describe_machine
 
 from ose_marl.io import write_atomic_text
-from ose_marl.sweep import Sweep, make_sweep, read_sweep, run_sweep
+from ose_marl.studies.sweep import Sweep, make_sweep, read_sweep, run_sweep
 
 GRID_FILE = Path(__file__).resolve().parent / "calibration.toml"
 

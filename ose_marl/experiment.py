@@ -14,9 +14,11 @@ them (:mod:`ose_marl.studies`), run on top of it.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import sys
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,11 +36,48 @@ from ose_marl.folder import (
     check_label_file_name,
     label_slug,
 )
-from ose_marl.io import package_versions
+from ose_marl.io import package_versions, write_atomic_text
 from ose_marl.metrics import summarize
 from ose_marl.statistics import Statistics
 from ose_marl.tables import EXPERIMENT_SCHEMA
 from ose_marl.tasks import ENGINES, MAX_RUNS, TaskResult, plan_tasks
+
+#: A timed plan's file (in the output folder): label -> what its configuration measured.
+MEASURES_FILE = "measures.json"
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What one experiment runs, as a study declares it: the configurations, their names and
+    baseline groups, the files written beside the experiment's, and whether each configuration
+    is timed on its own.
+
+    A plain list of configurations is the plan ``Plan(configs)``.
+    """
+
+    configs: Sequence[TrainConfig]
+    labels: Sequence[str] | None = None
+    """The configurations' names, distinct (default: ``TrainConfig.label``, which names the
+    algorithm, the elimination start and every non-default setting): the ``config`` column,
+    the file names, what resume compares."""
+    groups: Sequence[int] | None = None
+    """A group number per configuration: each group is summarized on its own, and a variant's
+    baseline is the baseline of its group (a sweep's grid points that share their other
+    settings). Default: one group, whose summary is in Table 1's order; with groups, the
+    summary keeps the configurations' order."""
+    files: Sequence[str] = ()
+    """Files (relative to the output folder) the caller writes there beside the experiment's,
+    listed in ``experiment.json`` so that a later ``force`` removes them too."""
+    timed: bool = False
+    """Run the configurations one at a time, each timed on its own (its wall seconds): the
+    backend runs one configuration's runs at once, so that a time measures that configuration
+    only. With an output folder the times are kept in :data:`MEASURES_FILE`, so that a resumed
+    experiment reports the times its configurations took when they ran."""
+    measure: Callable[[TrainConfig, np.ndarray | None], Mapping[str, Any]] | None = None
+    """With ``timed``: what else to keep of a configuration while its runs are in memory, from
+    its elimination episodes (``(runs, robots, states)``, or None without elimination), as
+    JSON values beside its time (a resumed experiment has no elimination episodes of the
+    configurations it reads back)."""
 
 
 class ExperimentInterrupted(KeyboardInterrupt):
@@ -60,10 +99,12 @@ class ExperimentResult:
     eliminated_by: dict[str, np.ndarray] = field(default_factory=dict)
     """With ``keep_eliminations``: label -> ``(runs, robots, states)`` int8, why each state is
     in the final eliminated set (0 not, 1 OSE, 2 dead-end filling; SPEC 5.6)."""
+    measures: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """With a timed plan: label -> ``{"wall_seconds": ..., **plan.measure(...)}``."""
 
 
 def run_experiment(
-    configs: Sequence[TrainConfig],
+    configs: Sequence[TrainConfig] | Plan,
     runs: int,
     *,
     out: str | os.PathLike[str] | None = None,
@@ -75,16 +116,15 @@ def run_experiment(
     progress: bool = True,
     statistics: Statistics | None = None,
     keep_eliminations: bool = False,
-    extra_files: Sequence[str] = (),
-    labels: Sequence[str] | None = None,
-    groups: Sequence[int] | None = None,
 ) -> ExperimentResult:
     """Run every configuration ``runs`` times (run i with seed ``config.seed + i``).
 
     Parameters
     ----------
     configs
-        The configurations, with distinct labels; the tables keep this order.
+        The configurations, with distinct labels (the tables keep this order), or a
+        :class:`Plan` of them that names them, groups them, times them or lists the caller's
+        files beside the experiment's.
     runs
         Independent runs per configuration, >= 1.
     out
@@ -108,18 +148,6 @@ def run_experiment(
     keep_eliminations
         Also return when each state was eliminated (for experiment recordings); needs every
         configuration to run in this call (no ``resume``).
-    extra_files
-        Files (relative to ``out``) the caller writes there beside the experiment's, listed in
-        ``experiment.json`` so that a later ``force`` removes them too.
-    labels
-        The configurations' names, distinct (default: ``TrainConfig.label``, which names the
-        algorithm, the elimination start and every non-default setting): the ``config`` column,
-        the file names, what resume compares.
-    groups
-        A group number per configuration: each group is summarized on its own, and a variant's
-        baseline is the baseline of its group (a sweep's grid points that share their other
-        settings). Default: one group, whose summary is in Table 1's order; with groups, the
-        summary keeps the configurations' order.
 
     The output folder is used by one process at a time (:class:`ose_marl.folder.FolderLock`).
 
@@ -139,15 +167,16 @@ def run_experiment(
     ExperimentInterrupted
         Ctrl-C; finished configurations are on disk.
     """
-    configs = _check_configs(configs)
+    plan = as_plan(configs)
+    configs, groups = _check_configs(plan.configs), plan.groups
     _check_options(
         statistics=statistics, keep_eliminations=keep_eliminations, resume=resume, force=force,
-        progress=progress, labels=labels, groups=groups,
+        progress=progress, labels=plan.labels, groups=groups,
     )  # fmt: skip
-    labels = [config.label for config in configs] if labels is None else list(labels)
+    labels = [config.label for config in configs] if plan.labels is None else list(plan.labels)
     check_experiment(
-        configs, runs, labels=labels, groups=groups, workers=workers, engine=engine,
-        resume=resume, force=force, keep_eliminations=keep_eliminations,
+        plan, runs, workers=workers, engine=engine, resume=resume, force=force,
+        keep_eliminations=keep_eliminations,
     )  # fmt: skip
     if backend is not None and not callable(getattr(backend, "run", None)):
         raise TypeError(
@@ -178,18 +207,24 @@ def run_experiment(
     if groups is not None:
         settings["groups"] = list(groups)
     baselines = _baseline_labels(configs, labels, groups)
-    folder = None if out is None else ExperimentFolder(out, configs, extra_files, labels)
+    files = (*plan.files, MEASURES_FILE) if plan.timed else tuple(plan.files)
+    folder = None if out is None else ExperimentFolder(out, configs, files, labels)
     with contextlib.nullcontext() if folder is None else folder.locked():
         done: dict[int, pl.DataFrame] = {}
+        measures: dict[str, dict[str, Any]] = {}
         if folder is not None:
             folder.prepare(settings, resume=resume, force=force)
             if resume:
                 done = folder.finished(runs)
+                if plan.timed:  # a configuration saved without its measures runs again
+                    measures = _read_measures(folder.path / MEASURES_FILE, labels)
+                    done = {i: frame for i, frame in done.items() if labels[i] in measures}
         pending = [index for index in range(len(configs)) if index not in done]
         workers_hint = getattr(backend, "workers", None) or 1
         tasks = plan_tasks(
-            configs, pending, runs, engine, workers_hint, keep_eliminations=keep_eliminations
-        )
+            configs, pending, runs, engine, workers_hint,
+            keep_eliminations=keep_eliminations or plan.measure is not None,
+        )  # fmt: skip
         collect = _Collector(configs, labels, baselines, tasks, folder, done)
         bar = tqdm(
             total=len(pending) * runs, unit="run", desc="runs", disable=None if progress else True,
@@ -202,7 +237,11 @@ def run_experiment(
 
         try:
             with bar:
-                backend.run(tasks, on_result, bar.set_description)
+                if plan.timed:
+                    _run_timed(plan, tasks, backend, on_result, bar.set_description, collect,
+                               labels, measures, folder, keep_eliminations)  # fmt: skip
+                else:
+                    backend.run(tasks, on_result, bar.set_description)
             table = pl.concat([done[index] for index in range(len(configs))])
             summary = _summary(table, labels, groups, statistics=statistics)
             if folder is not None:
@@ -219,14 +258,62 @@ def run_experiment(
                 "command again with --resume to finish the rest",
                 error.filename,
             ) from None
+    kept = range(len(configs)) if keep_eliminations else ()
     return ExperimentResult(
         table,
         summary,
         None if folder is None else folder.path,
         [] if folder is None else folder.notes,
-        {labels[index]: array for index, array in collect.eliminated_at.items()},
-        {labels[index]: array for index, array in collect.eliminated_by.items()},
+        {labels[i]: collect.eliminated_at[i] for i in kept if i in collect.eliminated_at},
+        {labels[i]: collect.eliminated_by[i] for i in kept if i in collect.eliminated_by},
+        {label: measures[label] for label in labels} if plan.timed else {},
     )
+
+
+def as_plan(configs: Sequence[TrainConfig] | Plan) -> Plan:
+    """``configs`` as a :class:`Plan` (a list of configurations is the plan of them)."""
+    return configs if isinstance(configs, Plan) else Plan(_check_configs(configs))
+
+
+def _run_timed(
+    plan, tasks, backend, on_result, on_status, collect, labels, measures, folder, keep
+) -> None:
+    """A timed plan's tasks, one configuration at a time: its wall seconds and measures
+    recorded once it is saved (and, with a folder, written beside it). The elimination
+    episodes a measure needed are dropped after it unless ``keep``."""
+    by_index: dict[int, list] = {}
+    for task in tasks:
+        by_index.setdefault(task.index, []).append(task)
+    for index, mine in by_index.items():
+        started = time.perf_counter()
+        backend.run(mine, on_result, on_status)
+        measured: dict[str, Any] = {"wall_seconds": time.perf_counter() - started}
+        if plan.measure is not None:
+            measured.update(plan.measure(plan.configs[index], collect.eliminated_at.get(index)))
+            if not keep:
+                collect.eliminated_at.pop(index, None)
+                collect.eliminated_by.pop(index, None)
+        measures[labels[index]] = measured
+        if folder is not None:
+            text = json.dumps(measures, indent=2) + "\n"
+            write_atomic_text(folder.path / MEASURES_FILE, text)
+
+
+def _read_measures(path: Path, labels: list[str]) -> dict[str, dict[str, Any]]:
+    """What the configurations of a timed plan measured, by label; a missing or unreadable
+    file, or a configuration without its time, counts as not measured (it runs again)."""
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(stored, dict):
+        return {}
+    return {
+        label: value
+        for label, value in stored.items()
+        if label in labels and isinstance(value, dict)
+        and isinstance(value.get("wall_seconds"), (int, float))
+    }  # fmt: skip
 
 
 def _baseline_labels(
@@ -384,11 +471,9 @@ def _check_configs(configs: Sequence[TrainConfig]) -> list[TrainConfig]:
 
 
 def check_experiment(
-    configs: Sequence[TrainConfig],
+    configs: Sequence[TrainConfig] | Plan,
     runs: int,
     *,
-    labels: Sequence[str] | None = None,
-    groups: Sequence[int] | None = None,
     workers: int | None = None,
     engine: str = "fast",
     resume: bool = False,
@@ -397,11 +482,14 @@ def check_experiment(
 ) -> None:
     """Every check :func:`run_experiment` makes of its arguments, before it touches the disk:
     a study's runner calls it before it creates its folder. Raises ``ValueError``."""
-    configs = _check_configs(configs)
-    labels = [config.label for config in configs] if labels is None else list(labels)
-    _check_arguments(configs, labels, groups, runs, workers, engine, resume, force)
+    plan = as_plan(configs)
+    configs = _check_configs(plan.configs)
+    labels = [config.label for config in configs] if plan.labels is None else list(plan.labels)
+    _check_arguments(configs, labels, plan.groups, runs, workers, engine, resume, force)
     if keep_eliminations and resume:
         raise ValueError("keep_eliminations needs every configuration run now: not with resume")
+    if plan.measure is not None and not plan.timed:
+        raise ValueError("a plan's measure is taken of timed configurations: set timed=True")
 
 
 def _check_arguments(

@@ -5,8 +5,8 @@ from __future__ import annotations
 import polars as pl
 import pytest
 
-from ose_marl.ablation import MIN_SUCCESS, _holds, _select, run_ablation, settings
 from ose_marl.config import TrainConfig
+from ose_marl.studies.ablation import MIN_SUCCESS, _holds, _select, run_ablation, settings
 
 
 def summary_rows(rows):

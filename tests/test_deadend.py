@@ -598,7 +598,7 @@ def test_blockers_on_never_visited_cells_fool_the_guard_and_it_is_counted(capsys
 
 
 def test_sweep_grids_take_the_new_fields_by_their_dotted_names():
-    from ose_marl.sweep import apply_overrides, point_label
+    from ose_marl.studies.sweep import apply_overrides, point_label
 
     overrides = {
         "elimination.rule": "dead_end",

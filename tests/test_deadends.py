@@ -1,4 +1,4 @@
-"""The dead-ends study (ose_marl/deadends.py): its declaration, its numbers against a direct
+"""The dead-ends study (ose_marl/studies/deadends.py): its declaration, its numbers against a direct
 run_experiment, the seeds of its two phases, its folder (lock, force, resume) and
 ``ose-marl deadends``."""
 
@@ -14,7 +14,10 @@ import pytest
 
 from ose_marl.cli import main
 from ose_marl.config import TrainConfig
-from ose_marl.deadends import (
+from ose_marl.envs.maps import load_map
+from ose_marl.experiment import run_experiment
+from ose_marl.metrics import paired_difference_interval, run_excess
+from ose_marl.studies.deadends import (
     CONFIGURATIONS,
     DEADENDS_SCHEMA,
     FILES,
@@ -28,9 +31,6 @@ from ose_marl.deadends import (
     verdict,
     world_config,
 )
-from ose_marl.envs.maps import load_map
-from ose_marl.experiment import run_experiment
-from ose_marl.metrics import paired_difference_interval, run_excess
 
 # A tiny study: one small maze (dead ends) and a tiny open world, 2 runs per phase, 6 episodes.
 WORLDS = ("maze-7x7-r1-s0-openings0", "open-4x4-r1-s0")
@@ -171,7 +171,7 @@ def test_resume_after_a_partial_run_gives_identical_files(study, tmp_path):
     done = tiny(out)
     files = {name: (out / name).read_bytes() for name in FILES}
     # Killed after every configuration ran, before the report: the same bytes, wall times too
-    # (each configuration's is stored in times.json as soon as it has run).
+    # (each configuration's is stored in measures.json as soon as it has run).
     for name in FILES:
         (out / name).unlink()
     tiny(out, resume=True)
@@ -203,7 +203,6 @@ def test_resume_refuses_another_study(study):
         (["--ladder", "nosuchmap"], "unknown map 'nosuchmap'"),
         (["--ladder", "paper,paper"], "the ladder names a map twice"),
         (["--force", "--resume"], "not allowed with"),
-        (["--backend", "ray"], "pass --address auto"),
     ],
 )
 def test_a_user_mistake_is_one_line_and_exit_2(tmp_path, capsys, argv, message):

@@ -8,8 +8,8 @@ from ose_marl.cli import main
 from ose_marl.config import TrainConfig, flatten_settings
 from ose_marl.envs.maps import load_map
 from ose_marl.paper import variant
-from ose_marl.scaling import parse_reading, rung_config, rung_configs
-from ose_marl.sweep import read_sweep
+from ose_marl.studies.scaling import parse_reading, rung_config, rung_configs
+from ose_marl.studies.sweep import read_sweep
 
 
 def test_dotted_fields_of_every_section_are_set_and_checked():

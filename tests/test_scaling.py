@@ -1,4 +1,4 @@
-"""The scaling study (ose_marl/scaling.py): the rule, the ladder, readings, the relative paired
+"""The scaling study (ose_marl/studies/scaling.py): the rule, the ladder, readings, the relative paired
 difference, the files it writes, and ``ose-marl scaling``."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import pytest
 from ose_marl.cli import main
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.envs.maps import load_map
-from ose_marl.scaling import (
+from ose_marl.studies.scaling import (
     FILES,
     LADDER,
     READINGS,
@@ -170,7 +170,7 @@ def test_the_same_seeds_give_the_same_figures(study, tmp_path):
 
 def test_an_existing_study_is_not_overwritten_without_force(study):
     before = (study.out / "scaling.parquet").read_bytes()
-    with pytest.raises(FileExistsError, match="already holds a scaling study .*--force"):
+    with pytest.raises(FileExistsError, match="already holds a study .*--force"):
         run_scaling(SMALL_LADDER, RUNS, out=study.out, readings=SPEC, workers=1, progress=False)
     assert (study.out / "scaling.parquet").read_bytes() == before
 
@@ -205,7 +205,7 @@ def test_the_command_runs_the_study_and_refuses_a_bad_reading(tmp_path, capsys):
         "range: must be 4 or 8\n"
     )
     assert main(argv) == 2
-    assert "already holds a scaling study" in capsys.readouterr().err
+    assert "already holds a study" in capsys.readouterr().err
 
 
 def test_the_default_readings_are_the_specs_and_the_ablations_best():

@@ -189,7 +189,7 @@ def test_scaling_holds_its_backend_over_the_study(tmp_path, monkeypatch):
             for task in tasks:
                 on_result(run_task(task))
 
-    from ose_marl.scaling import run_scaling
+    from ose_marl.studies.scaling import run_scaling
 
     run_scaling(["corridor"], 2, out=tmp_path, readings={"spec": {}}, backend=Backend(),
                 progress=False)  # fmt: skip

@@ -7,12 +7,12 @@ import time
 
 import pytest
 
-from ose_marl.ablation import run_ablation, settings
 from ose_marl.cli import main
 from ose_marl.config import TrainConfig
 from ose_marl.folder import FolderInUseError, FolderLock
-from ose_marl.scaling import run_scaling
-from ose_marl.sweep import MAX_POINTS, make_sweep, sweep_from_dict
+from ose_marl.studies.ablation import run_ablation, settings
+from ose_marl.studies.scaling import run_scaling
+from ose_marl.studies.sweep import MAX_POINTS, make_sweep, sweep_from_dict
 
 TINY = TrainConfig(episodes=3, map="corridor")
 ONE_SETTING = settings(["spec"], [8.0], [0.0])
@@ -72,7 +72,7 @@ def test_ablation_holds_one_lock_over_the_whole_study(tmp_path, monkeypatch):
 
 def test_scaling_probes_its_folder_before_any_run(capsys, monkeypatch):
     """Regression: scaling created and probed --out only after running the whole study."""
-    monkeypatch.setattr("ose_marl.scaling.run_experiment", no_runs)
+    monkeypatch.setattr("ose_marl.studies.scaling.run_experiment", no_runs)
     err = one_line_error(
         capsys, ["scaling", "--out", "/proc/x", "--ladder", "corridor", "--runs", "2"]
     )
@@ -81,7 +81,7 @@ def test_scaling_probes_its_folder_before_any_run(capsys, monkeypatch):
 
 def test_scaling_takes_the_folders_lock(tmp_path, monkeypatch):
     """Regression: two scaling studies on one --out both ran, the later replacing the other."""
-    monkeypatch.setattr("ose_marl.scaling.run_experiment", no_runs)
+    monkeypatch.setattr("ose_marl.studies.scaling.run_experiment", no_runs)
     lock = FolderLock(tmp_path)
     lock.acquire()
     try:
@@ -166,7 +166,7 @@ def test_a_killed_scaling_study_resumes_with_the_files_of_an_uninterrupted_one(t
     """Regression: scaling ran with out=None, so a killed study started over."""
     import polars as pl
 
-    import ose_marl.scaling as scaling
+    import ose_marl.studies.scaling as scaling
 
     ladder, readings = ("corridor", "open-6x6-r2-s0"), {"spec": {}}
     whole = run_scaling(ladder, 2, out=tmp_path / "whole", readings=readings, workers=1,

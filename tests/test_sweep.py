@@ -14,7 +14,7 @@ from ose_marl.config import TrainConfig
 from ose_marl.experiment import run_experiment
 from ose_marl.folder import label_slug
 from ose_marl.metrics import summarize
-from ose_marl.sweep import apply_overrides, make_sweep, read_sweep, run_sweep
+from ose_marl.studies.sweep import apply_overrides, make_sweep, read_sweep, run_sweep
 
 BASE = TrainConfig(episodes=12, seed=7)
 RUNS = 3

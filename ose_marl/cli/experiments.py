@@ -34,7 +34,7 @@ from ose_marl.report import summary_table
 from ose_marl.statistics import CONFIDENCE, Statistics
 from ose_marl.studies import run_study
 from ose_marl.studies.experiment import Configurations
-from ose_marl.sweep import DEFAULT_RUNS, read_sweep, run_sweep
+from ose_marl.studies.sweep import DEFAULT_RUNS, read_sweep, run_sweep
 from ose_marl.tasks import MAX_RUNS
 
 
@@ -86,7 +86,7 @@ def command_table1(args: argparse.Namespace) -> int:
 
 
 def command_ablation(args: argparse.Namespace) -> int:
-    from ose_marl.ablation import run_ablation, settings
+    from ose_marl.studies.ablation import run_ablation, settings
 
     grid = settings(args.readings, args.initial_thresholds, args.threshold_warmups)
     result = run_ablation(
@@ -125,8 +125,8 @@ def command_sweep(args: argparse.Namespace) -> int:
 
 
 def command_scaling(args: argparse.Namespace) -> int:
-    from ose_marl import scaling
-    from ose_marl.scaling import READINGS, parse_reading, run_scaling
+    from ose_marl.studies import scaling
+    from ose_marl.studies.scaling import READINGS, parse_reading, run_scaling
 
     readings = dict(parse_reading(text) for text in args.reading) if args.reading else READINGS
     result = run_scaling(
@@ -148,13 +148,8 @@ def command_scaling(args: argparse.Namespace) -> int:
 
 
 def command_deadends(args: argparse.Namespace) -> int:
-    from ose_marl.deadends import FILES, run_deadends
+    from ose_marl.studies.deadends import FILES, run_deadends
 
-    if args.backend == "ray" and args.address is None:
-        raise ValueError(
-            "deadends runs one experiment per configuration, and a private Ray instance would "
-            "start for each: start a cluster (ray start --head) and pass --address auto"
-        )
     result = run_deadends(
         args.ladder,
         args.runs,
@@ -263,14 +258,14 @@ def add_parsers(commands) -> None:
     add_config_flags(table1, per_config=False)
     table1.set_defaults(handler=command_table1, out="results/table1")
 
-    from ose_marl import ablation as study
+    from ose_marl.studies import ablation as study
 
     ablation = commands.add_parser(
         "ablation",
         help="the pre-registered ablation of OSE's readings x I0 x h, with held-out confirmation",
         description="Compare every reading of OSE (and combinations) over a grid of I0 and h "
         "on both algorithms by the paired excess metric; select the best on seeds "
-        "seed..seed+R-1 by the rule in ose_marl/ablation.py and confirm it on seeds "
+        "seed..seed+R-1 by the rule in ose_marl/studies/ablation.py and confirm it on seeds "
         "seed+R..seed+2R-1. Writes ablation.parquet, ablation.md and ablation.png into --out.",
     )
     add_experiment_flags(
@@ -327,7 +322,7 @@ def add_parsers(commands) -> None:
         "field = [values] and/or a list of [[points]]) --runs times and print one summary row "
         "per grid point; each grid point's acceleration is relative to the baseline "
         "(elimination.enabled = false) that shares its other settings. See docs/distributed.md "
-        "and ose_marl/sweep.py for the file's format.",
+        "and ose_marl/studies/sweep.py for the file's format.",
     )
     sweep.add_argument("grid", metavar="GRID.toml", help="the sweep file")
     add_experiment_flags(
@@ -340,14 +335,15 @@ def add_parsers(commands) -> None:
     add_record_flag(sweep, "sweep.rrd")
     sweep.set_defaults(handler=command_sweep)
 
-    from ose_marl import scaling
+    from ose_marl.studies import scaling
 
     study_parser = commands.add_parser(
         "scaling",
         help="the scaling study: baseline and OSE on worlds from 10 x 10 up to 100 x 100",
         description="On every map of --ladder, both algorithms as baseline and with OSE in each "
         "--reading, --runs runs each, episodes and max_cycles by the rule in "
-        "ose_marl/scaling.py; writes scaling.parquet, scaling.md and scaling.png into --out.",
+        "ose_marl/studies/scaling.py; writes scaling.parquet, scaling.md and scaling.png into "
+        "--out.",
     )
     study_parser.add_argument(
         "--ladder",
@@ -369,7 +365,7 @@ def add_parsers(commands) -> None:
         metavar="READING",
         help="a reading of OSE: spec, ablation-best, a name of the ablation's readings (e.g. "
         "visited+protect-starts) or FIELD=VALUE,... of the elimination settings; repeat for "
-        "several (default: spec and ablation-best, see ose_marl/scaling.py)",
+        "several (default: spec and ablation-best, see ose_marl/studies/scaling.py)",
     )
     add_study_run_flags(
         study_parser,
@@ -381,7 +377,7 @@ def add_parsers(commands) -> None:
     study_parser.set_defaults(handler=command_scaling)
     add_backend_flags(study_parser)
 
-    from ose_marl import deadends
+    from ose_marl.studies import deadends
 
     deadends_parser = commands.add_parser(
         "deadends",
@@ -390,7 +386,7 @@ def add_parsers(commands) -> None:
         description="On every map of --ladder, both algorithms as baseline, OSE, dead-end "
         "filling (k=3 after each episode; k=1 after each step), a count bonus and bonus + "
         "dead-end filling, --runs runs on selection seeds and --runs more on held-out "
-        "confirmation seeds; judged by the rule in ose_marl/deadends.py. Writes "
+        "confirmation seeds; judged by the rule in ose_marl/studies/deadends.py. Writes "
         "deadends.parquet, deadends.md and deadends.png into --out.",
     )
     deadends_parser.add_argument(
@@ -399,7 +395,7 @@ def add_parsers(commands) -> None:
         default=list(deadends.LADDER),
         metavar="LIST",
         help=f"comma-separated maps (default: {','.join(deadends.LADDER)}; the pre-registered "
-        "full ladder is ose_marl.deadends.FULL_LADDER)",
+        "full ladder is ose_marl.studies.deadends.FULL_LADDER)",
     )
     deadends_parser.add_argument(
         "--runs",

@@ -1,23 +1,33 @@
 """One runner for every study: :func:`run_study`.
 
-A :class:`Study` declares its configurations (with labels and baseline groups, if it has its
-own), the files its report writes beside the experiment's, and the report itself. The runner:
+A study declares what it runs and what it reports; the runner does the rest. A study of one
+experiment (``table1``, ``experiment``, ``sweep``) declares its configurations (with labels and
+baseline groups, if it has its own), the files its report writes beside the experiment's, and
+the report itself (:class:`Study`). A study of several experiments (``ablation``'s selection and
+confirmation, ``scaling``'s rungs, ``deadends``' configurations each timed) declares them as
+:class:`Phase` s instead (:class:`PhasedStudy`), each an experiment in a sub-folder of the
+study's folder (or the folder itself), declared up front or once earlier phases have run. The
+runner:
 
 1. checks everything the study will run before anything touches the disk (configurations,
-   labels and their file names, runs, workers, engine, the statistics);
+   labels and their file names, runs, workers, engine, memory, the statistics) for every phase
+   declared up front;
 2. creates and probes the output folder, and holds its lock
-   (:func:`ose_marl.folder.folder_lock`) over the whole study, the report included;
-3. runs the experiment on one backend (made here unless given, and kept up over the whole
-   study: :func:`ose_marl.backends.hold`), with resume / force and
-   the one :class:`~ose_marl.statistics.Statistics`;
+   (:func:`ose_marl.folder.folder_lock`) over the whole study, every phase and the report
+   included; a study's report files already there are refused unless ``resume`` or ``force``;
+3. runs each phase's experiment (:func:`ose_marl.experiment.run_experiment`) on one backend
+   (made here unless given, and kept up over the whole study: :func:`ose_marl.backends.hold`),
+   with resume / force and the one :class:`~ose_marl.statistics.Statistics`;
 4. lets the study write its report, with the same statistics;
-5. with ``record``, writes the experiment recording, whose intervals have the same statistics.
+5. with ``record``, writes the experiment recording, whose intervals have the same statistics
+   (a study of one experiment).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -26,26 +36,30 @@ from ose_marl.backends import Backend, LocalBackend, hold
 from ose_marl.config import TrainConfig
 from ose_marl.experiment import (
     ExperimentResult,
+    Plan,
     check_experiment,
     check_memory_of,
     run_experiment,
 )
-from ose_marl.folder import folder_lock
+from ose_marl.folder import check_label_file_name, folder_lock
 from ose_marl.statistics import Statistics
 
 
 @dataclass(frozen=True)
 class StudyContext:
-    """What a study's report may use beside the experiment's result."""
+    """What a study's report may use beside the experiments' results."""
 
     out: Path
     runs: int
     statistics: Statistics
     engine: str
+    seconds: float = 0.0
+    """Wall seconds of this invocation up to the report (a resumed study reads finished
+    configurations back)."""
 
 
 class Study(Protocol):
-    """A study's declaration."""
+    """The declaration of a study of one experiment, run in the study's folder itself."""
 
     files: tuple[str, ...]
     """The files (relative to the output folder) the report writes beside the experiment's,
@@ -64,18 +78,45 @@ class Study(Protocol):
         """Write the study's files into ``context.out`` and return what the caller shows."""
 
 
+@dataclass(frozen=True)
+class Phase:
+    """One experiment of a study: its :class:`~ose_marl.experiment.Plan`, run in ``folder``
+    (relative to the study's folder, one sub-folder per phase; ``""``: the folder itself)."""
+
+    folder: str
+    plan: Plan
+
+
+class PhasedStudy(Protocol):
+    """The declaration of a study of several experiments (module docstring)."""
+
+    files: tuple[str, ...]
+    """The report's files, relative to the study's folder."""
+
+    def phases(self, results: Mapping[str, ExperimentResult]) -> Sequence[Phase]:
+        """The phases declared once the phases in ``results`` (by folder) have run: called
+        first with none, then again after each round until it declares nothing new. Declare
+        up front whatever does not depend on results: only those are checked before the
+        disk."""
+
+    def report(self, results: Mapping[str, ExperimentResult], context: StudyContext) -> Any:
+        """Write the study's files into ``context.out`` and return what the caller shows."""
+
+
 @dataclass
 class StudyResult:
-    """The experiment behind a study, what its report returned, and the recording if any."""
+    """The experiment behind a study (its last phase's), what its report returned, the
+    recording if any, and every phase's experiment by folder."""
 
     experiment: ExperimentResult
     report: Any
     recording: Path | None = None
     notes: list[str] = field(default_factory=list)
+    phases: dict[str, ExperimentResult] = field(default_factory=dict)
 
 
 def run_study(
-    study: Study,
+    study: Study | PhasedStudy,
     runs: int,
     *,
     out: str | os.PathLike[str],
@@ -92,42 +133,108 @@ def run_study(
     recording to write into ``out`` (``table1.rrd``), or None.
 
     Raises what :func:`ose_marl.experiment.run_experiment` raises, before any run for every
-    mistake in the study's arguments.
+    mistake in the study's arguments and its phases declared up front.
     """
+    began = time.perf_counter()
     statistics = Statistics() if statistics is None else statistics
     if not isinstance(statistics, Statistics):
         raise ValueError(f"statistics must be a Statistics, got {type(statistics).__name__}")
-    configs = list(study.configurations())
-    labels, groups = study.labels(), study.groups()
+    phased = callable(getattr(study, "phases", None))
+    declared = _declared(study, {})
+    if not declared:
+        raise ValueError("the study declares nothing to run")
+    if record is not None:
+        _check_record(record, phased, declared)
+    backend = backend if backend is not None else LocalBackend(workers)
+    for phase in declared:
+        _check_phase(phase, runs, workers, engine, resume, force, record, backend)
+    out = Path(out)
+    # The folder created, probed and held from before the first run to the last file; the
+    # backend up over the whole study, started before any timed configuration's clock.
+    with folder_lock(out), hold(backend, start=True):
+        if phased:
+            _prepare_report_files(out, study.files, resume=resume, force=force)
+        options = {
+            "backend": backend, "workers": workers, "engine": engine, "resume": resume,
+            "force": force, "progress": progress, "statistics": statistics,
+        }  # fmt: skip
+        results: dict[str, ExperimentResult] = {}
+        phases = declared  # checked above, before the folder
+        while phases:
+            for phase in phases:
+                results[phase.folder] = run_experiment(
+                    phase.plan, runs, out=out / phase.folder, keep_eliminations=record is not None,
+                    **options,
+                )  # fmt: skip
+            phases = _declared(study, results)
+            for phase in phases:  # declared once earlier phases ran: checked now
+                _check_phase(phase, runs, workers, engine, resume, force, record, backend)
+        context = StudyContext(out, runs, statistics, engine, time.perf_counter() - began)
+        last = results[next(reversed(results))]
+        report = study.report(results if phased else last, context)
+        recording = None
+        if record is not None:
+            recording = _record(last, declared[0].plan.configs, out / record, statistics)
+    notes = [note for result in results.values() for note in result.notes]
+    return StudyResult(last, report, recording, notes, results)
+
+
+def _declared(study: Study | PhasedStudy, results: Mapping[str, ExperimentResult]) -> list[Phase]:
+    """The study's phases given ``results``: a study of one experiment is one phase, in the
+    study's folder, that lists the report's files."""
+    if callable(getattr(study, "phases", None)):
+        phases = list(study.phases(results))
+        folders = [getattr(phase, "folder", None) for phase in phases]
+        repeated = sorted({str(name) for name in folders if folders.count(name) > 1})
+        if repeated:
+            raise ValueError(f"the study declares two phases in folder {repeated[0]!r}")
+        return [phase for phase in phases if phase.folder not in results] if results else phases
+    if results:
+        return []
+    plan = Plan(study.configurations(), study.labels(), study.groups(), files=study.files)
+    return [Phase("", plan)]
+
+
+def _check_phase(phase, runs, workers, engine, resume, force, record, backend) -> None:
+    """What :func:`run_experiment` would refuse of ``phase``, before anything runs."""
+    if not isinstance(phase, Phase):
+        raise TypeError(f"a study's phases must be Phase(folder, plan), got {phase!r}")
+    if phase.folder:
+        for part in Path(phase.folder).parts:
+            check_label_file_name(part, what="phase folder")
     check_experiment(
-        configs, runs, labels=labels, groups=groups, workers=workers, engine=engine,
-        resume=resume, force=force, keep_eliminations=record is not None,
+        phase.plan, runs, workers=workers, engine=engine, resume=resume, force=force,
+        keep_eliminations=record is not None,
     )  # fmt: skip
-    if record is not None and Path(record).name != record:
+    if isinstance(backend, LocalBackend):  # before the folder: a refused study leaves none
+        check_memory_of(list(phase.plan.configs), runs, backend.workers, record is not None)
+
+
+def _check_record(record: str, phased: bool, declared: list[Phase]) -> None:
+    if Path(record).name != record:
         raise ValueError(f"record={record!r}: the recording's file name, without a folder")
-    if record is not None and len({config.map.to_text() for config in configs}) > 1:
+    if phased:
+        raise ValueError("--record draws one experiment, and this study runs several")
+    if len({config.map.to_text() for config in declared[0].plan.configs}) > 1:
         raise ValueError(
             "--record draws one map, and these configurations run on several: record a study "
             "of one map"
         )
-    out = Path(out)
-    backend = backend if backend is not None else LocalBackend(workers)
-    if isinstance(backend, LocalBackend):  # before the folder: a refused study leaves none
-        check_memory_of(configs, runs, backend.workers, record is not None)
-    # The folder created, probed and held from before the first run to the last file; the
-    # backend up over the whole study.
-    with folder_lock(out), hold(backend):
-        result = run_experiment(
-            configs, runs, out=out, backend=backend, workers=workers, engine=engine,
-            resume=resume, force=force, progress=progress, statistics=statistics,
-            keep_eliminations=record is not None, extra_files=study.files, labels=labels,
-            groups=groups,
-        )  # fmt: skip
-        report = study.report(result, StudyContext(out, runs, statistics, engine))
-        recording = None
-        if record is not None:
-            recording = _record(result, configs, out / record, statistics)
-    return StudyResult(result, report, recording, list(result.notes))
+
+
+def _prepare_report_files(out: Path, files: Sequence[str], *, resume: bool, force: bool) -> None:
+    """A study of several experiments has its report's files at the top of its folder: refuse
+    them there unless ``resume`` (they are written again at the end) or ``force`` (removed now,
+    so that a study stopped before its report leaves none of another's)."""
+    existing = [name for name in files if (out / name).exists()]
+    if existing and not (resume or force):
+        raise FileExistsError(
+            f"output folder {out} already holds a study ({', '.join(existing)}); pass --resume "
+            "to continue it, --force to replace it, or choose another --out"
+        )
+    if force:
+        for name in existing:
+            (out / name).unlink()
 
 
 def _record(

@@ -163,6 +163,12 @@ class Sweep:
     def groups(self) -> list[int]:
         return [point.group for point in self.points]
 
+    def study(self):
+        """The sweep as a study: its grid points, labels and groups, no report of its own."""
+        from ose_marl.studies.experiment import Configurations
+
+        return Configurations(self.configs, self.labels, self.groups)
+
 
 def make_sweep(
     base: TrainConfig,
@@ -338,16 +344,12 @@ def run_sweep(sweep: Sweep, runs: int | None = None, **options: Any):
     (:func:`ose_marl.experiment.run_experiment`). Returns the experiment's result."""
     runs = runs if runs is not None else (sweep.runs or DEFAULT_RUNS)
     if options.get("out") is None:
-        from ose_marl.experiment import run_experiment
+        from ose_marl.experiment import Plan, run_experiment
 
         if options.pop("record", None) is not None:
             raise ValueError("record needs an output folder (out)")
         options.pop("out", None)
-        return run_experiment(
-            sweep.configs, runs, labels=sweep.labels, groups=sweep.groups, **options
-        )
+        return run_experiment(Plan(sweep.configs, sweep.labels, sweep.groups), runs, **options)
     from ose_marl.studies import run_study
-    from ose_marl.studies.experiment import Configurations
 
-    study = Configurations(sweep.configs, sweep.labels, sweep.groups)
-    return run_study(study, runs, **options).experiment
+    return run_study(sweep.study(), runs, **options).experiment

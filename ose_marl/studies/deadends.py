@@ -61,10 +61,8 @@ no null world.
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -75,18 +73,17 @@ import polars as pl
 
 from ose_marl.config import ALGORITHMS, TrainConfig
 from ose_marl.envs.maps import GridMap, load_map, reachable_from_goal
-from ose_marl.experiment import run_experiment
-from ose_marl.folder import ExperimentFolder
+from ose_marl.experiment import ExperimentResult, Plan
 from ose_marl.io import write_atomic_text, write_parquet_atomic
 from ose_marl.metrics import (
     CONFIDENCE,
     mean_interval,
     paired_difference_interval,
     run_excess,
-    summarize,
 )
-from ose_marl.scaling import _columns, _interval, relative_delta
 from ose_marl.statistics import Statistics
+from ose_marl.studies.runner import Phase, StudyContext, run_study
+from ose_marl.studies.scaling import _columns, _interval, relative_delta
 
 # --------------------------------------------------------------------------------------------
 # The declaration: data only (worlds, configurations, phases, protocol), so that the study can
@@ -156,7 +153,6 @@ CYCLES_PER_CELL = 5
 MIN_CYCLES = 500
 #: What the study writes into its folder beside the experiment's own files.
 FILES = ("deadends.parquet", "deadends.md", "deadends.png")
-TIMES_FILE = "times.json"
 
 # --------------------------------------------------------------------------------------------
 
@@ -273,90 +269,91 @@ class DeadendsResult:
     notes: list[str]
 
 
+@dataclass(frozen=True)
+class Deadends:
+    """The study's declaration: one phase, in the study's folder itself, of every cell
+    (:func:`study_cells`), each run on its own and timed, and each summarized on its own (its
+    own group: the study's Δ columns pair it with its world's baseline); then the report.
+
+    ``runs`` is the study's runs per configuration and phase (the confirmation seeds follow the
+    selection's): :func:`run_deadends` passes the same to the runner.
+    """
+
+    ladder: tuple[GridMap, ...]
+    runs: int
+    base: TrainConfig
+    configurations: Mapping[str, Mapping[str, Any]]
+    episodes: int = EPISODES
+    files: tuple[str, ...] = FILES
+
+    def __post_init__(self) -> None:
+        _check_arguments(list(self.ladder), self.runs, self.configurations)
+
+    def cells(self) -> list[Cell]:
+        return study_cells(self.ladder, self.runs, self.base, self.configurations, self.episodes)
+
+    def phases(self, results: Mapping[str, ExperimentResult]) -> list[Phase]:
+        cells = self.cells()
+        plan = Plan(
+            [cell.config for cell in cells], [cell.label for cell in cells],
+            list(range(len(cells))), files=self.files, timed=True,
+        )  # fmt: skip
+        return [Phase("", plan)]
+
+    def report(self, results: Mapping[str, ExperimentResult], context: StudyContext):
+        """``deadends.parquet``, ``deadends.png`` and ``deadends.md``; the study's result."""
+        result, out = results[""], context.out
+        confidence = context.statistics.confidence
+        cells = self.cells()
+        times = {label: measured["wall_seconds"] for label, measured in result.measures.items()}
+        table = deadends_table(cells, result.table, result.summary, times, runs=self.runs,
+                               confidence=confidence)  # fmt: skip
+        seconds = float(sum(times.values()))
+        markdown = deadends_markdown(table, runs=self.runs, seed=self.base.seed,
+                                     confidence=confidence, seconds=seconds,
+                                     configurations=self.configurations,
+                                     episodes=self.episodes)  # fmt: skip
+        write_parquet_atomic(table, out / "deadends.parquet")
+        plot_deadends(table, out / "deadends.png", confidence=confidence)
+        write_atomic_text(out / "deadends.md", markdown)
+        return DeadendsResult(table, markdown, out, seconds, list(result.notes))
+
+
 def run_deadends(
     ladder: Sequence[str | GridMap] = LADDER,
     runs: int = RUNS,
     *,
     out: str | os.PathLike[str] = "results/deadends",
     base: TrainConfig | None = None,
-    force: bool = False,
-    resume: bool = False,
     confidence: float = CONFIDENCE,
     configurations: Mapping[str, Mapping[str, Any]] | None = None,
     episodes: int = EPISODES,
     **options: Any,
 ) -> DeadendsResult:
-    """Run the study (module docstring) and write its files into ``out``.
+    """Run the study (:class:`Deadends`) through the runner and write its files into ``out``.
 
-    The folder is an experiment's (:class:`ose_marl.folder.ExperimentFolder`): created, probed
-    and locked before any run; a folder with files is refused unless ``resume`` (finished
-    configurations are read back, ``configs/*.parquet``, with their wall times from
-    ``times.json``) or ``force``. Each configuration is one :func:`run_experiment` (timed);
-    ``options`` go to it (``backend``, ``workers``, ``engine``, ``progress``). The report's
-    files are written atomically at the end; a resumed study writes the same bytes.
-    ``episodes`` other than :data:`EPISODES` is for tests only (the report then says so).
+    The folder is the study's one experiment's: created, probed and locked before any run; a
+    folder with files is refused unless ``resume`` (finished configurations are read back,
+    ``configs/*.parquet``, with their wall times) or ``force``. ``options`` go to
+    :func:`ose_marl.studies.runner.run_study` (``backend``, ``workers``, ``engine``,
+    ``progress``, ``resume``, ``force``). The report's files are written atomically at the
+    end; a resumed study writes the same bytes (wall times apart). ``episodes`` other than
+    :data:`EPISODES` is for tests only (the report then says so).
     """
-    base = TrainConfig() if base is None else base
-    configurations = dict(CONFIGURATIONS if configurations is None else configurations)
-    worlds = [load_map(world) for world in ladder]
-    _check_arguments(worlds, runs, configurations, resume, force)
-    cells = study_cells(worlds, runs, base, configurations, episodes)
-    labels = [cell.label for cell in cells]
-    folder = ExperimentFolder(out, [cell.config for cell in cells], (*FILES, TIMES_FILE), labels)
-    settings = {
-        "study": "deadends (ose_marl/deadends.py)",
-        "configs": [cell.config.to_dict() for cell in cells],
-        "labels": labels,
-        "runs": runs,
-        "engine": options.get("engine", "fast"),
-        "confidence": confidence,
-        "phases": {phase: base.seed + block * runs for phase, block in PHASES.items()},
-        "configurations": configurations,
-    }
-    with folder.locked():
-        folder.prepare(settings, resume=resume, force=force)
-        done = folder.finished(runs) if resume else {}
-        times = _read_times(folder.path) if resume else {}
-        for index, cell in enumerate(cells):
-            if index in done and cell.label in times:
-                continue
-            started = time.perf_counter()
-            result = run_experiment(
-                [cell.config], runs, out=None, labels=[cell.label],
-                statistics=Statistics(confidence=confidence), **options,
-            )  # fmt: skip
-            times[cell.label] = time.perf_counter() - started
-            write_atomic_text(folder.path / TIMES_FILE, json.dumps(times, indent=2) + "\n")
-            folder.save_config(index, result.table)
-            done[index] = result.table
-        rows = pl.concat([done[index] for index in range(len(cells))])
-        table, summary = deadends_table(cells, rows, times, runs=runs, confidence=confidence)
-        folder.save_tables(rows, summary)
-        seconds = float(sum(times[label] for label in labels))
-        markdown = deadends_markdown(table, runs=runs, seed=base.seed, confidence=confidence,
-                                     seconds=seconds, configurations=configurations,
-                                     episodes=episodes)  # fmt: skip
-        write_parquet_atomic(table, folder.path / "deadends.parquet")
-        plot_deadends(table, folder.path / "deadends.png", confidence=confidence)
-        write_atomic_text(folder.path / "deadends.md", markdown)
-    return DeadendsResult(table, markdown, folder.path, seconds, folder.notes)
+    study = Deadends(
+        tuple(load_map(world) for world in ladder), runs,
+        TrainConfig() if base is None else base,
+        dict(CONFIGURATIONS if configurations is None else configurations), episodes,
+    )  # fmt: skip
+    statistics = Statistics(confidence=confidence)
+    return run_study(study, runs, out=out, statistics=statistics, **options).report
 
 
-def _read_times(path: Path) -> dict[str, float]:
-    try:
-        times = json.loads((path / TIMES_FILE).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
-    return {k: float(v) for k, v in times.items()} if isinstance(times, dict) else {}
-
-
-def _check_arguments(worlds, runs, configurations, resume, force) -> None:
+def _check_arguments(worlds, runs, configurations) -> None:
     if not worlds:
         raise ValueError("the ladder is empty: give at least one map")
     if not isinstance(runs, int) or isinstance(runs, bool) or runs < 1:
         raise ValueError(f"runs={runs!r} is out of range: must be an integer >= 1")
-    if resume and force:
-        raise ValueError("resume and force exclude each other: resume continues, force starts over")
     names = [world.name for world in worlds]
     repeated = sorted({name for name in names if names.count(name) > 1})
     if repeated:
@@ -368,28 +365,28 @@ def _check_arguments(worlds, runs, configurations, resume, force) -> None:
 def deadends_table(
     cells: Sequence[Cell],
     episodes: pl.DataFrame,
+    summary: pl.DataFrame,
     times: Mapping[str, float],
     *,
     runs: int,
     confidence: float = CONFIDENCE,
-) -> tuple[pl.DataFrame, pl.DataFrame]:
-    """One row per cell (:data:`DEADENDS_SCHEMA`) from the experiment's episodes table, and the
-    experiment's summary (:func:`summarize` of each cell on its own: its paired columns are
-    null, the study's own Δ columns pair every configuration with its world's baseline)."""
+) -> pl.DataFrame:
+    """One row per cell (:data:`DEADENDS_SCHEMA`) from the experiment's episodes table and its
+    summary (each cell summarized on its own: its paired columns are null, the study's own Δ
+    columns pair every configuration with its world's baseline)."""
     parts = episodes.partition_by("config", as_dict=True, maintain_order=True)
     part = {key[0]: frame for key, frame in parts.items()}
     baselines = {(c.world.name, c.phase, c.algorithm): c for c in cells
                  if c.configuration == BASELINE}  # fmt: skip
-    rows, summaries = [], []
+    summary_rows = {row["config"]: row for row in summary.iter_rows(named=True)}
+    rows = []
     for cell in cells:
         world, config = cell.world, cell.config
         mine = part[cell.label]
         base_cell = baselines[(world.name, cell.phase, cell.algorithm)]
         theirs = part[base_cell.label]
         final = mine.filter(pl.col("episode") == config.episodes)
-        summary = summarize(mine.with_columns(baseline=pl.col("config")), confidence=confidence)
-        summaries.append(summary)
-        row = summary.row(0, named=True)
+        row = summary_rows[cell.label]
         free = int(reachable_from_goal(world.obstacle, world.goal).sum())
         values: dict[str, Any] = {}
         for window in WINDOWS:
@@ -442,7 +439,7 @@ def deadends_table(
             }
         )
     table = pl.DataFrame(rows, schema=DEADENDS_SCHEMA, orient="row")
-    return _with_verdicts(table), pl.concat(summaries)
+    return _with_verdicts(table)
 
 
 def _openings(name: str) -> float:
@@ -552,7 +549,7 @@ def deadends_markdown(
         f"Sp and walled-off runs, percentile bootstrap for the rest). {seconds:.0f} s of runs "
         "(the configurations' wall times, summed).",
         "",
-        f"**The pre-registered rule** (ose_marl/deadends.py). {' '.join(rule.split())}",
+        f"**The pre-registered rule** (ose_marl/studies/deadends.py). {' '.join(rule.split())}",
         "",
         "Δ50, Δ100: the paired excess difference against the baseline (same seeds) over episodes "
         "1..50 and 1..100, relative to the baseline's excess (negative: fewer wasted steps); "

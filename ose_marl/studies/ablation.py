@@ -20,22 +20,19 @@ metric of SPEC 4.1 against the baseline on the same seeds.
 from __future__ import annotations
 
 import os
-import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import polars as pl
 
-from ose_marl.backends import hold
 from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
-from ose_marl.folder import folder_lock
+from ose_marl.experiment import ExperimentResult, Plan
 from ose_marl.io import write_atomic_text, write_parquet_atomic
 from ose_marl.paper import variant
-from ose_marl.statistics import Statistics
-from ose_marl.studies import run_study
-from ose_marl.studies.experiment import Configurations
+from ose_marl.studies.runner import Phase, StudyContext, run_study
 
 #: The readings compared: name -> EliminationConfig overrides. "spec" is SPEC 3's decisions.
 READINGS: dict[str, dict[str, Any]] = {
@@ -105,6 +102,12 @@ def settings(
     ]
 
 
+#: What the study writes into its folder, beside the phases' folders.
+FILES = ("ablation.parquet", "ablation.md", "ablation.png")
+#: The phases, each an experiment in the sub-folder of its name.
+SELECTION, CONFIRMATION = "selection", "confirmation"
+
+
 @dataclass
 class AblationResult:
     """Both phases' summaries (with the setting's columns), the winners and the verdict."""
@@ -119,6 +122,105 @@ class AblationResult:
     seconds: float
 
 
+@dataclass(frozen=True)
+class Ablation:
+    """The study's declaration: the selection phase of every setting and each algorithm's
+    baseline on ``base``; then the confirmation phase of each winner and its baseline on the
+    held-out seeds (``base.seed + runs`` on); the report.
+
+    ``runs`` is the study's runs per setting and phase (the held-out seeds follow the
+    selection's): :func:`run_ablation` passes the same to the runner.
+    """
+
+    base: TrainConfig
+    runs: int = RUNS
+    grid: tuple[Setting, ...] = ()
+    algorithms: tuple[str, ...] = tuple(ALGORITHMS)
+    start: int = ELIMINATION_START
+    files: tuple[str, ...] = FILES
+
+    def __post_init__(self) -> None:
+        if not self.grid:
+            raise ValueError("the ablation grid is empty")
+        runs = self.runs
+        if not isinstance(runs, int) or isinstance(runs, bool) or runs < 2:
+            raise ValueError(
+                f"runs={runs!r} is out of range: the ablation's rule compares intervals, which "
+                "need an integer >= 2 runs per setting"
+            )
+        if not self.labelled:  # every setting's configuration built, and so checked, now
+            raise ValueError("the ablation has no algorithm to run: give at least one")
+
+    @cached_property
+    def labelled(self) -> dict[str, Setting]:
+        """Every setting by its configuration's label (refusing two that are the same)."""
+        labelled: dict[str, Setting] = {}
+        for algorithm in self.algorithms:
+            for setting in self.grid:
+                config = self.setting_config(algorithm, setting)
+                if config.label in labelled:
+                    raise ValueError(
+                        f"the ablation's settings {_name(labelled[config.label])} and "
+                        f"{_name(setting)} are the same configuration over the base's settings "
+                        f"({config.label}); leave one out of --readings or change the base"
+                    )
+                labelled[config.label] = setting
+        return labelled
+
+    def setting_config(self, algorithm: str, setting: Setting) -> TrainConfig:
+        return self.base.override({"learner.algorithm": algorithm, **setting.overrides(self.start)})
+
+    def selection(self) -> list[TrainConfig]:
+        """Per algorithm its baseline, then every setting."""
+        configs = []
+        for algorithm in self.algorithms:
+            configs.append(variant(self.base, algorithm, None))
+            configs += [self.setting_config(algorithm, setting) for setting in self.grid]
+        return configs
+
+    def phases(self, results: Mapping[str, ExperimentResult]) -> list[Phase]:
+        """Selection up front; confirmation once the selection has chosen (if it did)."""
+        if SELECTION not in results:
+            return [Phase(SELECTION, Plan(self.selection()))]
+        chosen = _select(results[SELECTION].summary)
+        held_out = []
+        for algorithm in self.algorithms:
+            winner = chosen.get(algorithm)
+            if winner is not None:
+                picked = next(c for c in self.selection() if c.label == winner)
+                held_out += [variant(self.base, algorithm, None), picked]
+        held_out = [config.with_seed(self.base.seed + self.runs) for config in held_out]
+        return [Phase(CONFIRMATION, Plan(held_out))] if held_out else []
+
+    def report(self, results: Mapping[str, ExperimentResult], context: StudyContext):
+        """``ablation.parquet``, ``ablation.png`` and ``ablation.md``; the study's result."""
+        out, labelled = context.out, self.labelled
+        selection = results[SELECTION]
+        confirmation = results.get(CONFIRMATION)
+        chosen = _select(selection.summary)
+        confirmed = {
+            algorithm: confirmation is not None
+            and chosen.get(algorithm) is not None
+            and _holds(confirmation.summary, chosen[algorithm])
+            for algorithm in self.algorithms
+        }
+        phases = [_with_settings(selection.summary, SELECTION, labelled)]
+        if confirmation is not None:
+            phases.append(_with_settings(confirmation.summary, CONFIRMATION, labelled))
+        table = pl.concat(phases, how="vertical")
+        write_parquet_atomic(table, out / "ablation.parquet")
+        confidence = context.statistics.confidence
+        plot_ablation(table, out / "ablation.png", confidence=confidence)
+        same = len({labelled[label] for label in chosen.values() if label is not None}) == 1
+        markdown = ablation_markdown(
+            table, chosen, confirmed, runs=self.runs, seed=self.base.seed, start=self.start,
+            grid=self.grid, confidence=confidence, seconds=context.seconds, same_winner=same,
+            world=self.base.map.name,
+        )  # fmt: skip
+        write_atomic_text(out / "ablation.md", markdown)
+        return AblationResult(table, chosen, confirmed, markdown, context.seconds)
+
+
 def run_ablation(
     base: TrainConfig | None = None,
     *,
@@ -129,80 +231,16 @@ def run_ablation(
     start: int = ELIMINATION_START,
     **options: Any,
 ) -> AblationResult:
-    """Run the study (module docstring) and write ``ablation.parquet``, ``ablation.md`` and
-    ``ablation.png`` into ``out``; each phase's experiment is kept in ``out/selection`` and
-    ``out/confirmation`` (so ``resume`` continues an interrupted study). ``options`` go to
-    :func:`ose_marl.studies.runner.run_study` (workers, engine, resume, force,
-    statistics, backend, progress)."""
-    began = time.perf_counter()
-    base = TrainConfig() if base is None else base
-    grid = settings() if grid is None else list(grid)
-    if not grid:
-        raise ValueError("the ablation grid is empty")
-    if not isinstance(runs, int) or isinstance(runs, bool) or runs < 2:
-        raise ValueError(
-            f"runs={runs!r} is out of range: the ablation's rule compares intervals, which need "
-            "an integer >= 2 runs per setting"
-        )
-    out = Path(out)
-    labelled: dict[str, Setting] = {}
-    configs = []
-    for algorithm in algorithms:
-        configs.append(variant(base, algorithm, None))
-        for setting in grid:
-            config = base.override({"learner.algorithm": algorithm, **setting.overrides(start)})
-            if config.label in labelled:
-                raise ValueError(
-                    f"the ablation's settings {_name(labelled[config.label])} and "
-                    f"{_name(setting)} are the same configuration over the base's settings "
-                    f"({config.label}); leave one out of --readings or change the base"
-                )
-            labelled[config.label] = setting
-            configs.append(config)
-    # One lock over the whole study (both phases and the report), held from before any run, and
-    # one backend over both phases.
-    with folder_lock(out), hold(options.get("backend")):
-        return _run_ablation(base, out, runs, configs, labelled, grid, algorithms, start, began,
-                             options)  # fmt: skip
-
-
-def _run_ablation(base, out, runs, configs, labelled, grid, algorithms, start, began, options):
-    selection = _phase(configs, runs, out / "selection", options)
-    chosen = _select(selection.summary)
-    held_out = []
-    for algorithm in algorithms:
-        winner = chosen.get(algorithm)
-        if winner is not None:
-            picked = next(c for c in configs if c.label == winner)
-            held_out += [variant(base, algorithm, None), picked]
-    held_out = [config.with_seed(base.seed + runs) for config in held_out]
-    confirmation = _phase(held_out, runs, out / "confirmation", options) if held_out else None
-    confirmed = {
-        algorithm: confirmation is not None
-        and chosen.get(algorithm) is not None
-        and _holds(confirmation.summary, chosen[algorithm])
-        for algorithm in algorithms
-    }
-    phases = [_with_settings(selection.summary, "selection", labelled)]
-    if confirmation is not None:
-        phases.append(_with_settings(confirmation.summary, "confirmation", labelled))
-    table = pl.concat(phases, how="vertical")
-    write_parquet_atomic(table, out / "ablation.parquet")
-    confidence = (options.get("statistics") or Statistics()).confidence
-    plot_ablation(table, out / "ablation.png", confidence=confidence)
-    seconds = time.perf_counter() - began
-    same = len({labelled[label] for label in chosen.values() if label is not None}) == 1
-    markdown = ablation_markdown(
-        table, chosen, confirmed, runs=runs, seed=base.seed, start=start, grid=grid,
-        confidence=confidence, seconds=seconds, same_winner=same, world=base.map.name,
+    """Run the study (:class:`Ablation`) through the runner and write ``ablation.parquet``,
+    ``ablation.md`` and ``ablation.png`` into ``out``; each phase's experiment is kept in
+    ``out/selection`` and ``out/confirmation`` (so ``resume`` continues an interrupted study).
+    ``options`` go to :func:`ose_marl.studies.runner.run_study` (workers, engine, resume,
+    force, statistics, backend, progress)."""
+    study = Ablation(
+        TrainConfig() if base is None else base, runs,
+        tuple(settings() if grid is None else grid), tuple(algorithms), start,
     )  # fmt: skip
-    write_atomic_text(out / "ablation.md", markdown)
-    return AblationResult(table, chosen, confirmed, markdown, seconds)
-
-
-def _phase(configs: list[TrainConfig], runs: int, out: Path, options: dict[str, Any]):
-    """One phase's experiment, in its own folder, on the study runner."""
-    return run_study(Configurations(configs), runs, out=out, **options).experiment
+    return run_study(study, runs, out=out, **options).report
 
 
 def _name(setting: Setting) -> str:
@@ -272,7 +310,7 @@ def ablation_markdown(
         f"map, {runs} runs each; {confidence:.0%} intervals; {seconds:.0f} s wall for this "
         "invocation (a resumed one reads finished configurations back).",
         "",
-        "**Rule, fixed before the run** (`ose_marl/ablation.py`): on the selection seeds "
+        "**Rule, fixed before the run** (`ose_marl/studies/ablation.py`): on the selection seeds "
         f"{seed}..{seed + runs - 1}, per algorithm, among the settings with Sp >= "
         f"{MIN_SUCCESS:.0%} the one with the lowest upper bound of Δ excess wins; it is "
         f"confirmed when on the held-out seeds {seed + runs}..{seed + 2 * runs - 1} it again has "

@@ -30,32 +30,32 @@ one-cell corridors jam when robots meet head on, and the baseline itself does no
 
 Readings are :class:`ose_marl.config.EliminationConfig` overrides, by name (:data:`READINGS`):
 by default the SPEC's reading and the ablation's best setting on the paper map
-(:mod:`ose_marl.ablation`, docs/ablation.md), which was harmless there but not confirmed faster:
-the paper's claim would be that size is what it needs.
+(:mod:`ose_marl.studies.ablation`, docs/ablation.md), which was harmless there but not
+confirmed faster: the paper's claim would be that size is what it needs.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import polars as pl
 
-from ose_marl.backends import hold
 from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
 from ose_marl.envs.maps import GridMap, load_map, reachable_from_goal
-from ose_marl.experiment import run_experiment
-from ose_marl.folder import folder_lock, label_slug
+from ose_marl.experiment import ExperimentResult, Plan
+from ose_marl.folder import label_slug
 from ose_marl.io import write_atomic_text, write_parquet_atomic
-from ose_marl.metrics import bootstrap_interval, run_excess, summarize
+from ose_marl.metrics import bootstrap_interval, run_excess
 from ose_marl.statistics import Statistics
+from ose_marl.studies.runner import Phase, StudyContext, run_study
+from ose_marl.tables import SUMMARY_SCHEMA
 
 #: The worlds, smallest first: the paper's map, then random and rooms maps growing to 100 x 100.
 LADDER = (
@@ -81,14 +81,21 @@ READINGS: dict[str, dict[str, Any]] = {
 }
 #: What the study writes into its folder.
 FILES = ("scaling.parquet", "scaling.md", "scaling.png")
-#: Every configuration's experiment, in ``runs/<rung>-<map>/<configuration>/``, with what it
-#: measured (its wall time, the share of free cells eliminated) in :data:`MEASURES_FILE`, so
-#: that ``resume`` continues a killed study with the files of an uninterrupted one.
+#: Each rung is a phase: an experiment in ``runs/<rung>-<map>/`` whose configurations run one
+#: at a time, timed, with the share of free cells each eliminated kept beside its time
+#: (:data:`ose_marl.experiment.MEASURES_FILE`), so that ``resume`` continues a killed study
+#: with the files of an uninterrupted one.
 RUNS_DIR = "runs"
-MEASURES_FILE = "scaling-config.json"
 
-#: scaling.parquet: one row per (rung, configuration).
-SCALING_SCHEMA: dict[str, pl.DataType] = {
+#: The summary's columns (:data:`ose_marl.tables.SUMMARY_SCHEMA`) that scaling.parquet keeps,
+#: copied by name from each configuration's summary row.
+SUMMARY_COLUMNS = (
+    "config", "algorithm", "runs", "success_rate", "success_low", "success_high", "excess_steps",
+    "excess_steps_low", "excess_steps_high", "delta_excess", "delta_excess_low",
+    "delta_excess_high", "final_steps",
+)  # fmt: skip
+#: The study's own columns.
+OWN_SCHEMA: dict[str, pl.DataType] = {
     "rung": pl.Int64(),  # 0 for the smallest world
     "map": pl.String(),
     "height": pl.Int64(),
@@ -97,28 +104,28 @@ SCALING_SCHEMA: dict[str, pl.DataType] = {
     "robots": pl.Int64(),
     "episodes": pl.Int64(),
     "max_cycles": pl.Int64(),
-    "config": pl.String(),  # TrainConfig.label
-    "algorithm": pl.String(),
     "reading": pl.String(),  # null for the baseline
-    "runs": pl.Int64(),
-    "success_rate": pl.Float64(),
-    "success_low": pl.Float64(),
-    "success_high": pl.Float64(),
     "robots_at_goal": pl.Float64(),  # share of the robots at the goal in the final episode
-    "excess_steps": pl.Float64(),
-    "excess_steps_low": pl.Float64(),
-    "excess_steps_high": pl.Float64(),
-    "delta_excess": pl.Float64(),  # null for the baseline
-    "delta_excess_low": pl.Float64(),
-    "delta_excess_high": pl.Float64(),
     "relative_delta": pl.Float64(),  # delta_excess / the baseline's excess_steps
     "relative_delta_low": pl.Float64(),
     "relative_delta_high": pl.Float64(),
     "eliminated_fraction": pl.Float64(),  # of free_cells, mean over runs and robots; null: baseline
-    "final_steps": pl.Float64(),
     "robot_steps": pl.Int64(),
     "wall_seconds": pl.Float64(),
 }
+#: scaling.parquet: one row per (rung, configuration), in this column order; the summary's
+#: columns have the summary's types.
+SCALING_SCHEMA: dict[str, pl.DataType] = {
+    name: SUMMARY_SCHEMA[name] if name in SUMMARY_COLUMNS else OWN_SCHEMA[name]
+    for name in (
+        "rung", "map", "height", "width", "free_cells", "robots", "episodes", "max_cycles",
+        "config", "algorithm", "reading", "runs", "success_rate", "success_low", "success_high",
+        "robots_at_goal", "excess_steps", "excess_steps_low", "excess_steps_high", "delta_excess",
+        "delta_excess_low", "delta_excess_high", "relative_delta", "relative_delta_low",
+        "relative_delta_high", "eliminated_fraction", "final_steps", "robot_steps",
+        "wall_seconds",
+    )
+}  # fmt: skip
 
 
 def rung_config(world: GridMap, base: TrainConfig) -> TrainConfig:
@@ -158,7 +165,7 @@ def elimination_overrides(reading: Mapping[str, Any]) -> dict[str, Any]:
 
 def parse_reading(text: str) -> tuple[str, dict[str, Any]]:
     """A reading from the command line: a name of :data:`READINGS` or of
-    :data:`ose_marl.ablation.READINGS`, or ``field=value[,field=value...]`` of
+    :data:`ose_marl.studies.ablation.READINGS`, or ``field=value[,field=value...]`` of
     :class:`~ose_marl.config.EliminationConfig`.
 
     Examples
@@ -168,7 +175,7 @@ def parse_reading(text: str) -> tuple[str, dict[str, Any]]:
     >>> parse_reading("initial_threshold=16,counters=visited")
     ('initial_threshold=16,counters=visited', {'initial_threshold': 16.0, 'counters': 'visited'})
     """
-    from ose_marl.ablation import READINGS as NAMED
+    from ose_marl.studies.ablation import READINGS as NAMED
 
     text = text.strip()
     named = {**NAMED, **READINGS}
@@ -220,6 +227,52 @@ class ScalingResult:
     seconds: float
 
 
+@dataclass(frozen=True)
+class Scaling:
+    """The study's declaration: one phase per rung (its configurations, by
+    :func:`rung_configs`, each run on its own and timed, with the share of the free cells it
+    eliminated), then the report."""
+
+    ladder: tuple[GridMap, ...]
+    runs: int
+    readings: Mapping[str, Mapping[str, Any]]
+    base: TrainConfig
+    files: tuple[str, ...] = FILES
+
+    def __post_init__(self) -> None:
+        _check_arguments(list(self.ladder), self.runs, dict(self.readings))
+
+    def rung_folder(self, rung: int) -> str:
+        return f"{RUNS_DIR}/{rung}-{label_slug(self.ladder[rung].name)}"
+
+    def phases(self, results: Mapping[str, ExperimentResult]) -> list[Phase]:
+        """Every rung, up front."""
+        phases = []
+        for rung, world in enumerate(self.ladder):
+            configs = [config for config, _ in rung_configs(world, self.base, self.readings)]
+            free = reachable_from_goal(world.obstacle, world.goal).reshape(-1)
+            measure = partial(_eliminated_share, free)
+            phases.append(Phase(self.rung_folder(rung), Plan(configs, timed=True, measure=measure)))
+        return phases
+
+    def report(self, results: Mapping[str, ExperimentResult], context: StudyContext):
+        """``scaling.parquet``, ``scaling.png`` and ``scaling.md``; the study's result."""
+        rows = []
+        for rung, world in enumerate(self.ladder):
+            result = results[self.rung_folder(rung)]
+            rows += _rung_rows(rung, world, self.base, self.readings, result, context.statistics)
+        table = pl.DataFrame(rows, schema=SCALING_SCHEMA, orient="row")
+        confidence, out = context.statistics.confidence, context.out
+        markdown = scaling_markdown(
+            table, runs=context.runs, seed=self.base.seed, readings=self.readings,
+            confidence=confidence, seconds=context.seconds,
+        )  # fmt: skip
+        write_parquet_atomic(table, out / "scaling.parquet")
+        plot_scaling(table, out / "scaling.png", confidence=confidence)
+        write_atomic_text(out / "scaling.md", markdown)
+        return ScalingResult(table, markdown, out, context.seconds)
+
+
 def run_scaling(
     ladder: Sequence[str | GridMap] = LADDER,
     runs: int = RUNS,
@@ -227,64 +280,33 @@ def run_scaling(
     out: str | os.PathLike[str] = "results/scaling",
     readings: Mapping[str, Mapping[str, Any]] | None = None,
     base: TrainConfig | None = None,
-    force: bool = False,
-    resume: bool = False,
     statistics: Statistics | None = None,
     **options: Any,
 ) -> ScalingResult:
-    """Run the study (module docstring) and write :data:`FILES` into ``out``.
+    """Run the study (:class:`Scaling`) through the runner and write :data:`FILES` into
+    ``out``.
 
-    Every configuration is one :func:`ose_marl.experiment.run_experiment` (timed on its own)
-    into its own folder under ``out/runs`` (:data:`RUNS_DIR`); run i of every configuration on
-    every rung uses the seed ``base.seed + i``, so OSE and its baseline are paired. ``options``
-    go to ``run_experiment`` (``backend``, ``workers``, ``engine``, ``progress``). ``out`` is
-    created, probed and locked (:func:`ose_marl.folder.folder_lock`) before any run; the
-    study's files are written once every rung has run; an existing study in ``out`` is refused
-    unless ``force`` (start over) or ``resume`` (finished configurations are read back, with
-    the wall time and eliminated share they measured: the files are those of an uninterrupted
-    run).
+    Every rung is one experiment in its own folder under ``out/runs`` (:data:`RUNS_DIR`), its
+    configurations timed one at a time; run i of every configuration on every rung uses the
+    seed ``base.seed + i``, so OSE and its baseline are paired. ``options`` go to
+    :func:`ose_marl.studies.runner.run_study` (``backend``, ``workers``, ``engine``,
+    ``progress``, ``resume``, ``force``): ``out`` is created, probed and locked before any run;
+    an existing study in ``out`` is refused unless ``force`` (start over) or ``resume``
+    (finished configurations are read back, with the wall time and eliminated share they
+    measured: the files are those of an uninterrupted run).
     """
-    began = time.perf_counter()
-    base = TrainConfig() if base is None else base
     statistics = Statistics(window=WINDOW) if statistics is None else statistics
     if statistics.window != WINDOW:
         raise ValueError(
             f"statistics.window={statistics.window}: the scaling rule fixes the excess window "
             f"W = {WINDOW} on every rung"
         )
-    confidence = statistics.confidence
-    if force and resume:
-        raise ValueError("resume and force exclude each other: resume continues, force starts over")
-    readings = dict(READINGS if readings is None else readings)
-    worlds = [load_map(world) for world in ladder]
-    _check_arguments(worlds, runs, readings)
-    out = Path(out)
-    # The folder is created, probed and locked before any run, and held until the last file.
-    with folder_lock(out):
-        existing = [name for name in (*FILES, RUNS_DIR) if (out / name).exists()]
-        if existing and not (force or resume):
-            raise FileExistsError(
-                f"{out} already holds a scaling study ({', '.join(existing)}); pass --resume to "
-                "continue it, --force to replace it, or choose another --out"
-            )
-        rows = []
-        # One Ray instance for the whole study, started before the first configuration's clock.
-        with hold(options.get("backend"), start=True):
-            for rung, world in enumerate(worlds):
-                rows += _run_rung(
-                    rung, world, base, readings, runs, statistics, options, out=out,
-                    resume=resume,
-                )  # fmt: skip
-        table = pl.DataFrame(rows, schema=SCALING_SCHEMA, orient="row")
-        seconds = time.perf_counter() - began
-        markdown = scaling_markdown(
-            table, runs=runs, seed=base.seed, readings=readings, confidence=confidence,
-            seconds=seconds,
-        )  # fmt: skip
-        write_parquet_atomic(table, out / "scaling.parquet")
-        plot_scaling(table, out / "scaling.png", confidence=confidence)
-        write_atomic_text(out / "scaling.md", markdown)
-    return ScalingResult(table, markdown, out, seconds)
+    study = Scaling(
+        tuple(load_map(world) for world in ladder), runs,
+        dict(READINGS if readings is None else readings),
+        TrainConfig() if base is None else base,
+    )  # fmt: skip
+    return run_study(study, runs, out=out, statistics=statistics, **options).report
 
 
 def _check_arguments(worlds: list[GridMap], runs: int, readings: dict) -> None:
@@ -306,56 +328,27 @@ def _check_arguments(worlds: list[GridMap], runs: int, readings: dict) -> None:
         raise ValueError("two readings give the same OSE settings; give each one once")
 
 
-def _read_measures(folder: Path) -> dict[str, Any] | None:
-    """What a finished configuration measured (its wall time and eliminated share), or None
-    where it has not finished (then it runs again, from the start)."""
-    try:
-        measured = json.loads((folder / MEASURES_FILE).read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(measured, dict) or set(measured) != {"wall_seconds", "eliminated"}:
-        return None
-    return measured
+def _eliminated_share(
+    free: np.ndarray, config: TrainConfig, eliminated_at: np.ndarray | None
+) -> dict[str, float | None]:
+    """A configuration's measure: the share of the free cells (``free``: per state) a robot had
+    eliminated by the end of its run, the mean over runs and robots (None without
+    elimination)."""
+    if not config.elimination.enabled or eliminated_at is None:
+        return {"eliminated": None}
+    # (runs, robots, states) -> each robot's share of the free cells, then the mean.
+    mask = eliminated_at[..., free] > 0
+    return {"eliminated": float(mask.sum(axis=-1).mean() / free.sum())}
 
 
-def _run_rung(
-    rung, world, base, readings, runs, statistics, options, *, out: Path, resume: bool
-) -> list[dict[str, Any]]:
-    """One rung: every configuration's runs (each an experiment in its own folder under
-    ``out/runs``, so a killed study resumes), then their summary and the study's columns."""
+def _rung_rows(rung, world, base, readings, result, statistics) -> list[dict[str, Any]]:
+    """One rung's rows: its experiment's summary and the study's columns."""
     free = reachable_from_goal(world.obstacle, world.goal).reshape(-1)
-    tables, walls, eliminated, reading_of = [], {}, {}, {}
-    for config, reading in rung_configs(world, base, readings):
-        folder = out / RUNS_DIR / f"{rung}-{label_slug(world.name)}" / label_slug(config.label)
-        measured = _read_measures(folder) if resume else None
-        if measured is not None:  # finished before: its runs read back, nothing runs again
-            result = run_experiment(
-                [config], runs, out=folder, statistics=statistics, resume=True,
-                extra_files=(MEASURES_FILE,), **options,
-            )  # fmt: skip
-        else:
-            started = time.perf_counter()
-            result = run_experiment(
-                [config], runs, out=folder, statistics=statistics, force=True,
-                keep_eliminations=config.elimination.enabled, extra_files=(MEASURES_FILE,),
-                **options,
-            )  # fmt: skip
-            measured = {"wall_seconds": time.perf_counter() - started, "eliminated": None}
-            if config.elimination.enabled:
-                # (runs, robots, states) -> each robot's share of the free cells, then the mean.
-                mask = result.eliminated_at[config.label][..., free] > 0
-                measured["eliminated"] = float(mask.sum(axis=-1).mean() / free.sum())
-            write_atomic_text(folder / MEASURES_FILE, json.dumps(measured) + "\n")
-        walls[config.label] = measured["wall_seconds"]
-        tables.append(result.table)
-        reading_of[config.label] = reading
-        if config.elimination.enabled:
-            eliminated[config.label] = measured["eliminated"]
-    episodes = pl.concat(tables)
-    summary = summarize(episodes, statistics=statistics)
+    reading_of = {config.label: reading for config, reading in rung_configs(world, base, readings)}
+    episodes = result.table
     rule = rung_config(world, base)
     rows = []
-    for row in summary.iter_rows(named=True):
+    for row in result.summary.iter_rows(named=True):
         label = row["config"]
         part = episodes.filter(pl.col("config") == label)
         baseline = part["baseline"][0]
@@ -363,6 +356,7 @@ def _run_rung(
         if label != baseline:
             reference = episodes.filter(pl.col("config") == baseline)
             relative = relative_delta(part, reference, statistics=statistics)
+        final = part.filter(pl.col("episode") == rule.episodes)
         rows.append(
             {
                 "rung": rung,
@@ -373,29 +367,15 @@ def _run_rung(
                 "robots": world.n_robots,
                 "episodes": rule.episodes,
                 "max_cycles": rule.max_cycles,
-                "config": label,
-                "algorithm": row["algorithm"],
+                **{name: row[name] for name in SUMMARY_COLUMNS},
                 "reading": reading_of[label],
-                "runs": row["runs"],
-                "success_rate": row["success_rate"],
-                "success_low": row["success_low"],
-                "success_high": row["success_high"],
-                "robots_at_goal": part.filter(pl.col("episode") == rule.episodes)["reached_goal"]
-                .cast(pl.Float64)
-                .mean(),
-                "excess_steps": row["excess_steps"],
-                "excess_steps_low": row["excess_steps_low"],
-                "excess_steps_high": row["excess_steps_high"],
-                "delta_excess": row["delta_excess"],
-                "delta_excess_low": row["delta_excess_low"],
-                "delta_excess_high": row["delta_excess_high"],
+                "robots_at_goal": final["reached_goal"].cast(pl.Float64).mean(),
                 "relative_delta": relative[0],
                 "relative_delta_low": relative[1],
                 "relative_delta_high": relative[2],
-                "eliminated_fraction": eliminated.get(label),
-                "final_steps": row["final_steps"],
+                "eliminated_fraction": result.measures[label]["eliminated"],
                 "robot_steps": int(part["steps"].sum()),
-                "wall_seconds": walls[label],
+                "wall_seconds": result.measures[label]["wall_seconds"],
             }
         )
     return rows
