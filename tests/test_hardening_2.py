@@ -17,7 +17,7 @@ from cli_run import run
 from ose_marl.config import TrainConfig
 from ose_marl.engine import run_batch
 from ose_marl.envs import grid_navigation_v0
-from ose_marl.experiment import run_experiment
+from ose_marl.experiment import Plan, run_experiment
 
 #: A run that takes a fraction of a second.
 TINY = TrainConfig(episodes=2, max_cycles=20)
@@ -212,13 +212,13 @@ def test_resume_with_a_changed_grid_names_the_first_differing_point(tmp_path):
     configs = [TINY.with_seed(seed) for seed in range(4)]
     labels = ["point a", "point b", "point c", "point d"]
     options = {"out": tmp_path, "workers": 1, "progress": False}
-    run_experiment(configs[:3], 1, labels=labels[:3], **options)
+    run_experiment(Plan(configs[:3], labels[:3]), 1, **options)
     changed = ["point a", "point B", "point c"]
     with pytest.raises(ValueError) as caught:
-        run_experiment(configs[:3], 1, labels=changed, resume=True, **options)
+        run_experiment(Plan(configs[:3], changed), 1, resume=True, **options)
     assert 'labels, item 2: "point b" there, "point B" now' in str(caught.value)
     with pytest.raises(ValueError) as caught:
-        run_experiment(configs, 1, labels=labels, resume=True, **options)
+        run_experiment(Plan(configs, labels), 1, resume=True, **options)
     assert 'labels: 3 there, 4 now; the first 3 agree, then "point d" only now' in str(caught.value)
 
 

@@ -72,7 +72,7 @@ def test_ablation_holds_one_lock_over_the_whole_study(tmp_path, monkeypatch):
 
 def test_scaling_probes_its_folder_before_any_run(capsys, monkeypatch):
     """Regression: scaling created and probed --out only after running the whole study."""
-    monkeypatch.setattr("ose_marl.studies.scaling.run_experiment", no_runs)
+    monkeypatch.setattr("ose_marl.studies.runner.run_experiment", no_runs)
     err = one_line_error(
         capsys, ["scaling", "--out", "/proc/x", "--ladder", "corridor", "--runs", "2"]
     )
@@ -81,7 +81,7 @@ def test_scaling_probes_its_folder_before_any_run(capsys, monkeypatch):
 
 def test_scaling_takes_the_folders_lock(tmp_path, monkeypatch):
     """Regression: two scaling studies on one --out both ran, the later replacing the other."""
-    monkeypatch.setattr("ose_marl.studies.scaling.run_experiment", no_runs)
+    monkeypatch.setattr("ose_marl.studies.runner.run_experiment", no_runs)
     lock = FolderLock(tmp_path)
     lock.acquire()
     try:

@@ -11,7 +11,7 @@ import pytest
 from ose_marl import backends
 from ose_marl.cli import main
 from ose_marl.config import TrainConfig
-from ose_marl.experiment import run_experiment
+from ose_marl.experiment import Plan, run_experiment
 from ose_marl.folder import label_slug
 from ose_marl.metrics import summarize
 from ose_marl.studies.sweep import apply_overrides, make_sweep, read_sweep, run_sweep
@@ -182,13 +182,8 @@ def test_each_variant_is_accelerated_against_its_own_groups_baseline(swept):
 def test_a_group_summary_equals_an_experiment_of_that_group_alone(swept):
     sweep, result, _ = swept
     first_group = [point for point in sweep.points if point.group == 0]
-    alone = run_experiment(
-        [p.config for p in first_group],
-        RUNS,
-        labels=[p.label for p in first_group],
-        workers=1,
-        progress=False,
-    )
+    plan = Plan([p.config for p in first_group], [p.label for p in first_group])
+    alone = run_experiment(plan, RUNS, workers=1, progress=False)
     mine = result.summary.head(len(first_group))
     assert alone.summary.sort("config").equals(mine.sort("config"))
 

@@ -64,7 +64,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -200,26 +200,17 @@ def world_config(world: GridMap, base: TrainConfig, episodes: int = EPISODES) ->
     (100, 500)
     """
     cycles = max(MIN_CYCLES, CYCLES_PER_CELL * world.height * world.width)
-    return replace(base, map=world, episodes=episodes, max_cycles=cycles)
+    return base.override({"map": world, "episodes": episodes, "max_cycles": cycles})
 
 
 def apply_overrides(config: TrainConfig, overrides: Mapping[str, Any]) -> TrainConfig:
-    """``config`` with dotted overrides (``learner.x``, ``elimination.y`` or a top-level field).
+    """``config`` with dotted overrides (``learner.x``, ``elimination.y`` or a top-level field):
+    :meth:`TrainConfig.override`, each value checked by its field.
 
     >>> apply_overrides(TrainConfig(), CONFIGURATIONS["dead_end-k3"]).label
     'DeadEnd-Q(lambda)'
     """
-    sections: dict[str, dict[str, Any]] = {}
-    top: dict[str, Any] = {}
-    for name, value in overrides.items():
-        section, _, field = name.rpartition(".")
-        if section:
-            sections.setdefault(section, {})[field] = value
-        else:
-            top[field] = value
-    changed = {section: replace(getattr(config, section), **values)
-               for section, values in sections.items()}  # fmt: skip
-    return replace(config, **changed, **top)
+    return config.override(overrides)
 
 
 @dataclass(frozen=True)
@@ -249,11 +240,10 @@ def study_cells(
     cells = []
     for world in worlds:
         for phase, block in PHASES.items():
-            seeded = world_config(world, replace(base, seed=base.seed + block * runs), episodes)
+            seeded = world_config(world, base.with_seed(base.seed + block * runs), episodes)
             for algorithm in ALGORITHMS:
-                learner = replace(seeded.learner, algorithm=algorithm)
                 for name, overrides in configurations.items():
-                    config = apply_overrides(replace(seeded, learner=learner), overrides)
+                    config = seeded.override({"learner.algorithm": algorithm, **overrides})
                     cells.append(Cell(world, phase, algorithm, name, config))
     return cells
 
