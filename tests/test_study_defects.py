@@ -161,40 +161,44 @@ def test_a_label_too_long_for_a_file_name_is_refused_before_any_run(tmp_path, mo
     assert not (tmp_path / "x").exists()
 
 
-def test_a_killed_scaling_study_resumes_with_the_files_of_an_uninterrupted_one(tmp_path,
-                                                                               monkeypatch):  # fmt: skip
-    """Regression: scaling ran with out=None, so a killed study started over."""
+def test_a_killed_scaling_study_resumes_with_the_files_of_an_uninterrupted_one(tmp_path):
+    """Regression: scaling ran with out=None, so a killed study started over. Each rung is a
+    phase whose configurations run one at a time (one backend call each), timed."""
     import polars as pl
 
-    import ose_marl.studies.scaling as scaling
+    from ose_marl.backends import LocalBackend
+
+    class Killed(LocalBackend):
+        """Counts the configurations it runs; raises (as a kill) in the ``kill_at``-th."""
+
+        def __init__(self, kill_at=None):
+            super().__init__(1)
+            self.calls, self.kill_at = 0, kill_at
+
+        def run(self, tasks, on_result, on_status=lambda message: None):
+            self.calls += 1
+            if self.calls == self.kill_at:
+                raise RunStarted
+            super().run(tasks, on_result, on_status)
 
     ladder, readings = ("corridor", "open-6x6-r2-s0"), {"spec": {}}
-    whole = run_scaling(ladder, 2, out=tmp_path / "whole", readings=readings, workers=1,
-                        progress=False)  # fmt: skip
-    real, calls, kills = scaling.run_experiment, [], [4]
-
-    def killed_at_the_fourth(*args, **kwargs):
-        calls.append(kwargs.get("resume", False))
-        if len(calls) in kills:
-            kills.clear()
-            raise RunStarted  # as a kill: the study ends in the fourth configuration
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(scaling, "run_experiment", killed_at_the_fourth)
+    options = {"readings": readings, "progress": False}
+    whole = run_scaling(ladder, 2, out=tmp_path / "whole", backend=Killed(), **options)
     out = tmp_path / "killed"
     with pytest.raises(RunStarted):
-        run_scaling(ladder, 2, out=out, readings=readings, workers=1, progress=False)
-    with pytest.raises(FileExistsError, match="pass --resume to continue it"):
-        run_scaling(ladder, 2, out=out, readings=readings, workers=1, progress=False)
-    first = {path.parent.name: json.loads(path.read_text())
-             for path in sorted(out.glob("runs/*/*/scaling-config.json"))}  # fmt: skip
-    assert len(first) == 3
-    calls.clear()
-    resumed = run_scaling(ladder, 2, out=out, readings=readings, workers=1, progress=False,
-                          resume=True)  # fmt: skip
-    assert calls == [True, True, True, False, False, False, False, False]  # 3 read back, 5 run
+        run_scaling(ladder, 2, out=out, backend=Killed(kill_at=4), **options)
+    with pytest.raises(FileExistsError, match="pass --resume to continue"):
+        run_scaling(ladder, 2, out=out, backend=Killed(), **options)
+    first = json.loads((out / "runs" / "0-corridor" / "measures.json").read_text())
+    assert len(first) == 3  # the fourth configuration was killed
+    backend = Killed()
+    resumed = run_scaling(ladder, 2, out=out, backend=backend, resume=True, **options)
+    assert backend.calls == 5  # 3 read back, the fourth and the second rung's four run
     columns = [name for name in whole.table.columns if name != "wall_seconds"]
     assert resumed.table.select(columns).equals(whole.table.select(columns))
-    walls = resumed.table["wall_seconds"].to_list()
-    assert sorted(walls[:3]) == sorted(measured["wall_seconds"] for measured in first.values())
+    rung = resumed.table.filter(pl.col("map") == "corridor")
+    walls = dict(zip(rung["config"], rung["wall_seconds"], strict=True))
+    assert {label: walls[label] for label in first} == {
+        label: measured["wall_seconds"] for label, measured in first.items()
+    }
     assert pl.read_parquet(out / "scaling.parquet").equals(resumed.table)

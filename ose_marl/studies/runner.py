@@ -42,6 +42,7 @@ from ose_marl.experiment import (
     run_experiment,
 )
 from ose_marl.folder import check_label_file_name, folder_lock
+from ose_marl.io import remove_stale_temporaries
 from ose_marl.statistics import Statistics
 
 
@@ -152,8 +153,9 @@ def run_study(
     # The folder created, probed and held from before the first run to the last file; the
     # backend up over the whole study, started before any timed configuration's clock.
     with folder_lock(out), hold(backend, start=True):
+        notes = []
         if phased:
-            _prepare_report_files(out, study.files, resume=resume, force=force)
+            notes = _prepare_report_files(out, study.files, resume=resume, force=force)
         options = {
             "backend": backend, "workers": workers, "engine": engine, "resume": resume,
             "force": force, "progress": progress, "statistics": statistics,
@@ -175,7 +177,7 @@ def run_study(
         recording = None
         if record is not None:
             recording = _record(last, declared[0].plan.configs, out / record, statistics)
-    notes = [note for result in results.values() for note in result.notes]
+    notes += [note for result in results.values() for note in result.notes]
     return StudyResult(last, report, recording, notes, results)
 
 
@@ -222,10 +224,14 @@ def _check_record(record: str, phased: bool, declared: list[Phase]) -> None:
         )
 
 
-def _prepare_report_files(out: Path, files: Sequence[str], *, resume: bool, force: bool) -> None:
+def _prepare_report_files(
+    out: Path, files: Sequence[str], *, resume: bool, force: bool
+) -> list[str]:
     """A study of several experiments has its report's files at the top of its folder: refuse
     them there unless ``resume`` (they are written again at the end) or ``force`` (removed now,
-    so that a study stopped before its report leaves none of another's)."""
+    so that a study stopped before its report leaves none of another's). What a killed process
+    left half-written there is removed (and noted)."""
+    removed = [path.name for path in remove_stale_temporaries(out)]
     existing = [name for name in files if (out / name).exists()]
     if existing and not (resume or force):
         raise FileExistsError(
@@ -235,6 +241,11 @@ def _prepare_report_files(out: Path, files: Sequence[str], *, resume: bool, forc
     if force:
         for name in existing:
             (out / name).unlink()
+    return (
+        [f"removed what killed processes left half-written: {', '.join(removed)}"]
+        if removed
+        else []
+    )
 
 
 def _record(
