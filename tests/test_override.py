@@ -98,7 +98,7 @@ def test_the_ablation_runs_the_flags_it_accepts(monkeypatch, tmp_path, capsys):
         pass
 
     def capture(configs, runs, **options):
-        seen.extend(configs)
+        seen.extend(getattr(configs, "configs", configs))
         raise Stop
 
     monkeypatch.setattr("ose_marl.studies.runner.run_experiment", capture)

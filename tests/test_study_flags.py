@@ -107,7 +107,7 @@ def test_every_config_flag_changes_what_the_study_runs(command, field, action, t
     seen = []
 
     def capture(configs, runs, **options):
-        seen.extend(configs)
+        seen.extend(getattr(configs, "configs", configs))
         raise Stop
 
     monkeypatch.setattr("ose_marl.studies.runner.run_experiment", capture)
@@ -135,7 +135,7 @@ def test_a_flag_the_study_sets_itself_is_never_dropped(command, flag, tmp_path, 
     seen = []
 
     def capture(configs, runs, **options):
-        seen.extend(configs)
+        seen.extend(getattr(configs, "configs", configs))
         raise Stop
 
     monkeypatch.setattr("ose_marl.studies.runner.run_experiment", capture)
@@ -153,3 +153,119 @@ def test_a_flag_the_study_sets_itself_is_never_dropped(command, flag, tmp_path, 
             assert capsys.readouterr().err.count("\n") == 1
         return
     raise AssertionError(f"{flag} neither ran, nor was refused")
+
+
+# -- the studies' own flags ---------------------------------------------------------------------
+
+GRID_FILE = 'runs = 2\n[base]\nepisodes = 3\nmap = "corridor"\n[grid]\nelimination.start = [1, 2]\n'
+#: Each command's arguments that keep it small ("{grid}": a sweep file, "{other}": another).
+OWN_COMMANDS = {
+    "sweep": ["{grid}"],
+    "scaling": ["--ladder", "corridor", "--runs", "2", "--reading", "spec"],
+    "deadends": ["--ladder", "corridor", "--runs", "2"],
+}
+#: flag -> (words that set it to a value other than the one above, what it changes in the first
+#: experiment the study runs); "refused": refused in one line naming the flag.
+OWN_FLAGS = {
+    "sweep": {
+        "grid": (["{other}"], "configs"),
+        "--runs": (["--runs", "3"], "runs"),
+        "--record": (["--record"], "keep_eliminations"),
+        "--window": (["--window", "2"], "statistics"),
+        "--resamples": (["--resamples", "500"], "statistics"),
+        "--bootstrap-seed": (["--bootstrap-seed", "3"], "statistics"),
+    },
+    "scaling": {
+        "--ladder": (["--ladder", "open-4x4-r1-s0"], "configs"),
+        "--runs": (["--runs", "3"], "runs"),
+        "--reading": (["--reading", "visited"], "configs"),
+        "--seed": (["--seed", "5"], "configs"),
+    },
+    "deadends": {
+        "--ladder": (["--ladder", "open-4x4-r1-s0"], "configs"),
+        # The confirmation phase's seeds follow the selection's R seeds.
+        "--runs": (["--runs", "3"], ("runs", "configs")),
+        "--seed": (["--seed", "5"], "configs"),
+    },
+}
+#: The run flags every one of these commands has.
+RUN_FLAGS = {
+    "--out": (["--out", "{elsewhere}"], "out"),
+    "--workers": (["--workers", "2"], "workers"),
+    "--engine": (["--engine", "pettingzoo"], "engine"),
+    "--confidence": (["--confidence", "0.8"], "statistics"),
+    "--resume": (["--resume"], "resume"),
+    "--force": (["--force"], "force"),
+    "--backend": (["--backend", "ray"], "backend"),
+    "--address": (["--address", "127.0.0.1:1"], "refused"),
+}
+OWN_CASES = [(command, flag) for command in OWN_COMMANDS
+             for flag in {**RUN_FLAGS, **OWN_FLAGS[command]}]  # fmt: skip
+
+
+def first_experiment(command: str, words: list[str], folder, monkeypatch) -> dict | None:
+    """What ``command`` with ``words`` would run first (its first experiment's plan, runs and
+    options), caught before anything runs and before any backend starts; None if the command
+    refused its arguments (exit 2)."""
+    import contextlib
+
+    seen = {}
+
+    def capture(plan, runs, **options):
+        from ose_marl.experiment import as_plan
+
+        plan = as_plan(plan)
+        seen.update(options)
+        seen.update(
+            configs=[(label, config.to_dict()) for label, config in zip(
+                plan.labels or [c.label for c in plan.configs], plan.configs, strict=True)],
+            runs=runs, backend=type(options["backend"]).__name__, out=str(options["out"]),
+            statistics=repr(options["statistics"]),
+        )  # fmt: skip
+        raise Stop
+
+    monkeypatch.setattr("ose_marl.studies.runner.run_experiment", capture)
+    # No Ray instance is started: the backend is only built (and caught above).
+    monkeypatch.setattr("ose_marl.studies.runner.hold", lambda *a, **k: contextlib.nullcontext())
+    (folder / "grid.toml").write_text(GRID_FILE)
+    (folder / "other.toml").write_text(GRID_FILE.replace("[1, 2]", "[1, 3]"))
+    places = {"grid": folder / "grid.toml", "other": folder / "other.toml",
+              "elsewhere": folder / "elsewhere"}  # fmt: skip
+    argv = [command, *OWN_COMMANDS[command], "--out", str(folder / "out"), *words]
+    argv = [word.format(**places) for word in argv]
+    if command == "sweep" and "{other}" in words:
+        argv.remove(str(places["grid"]))
+    try:
+        status = main(argv)
+    except Stop:
+        return seen
+    assert status == 2
+    return None
+
+
+def test_every_flag_of_these_studies_is_in_the_table():
+    """A flag added to sweep, scaling or deadends needs its row here (or the test fails)."""
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for command in OWN_COMMANDS:
+        flags = {(action.option_strings or [action.dest])[0]
+                 for action in commands.choices[command]._actions} - {"-h"}  # fmt: skip
+        assert flags == {*RUN_FLAGS, *OWN_FLAGS[command]}, command
+
+
+@pytest.mark.parametrize(("command", "flag"), OWN_CASES, ids=[f"{c}{f}" for c, f in OWN_CASES])
+def test_every_flag_of_a_study_changes_what_it_runs_or_is_refused(command, flag, tmp_path,
+                                                                  monkeypatch, capsys):  # fmt: skip
+    words, changes = {**RUN_FLAGS, **OWN_FLAGS[command]}[flag]
+    plain = first_experiment(command, [], tmp_path, monkeypatch)
+    assert plain is not None
+    flagged = first_experiment(command, words, tmp_path, monkeypatch)
+    if changes == "refused":
+        err = capsys.readouterr().err
+        assert flagged is None and err.count("\n") == 1 and flag in err, err
+        return
+    assert flagged is not None, capsys.readouterr().err
+    changes = {changes} if isinstance(changes, str) else set(changes)
+    changed = {key for key in plain if plain[key] != flagged[key]}
+    # Nothing else changes (but the folder of a phase named after its map: scaling's rungs).
+    assert changes <= changed <= {*changes, "out"}, (flag, changed)

@@ -58,7 +58,7 @@ STUDIES = {
 WALL_TEXTS = (
     (re.compile(r"\d+ s (wall|of runs)"), r"_ s \1"),
     # The tables' wall column: the last number of a row, or the one before a verdict.
-    (re.compile(r"(\s)\d+(\s+(helps|hurts|no effect shown)?)$", re.MULTILINE), r"\1_\2"),
+    (re.compile(r"(\s)\d+(\s*(helps|hurts|no effect shown)?)$", re.MULTILINE), r"\1_\2"),
 )
 WALL_REPORTS = ("ablation.md", "scaling.md", "deadends.md")
 
@@ -91,6 +91,11 @@ def comparable(out: Path) -> dict[str, bytes]:
                 data = buffer.getvalue()
         files[name] = data
     return files
+
+
+def differing(ours: dict[str, bytes], reference: dict[str, bytes]) -> list[str]:
+    """The files that differ, or are in only one of the two."""
+    return sorted(name for name in {*ours, *reference} if ours.get(name) != reference.get(name))
 
 
 @pytest.fixture(scope="module")
@@ -150,7 +155,7 @@ def test_a_study_killed_mid_way_resumes_with_the_files_of_an_uninterrupted_run(
     assert main(argv(study, grid, out)) == 2  # a folder in use needs --resume (or --force)
     assert "--resume" in capsys.readouterr().err
     assert main(argv(study, grid, out, "--resume")) == 0
-    assert comparable(out) == reference
+    assert differing(comparable(out), reference) == []
 
 
 @pytest.fixture(scope="module")
@@ -197,4 +202,4 @@ def test_a_study_on_ray_writes_the_files_of_a_local_run(study, grid, references,
     out = tmp_path / "out"
     ray = ["--backend", "ray", "--address", ray_head.address]
     assert main(argv(study, grid, out, *ray)) == 0
-    assert comparable(out) == references(study)
+    assert differing(comparable(out), references(study)) == []
