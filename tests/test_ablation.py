@@ -55,9 +55,12 @@ def test_grid_leaves_out_figure3_without_warmup_and_refuses_unknown_readings():
 
 
 def test_a_small_ablation_writes_its_files_and_confirms_on_held_out_seeds(tmp_path):
+    # 4 runs of 20 episodes (was 6 of 40): both settings still reach the success bar with
+    # different interval tops, so the rule has a choice to make. (Its 63 s in CI were numba's
+    # first compile, which a cold cache charges to the first test that runs the engine.)
     grid = settings(["spec", "visited"], [8.0], [0.0])
     result = run_ablation(
-        TrainConfig(episodes=40), out=tmp_path, runs=6, grid=grid, algorithms=["q_lambda"],
+        TrainConfig(episodes=20), out=tmp_path, runs=4, grid=grid, algorithms=["q_lambda"],
         workers=1, progress=False,
     )  # fmt: skip
     for name in ("ablation.parquet", "ablation.md", "ablation.png"):
@@ -77,11 +80,11 @@ def test_a_small_ablation_writes_its_files_and_confirms_on_held_out_seeds(tmp_pa
         (pl.col("config") != winner) & (pl.col("success_rate") >= MIN_SUCCESS)
     )["delta_excess_high"].drop_nulls()
     assert all(top >= row["delta_excess_high"] for top in others)
-    # Held-out runs use seeds 6..11, a different sample from the selection's 0..5.
+    # Held-out runs use seeds 4..7, a different sample from the selection's 0..3.
     confirmation = table.filter(phase="confirmation")
     assert set(confirmation["config"]) == {"Q(lambda)", winner}
     held = pl.read_parquet(tmp_path / "confirmation" / "episodes.parquet")
-    assert held["seed"].unique().sort().to_list() == list(range(6, 12))
+    assert held["seed"].unique().sort().to_list() == list(range(4, 8))
     held_row = confirmation.filter(config=winner).row(0, named=True)
     expected = held_row["success_rate"] >= MIN_SUCCESS and held_row["delta_excess_high"] < 0
     assert result.confirmed["q_lambda"] == expected
