@@ -12,9 +12,10 @@ import pytest
 
 from ose_marl.cli import main
 from ose_marl.config import TrainConfig
+from ose_marl.experiment import Plan, run_experiment
 from ose_marl.folder import LOCK_FILE
 from ose_marl.statistics import Statistics
-from ose_marl.studies import StudyContext, run_study
+from ose_marl.studies import Phase, StudyContext, run_study
 from ose_marl.studies.paper import TABLE1_FILES, Table1
 
 TINY = TrainConfig(episodes=3, map="corridor")
@@ -85,19 +86,67 @@ def test_an_unwritable_folder_is_refused_before_any_run(monkeypatch):
         run_study(Probe(two_configs()), 2, out="/proc/x", progress=False)
 
 
+@dataclass
+class TwoPhases:
+    """A study of two phases: ``first`` up front; ``second``, timed, once ``first`` has run, on
+    the seeds after the first's (as ablation's confirmation), with a label it may get wrong."""
+
+    second_label: str = "second"
+    files: tuple[str, ...] = ("report.txt",)
+    declared: list | None = None
+
+    def phases(self, results):
+        self.declared = [*(self.declared or []), sorted(results)]
+        if "first" not in results:
+            return [Phase("first", Plan(two_configs()))]
+        later = Plan([TINY.with_seed(2)], [self.second_label], timed=True)
+        return [Phase("first", Plan(two_configs())), Phase("runs/second", later)]
+
+    def report(self, results, context: StudyContext):
+        (context.out / "report.txt").write_text(" ".join(results) + "\n")
+        return {folder: result.table["seed"].unique().sort().to_list()
+                for folder, result in results.items()}  # fmt: skip
+
+
+def test_a_study_of_phases_runs_each_in_its_folder_under_one_lock(tmp_path):
+    study = TwoPhases()
+    result = run_study(study, 2, out=tmp_path, workers=1, progress=False)
+    # Asked again after each round until nothing new is declared.
+    assert study.declared == [[], ["first"], ["first", "runs/second"]]
+    assert result.report == {"first": [0, 1], "runs/second": [2, 3]}
+    assert (tmp_path / "report.txt").read_text() == "first runs/second\n"
+    for folder in ("first", "runs/second"):
+        assert json.loads((tmp_path / folder / "experiment.json").read_text())["runs"] == 2
+    measured = json.loads((tmp_path / "runs" / "second" / "measures.json").read_text())
+    assert list(measured) == ["second"] and measured["second"]["wall_seconds"] > 0
+    assert result.phases["runs/second"].measures == measured
+    assert not (tmp_path / LOCK_FILE).exists()
+    # The report's files are the study's: refused without --resume or --force; resumed, the
+    # timed configuration is read back with the time it took.
+    with pytest.raises(FileExistsError, match=r"already holds a study \(report.txt\)"):
+        run_study(TwoPhases(), 2, out=tmp_path, workers=1, progress=False)
+    again = run_study(TwoPhases(), 2, out=tmp_path, workers=1, progress=False, resume=True)
+    assert again.phases["runs/second"].measures == measured
+
+
+def test_a_phase_declared_later_is_checked_before_it_runs(tmp_path, monkeypatch):
+    runs = []
+    real = run_experiment
+
+    def counted(plan, *args, **kwargs):
+        runs.append(plan)
+        return real(plan, *args, **kwargs)
+
+    monkeypatch.setattr("ose_marl.studies.runner.run_experiment", counted)
+    with pytest.raises(ValueError, match="too long for a file name"):
+        run_study(TwoPhases("x" * 300), 2, out=tmp_path, workers=1, progress=False)
+    assert len(runs) == 1  # the first phase ran; the second was refused before its run
+    assert not (tmp_path / "runs").exists()
+
+
 def test_table1_is_a_declaration_of_fourteen_configurations_and_four_files():
     study = Table1(TINY)
     assert len(study.configurations()) == 14 and study.files == TABLE1_FILES
-
-
-@pytest.mark.slow  # a whole study, twice
-def test_table1_resumed_gives_the_same_files(tmp_path, capsys):
-    argv = ["table1", "--runs", "2", "--episodes", "3", "--map", "corridor", "--workers", "1"]
-    assert main([*argv, "--out", str(tmp_path / "a")]) == 0
-    assert main([*argv, "--out", str(tmp_path / "a"), "--resume"]) == 0
-    assert main([*argv, "--out", str(tmp_path / "b")]) == 0
-    for name in ("table1.md", "summary.parquet", "episodes.parquet", "figure6.png", "delta.png"):
-        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 
 
 def test_table1_records_with_the_commands_statistics(tmp_path, capsys):

@@ -146,9 +146,11 @@ def run_study(
         raise ValueError("the study declares nothing to run")
     if record is not None:
         _check_record(record, phased, declared)
+    for phase in declared:
+        _check_phase(phase, runs, workers, engine, resume, force, record)
     backend = backend if backend is not None else LocalBackend(workers)
     for phase in declared:
-        _check_phase(phase, runs, workers, engine, resume, force, record, backend)
+        _check_memory(phase, runs, record, backend)
     out = Path(out)
     # The folder created, probed and held from before the first run to the last file; the
     # backend up over the whole study, started before any timed configuration's clock.
@@ -170,7 +172,8 @@ def run_study(
                 )  # fmt: skip
             phases = _declared(study, results)
             for phase in phases:  # declared once earlier phases ran: checked now
-                _check_phase(phase, runs, workers, engine, resume, force, record, backend)
+                _check_phase(phase, runs, workers, engine, resume, force, record)
+                _check_memory(phase, runs, record, backend)
         context = StudyContext(out, runs, statistics, engine, time.perf_counter() - began)
         last = results[next(reversed(results))]
         report = study.report(results if phased else last, context)
@@ -197,7 +200,7 @@ def _declared(study: Study | PhasedStudy, results: Mapping[str, ExperimentResult
     return [Phase("", plan)]
 
 
-def _check_phase(phase, runs, workers, engine, resume, force, record, backend) -> None:
+def _check_phase(phase, runs, workers, engine, resume, force, record) -> None:
     """What :func:`run_experiment` would refuse of ``phase``, before anything runs."""
     if not isinstance(phase, Phase):
         raise TypeError(f"a study's phases must be Phase(folder, plan), got {phase!r}")
@@ -208,7 +211,12 @@ def _check_phase(phase, runs, workers, engine, resume, force, record, backend) -
         phase.plan, runs, workers=workers, engine=engine, resume=resume, force=force,
         keep_eliminations=record is not None,
     )  # fmt: skip
-    if isinstance(backend, LocalBackend):  # before the folder: a refused study leaves none
+
+
+def _check_memory(phase: Phase, runs: int, record: str | None, backend: Backend) -> None:
+    """The memory ``phase`` needs on this machine, before the folder (a refused study leaves
+    none); a cluster's memory is on its nodes."""
+    if isinstance(backend, LocalBackend):
         check_memory_of(list(phase.plan.configs), runs, backend.workers, record is not None)
 
 
