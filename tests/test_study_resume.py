@@ -196,10 +196,31 @@ def ray_head():
         assert not left, f"Ray processes left behind: {left}"
 
 
+@pytest.fixture(scope="module")
+def ray_backend(ray_head):
+    """One driver connection to the head for every study (so that Ray's workers, started once,
+    serve them all), made as ``--backend ray --address`` makes it."""
+    from ose_marl.backends import make_backend
+
+    backend = make_backend("ray", workers=1, address=ray_head.address)
+    with backend.held(start=True):
+        yield backend
+
+
 @pytest.mark.parametrize("study", list(STUDIES))
 def test_a_study_on_ray_writes_the_files_of_a_local_run(study, grid, references, ray_head,
-                                                        tmp_path):  # fmt: skip
+                                                        ray_backend, tmp_path, monkeypatch):  # fmt: skip
+    from ose_marl.cli import options
+
+    made = []
+
+    def held_backend(name, *, workers=None, address=None):
+        made.append((name, workers, address))
+        return ray_backend
+
+    monkeypatch.setattr(options, "make_backend", held_backend)
     out = tmp_path / "out"
     ray = ["--backend", "ray", "--address", ray_head.address]
     assert main(argv(study, grid, out, *ray)) == 0
+    assert made == [("ray", 1, ray_head.address)]
     assert differing(comparable(out), references(study)) == []
