@@ -59,7 +59,10 @@ from ose_marl.config import (
     flatten_settings,
     read_settings_file,
 )
+from ose_marl.experiment import Plan, run_experiment
 from ose_marl.folder import check_label_file_name
+from ose_marl.studies.experiment import Configurations
+from ose_marl.studies.runner import run_study
 from ose_marl.tasks import MAX_RUNS
 
 #: The configuration sections a dotted name can start with.
@@ -163,10 +166,8 @@ class Sweep:
     def groups(self) -> list[int]:
         return [point.group for point in self.points]
 
-    def study(self):
+    def study(self) -> Configurations:
         """The sweep as a study: its grid points, labels and groups, no report of its own."""
-        from ose_marl.studies.experiment import Configurations
-
         return Configurations(self.configs, self.labels, self.groups)
 
 
@@ -344,12 +345,8 @@ def run_sweep(sweep: Sweep, runs: int | None = None, **options: Any):
     (:func:`ose_marl.experiment.run_experiment`). Returns the experiment's result."""
     runs = runs if runs is not None else (sweep.runs or DEFAULT_RUNS)
     if options.get("out") is None:
-        from ose_marl.experiment import Plan, run_experiment
-
         if options.pop("record", None) is not None:
             raise ValueError("record needs an output folder (out)")
         options.pop("out", None)
         return run_experiment(Plan(sweep.configs, sweep.labels, sweep.groups), runs, **options)
-    from ose_marl.studies import run_study
-
     return run_study(sweep.study(), runs, **options).experiment
