@@ -86,8 +86,8 @@ from ose_marl.studies.runner import Phase, StudyContext, run_study
 from ose_marl.studies.scaling import _columns, _interval, relative_delta
 
 # --------------------------------------------------------------------------------------------
-# The declaration: data only (worlds, configurations, phases, protocol), so that the study can
-# move onto a shared study runner unchanged.
+# The declaration's data (worlds, configurations, phases, protocol); :class:`Deadends` runs it
+# on the study runner.
 # --------------------------------------------------------------------------------------------
 
 #: Maze openings (0: perfect maze; 0.1: the generator's default), sides and robot counts.
