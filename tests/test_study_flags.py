@@ -6,6 +6,7 @@ own checks."""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import pytest
 
@@ -158,22 +159,60 @@ def test_a_flag_the_study_sets_itself_is_never_dropped(command, flag, tmp_path, 
 # -- the studies' own flags ---------------------------------------------------------------------
 
 GRID_FILE = 'runs = 2\n[base]\nepisodes = 3\nmap = "corridor"\n[grid]\nelimination.start = [1, 2]\n'
+#: A --config file: a setting none of the commands below sets otherwise.
+CONFIG_FILE = "[learner]\nalpha = 0.5\n"
+TINY = ["--episodes", "3", "--map", "corridor"]
 #: Each command's arguments that keep it small ("{grid}": a sweep file, "{other}": another).
 OWN_COMMANDS = {
+    "experiment": [*COMMANDS["experiment"], *TINY],
+    "table1": [*COMMANDS["table1"], *TINY],
+    "ablation": [*COMMANDS["ablation"], *TINY],
     "sweep": ["{grid}"],
     "scaling": ["--ladder", "corridor", "--runs", "2", "--reading", "spec"],
     "deadends": ["--ladder", "corridor", "--runs", "2"],
 }
+#: The flags of the commands that summarize with the command line's statistics.
+STATISTICS_FLAGS = {
+    "--window": (["--window", "2"], "statistics"),
+    "--resamples": (["--resamples", "500"], "statistics"),
+    "--bootstrap-seed": (["--bootstrap-seed", "3"], "statistics"),
+}
 #: flag -> (words that set it to a value other than the one above, what it changes in the first
-#: experiment the study runs); "refused": refused in one line naming the flag.
+#: experiment the study runs); "refused": refused in one line naming the flag. The
+#: configuration's own flags (--alpha, --mu, ...) are the tests above.
 OWN_FLAGS = {
+    "experiment": {
+        **STATISTICS_FLAGS,
+        "--algorithms": (["--algorithms", "sarsa_lambda"], "configs"),
+        "--elimination-starts": (["--elimination-starts", "none,3"], "configs"),
+        "--runs": (["--runs", "3"], "runs"),
+        "--record": (["--record"], "keep_eliminations"),
+        "--config": (["--config", "{config}"], "configs"),
+    },
+    "table1": {
+        **STATISTICS_FLAGS,
+        "--runs": (["--runs", "3"], "runs"),
+        "--rel-tol": (["--rel-tol", "0.1"], "statistics"),
+        "--abs-tol": (["--abs-tol", "2"], "statistics"),
+        "--record": (["--record"], "keep_eliminations"),
+        "--config": (["--config", "{config}"], "configs"),
+    },
+    "ablation": {
+        **STATISTICS_FLAGS,
+        # The selection phase runs first; the confirmation's seeds follow its R seeds.
+        "--runs": (["--runs", "3"], "runs"),
+        "--readings": (["--readings", "visited"], "configs"),
+        "--initial-thresholds": (["--initial-thresholds", "16"], "configs"),
+        "--threshold-warmups": (["--threshold-warmups", "5"], "configs"),
+        "--algorithms": (["--algorithms", "sarsa_lambda"], "configs"),
+        "--start": (["--start", "2"], "configs"),
+        "--config": (["--config", "{config}"], "configs"),
+    },
     "sweep": {
+        **STATISTICS_FLAGS,
         "grid": (["{other}"], "configs"),
         "--runs": (["--runs", "3"], "runs"),
         "--record": (["--record"], "keep_eliminations"),
-        "--window": (["--window", "2"], "statistics"),
-        "--resamples": (["--resamples", "500"], "statistics"),
-        "--bootstrap-seed": (["--bootstrap-seed", "3"], "statistics"),
     },
     "scaling": {
         "--ladder": (["--ladder", "open-4x4-r1-s0"], "configs"),
@@ -227,10 +266,12 @@ def first_experiment(command: str, words: list[str], folder, monkeypatch) -> dic
     monkeypatch.setattr("ose_marl.studies.runner.run_experiment", capture)
     # No Ray instance is started: the backend is only built (and caught above).
     monkeypatch.setattr("ose_marl.studies.runner.hold", lambda *a, **k: contextlib.nullcontext())
+    folder.mkdir()
     (folder / "grid.toml").write_text(GRID_FILE)
     (folder / "other.toml").write_text(GRID_FILE.replace("[1, 2]", "[1, 3]"))
+    (folder / "config.toml").write_text(CONFIG_FILE)
     places = {"grid": folder / "grid.toml", "other": folder / "other.toml",
-              "elsewhere": folder / "elsewhere"}  # fmt: skip
+              "config": folder / "config.toml", "elsewhere": folder / "elsewhere"}  # fmt: skip
     argv = [command, *OWN_COMMANDS[command], "--out", str(folder / "out"), *words]
     argv = [word.format(**places) for word in argv]
     if command == "sweep" and "{other}" in words:
@@ -238,18 +279,28 @@ def first_experiment(command: str, words: list[str], folder, monkeypatch) -> dic
     try:
         status = main(argv)
     except Stop:
+        seen["out"] = str(Path(seen["out"]).relative_to(folder))
         return seen
     assert status == 2
     return None
 
 
-def test_every_flag_of_these_studies_is_in_the_table():
-    """A flag added to sweep, scaling or deadends needs its row here (or the test fails)."""
+#: Each command's first experiment without any of the flags (made once per command).
+PLAIN: dict[str, dict] = {}
+
+
+def test_every_flag_of_the_studies_is_in_the_table():
+    """A flag added to a study command needs its row here, or among the configuration's flags
+    (a dotted destination: the tests above), or the test fails."""
     parser = build_parser()
     commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     for command in OWN_COMMANDS:
-        flags = {(action.option_strings or [action.dest])[0]
-                 for action in commands.choices[command]._actions} - {"-h"}  # fmt: skip
+        flags = {
+            (action.option_strings or [action.dest])[0]
+            for action in commands.choices[command]._actions
+            if "." not in action.dest
+        }
+        flags -= {"-h"}
         assert flags == {*RUN_FLAGS, *OWN_FLAGS[command]}, command
 
 
@@ -257,9 +308,11 @@ def test_every_flag_of_these_studies_is_in_the_table():
 def test_every_flag_of_a_study_changes_what_it_runs_or_is_refused(command, flag, tmp_path,
                                                                   monkeypatch, capsys):  # fmt: skip
     words, changes = {**RUN_FLAGS, **OWN_FLAGS[command]}[flag]
-    plain = first_experiment(command, [], tmp_path, monkeypatch)
+    if command not in PLAIN:
+        PLAIN[command] = first_experiment(command, [], tmp_path / "plain", monkeypatch)
+    plain = PLAIN[command]
     assert plain is not None
-    flagged = first_experiment(command, words, tmp_path, monkeypatch)
+    flagged = first_experiment(command, words, tmp_path / "flagged", monkeypatch)
     if changes == "refused":
         err = capsys.readouterr().err
         assert flagged is None and err.count("\n") == 1 and flag in err, err
