@@ -144,6 +144,17 @@ def test_a_phase_declared_later_is_checked_before_it_runs(tmp_path, monkeypatch)
     assert not (tmp_path / "runs").exists()
 
 
+def test_a_study_declared_for_other_runs_is_refused_before_the_folder(tmp_path):
+    """Ablation's held-out seeds start after its declared R: run with another R, the
+    confirmation would reuse the selection's seeds."""
+    from ose_marl.studies.ablation import Ablation, settings
+
+    study = Ablation(TINY, 4, tuple(settings(["spec"], [8.0], [0.0])))
+    with pytest.raises(ValueError, match="declared for runs=4"):
+        run_study(study, 6, out=tmp_path / "out", progress=False)
+    assert not (tmp_path / "out").exists()
+
+
 def test_table1_is_a_declaration_of_fourteen_configurations_and_four_files():
     study = Table1(TINY)
     assert len(study.configurations()) == 14 and study.files == TABLE1_FILES

@@ -17,6 +17,8 @@ a few lines in :mod:`ose_marl.cli.experiments`. The dataclass holds the study's 
 checks them in ``__post_init__`` (a bad one is a ``ValueError`` before anything runs), and has
 
 - ``files``: the report's files, relative to the study's folder;
+- ``runs``, if its protocol depends on them (held-out seeds after the first R, as ablation's
+  and deadends' confirmation): the runner then refuses any other ``runs``;
 - either, for one experiment run in the study's folder, ``configurations()``, ``labels()``
   and ``groups()`` (None: the configurations' own labels, one baseline group), as
   :class:`~ose_marl.studies.paper.Table1`; its ``report(result, context)`` gets that

@@ -140,6 +140,12 @@ def run_study(
     statistics = Statistics() if statistics is None else statistics
     if not isinstance(statistics, Statistics):
         raise ValueError(f"statistics must be a Statistics, got {type(statistics).__name__}")
+    declared_runs = getattr(study, "runs", runs)
+    if declared_runs != runs:
+        raise ValueError(
+            f"runs={runs!r}, and the study was declared for runs={declared_runs!r} (its seeds "
+            "depend on them): pass the same to both"
+        )
     phased = callable(getattr(study, "phases", None))
     declared = _declared(study, {})
     if not declared:
