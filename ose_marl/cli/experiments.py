@@ -99,6 +99,7 @@ def command_ablation(args: argparse.Namespace) -> int:
         force=args.force,
         **experiment_options(args),
     )
+    print_notes(result.notes)
     print(result.markdown)
     print(f"wrote {args.out}/: ablation.parquet, ablation.md, ablation.png (and selection/, "
           "confirmation/)")  # fmt: skip
@@ -142,6 +143,7 @@ def command_scaling(args: argparse.Namespace) -> int:
         workers=args.workers,
         engine=args.engine,
     )
+    print_notes(result.notes)
     print(result.markdown)
     print(f"wrote {args.out}/: scaling.parquet, scaling.md, scaling.png ({result.seconds:.0f} s)")
     return 0

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -120,6 +120,8 @@ class AblationResult:
     confirmed: dict[str, bool]
     markdown: str
     seconds: float
+    notes: list[str] = field(default_factory=list)
+    """What the user should be told (a killed process's lock taken over, ...)."""
 
 
 @dataclass(frozen=True)
@@ -240,7 +242,9 @@ def run_ablation(
         TrainConfig() if base is None else base, runs,
         tuple(settings() if grid is None else grid), tuple(algorithms), start,
     )  # fmt: skip
-    return run_study(study, runs, out=out, **options).report
+    result = run_study(study, runs, out=out, **options)
+    result.report.notes = result.notes
+    return result.report
 
 
 def _name(setting: Setting) -> str:

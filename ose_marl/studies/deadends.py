@@ -335,8 +335,11 @@ def run_deadends(
         TrainConfig() if base is None else base,
         dict(CONFIGURATIONS if configurations is None else configurations), episodes,
     )  # fmt: skip
-    statistics = Statistics(confidence=confidence)
-    return run_study(study, runs, out=out, statistics=statistics, **options).report
+    result = run_study(
+        study, runs, out=out, statistics=Statistics(confidence=confidence), **options
+    )
+    result.report.notes = result.notes
+    return result.report
 
 
 def _check_arguments(worlds, runs, configurations) -> None:

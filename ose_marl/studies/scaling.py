@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -225,6 +225,8 @@ class ScalingResult:
     markdown: str
     out: Path
     seconds: float
+    notes: list[str] = field(default_factory=list)
+    """What the user should be told (a killed process's lock taken over, ...)."""
 
 
 @dataclass(frozen=True)
@@ -306,7 +308,9 @@ def run_scaling(
         dict(READINGS if readings is None else readings),
         TrainConfig() if base is None else base,
     )  # fmt: skip
-    return run_study(study, runs, out=out, statistics=statistics, **options).report
+    result = run_study(study, runs, out=out, statistics=statistics, **options)
+    result.report.notes = result.notes
+    return result.report
 
 
 def _check_arguments(worlds: list[GridMap], runs: int, readings: dict) -> None:
