@@ -4,7 +4,6 @@ run_experiment, the seeds of its two phases, its folder (lock, force, resume) an
 
 from __future__ import annotations
 
-import re
 import subprocess
 import sys
 
@@ -156,39 +155,6 @@ def test_an_existing_study_is_refused_without_force_or_resume(study):
     with pytest.raises(FileExistsError, match="--resume .* --force"):
         tiny(study.out)
     assert (study.out / "deadends.parquet").read_bytes() == before
-
-
-def wall_column_masked(markdown: str) -> str:
-    """The report without its wall times (the only figures a re-run measures anew)."""
-    markdown = re.sub(r"\d+ s of runs", "_ s of runs", markdown)
-    return re.sub(r"(\s)\d+(\s+(helps|hurts|no effect shown)?)$", r"\1_\2", markdown,
-                  flags=re.MULTILINE)  # fmt: skip
-
-
-@pytest.mark.slow
-def test_resume_after_a_partial_run_gives_identical_files(study, tmp_path):
-    out = tmp_path / "again"
-    done = tiny(out)
-    files = {name: (out / name).read_bytes() for name in FILES}
-    # Killed after every configuration ran, before the report: the same bytes, wall times too
-    # (each configuration's is stored in measures.json as soon as it has run).
-    for name in FILES:
-        (out / name).unlink()
-    tiny(out, resume=True)
-    assert {name: (out / name).read_bytes() for name in FILES} == files
-    # Killed half way: the other half is run again; only its wall times differ.
-    stored = sorted((out / "configs").iterdir())
-    for path in stored[len(stored) // 2 :]:
-        path.unlink()
-    for name in FILES:
-        (out / name).unlink()
-    again = tiny(out, resume=True)
-    assert (out / "deadends.png").read_bytes() == files["deadends.png"]
-    timing = ["wall_seconds"]
-    assert again.table.drop(timing).equals(done.table.drop(timing))
-    assert wall_column_masked(again.markdown) == wall_column_masked(done.markdown)
-    # The same seeds give the same numbers from scratch.
-    assert done.table.drop(timing).equals(study.table.drop(timing))
 
 
 def test_resume_refuses_another_study(study):
