@@ -4,9 +4,6 @@ run_experiment, the seeds of its two phases, its folder (lock, force, resume) an
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import polars as pl
 import pytest
@@ -182,16 +179,3 @@ def test_a_user_mistake_is_one_line_and_exit_2(tmp_path, capsys, argv, message):
     assert error.startswith("ose-marl: error: ") and message in error
     assert len(error.splitlines()) == 1
     assert not out.exists()  # refused before the folder was made
-
-
-@pytest.mark.slow
-def test_the_command_prints_the_table(tmp_path):
-    out = tmp_path / "cli"
-    done = subprocess.run(
-        [sys.executable, "-m", "ose_marl", "deadends", "--ladder", "open-4x4-r1-s0", "--runs",
-         "2", "--workers", "1", "--out", str(out)],
-        capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    assert "open-4x4-r1-s0" in done.stdout and "dead_end-k3" in done.stdout
-    assert f"wrote {out}/: deadends.parquet" in done.stdout

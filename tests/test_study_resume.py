@@ -14,6 +14,7 @@ compared), and the wall seconds that ``ablation.md``, ``scaling.md`` and ``deade
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -105,6 +106,10 @@ def grid(tmp_path_factory) -> Path:
     return path
 
 
+#: What each study's uninterrupted run printed, and its folder (filled by ``references``).
+PRINTED: dict[str, tuple[str, Path]] = {}
+
+
 @pytest.fixture(scope="module")
 def references(tmp_path_factory, grid):
     """Each study's uninterrupted local run, made once: study -> its comparable files."""
@@ -113,11 +118,19 @@ def references(tmp_path_factory, grid):
     def reference(study: str) -> dict[str, bytes]:
         if study not in made:
             out = tmp_path_factory.mktemp(f"{study}-whole") / "out"
-            assert main(argv(study, grid, out)) == 0
-            made[study] = comparable(out)
+            with contextlib.redirect_stdout(io.StringIO()) as printed:
+                assert main(argv(study, grid, out)) == 0
+            made[study], PRINTED[study] = comparable(out), (printed.getvalue(), out)
         return made[study]
 
     return reference
+
+
+def test_the_deadends_command_prints_its_table(references):
+    references("deadends")
+    printed, out = PRINTED["deadends"]
+    assert "open-4x4-r1-s0" in printed and "dead_end-k3" in printed
+    assert f"wrote {out}/: deadends.parquet" in printed
 
 
 def kill_after_the_first_configuration(command: list[str], out: Path) -> None:
