@@ -40,13 +40,13 @@ baselines = true
 episodes = 4
 map = "corridor"
 [grid]
-elimination.initial_threshold = [8, 16]
+elimination.initial_threshold = [4, 8, 16, 32]
 """
 TINY = ["--episodes", "4", "--map", "corridor"]
 #: Each study's command, small: a few configurations of a few episodes on tiny maps.
 STUDIES = {
     "experiment": ["experiment", "--runs", "2", *TINY, "--algorithms", "q_lambda",
-                   "--elimination-starts", "none,1,2"],
+                   "--elimination-starts", "none,1,2,3,4"],
     "table1": ["table1", "--runs", "2", *TINY],
     "sweep": ["sweep", "{grid}"],
     "ablation": ["ablation", "--runs", "2", *TINY, "--readings", "spec,visited",
@@ -147,6 +147,8 @@ def kill_after_the_first_configuration(command: list[str], out: Path) -> None:
             assert process.poll() is None, process.stderr.read().decode()
             assert time.monotonic() < deadline, "no configuration saved within 300 s"
             time.sleep(0.01)
+        # The rest of a study (its other configurations, summary and report) takes far longer
+        # than this poll: the kill lands mid-study (checked below).
         process.send_signal(signal.SIGKILL)
     finally:
         if process.poll() is None:
