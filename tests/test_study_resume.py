@@ -167,9 +167,9 @@ def test_a_study_killed_mid_way_resumes_with_the_files_of_an_uninterrupted_run(
     reference = references(study)
     killed = comparable(out)
     assert killed != reference  # killed mid-study: files are missing
-    assert main(argv(study, grid, out)) == 2  # a folder in use needs --resume (or --force)
-    assert "--resume" in capsys.readouterr().err
     assert main(argv(study, grid, out, "--resume")) == 0
+    # The killed process's lock is taken over, and said so once.
+    assert capsys.readouterr().err.count("note: took over the lock of process") == 1
     assert differing(comparable(out), reference) == []
 
 

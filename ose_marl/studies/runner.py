@@ -160,10 +160,16 @@ def run_study(
     out = Path(out)
     # The folder created, probed and held from before the first run to the last file; the
     # backend up over the whole study, started before any timed configuration's clock.
-    with folder_lock(out), hold(backend, start=True):
+    with folder_lock(out) as lock, hold(backend, start=True):
         notes = []
         if phased:
             notes = _prepare_report_files(out, study.files, resume=resume, force=force)
+            # The folder's lock taken over (a phase in the folder itself notes it as well).
+            if lock.stale is not None:
+                notes.append(
+                    f"took over the lock of process {lock.stale['pid']} "
+                    f"({lock.stale.get('command', '?')}), which has ended"
+                )
         options = {
             "backend": backend, "workers": workers, "engine": engine, "resume": resume,
             "force": force, "progress": progress, "statistics": statistics,
@@ -186,7 +192,9 @@ def run_study(
         recording = None
         if record is not None:
             recording = _record(last, declared[0].plan.configs, out / record, statistics)
-    notes += [note for result in results.values() for note in result.notes]
+    # Each once: the study's folder and a phase's may both have been locked by the same killed
+    # process.
+    notes = list(dict.fromkeys([*notes, *(note for r in results.values() for note in r.notes)]))
     return StudyResult(last, report, recording, notes, results)
 
 
