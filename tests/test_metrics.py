@@ -327,6 +327,79 @@ def test_wilson_interval_matches_the_formula() -> None:
     assert wilson_interval(10, 10)[1] == pytest.approx(1.0)
 
 
+def test_wilson_interval_is_scipys_to_the_last_bit() -> None:
+    # wilson_interval writes out binomtest's formula (to spare the summary scipy.stats' import):
+    # the bounds must be the same floats, or table1.md's brackets would change.
+    from scipy import stats
+
+    for trials in (1, 2, 3, 10, 37, 400):
+        for successes in sorted({0, 1, trials // 3, trials // 2, trials - 1, trials}):
+            for confidence in (0.5, 0.9, 0.95, 0.99, 0.123):
+                scipys = stats.binomtest(successes, trials).proportion_ci(
+                    confidence, method="wilson"
+                )
+                assert wilson_interval(successes, trials, confidence=confidence) == (
+                    float(scipys.low),
+                    float(scipys.high),
+                ), (successes, trials, confidence)
+
+
+def test_wilson_interval_refuses_impossible_counts() -> None:
+    with pytest.raises(ValueError, match="3 successes in 2 trials"):
+        wilson_interval(3, 2)
+    with pytest.raises(ValueError, match="0 successes in 0 trials"):
+        wilson_interval(0, 0)
+
+
+def _mean_difference(x, y, axis=-1):
+    return np.mean(x - y, axis=axis)
+
+
+@pytest.mark.parametrize("batch", [None, 7, 500])
+def test_the_bootstrap_is_scipys_percentile_bootstrap_bit_for_bit(batch) -> None:
+    # bootstrap_bounds replays scipy.stats.bootstrap(method="percentile") without its import:
+    # the same draws and the same quantile, so every interval of every result stays the same.
+    from scipy import stats
+
+    from ose_marl.metrics import bootstrap_bounds
+
+    data = np.random.default_rng(4)
+    x, y = data.normal(10, 3, 37), data.normal(9, 3, 37)
+    curves = data.normal(size=(37, 6)).astype(np.float32)
+
+    def mean_curves(indices, axis=-1):  # a vector statistic in float32, as recordings have
+        return np.moveaxis(curves[np.asarray(indices)].mean(axis=-2), -1, 0)
+
+    cases = [
+        ((np.round(x),), np.mean, False),
+        ((x, y), _mean_difference, True),
+        ((np.arange(37),), mean_curves, False),
+    ]
+    for samples, statistic, paired in cases:
+        for resamples, confidence, seed in ((1999, 0.9, 2014), (301, 0.95, 7)):
+            scipys = stats.bootstrap(
+                samples, statistic, n_resamples=resamples, batch=batch, vectorized=True,
+                paired=paired, confidence_level=confidence, method="percentile",
+                rng=np.random.default_rng(seed),
+            ).confidence_interval  # fmt: skip
+            ours = bootstrap_bounds(
+                samples, statistic, confidence=confidence, resamples=resamples, paired=paired,
+                rng=np.random.default_rng(seed), batch=batch,
+            )  # fmt: skip
+            for mine, theirs in zip(ours, (scipys.low, scipys.high), strict=True):
+                assert np.asarray(mine).dtype == np.asarray(theirs).dtype
+                assert np.array_equal(mine, theirs), (statistic, resamples, confidence)
+
+
+def test_the_bootstrap_interval_of_two_values_is_their_range() -> None:
+    # Resamples of (1, 3) have means 1, 2 or 3 (a quarter, a half, a quarter): the 90%
+    # percentile interval runs from the 5% to the 95% quantile, 1 and 3.
+    from ose_marl.metrics import bootstrap_interval
+
+    assert bootstrap_interval((np.array([1.0, 3.0]),), np.mean) == (1.0, 3.0)
+    assert bootstrap_interval((np.array([1.0]),), np.mean) == (None, None)
+
+
 def test_vectorised_convergence_episodes_equal_the_scalar_definition() -> None:
     rng = np.random.default_rng(3)
     curves = np.maximum(1.0, 400 * np.exp(-np.arange(40) / 6)[None, :] + rng.normal(0, 2, (50, 40)))
