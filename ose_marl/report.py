@@ -2,7 +2,9 @@
 
 The paper's numbers come from :mod:`ose_marl.paper`. Figures are drawn on a bare
 :class:`matplotlib.figure.Figure` (no pyplot, so no global state and no interactive backend) and
-written atomically; the same input gives the same PNG bytes.
+written atomically; the same input gives the same PNG bytes. matplotlib is imported by the
+functions that draw (half a second of CPU), so that the text reports and the commands that
+draw nothing do not load it.
 """
 
 from __future__ import annotations
@@ -14,8 +16,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import polars as pl
-from matplotlib.figure import Figure
-from matplotlib.ticker import NullFormatter
 
 from ose_marl.config import ALGORITHMS, TrainConfig
 from ose_marl.io import write_atomic_bytes
@@ -25,6 +25,7 @@ from ose_marl.tables import SUMMARY_SCHEMA
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 #: Figure 6's panels: (row, column) -> (algorithm, elimination starts drawn beside the baseline).
 FIGURE6_PANELS: dict[tuple[int, int], tuple[str, tuple[int, ...]]] = {
@@ -288,6 +289,8 @@ def plot_figure6(
         ("config", "algorithm", "elimination_start", "episode", "run", "robot", "steps"),
         what="plot_figure6",
     )
+    from matplotlib.figure import Figure
+
     figure = Figure(figsize=(12, 8), dpi=dpi, layout="constrained")
     axes = figure.subplots(2, 2, sharex=True, sharey=True, squeeze=False)
     for (row, column), (algorithm, starts) in FIGURE6_PANELS.items():
@@ -332,6 +335,8 @@ def plot_delta(
     seeds, right of 0 more. Rows without a difference (baselines) are left out.
     """
     require_columns(summary, ("config", "algorithm", "delta_excess"), what="plot_delta")
+    from matplotlib.figure import Figure
+
     rows = summary.filter(pl.col("delta_excess").is_not_null())
     algorithms = [a for a in ALGORITHMS if a in rows["algorithm"].to_list()] or [None]
     figure = Figure(figsize=(9, 1.6 + 0.35 * max(1, rows.height)), dpi=dpi, layout="constrained")
@@ -373,6 +378,8 @@ def _draw_panel(
     last: int,
 ) -> None:
     """One panel: the algorithm's baseline and its OSE variants for ``starts``."""
+    from matplotlib.ticker import NullFormatter
+
     name = greek(ALGORITHMS.get(algorithm, algorithm))
     axes.set_title(f"{name} vs OSE-{name}, p ∈ {{{', '.join(map(str, starts))}}}")
     axes.set_xlabel("episode")
