@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import polars as pl
@@ -54,6 +54,13 @@ _CURVE_COLUMNS = ("episode", "run", "robot", "steps")
 #: excess metric in episodes, and the bootstrap's fixed generator seed.
 #: Resamples evaluated at once (bounds the bootstrap's memory).
 _BATCH = 500
+#: Multiply-adds of a matrix product that OpenBLAS (numpy's) computes on the calling thread
+#: (65536 x its GEMM_MULTITHREAD_THRESHOLD of 4). The convergence interval's products of 500
+#: resamples are larger: spread over every core, their threads' start and spin cost 5 to 7
+#: times the CPU of the arithmetic, and more on a busy machine (the 14 intervals of Table 1:
+#: 0.4 s of CPU against 0.06 s in blocks this small). The sums are whole numbers, so the
+#: result does not depend on how the product is split.
+_ONE_THREAD_PRODUCT = 65536 * 4
 
 
 def require_columns(frame: pl.DataFrame, columns: Iterable[str], *, what: str) -> None:
@@ -165,6 +172,13 @@ def convergence_episode(
     """
     _check_tolerances(rel_tol=rel_tol, abs_tol=abs_tol)
     episodes, values = _curve_episodes_values(curve)
+    return _settled_from(episodes, values, rel_tol=rel_tol, abs_tol=abs_tol, last=last)
+
+
+def _settled_from(
+    episodes: list[int], values: list[float], *, rel_tol: float, abs_tol: float, last: int
+) -> int:
+    """:func:`convergence_episode` of a curve given as its episodes and values, in order."""
     target = _tail_mean(values, last=last)
     band = max(rel_tol * target, abs_tol)
     settled_from = int(episodes[-1]) + 1
@@ -467,13 +481,19 @@ def convergence_episode_interval(
     """
     runs = step_sums.shape[0]
     sums = np.ascontiguousarray(step_sums, dtype=np.float64)
+    # Resamples per matrix product: few enough that OpenBLAS computes it on this thread.
+    block = max(1, _ONE_THREAD_PRODUCT // sums.size)
 
     def statistic(indices, axis=-1):
         indices = np.asarray(indices)
         flat = indices.reshape(-1, runs)
         offsets = flat + np.arange(flat.shape[0])[:, None] * runs
         counts = np.bincount(offsets.ravel(), minlength=flat.size).reshape(flat.shape)
-        curves = (counts @ sums) / (runs * rows_per_episode)
+        counts = counts.astype(np.float64)
+        totals = np.concatenate(
+            [counts[first : first + block] @ sums for first in range(0, len(counts), block)]
+        )
+        curves = totals / (runs * rows_per_episode)
         episodes = convergence_episodes(curves, rel_tol=rel_tol, abs_tol=abs_tol, last=last)
         return episodes.reshape(indices.shape[:-1]).astype(np.float64)
 
@@ -688,18 +708,29 @@ def _summarize_config(
     seed: int,
 ) -> tuple[dict[str, object], dict[str, np.ndarray] | None]:
     """One summary row (without the columns that need the baseline's row), and the per-run
-    excess (``run``, ``seed``, ``excess`` arrays) when the table has ``shortest_path``."""
+    excess (``run``, ``seed``, ``excess`` arrays) when the table has ``shortest_path``.
+
+    Every column comes from one aggregation of the configuration's rows per (run, episode)
+    (:func:`_run_episode_sums`), not from a pass of its own over them: at Table 1 that is one
+    group-by of 120 000 rows per configuration where there were about thirty. The sums are of
+    whole numbers, so each mean (sum / rows) is the same float as the mean over the rows that
+    :func:`learning_curve`, :func:`successful_runs` and :func:`run_excess` compute."""
     options = {"confidence": confidence, "resamples": resamples, "seed": seed}
-    curve = learning_curve(episodes)
-    runs = episodes["run"].n_unique()
-    successful = successful_runs(episodes)
-    performance = performance_index(curve, last=last)
-    final = _final_episode_rows(episodes, what=f"summarize: configuration {config!r}")
-    step_sums, robots = _step_sums(episodes)
+    sums = _run_episode_sums(episodes, config=config)
+    runs, robots = sums.steps.shape[0], sums.robots
+    episode_numbers, curve = sums.episodes.tolist(), sums.curve().tolist()
+    successful = int(sums.success[:, -1].sum())
+    performance = math.fsum(value - _tail_mean(curve, last=last) for value in curve)
     success_low, success_high = wilson_interval(successful, runs, confidence=confidence)
     convergence_low, convergence_high = convergence_episode_interval(
-        step_sums, robots, rel_tol=rel_tol, abs_tol=abs_tol, last=last, **options
+        sums.steps, robots, rel_tol=rel_tol, abs_tol=abs_tol, last=last, **options
     )
+    final_rows = runs * robots
+    walled = {"walled_runs": None, "walled_low": None, "walled_high": None}
+    if sums.walled is not None:
+        walled_count = int(sums.walled.sum())
+        low, high = wilson_interval(walled_count, runs, confidence=confidence)
+        walled = {"walled_runs": walled_count, "walled_low": low, "walled_high": high}
     row = {
         "config": config,
         "algorithm": algorithm,
@@ -707,15 +738,15 @@ def _summarize_config(
         "runs": runs,
         "successful_runs": successful,
         "success_rate": successful / runs,
-        "convergence_value": convergence_value(curve, last=last),
-        "convergence_episode": convergence_episode(
-            curve, rel_tol=rel_tol, abs_tol=abs_tol, last=last
+        "convergence_value": _tail_mean(curve, last=last),
+        "convergence_episode": _settled_from(
+            episode_numbers, curve, rel_tol=rel_tol, abs_tol=abs_tol, last=last
         ),
         "acceleration": None,
         "performance_index": performance,
         "sr_per_pi_x100": sr_per_pi_x100(successful, performance),
-        "eliminated_per_robot": final["eliminated"].cast(pl.Float64).mean(),
-        "final_steps": final["steps"].cast(pl.Float64).mean(),
+        "eliminated_per_robot": float(sums.final_eliminated) / final_rows,
+        "final_steps": float(sums.steps[:, -1].sum()) / final_rows,
         "success_low": success_low,
         "success_high": success_high,
         "convergence_episode_low": convergence_low,
@@ -723,16 +754,157 @@ def _summarize_config(
         "excess_steps": None,
         "excess_steps_low": None,
         "excess_steps_high": None,
-        **walled_runs(final, runs, confidence=confidence),
+        **walled,
     }
-    if "shortest_path" not in episodes.columns:
+    if sums.excess is None:
         return row, None
-    excess = run_excess(episodes, window=window)
-    values = excess["excess"].to_numpy()
+    if sums.seeds is None and "seed" in episodes.columns:  # a run of several seeds: by rows
+        excess = run_excess(episodes, window=window)
+        values, seeds = excess["excess"].to_numpy(), excess["seed"].to_numpy()
+    else:
+        inside = sums.episodes <= window
+        values = sums.excess[:, inside].sum(axis=1) / (robots * int(inside.sum()))
+        seeds = sums.seeds if sums.seeds is not None else sums.runs
     low, high = mean_interval(values, **options)
     row.update(excess_steps=float(values.mean()), excess_steps_low=low, excess_steps_high=high)
-    seeds = excess["seed"].to_numpy() if "seed" in excess.columns else excess["run"].to_numpy()
     return row, {"excess": values, "seed": seeds}
+
+
+@dataclass(frozen=True)
+class _RunEpisodeSums:
+    """One configuration's rows summed per (run, episode): ``(runs, K)`` arrays, runs and
+    episodes in increasing order."""
+
+    runs: np.ndarray
+    episodes: np.ndarray
+    robots: int
+    steps: np.ndarray
+    """Steps summed over each run's robots."""
+    success: np.ndarray
+    """Whether every robot reached the goal (a null counts as not)."""
+    final_eliminated: int
+    """``eliminated`` summed over the final episode's rows."""
+    excess: np.ndarray | None
+    """``steps - shortest_path`` summed over the robots; None without ``shortest_path``."""
+    seeds: np.ndarray | None
+    """Each run's seed; None without a ``seed`` column or where a run has several."""
+    walled: np.ndarray | None
+    """Per run, whether some robot is walled off in the final episode; None unless the final
+    episode's rows fill ``walled_off``."""
+
+    def curve(self) -> np.ndarray:
+        """``y_i``, the mean of ``steps`` over every (run, robot) row of each episode."""
+        return self.steps.sum(axis=0) / (self.steps.shape[0] * self.robots)
+
+
+def _run_episode_sums(episodes: pl.DataFrame, *, config: str) -> _RunEpisodeSums:
+    """:class:`_RunEpisodeSums` of one configuration's rows, after the checks the row-wise
+    functions make: every run ends at the same episode, and has the same robots in each."""
+    columns = episodes.columns
+    aggregations = [
+        pl.len().alias("rows"),
+        pl.col("steps").sum().alias("steps"),
+        pl.col("reached_goal").fill_null(False).all().alias("success"),
+        pl.col("eliminated").sum().alias("eliminated"),
+    ]
+    if "shortest_path" in columns:
+        aggregations.append((pl.col("steps") - pl.col("shortest_path")).sum().alias("excess"))
+    if "seed" in columns:
+        aggregations += [pl.col("seed").first(), pl.col("seed").n_unique().alias("seeds")]
+    if "walled_off" in columns:
+        aggregations += [
+            pl.col("walled_off").any().alias("walled"),
+            pl.col("walled_off").null_count().alias("walled_nulls"),
+        ]
+    if episodes.is_empty():
+        raise ValueError("successful_runs: the episodes table is empty")
+    sums = _sums_of_ordered_rows(episodes)
+    if sums is None:  # rows in another order: a group-by sorts them out
+        sums = episodes.group_by("run", "episode").agg(aggregations).sort("run", "episode")
+    run, episode = sums["run"].to_numpy(), sums["episode"].to_numpy()
+    # Runs that end early (the message of successful_runs, which judges the final episode).
+    starts = np.flatnonzero(np.r_[True, run[1:] != run[:-1]])
+    ends = episode[np.r_[starts[1:], len(run)] - 1]
+    final = int(ends.max())
+    short = np.flatnonzero(ends != final)
+    if len(short):
+        raise ValueError(
+            f"successful_runs: {len(short)} run(s) end before episode {final} (run "
+            f"{run[starts[short[0]]]} ends at episode {ends[short[0]]}); every run of a "
+            "configuration must have the same number of episodes"
+        )
+    n_runs = len(starts)
+    robots = sums["rows"].unique().to_list()
+    if len(robots) != 1 or sums.height % n_runs:
+        raise ValueError(
+            "summarize: every run must have the same robots in every episode (a rectangular "
+            "table of runs x episodes x robots)"
+        )
+
+    def grid(name: str) -> np.ndarray:
+        return sums[name].to_numpy().reshape(n_runs, -1)
+
+    seeds = None
+    if "seed" in columns and int(sums["seeds"].max()) == 1:
+        seed_grid = grid("seed")
+        if (seed_grid == seed_grid[:, :1]).all():
+            seeds = seed_grid[:, 0]
+    walled = None
+    if "walled_off" in columns and int(grid("walled_nulls")[:, -1].sum()) == 0:
+        walled = grid("walled")[:, -1]
+    return _RunEpisodeSums(
+        runs=run[starts],
+        episodes=episode[: sums.height // n_runs],
+        robots=int(robots[0]),
+        steps=grid("steps"),
+        success=grid("success"),
+        final_eliminated=int(grid("eliminated")[:, -1].sum()),
+        excess=grid("excess") if "shortest_path" in columns else None,
+        seeds=seeds,
+        walled=walled,
+    )
+
+
+def _sums_of_ordered_rows(episodes: pl.DataFrame) -> pl.DataFrame | None:
+    """The per-(run, episode) sums of :func:`_run_episode_sums` by reshaping, where the rows
+    come in blocks of one (run, episode) each, the same number of robots in every block, the
+    blocks in increasing (run, episode) order: as an experiment's table has them (sorted by run
+    and episode, robots in their order). None for any other order."""
+    run, episode = episodes["run"].to_numpy(), episodes["episode"].to_numpy()
+    boundaries = np.flatnonzero((run[1:] != run[:-1]) | (episode[1:] != episode[:-1])) + 1
+    robots = int(boundaries[0]) if len(boundaries) else len(run)
+    if len(run) % robots or not np.array_equal(boundaries, np.arange(robots, len(run), robots)):
+        return None
+    first_run, first_episode = run[::robots], episode[::robots]
+    ordered = (first_run[1:] > first_run[:-1]) | (
+        (first_run[1:] == first_run[:-1]) & (first_episode[1:] > first_episode[:-1])
+    )
+    if not ordered.all():
+        return None
+
+    def blocks(values: pl.Series | pl.Expr) -> np.ndarray:
+        return episodes.select(values).to_series().to_numpy().reshape(-1, robots)
+
+    steps = blocks(pl.col("steps"))
+    columns = {
+        "run": first_run,
+        "episode": first_episode,
+        "rows": np.full(len(first_run), robots, dtype=np.uint32),
+        "steps": steps.sum(axis=1),
+        "success": blocks(pl.col("reached_goal").fill_null(False)).all(axis=1),
+        "eliminated": blocks(pl.col("eliminated")).sum(axis=1),
+    }
+    names = episodes.columns
+    if "shortest_path" in names:
+        columns["excess"] = (steps - blocks(pl.col("shortest_path"))).sum(axis=1)
+    if "seed" in names:
+        seeds = blocks(pl.col("seed"))
+        columns["seed"] = seeds[:, 0]
+        columns["seeds"] = np.where((seeds == seeds[:, :1]).all(axis=1), 1, 2)
+    if "walled_off" in names:
+        columns["walled"] = blocks(pl.col("walled_off").fill_null(False)).any(axis=1)
+        columns["walled_nulls"] = blocks(pl.col("walled_off").is_null()).sum(axis=1)
+    return pl.DataFrame(columns)
 
 
 def walled_runs(final: pl.DataFrame, runs: int, *, confidence: float = CONFIDENCE) -> dict:

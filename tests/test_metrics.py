@@ -19,6 +19,7 @@ from ose_marl.metrics import (
     convergence_value,
     learning_curve,
     performance_index,
+    run_excess,
     sr_per_pi_x100,
     success_rate,
     successful_runs,
@@ -480,6 +481,67 @@ def test_configurations_are_split_into_slices_when_contiguous_and_partitioned_ot
     mixed = pl.DataFrame({"config": ["a", "b", "a", "c", "b"], "x": [0, 1, 2, 3, 4]})
     parts = _split_by_config(mixed)
     assert {k: v["x"].to_list() for k, v in parts.items()} == {"a": [0, 2], "b": [1, 4], "c": [3]}
+
+
+def _messy_table() -> pl.DataFrame:
+    """Two configurations of 5 runs x 9 episodes x 3 robots: failed robots, a null
+    reached_goal, eliminations, and walled_off filled on the final episode."""
+    rng = np.random.default_rng(11)
+    parts = []
+    for label, start in (("Q(lambda)", None), ("OSE-Q(lambda) p=3", 3)):
+        steps = rng.integers(6, 40, size=(5, 9, 3))
+        steps[1, -1, 2] = 500  # a robot that failed in the final episode: run 1 fails
+        frame = config_frame(
+            label, "q_lambda", start, steps.tolist(), shortest_path=[5, 6, 7],
+            eliminated=rng.integers(0, 4, size=(5, 9, 3)).tolist(), baseline="Q(lambda)",
+        )  # fmt: skip
+        final = pl.col("episode") == 9
+        parts.append(
+            frame.with_columns(
+                reached_goal=pl.when((pl.col("run") == 3) & (pl.col("robot") == "robot_0") & final)
+                .then(None)
+                .otherwise(pl.col("reached_goal")),
+                walled_off=pl.when(final).then(
+                    (pl.col("run") == 2) & (pl.col("robot") == "robot_1")
+                ),
+            )
+        )
+    return pl.concat(parts)
+
+
+def test_each_summary_column_is_what_the_row_wise_functions_give() -> None:
+    # The summary sums each configuration's rows per (run, episode) once; its columns must be
+    # the per-row definitions of the functions it replaced, to the last bit.
+    table = _messy_table()
+    summary = {row["config"]: row for row in summarize(table, last=3, window=4).to_dicts()}
+    for label, rows in table.partition_by("config", as_dict=True).items():
+        row, rows = summary[label[0]], rows.drop("config")
+        curve = learning_curve(rows)
+        assert row["convergence_value"] == convergence_value(curve, last=3)
+        assert row["convergence_episode"] == convergence_episode(curve, last=3)
+        assert row["performance_index"] == performance_index(curve, last=3)
+        assert row["successful_runs"] == successful_runs(rows)
+        final = rows.filter(pl.col("episode") == 9)
+        assert row["eliminated_per_robot"] == final["eliminated"].cast(pl.Float64).mean()
+        assert row["final_steps"] == final["steps"].cast(pl.Float64).mean()
+        assert row["excess_steps"] == float(run_excess(rows, window=4)["excess"].mean())
+        assert row["walled_runs"] == 1  # run 2's robot_1
+    # By hand: run 1 failed (500 steps) and run 3 has a null, which counts as not reached.
+    assert summary["Q(lambda)"]["successful_runs"] == 3
+
+
+def test_the_summary_of_rows_out_of_order_is_the_summary_of_the_ordered_rows() -> None:
+    # An experiment's rows come sorted by run and episode (summed by reshaping); any other
+    # order takes a group-by: both must give the same summary.
+    table = _messy_table()
+    ordered = summarize(table, last=3, window=4)
+    for seed in (1, 2):
+        shuffled = table.sample(fraction=1.0, shuffle=True, seed=seed)
+        assert summarize(shuffled, last=3, window=4).equals(ordered)
+    reversed_robots = table.sort(
+        "config", "run", "episode", "robot", descending=[False] * 3 + [True]
+    )
+    assert summarize(reversed_robots, last=3, window=4).equals(ordered)
 
 
 def test_summary_does_not_depend_on_the_order_of_the_rows() -> None:
