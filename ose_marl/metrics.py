@@ -599,7 +599,7 @@ def summarize(
     }
     rows, excess = [], {}
     columns = list(dict.fromkeys((*needed, *optional)))
-    parts = _split_by_config(episodes.select(columns))
+    parts = split_by_config(episodes.select(columns))
     for config in sorted(parts):
         frame = parts[config]
         algorithms = frame["algorithm"].unique().to_list()
@@ -636,7 +636,7 @@ def summarize(
     return pl.DataFrame(rows, schema=SUMMARY_SCHEMA)
 
 
-def _split_by_config(episodes: pl.DataFrame) -> dict[str, pl.DataFrame]:
+def split_by_config(episodes: pl.DataFrame) -> dict[str, pl.DataFrame]:
     """config -> its rows, split once (filtering per configuration would scan the whole table for
     each). Where every configuration's rows are contiguous, as in an experiment's table, the parts
     are slices, which share the table's memory; a partition would copy it (400 MB at Table 1's

@@ -19,7 +19,12 @@ import polars as pl
 
 from ose_marl.config import ALGORITHMS, TrainConfig
 from ose_marl.io import write_atomic_bytes
-from ose_marl.metrics import convergence_episode, learning_curve, require_columns
+from ose_marl.metrics import (
+    convergence_episode,
+    learning_curve,
+    require_columns,
+    split_by_config,
+)
 from ose_marl.paper import PAPER_EPISODES, PAPER_RUNS, PAPER_TABLE1
 from ose_marl.tables import SUMMARY_SCHEMA
 
@@ -291,12 +296,13 @@ def plot_figure6(
     )
     from matplotlib.figure import Figure
 
+    curves = _curves_by_variant(episodes)
     figure = Figure(figsize=(12, 8), dpi=dpi, layout="constrained")
     axes = figure.subplots(2, 2, sharex=True, sharey=True, squeeze=False)
     for (row, column), (algorithm, starts) in FIGURE6_PANELS.items():
         _draw_panel(
             axes[row][column],
-            episodes.filter(pl.col("algorithm") == algorithm),
+            curves,
             algorithm=algorithm,
             starts=starts,
             rel_tol=rel_tol,
@@ -367,9 +373,29 @@ def plot_delta(
     return save_png(figure, path, dpi=dpi)
 
 
+def _curves_by_variant(
+    episodes: pl.DataFrame,
+) -> dict[tuple[str, int | None], dict[str, pl.DataFrame]]:
+    """(algorithm, elimination start) -> config -> its :func:`ose_marl.metrics.learning_curve`,
+    each configuration's rows taken once (a slice of the table where they are contiguous, as
+    in an experiment's), where a filter of the whole table per panel, curve and configuration
+    scanned its 1.7 million rows forty times at Table 1."""
+    found: dict[tuple[str, int | None], dict[str, pl.DataFrame]] = {}
+    for config, rows in split_by_config(episodes).items():
+        variants = rows.select("algorithm", "elimination_start").unique(maintain_order=True)
+        for algorithm, start in variants.iter_rows():
+            if variants.height > 1:  # a configuration of several variants: each drawn apart
+                rows = rows.filter(
+                    (pl.col("algorithm") == algorithm)
+                    & pl.col("elimination_start").eq_missing(start)
+                )
+            found.setdefault((algorithm, start), {})[config] = learning_curve(rows)
+    return found
+
+
 def _draw_panel(
     axes: Axes,
-    episodes: pl.DataFrame,
+    curves: dict[tuple[str, int | None], dict[str, pl.DataFrame]],
     *,
     algorithm: str,
     starts: tuple[int, ...],
@@ -389,20 +415,14 @@ def _draw_panel(
     axes.set_yticks(STEP_TICKS, [str(tick) for tick in STEP_TICKS])
     axes.yaxis.set_minor_formatter(NullFormatter())
     axes.set_ylabel("steps per episode (log scale)")
-    curves = [(None, BASELINE_COLOUR), *zip(starts, VARIANT_COLOURS, strict=False)]
+    drawn_curves = [(None, BASELINE_COLOUR), *zip(starts, VARIANT_COLOURS, strict=False)]
     drawn = 0
-    for start, colour in curves:
-        selected = episodes.filter(
-            pl.col("elimination_start").is_null()
-            if start is None
-            else pl.col("elimination_start") == start
-        )
-        if selected.is_empty():
-            continue
-        for config in sorted(selected["config"].unique().to_list()):
+    for start, colour in drawn_curves:
+        by_config = curves.get((algorithm, start), {})
+        for config in sorted(by_config):
             _draw_curve(
                 axes,
-                selected.filter(pl.col("config") == config),
+                by_config[config],
                 label=greek(config),
                 colour=colour,
                 rel_tol=rel_tol,
@@ -419,7 +439,7 @@ def _draw_panel(
 
 def _draw_curve(
     axes: Axes,
-    episodes: pl.DataFrame,
+    curve: pl.DataFrame,
     *,
     label: str,
     colour: str,
@@ -427,7 +447,6 @@ def _draw_curve(
     abs_tol: float,
     last: int,
 ) -> None:
-    curve = learning_curve(episodes)
     x = curve["episode"].to_numpy()
     settled = convergence_episode(curve, rel_tol=rel_tol, abs_tol=abs_tol, last=last)
     final = int(x[-1])

@@ -467,10 +467,10 @@ def test_no_difference_without_matching_seeds() -> None:
 
 
 def test_configurations_are_split_into_slices_when_contiguous_and_partitioned_otherwise() -> None:
-    from ose_marl.metrics import _split_by_config
+    from ose_marl.metrics import split_by_config
 
     contiguous = pl.DataFrame({"config": ["a", "a", "b", "b", "b", "c"], "x": [0, 1, 2, 3, 4, 5]})
-    parts = _split_by_config(contiguous)
+    parts = split_by_config(contiguous)
     assert list(parts) == ["a", "b", "c"]
     assert {k: v["x"].to_list() for k, v in parts.items()} == {
         "a": [0, 1],
@@ -479,7 +479,7 @@ def test_configurations_are_split_into_slices_when_contiguous_and_partitioned_ot
     }
 
     mixed = pl.DataFrame({"config": ["a", "b", "a", "c", "b"], "x": [0, 1, 2, 3, 4]})
-    parts = _split_by_config(mixed)
+    parts = split_by_config(mixed)
     assert {k: v["x"].to_list() for k, v in parts.items()} == {"a": [0, 2], "b": [1, 4], "c": [3]}
 
 
