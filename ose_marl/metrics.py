@@ -801,26 +801,9 @@ def _run_episode_sums(episodes: pl.DataFrame, *, config: str) -> _RunEpisodeSums
     """:class:`_RunEpisodeSums` of one configuration's rows, after the checks the row-wise
     functions make: every run ends at the same episode, and has the same robots in each."""
     columns = episodes.columns
-    aggregations = [
-        pl.len().alias("rows"),
-        pl.col("steps").sum().alias("steps"),
-        pl.col("reached_goal").fill_null(False).all().alias("success"),
-        pl.col("eliminated").sum().alias("eliminated"),
-    ]
-    if "shortest_path" in columns:
-        aggregations.append((pl.col("steps") - pl.col("shortest_path")).sum().alias("excess"))
-    if "seed" in columns:
-        aggregations += [pl.col("seed").first(), pl.col("seed").n_unique().alias("seeds")]
-    if "walled_off" in columns:
-        aggregations += [
-            pl.col("walled_off").any().alias("walled"),
-            pl.col("walled_off").null_count().alias("walled_nulls"),
-        ]
     if episodes.is_empty():
         raise ValueError("successful_runs: the episodes table is empty")
-    sums = _sums_of_ordered_rows(episodes)
-    if sums is None:  # rows in another order: a group-by sorts them out
-        sums = episodes.group_by("run", "episode").agg(aggregations).sort("run", "episode")
+    sums = run_episode_sums(episodes)
     run, episode = sums["run"].to_numpy(), sums["episode"].to_numpy()
     # Runs that end early (the message of successful_runs, which judges the final episode).
     starts = np.flatnonzero(np.r_[True, run[1:] != run[:-1]])
@@ -865,11 +848,45 @@ def _run_episode_sums(episodes: pl.DataFrame, *, config: str) -> _RunEpisodeSums
     )
 
 
+def run_episode_sums(episodes: pl.DataFrame) -> pl.DataFrame:
+    """One configuration's rows summed per (run, episode), sorted by run and episode: ``rows``
+    (robots), ``steps`` and, where the table has their columns, ``success`` (every robot
+    reached the goal; a null counts as not), ``eliminated``, ``excess`` (``steps -
+    shortest_path``), ``seed`` (the first) with ``seeds`` (how many differ), ``walled`` (some
+    robot walled off) with ``walled_nulls``.
+
+    The summary and Figure 6 start from these sums instead of passes of their own over the
+    rows. Where the rows come as an experiment writes them, the sums are a reshape
+    (:func:`_sums_of_ordered_rows`), else a group-by; the values are the same.
+    """
+    sums = _sums_of_ordered_rows(episodes)
+    if sums is not None:
+        return sums
+    columns = episodes.columns
+    aggregations = [pl.len().alias("rows"), pl.col("steps").sum().alias("steps")]
+    if "reached_goal" in columns:
+        aggregations.append(pl.col("reached_goal").fill_null(False).all().alias("success"))
+    if "eliminated" in columns:
+        aggregations.append(pl.col("eliminated").sum().alias("eliminated"))
+    if "shortest_path" in columns:
+        aggregations.append((pl.col("steps") - pl.col("shortest_path")).sum().alias("excess"))
+    if "seed" in columns:
+        aggregations += [pl.col("seed").first(), pl.col("seed").n_unique().alias("seeds")]
+    if "walled_off" in columns:
+        aggregations += [
+            pl.col("walled_off").any().alias("walled"),
+            pl.col("walled_off").null_count().alias("walled_nulls"),
+        ]
+    return episodes.group_by("run", "episode").agg(aggregations).sort("run", "episode")
+
+
 def _sums_of_ordered_rows(episodes: pl.DataFrame) -> pl.DataFrame | None:
-    """The per-(run, episode) sums of :func:`_run_episode_sums` by reshaping, where the rows
-    come in blocks of one (run, episode) each, the same number of robots in every block, the
-    blocks in increasing (run, episode) order: as an experiment's table has them (sorted by run
-    and episode, robots in their order). None for any other order."""
+    """:func:`run_episode_sums` by reshaping, where the rows come in blocks of one (run,
+    episode) each, the same number of robots in every block, the blocks in increasing (run,
+    episode) order: as an experiment's table has them (sorted by run and episode, robots in
+    their order). None for any other order."""
+    if episodes.is_empty():
+        return None
     run, episode = episodes["run"].to_numpy(), episodes["episode"].to_numpy()
     boundaries = np.flatnonzero((run[1:] != run[:-1]) | (episode[1:] != episode[:-1])) + 1
     robots = int(boundaries[0]) if len(boundaries) else len(run)
@@ -891,10 +908,12 @@ def _sums_of_ordered_rows(episodes: pl.DataFrame) -> pl.DataFrame | None:
         "episode": first_episode,
         "rows": np.full(len(first_run), robots, dtype=np.uint32),
         "steps": steps.sum(axis=1),
-        "success": blocks(pl.col("reached_goal").fill_null(False)).all(axis=1),
-        "eliminated": blocks(pl.col("eliminated")).sum(axis=1),
     }
     names = episodes.columns
+    if "reached_goal" in names:
+        columns["success"] = blocks(pl.col("reached_goal").fill_null(False)).all(axis=1)
+    if "eliminated" in names:
+        columns["eliminated"] = blocks(pl.col("eliminated")).sum(axis=1)
     if "shortest_path" in names:
         columns["excess"] = (steps - blocks(pl.col("shortest_path"))).sum(axis=1)
     if "seed" in names:

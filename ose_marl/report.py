@@ -21,8 +21,8 @@ from ose_marl.config import ALGORITHMS, TrainConfig
 from ose_marl.io import write_atomic_bytes
 from ose_marl.metrics import (
     convergence_episode,
-    learning_curve,
     require_columns,
+    run_episode_sums,
     split_by_config,
 )
 from ose_marl.paper import PAPER_EPISODES, PAPER_RUNS, PAPER_TABLE1
@@ -389,8 +389,26 @@ def _curves_by_variant(
                     (pl.col("algorithm") == algorithm)
                     & pl.col("elimination_start").eq_missing(start)
                 )
-            found.setdefault((algorithm, start), {})[config] = learning_curve(rows)
+            found.setdefault((algorithm, start), {})[config] = _drawn_curve(rows)
     return found
+
+
+def _drawn_curve(rows: pl.DataFrame) -> pl.DataFrame:
+    """The columns of :func:`ose_marl.metrics.learning_curve` that Figure 6 draws (``episode,
+    mean_steps, q25_steps, q75_steps``), the same values, from the per-(run, episode) sums:
+    a reshape of an experiment's rows, where the curve's three group-bys took a tenth of the
+    figure's time."""
+    sums = run_episode_sums(rows.select("run", "episode", "steps"))
+    return (
+        sums.group_by("episode")
+        .agg(
+            # y_i over (run, robot) rows, as learning_curve: the sums of whole numbers are exact.
+            mean_steps=pl.col("steps").sum() / pl.col("rows").sum(),
+            q25_steps=(pl.col("steps") / pl.col("rows")).quantile(0.25, interpolation="linear"),
+            q75_steps=(pl.col("steps") / pl.col("rows")).quantile(0.75, interpolation="linear"),
+        )
+        .sort("episode")
+    )
 
 
 def _draw_panel(
