@@ -10,13 +10,22 @@ figure of merit is (b) / (a), wall time, reported for the best pair and as the m
 ratios. CPU time (this process or the child, all threads) is printed beside it: on a busy
 machine it says how much work each side did when wall times say little.
 
+``--phases`` instead runs (b) once with a timer around each phase of the command (the
+interpreter and its imports, the kernel, the per-configuration frames and files, the summary,
+the tables' files, Table 1's markdown, the two figures) and prints each phase's CPU and wall
+seconds: where the time outside the kernel goes. A phase whose function this version of the
+code does not have is left out.
+
     python benchmarks/bench_protocol.py              # 400 runs, as the paper
+    python benchmarks/bench_protocol.py --phases     # where table1's time goes, 400 runs
     python benchmarks/bench_protocol.py --smoke      # 4 runs, to keep the script working (CI)
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import json
 import os
 import resource
 import shutil
@@ -29,9 +38,8 @@ from pathlib import Path
 
 from machine import describe_machine
 
-from ose_marl.config import TrainConfig
-from ose_marl.engine import run_batch
-from ose_marl.paper import paper_protocol
+# ose_marl is imported where it is used: the --timed-child process counts its imports as the
+# command's own.
 
 
 def cpu_seconds(who: int) -> float:
@@ -41,6 +49,10 @@ def cpu_seconds(who: int) -> float:
 
 def kernel_alone(runs: int, workers: int) -> tuple[float, float, int]:
     """Wall and CPU seconds of the 14 configurations' runs, and their robot-steps."""
+    from ose_marl.config import TrainConfig
+    from ose_marl.engine import run_batch
+    from ose_marl.paper import paper_protocol
+
     wall, cpu = time.perf_counter(), cpu_seconds(resource.RUSAGE_SELF)
     steps = 0
     for config in paper_protocol(TrainConfig()):
@@ -58,14 +70,115 @@ def end_to_end(runs: int, workers: int, out: Path) -> tuple[float, float]:
     return time.perf_counter() - wall, cpu_seconds(resource.RUSAGE_CHILDREN) - cpu
 
 
+#: The phases of ``ose-marl table1``: (module, attribute or Class.method, phase). The kernel's
+#: time is inside the tasks', and both inside the experiment's; the report holds the figures.
+PHASES = (
+    ("ose_marl.engine", "run_batch", "kernel (engine.run_batch)"),
+    ("ose_marl.experiment", "_config_frame", "per-configuration frames"),
+    ("ose_marl.folder", "ExperimentFolder.save_config", "per-configuration files"),
+    ("ose_marl.experiment", "summarize", "summary (intervals included)"),
+    ("ose_marl.folder", "ExperimentFolder.save_tables", "episodes and summary files"),
+    ("ose_marl.report", "table1_markdown", "table1.md"),
+    ("ose_marl.report", "plot_figure6", "figure6.png"),
+    ("ose_marl.report", "plot_delta", "delta.png"),
+    ("ose_marl.studies.runner", "run_experiment", "the whole experiment"),
+    ("ose_marl.studies.paper", "Table1.report", "the whole report"),
+)
+
+
+def timed_phases(command: list[str]) -> None:
+    """Run the CLI ``command`` in this (fresh) process with a timer around each phase of
+    :data:`PHASES`; print one JSON object: phase -> [CPU seconds, wall seconds, calls]."""
+    began = time.perf_counter()
+    from ose_marl.cli import main as cli_main
+
+    found: dict[str, list[float]] = {
+        "interpreter and CLI imports": [cpu_seconds(resource.RUSAGE_SELF), 0.0, 1]
+    }
+    found["interpreter and CLI imports"][1] = time.perf_counter() - began
+
+    def wrap(owner, name: str, phase: str) -> None:
+        original = getattr(owner, name)
+
+        def timed(*args, **kwargs):
+            cpu, wall = cpu_seconds(resource.RUSAGE_SELF), time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                totals = found.setdefault(phase, [0.0, 0.0, 0])
+                totals[0] += cpu_seconds(resource.RUSAGE_SELF) - cpu
+                totals[1] += time.perf_counter() - wall
+                totals[2] += 1
+
+        setattr(owner, name, timed)
+
+    for module_name, attribute, phase in PHASES:
+        try:
+            owner = importlib.import_module(module_name)
+        except ImportError:
+            continue
+        *classes, name = attribute.split(".")
+        for class_name in classes:
+            owner = getattr(owner, class_name, None)
+        if owner is not None and hasattr(owner, name):
+            wrap(owner, name, phase)
+    with open(os.devnull, "w") as quiet:
+        stdout, sys.stdout = sys.stdout, quiet
+        try:
+            status = cli_main(command)
+        finally:
+            sys.stdout = stdout
+    # CPU from the interpreter's start; wall from this script's first line (the interpreter's
+    # own start, some 20 ms, is not seen from inside).
+    found["the whole command"] = [cpu_seconds(resource.RUSAGE_SELF), time.perf_counter() - began, 1]
+    print(json.dumps({"status": status, "phases": found}))
+
+
+def phases(runs: int, workers: int, out: Path) -> None:
+    """Print the phases of ``ose-marl table1`` (:func:`timed_phases` in a fresh process)."""
+    command = ["table1", "--runs", str(runs), "--workers", str(workers), "--out", str(out)]
+    completed = subprocess.run(
+        [sys.executable, __file__, "--timed-child", json.dumps([*command, "--force"])],
+        check=True, capture_output=True, text=True, env={**os.environ, "CI": "true"},
+    )  # fmt: skip
+    report = json.loads(completed.stdout.splitlines()[-1])
+    print(f"machine: {describe_machine()}; load average {os.getloadavg()[0]:.1f} at the end")
+    print(f"ose-marl table1 --runs {runs} --workers {workers}, phase by phase (exit status "
+          f"{report['status']}):")  # fmt: skip
+    print(f"  {'phase':34} {'CPU s':>7} {'wall s':>7} {'calls':>5}")
+    items = report["phases"]
+    for phase in ["interpreter and CLI imports", *(p for _, _, p in PHASES), "the whole command"]:
+        if phase in items:
+            cpu, wall, calls = items[phase]
+            print(f"  {phase:34} {cpu:7.2f} {wall:7.2f} {calls:5d}")
+    whole, kernel = items["the whole command"], items.get("kernel (engine.run_batch)")
+    if kernel:
+        print(f"  outside the kernel: {whole[0] - kernel[0]:.2f} s CPU, "
+              f"{whole[1] - kernel[1]:.2f} s wall")  # fmt: skip
+
+
 def main() -> None:
+    if sys.argv[1:2] == ["--timed-child"]:
+        timed_phases(json.loads(sys.argv[2]))
+        return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=400)
     parser.add_argument("--workers", type=int, default=os.cpu_count())
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--smoke", action="store_true", help="4 runs, one repeat (CI)")
+    parser.add_argument("--phases", action="store_true", help="table1 phase by phase, once")
     args = parser.parse_args()
     runs, repeats = (4, 1) if args.smoke else (args.runs, args.repeats)
+    if args.phases:
+        out = Path(tempfile.mkdtemp(prefix="bench-protocol-"))
+        try:
+            phases(runs, args.workers, out / "table1")
+        finally:
+            shutil.rmtree(out, ignore_errors=True)
+        return
+
+    from ose_marl.config import TrainConfig
+    from ose_marl.engine import run_batch
 
     run_batch(TrainConfig(episodes=2), [0], threads=args.workers)  # load the kernel once
     out = Path(tempfile.mkdtemp(prefix="bench-protocol-"))
