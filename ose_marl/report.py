@@ -376,28 +376,29 @@ def plot_delta(
 def _curves_by_variant(
     episodes: pl.DataFrame,
 ) -> dict[tuple[str, int | None], dict[str, pl.DataFrame]]:
-    """(algorithm, elimination start) -> config -> its :func:`ose_marl.metrics.learning_curve`,
-    each configuration's rows taken once (a slice of the table where they are contiguous, as
-    in an experiment's), where a filter of the whole table per panel, curve and configuration
-    scanned its 1.7 million rows forty times at Table 1."""
+    """(algorithm, elimination start) -> config -> its curve (:func:`_drawn_curve`), each
+    configuration's rows taken once (a slice of the table where they are contiguous, as in an
+    experiment's), where a filter of the whole table per panel, curve and configuration
+    scanned Table 1's 1.7 million rows forty times."""
     found: dict[tuple[str, int | None], dict[str, pl.DataFrame]] = {}
     for config, rows in split_by_config(episodes).items():
         variants = rows.select("algorithm", "elimination_start").unique(maintain_order=True)
         for algorithm, start in variants.iter_rows():
+            variant = rows
             if variants.height > 1:  # a configuration of several variants: each drawn apart
-                rows = rows.filter(
+                variant = rows.filter(
                     (pl.col("algorithm") == algorithm)
                     & pl.col("elimination_start").eq_missing(start)
                 )
-            found.setdefault((algorithm, start), {})[config] = _drawn_curve(rows)
+            found.setdefault((algorithm, start), {})[config] = _drawn_curve(variant)
     return found
 
 
 def _drawn_curve(rows: pl.DataFrame) -> pl.DataFrame:
     """The columns of :func:`ose_marl.metrics.learning_curve` that Figure 6 draws (``episode,
-    mean_steps, q25_steps, q75_steps``), the same values, from the per-(run, episode) sums:
-    a reshape of an experiment's rows, where the curve's three group-bys took a tenth of the
-    figure's time."""
+    mean_steps, q25_steps, q75_steps``), the same values, from the per-(run, episode) sums
+    (:func:`ose_marl.metrics.run_episode_sums`, a reshape of an experiment's rows) and one
+    small group-by, where learning_curve makes three of all the rows."""
     sums = run_episode_sums(rows.select("run", "episode", "steps"))
     return (
         sums.group_by("episode")

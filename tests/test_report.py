@@ -178,3 +178,37 @@ def test_delta_figure_is_a_png_of_the_variants(tmp_path) -> None:
     width, height = png_size(path.read_bytes())
     assert width == 9 * 150 and height == int((1.6 + 0.35 * 2) * 150)
     assert plot_delta(summary, tmp_path / "again.png").read_bytes() == path.read_bytes()
+
+
+def test_figure6_draws_the_learning_curves_to_the_last_bit() -> None:
+    # Figure 6 takes its curves from the per-(run, episode) sums, not from learning_curve: the
+    # values must be learning_curve's exactly (rows in an experiment's order or shuffled), or
+    # the PNG would change.
+    from synthetic_episodes import config_frame
+
+    from ose_marl.metrics import learning_curve
+    from ose_marl.report import _curves_by_variant
+
+    rng = np.random.default_rng(5)
+    base = config_frame("Q(lambda)", "q_lambda", None, rng.integers(5, 90, (7, 6, 3)).tolist())
+    ose = config_frame("OSE-Q(lambda) p=1", "q_lambda", 1, rng.integers(5, 90, (7, 6, 3)).tolist())
+    # One label over two variants (a hand-made table): each variant is drawn from its own rows.
+    mixed = config_frame("mixed", "sarsa_lambda", None, rng.integers(5, 90, (4, 6, 3)).tolist())
+    mixed = mixed.with_columns(
+        elimination_start=pl.when(pl.col("run") >= 2).then(3).otherwise(None).cast(pl.Int64)
+    )
+    table = pl.concat([base, ose.sample(fraction=1.0, shuffle=True, seed=1), mixed])
+    curves = _curves_by_variant(table)
+    assert sorted(curves, key=str) == sorted(
+        [("q_lambda", None), ("q_lambda", 1), ("sarsa_lambda", None), ("sarsa_lambda", 3)], key=str
+    )
+    columns = ["episode", "mean_steps", "q25_steps", "q75_steps"]
+    for (algorithm, start), by_config in curves.items():
+        for config, curve in by_config.items():
+            rows = table.filter(
+                (pl.col("config") == config)
+                & (pl.col("algorithm") == algorithm)
+                & pl.col("elimination_start").eq_missing(start)
+            )
+            assert curve.select(columns).equals(learning_curve(rows.drop("config")).select(columns))
+    assert curves[("sarsa_lambda", 3)]["mixed"]["episode"].to_list() == [1, 2, 3, 4, 5, 6]
