@@ -716,7 +716,7 @@ def _summarize_config(
     whole numbers, so each mean (sum / rows) is the same float as the mean over the rows that
     :func:`learning_curve`, :func:`successful_runs` and :func:`run_excess` compute."""
     options = {"confidence": confidence, "resamples": resamples, "seed": seed}
-    sums = _run_episode_sums(episodes, config=config)
+    sums = _run_episode_sums(episodes)
     runs, robots = sums.steps.shape[0], sums.robots
     episode_numbers, curve = sums.episodes.tolist(), sums.curve().tolist()
     successful = int(sums.success[:, -1].sum())
@@ -797,7 +797,7 @@ class _RunEpisodeSums:
         return self.steps.sum(axis=0) / (self.steps.shape[0] * self.robots)
 
 
-def _run_episode_sums(episodes: pl.DataFrame, *, config: str) -> _RunEpisodeSums:
+def _run_episode_sums(episodes: pl.DataFrame) -> _RunEpisodeSums:
     """:class:`_RunEpisodeSums` of one configuration's rows, after the checks the row-wise
     functions make: every run ends at the same episode, and has the same robots in each."""
     columns = episodes.columns
