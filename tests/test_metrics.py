@@ -19,6 +19,7 @@ from ose_marl.metrics import (
     convergence_value,
     learning_curve,
     performance_index,
+    run_excess,
     sr_per_pi_x100,
     success_rate,
     successful_runs,
@@ -327,6 +328,79 @@ def test_wilson_interval_matches_the_formula() -> None:
     assert wilson_interval(10, 10)[1] == pytest.approx(1.0)
 
 
+def test_wilson_interval_is_scipys_to_the_last_bit() -> None:
+    # wilson_interval writes out binomtest's formula (to spare the summary scipy.stats' import):
+    # the bounds must be the same floats, or table1.md's brackets would change.
+    from scipy import stats
+
+    for trials in (1, 2, 3, 10, 37, 400):
+        for successes in sorted({0, 1, trials // 3, trials // 2, trials - 1, trials}):
+            for confidence in (0.5, 0.9, 0.95, 0.99, 0.123):
+                scipys = stats.binomtest(successes, trials).proportion_ci(
+                    confidence, method="wilson"
+                )
+                assert wilson_interval(successes, trials, confidence=confidence) == (
+                    float(scipys.low),
+                    float(scipys.high),
+                ), (successes, trials, confidence)
+
+
+def test_wilson_interval_refuses_impossible_counts() -> None:
+    with pytest.raises(ValueError, match="3 successes in 2 trials"):
+        wilson_interval(3, 2)
+    with pytest.raises(ValueError, match="0 successes in 0 trials"):
+        wilson_interval(0, 0)
+
+
+def _mean_difference(x, y, axis=-1):
+    return np.mean(x - y, axis=axis)
+
+
+@pytest.mark.parametrize("batch", [None, 7, 500])
+def test_the_bootstrap_is_scipys_percentile_bootstrap_bit_for_bit(batch) -> None:
+    # bootstrap_bounds replays scipy.stats.bootstrap(method="percentile") without its import:
+    # the same draws and the same quantile, so every interval of every result stays the same.
+    from scipy import stats
+
+    from ose_marl.metrics import bootstrap_bounds
+
+    data = np.random.default_rng(4)
+    x, y = data.normal(10, 3, 37), data.normal(9, 3, 37)
+    curves = data.normal(size=(37, 6)).astype(np.float32)
+
+    def mean_curves(indices, axis=-1):  # a vector statistic in float32, as recordings have
+        return np.moveaxis(curves[np.asarray(indices)].mean(axis=-2), -1, 0)
+
+    cases = [
+        ((np.round(x),), np.mean, False),
+        ((x, y), _mean_difference, True),
+        ((np.arange(37),), mean_curves, False),
+    ]
+    for samples, statistic, paired in cases:
+        for resamples, confidence, seed in ((1999, 0.9, 2014), (301, 0.95, 7)):
+            scipys = stats.bootstrap(
+                samples, statistic, n_resamples=resamples, batch=batch, vectorized=True,
+                paired=paired, confidence_level=confidence, method="percentile",
+                rng=np.random.default_rng(seed),
+            ).confidence_interval  # fmt: skip
+            ours = bootstrap_bounds(
+                samples, statistic, confidence=confidence, resamples=resamples, paired=paired,
+                rng=np.random.default_rng(seed), batch=batch,
+            )  # fmt: skip
+            for mine, theirs in zip(ours, (scipys.low, scipys.high), strict=True):
+                assert np.asarray(mine).dtype == np.asarray(theirs).dtype
+                assert np.array_equal(mine, theirs), (statistic, resamples, confidence)
+
+
+def test_the_bootstrap_interval_of_two_values_is_their_range() -> None:
+    # Resamples of (1, 3) have means 1, 2 or 3 (a quarter, a half, a quarter): the 90%
+    # percentile interval runs from the 5% to the 95% quantile, 1 and 3.
+    from ose_marl.metrics import bootstrap_interval
+
+    assert bootstrap_interval((np.array([1.0, 3.0]),), np.mean) == (1.0, 3.0)
+    assert bootstrap_interval((np.array([1.0]),), np.mean) == (None, None)
+
+
 def test_vectorised_convergence_episodes_equal_the_scalar_definition() -> None:
     rng = np.random.default_rng(3)
     curves = np.maximum(1.0, 400 * np.exp(-np.arange(40) / 6)[None, :] + rng.normal(0, 2, (50, 40)))
@@ -393,10 +467,10 @@ def test_no_difference_without_matching_seeds() -> None:
 
 
 def test_configurations_are_split_into_slices_when_contiguous_and_partitioned_otherwise() -> None:
-    from ose_marl.metrics import _split_by_config
+    from ose_marl.metrics import split_by_config
 
     contiguous = pl.DataFrame({"config": ["a", "a", "b", "b", "b", "c"], "x": [0, 1, 2, 3, 4, 5]})
-    parts = _split_by_config(contiguous)
+    parts = split_by_config(contiguous)
     assert list(parts) == ["a", "b", "c"]
     assert {k: v["x"].to_list() for k, v in parts.items()} == {
         "a": [0, 1],
@@ -405,8 +479,69 @@ def test_configurations_are_split_into_slices_when_contiguous_and_partitioned_ot
     }
 
     mixed = pl.DataFrame({"config": ["a", "b", "a", "c", "b"], "x": [0, 1, 2, 3, 4]})
-    parts = _split_by_config(mixed)
+    parts = split_by_config(mixed)
     assert {k: v["x"].to_list() for k, v in parts.items()} == {"a": [0, 2], "b": [1, 4], "c": [3]}
+
+
+def _messy_table() -> pl.DataFrame:
+    """Two configurations of 5 runs x 9 episodes x 3 robots: failed robots, a null
+    reached_goal, eliminations, and walled_off filled on the final episode."""
+    rng = np.random.default_rng(11)
+    parts = []
+    for label, start in (("Q(lambda)", None), ("OSE-Q(lambda) p=3", 3)):
+        steps = rng.integers(6, 40, size=(5, 9, 3))
+        steps[1, -1, 2] = 500  # a robot that failed in the final episode: run 1 fails
+        frame = config_frame(
+            label, "q_lambda", start, steps.tolist(), shortest_path=[5, 6, 7],
+            eliminated=rng.integers(0, 4, size=(5, 9, 3)).tolist(), baseline="Q(lambda)",
+        )  # fmt: skip
+        final = pl.col("episode") == 9
+        parts.append(
+            frame.with_columns(
+                reached_goal=pl.when((pl.col("run") == 3) & (pl.col("robot") == "robot_0") & final)
+                .then(None)
+                .otherwise(pl.col("reached_goal")),
+                walled_off=pl.when(final).then(
+                    (pl.col("run") == 2) & (pl.col("robot") == "robot_1")
+                ),
+            )
+        )
+    return pl.concat(parts)
+
+
+def test_each_summary_column_is_what_the_row_wise_functions_give() -> None:
+    # The summary sums each configuration's rows per (run, episode) once; its columns must be
+    # the per-row definitions of the functions it replaced, to the last bit.
+    table = _messy_table()
+    summary = {row["config"]: row for row in summarize(table, last=3, window=4).to_dicts()}
+    for label, rows in table.partition_by("config", as_dict=True).items():
+        row, rows = summary[label[0]], rows.drop("config")
+        curve = learning_curve(rows)
+        assert row["convergence_value"] == convergence_value(curve, last=3)
+        assert row["convergence_episode"] == convergence_episode(curve, last=3)
+        assert row["performance_index"] == performance_index(curve, last=3)
+        assert row["successful_runs"] == successful_runs(rows)
+        final = rows.filter(pl.col("episode") == 9)
+        assert row["eliminated_per_robot"] == final["eliminated"].cast(pl.Float64).mean()
+        assert row["final_steps"] == final["steps"].cast(pl.Float64).mean()
+        assert row["excess_steps"] == float(run_excess(rows, window=4)["excess"].mean())
+        assert row["walled_runs"] == 1  # run 2's robot_1
+    # By hand: run 1 failed (500 steps) and run 3 has a null, which counts as not reached.
+    assert summary["Q(lambda)"]["successful_runs"] == 3
+
+
+def test_the_summary_of_rows_out_of_order_is_the_summary_of_the_ordered_rows() -> None:
+    # An experiment's rows come sorted by run and episode (summed by reshaping); any other
+    # order takes a group-by: both must give the same summary.
+    table = _messy_table()
+    ordered = summarize(table, last=3, window=4)
+    for seed in (1, 2):
+        shuffled = table.sample(fraction=1.0, shuffle=True, seed=seed)
+        assert summarize(shuffled, last=3, window=4).equals(ordered)
+    reversed_robots = table.sort(
+        "config", "run", "episode", "robot", descending=[False] * 3 + [True]
+    )
+    assert summarize(reversed_robots, last=3, window=4).equals(ordered)
 
 
 def test_summary_does_not_depend_on_the_order_of_the_rows() -> None:
