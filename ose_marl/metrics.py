@@ -23,14 +23,9 @@ And SPEC section 4.1, the interval estimates and the paired metric:
   excess: the mean over runs;
 - paired difference: the mean over runs i of (variant's run excess i - baseline's run excess i),
   same seeds;
-- intervals: percentile bootstrap over runs (:func:`bootstrap_bounds`: the draws and quantiles of
-  ``scipy.stats.bootstrap``, seeded: the same input gives the same interval) for the excess, the
-  paired difference and the convergence episode (recomputed from each resample's mean curve);
-  Wilson for Sp (:func:`wilson_interval`: ``scipy.stats.binomtest``'s formula).
-
-This module does not import ``scipy.stats``: it costs about a second of CPU to import (it parses
-every docstring), a third of what the whole summary of Table 1 costs. Only ``scipy.special``'s
-normal quantile is loaded, on the first Wilson interval.
+- intervals: percentile bootstrap over runs (``scipy.stats.bootstrap``, seeded: the same input
+  gives the same interval) for the excess, the paired difference and the convergence episode
+  (recomputed from each resample's mean curve); Wilson for Sp (``scipy.stats.binomtest``).
 """
 
 from __future__ import annotations
@@ -41,6 +36,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import polars as pl
+from scipy import stats
 
 from ose_marl.config import ALGORITHMS
 from ose_marl.envs.maps import GridMap, goal_distances
@@ -276,25 +272,8 @@ def wilson_interval(successes: int, trials: int, *, confidence: float = CONFIDEN
     >>> round(low, 3), round(high, 3)
     (0.49, 0.943)
     """
-    if not 0 <= successes <= trials or trials < 1:
-        raise ValueError(
-            f"wilson_interval: {successes} successes in {trials} trials; needs 0 <= successes "
-            "<= trials and trials >= 1"
-        )
-    if not 0 < confidence < 1:
-        raise ValueError(f"wilson_interval: confidence={confidence!r} must be in (0, 1)")
-    from scipy.special import ndtri  # a fifth of scipy.stats' import
-
-    # scipy.stats.binomtest(k, n).proportion_ci(confidence, method="wilson"), the same
-    # operations in the same order (Newcombe 1998), so that the bounds are the same floats.
-    p = successes / trials
-    z = ndtri(0.5 + 0.5 * confidence)
-    denominator = 2 * (trials + z**2)
-    centre = (2 * trials * p + z**2) / denominator
-    delta = z / denominator * math.sqrt(4 * trials * p * (1 - p) + z**2)
-    low = 0.0 if successes == 0 else centre - delta
-    high = 1.0 if successes == trials else centre + delta
-    return float(low), float(high)
+    interval = stats.binomtest(successes, trials).proportion_ci(confidence, method="wilson")
+    return float(interval.low), float(interval.high)
 
 
 def walled_off(world: GridMap, eliminated: np.ndarray) -> np.ndarray:
@@ -349,8 +328,8 @@ def bootstrap_interval(
     """A percentile-bootstrap interval over observations (runs) of a scalar statistic, its
     generator seeded by ``seed``; ``(None, None)`` with fewer than two observations.
 
-    ``statistic(*samples, axis=-1)`` must be vectorised (reduce the last axis): it is called on
-    batches of resamples (:func:`bootstrap_bounds`).
+    ``statistic(*samples, axis=-1)`` must be vectorised (reduce the last axis), as
+    :func:`scipy.stats.bootstrap` calls it on batches of resamples.
     """
     if len(samples[0]) < 2:
         return None, None
@@ -371,68 +350,22 @@ def bootstrap_bounds(
     paired: bool = False,
     batch: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The one percentile bootstrap behind every interval, the summary's and the recordings' (a
-    statistic may be a vector, such as a mean curve): the interval's ``(low, high)`` bounds.
-
-    It is ``scipy.stats.bootstrap(samples, statistic, method="percentile", vectorized=True)``
-    bit for bit (tests/test_metrics.py compares them): the same draws from ``rng`` in the same
-    order (per batch of ``batch`` resamples, per sample, ``rng.integers(0, n, (batch, n))``)
-    and the same linear quantile of the bootstrap distribution. Written out here because
-    scipy's own call checks and converts its inputs on every call and needs ``scipy.stats``,
-    whose import alone costs about a second; the summary of Table 1 makes 40 such calls.
-
-    ``statistic(*resampled, axis=-1)`` reduces the last axis (the observations) and may return
-    leading axes of its own; ``paired`` resamples the observations of every sample jointly.
-    ``batch``: resamples drawn and evaluated at once (bounds memory; None: all at once).
-    """
-    data = [np.asarray(sample) for sample in samples]
-    if not data or any(sample.ndim < 1 or sample.shape[-1] < 2 for sample in data):
-        raise ValueError("bootstrap: every sample needs two or more observations")
-    if paired:
-        n = data[0].shape[-1]
-        if any(sample.shape[-1] != n for sample in data):
-            raise ValueError("bootstrap: paired samples need the same number of observations")
-        unpaired, originals = statistic, data
-
-        def statistic(indices, axis=-1):
-            return unpaired(*(sample[..., indices] for sample in originals), axis=axis)
-
-        data = [np.arange(n)]
-    if not isinstance(resamples, int) or resamples < 1:
-        raise ValueError(f"bootstrap: resamples={resamples!r} must be an integer >= 1")
-    step = batch or resamples
-    parts = []
-    for first in range(0, resamples, step):
-        size = min(step, resamples - first)
-        resampled = [
-            sample[..., rng.integers(0, sample.shape[-1], (size, sample.shape[-1]))]
-            for sample in data
-        ]
-        parts.append(statistic(*resampled, axis=-1))
-    distribution = np.concatenate(parts, axis=-1)
-    if not np.issubdtype(distribution.dtype, np.floating):
-        distribution = distribution.astype(np.float64)
-    # In the distribution's precision, as scipy does (a recording's float32 curves stay float32).
-    alpha = np.asarray((1 - confidence) / 2, dtype=distribution.dtype)
-    ordered = np.sort(distribution, axis=-1, kind="quicksort")
-    undefined = np.isnan(distribution).any(axis=-1)
-    return tuple(
-        np.where(undefined, np.nan, _linear_quantile(ordered, p))[()] for p in (alpha, 1 - alpha)
+    """The one percentile bootstrap (:func:`scipy.stats.bootstrap`) behind every interval, the
+    summary's and the recordings' (a statistic may be a vector, such as a mean curve): the
+    interval's ``(low, high)`` bounds. ``batch``: resamples evaluated at once (bounds memory)."""
+    result = stats.bootstrap(
+        samples,
+        statistic,
+        n_resamples=resamples,
+        batch=batch,
+        vectorized=True,
+        paired=paired,
+        confidence_level=confidence,
+        method="percentile",
+        rng=rng,
     )
-
-
-def _linear_quantile(ordered: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """The ``p`` quantile along the last axis of ``ordered`` (sorted), linear interpolation
-    (Hyndman and Fan's type 7), in the floating-point operations of ``scipy.stats.quantile``."""
-    n = np.asarray(ordered.shape[-1], dtype=ordered.dtype)
-    position = p * n + (1 - p)
-    upper = position // 1
-    lower = upper - 1
-    weight = position % 1
-    if lower < 0:
-        weight = np.zeros_like(weight)
-    lower, upper = (int(np.clip(index, 0, n - 1)) for index in (lower, upper))
-    return (1 - weight) * ordered[..., lower] + weight * ordered[..., upper]
+    interval = result.confidence_interval
+    return interval.low, interval.high
 
 
 def mean_interval(values: np.ndarray, **options) -> tuple[float, float] | tuple[None, None]:
