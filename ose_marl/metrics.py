@@ -36,7 +36,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import polars as pl
-from scipy import stats
 
 from ose_marl.config import ALGORITHMS
 from ose_marl.envs.maps import GridMap, goal_distances
@@ -272,6 +271,8 @@ def wilson_interval(successes: int, trials: int, *, confidence: float = CONFIDEN
     >>> round(low, 3), round(high, 3)
     (0.49, 0.943)
     """
+    from scipy import stats  # on first use: importing scipy.stats costs ~0.8 s of CPU
+
     interval = stats.binomtest(successes, trials).proportion_ci(confidence, method="wilson")
     return float(interval.low), float(interval.high)
 
@@ -353,6 +354,8 @@ def bootstrap_bounds(
     """The one percentile bootstrap (:func:`scipy.stats.bootstrap`) behind every interval, the
     summary's and the recordings' (a statistic may be a vector, such as a mean curve): the
     interval's ``(low, high)`` bounds. ``batch``: resamples evaluated at once (bounds memory)."""
+    from scipy import stats  # on first use: importing scipy.stats costs ~0.8 s of CPU
+
     result = stats.bootstrap(
         samples,
         statistic,
