@@ -2,7 +2,9 @@
 
 The paper's numbers come from :mod:`ose_marl.paper`. Figures are drawn on a bare
 :class:`matplotlib.figure.Figure` (no pyplot, so no global state and no interactive backend) and
-written atomically; the same input gives the same PNG bytes.
+written atomically; the same input gives the same PNG bytes. matplotlib is imported by the
+functions that draw (half a second of CPU), so that the text reports and the commands that
+draw nothing do not load it.
 """
 
 from __future__ import annotations
@@ -14,17 +16,21 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import polars as pl
-from matplotlib.figure import Figure
-from matplotlib.ticker import NullFormatter
 
 from ose_marl.config import ALGORITHMS, TrainConfig
 from ose_marl.io import write_atomic_bytes
-from ose_marl.metrics import convergence_episode, learning_curve, require_columns
+from ose_marl.metrics import (
+    convergence_episode,
+    require_columns,
+    run_episode_sums,
+    split_by_config,
+)
 from ose_marl.paper import PAPER_EPISODES, PAPER_RUNS, PAPER_TABLE1
 from ose_marl.tables import SUMMARY_SCHEMA
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 #: Figure 6's panels: (row, column) -> (algorithm, elimination starts drawn beside the baseline).
 FIGURE6_PANELS: dict[tuple[int, int], tuple[str, tuple[int, ...]]] = {
@@ -288,12 +294,15 @@ def plot_figure6(
         ("config", "algorithm", "elimination_start", "episode", "run", "robot", "steps"),
         what="plot_figure6",
     )
+    from matplotlib.figure import Figure
+
+    curves = _curves_by_variant(episodes)
     figure = Figure(figsize=(12, 8), dpi=dpi, layout="constrained")
     axes = figure.subplots(2, 2, sharex=True, sharey=True, squeeze=False)
     for (row, column), (algorithm, starts) in FIGURE6_PANELS.items():
         _draw_panel(
             axes[row][column],
-            episodes.filter(pl.col("algorithm") == algorithm),
+            curves,
             algorithm=algorithm,
             starts=starts,
             rel_tol=rel_tol,
@@ -332,6 +341,8 @@ def plot_delta(
     seeds, right of 0 more. Rows without a difference (baselines) are left out.
     """
     require_columns(summary, ("config", "algorithm", "delta_excess"), what="plot_delta")
+    from matplotlib.figure import Figure
+
     rows = summary.filter(pl.col("delta_excess").is_not_null())
     algorithms = [a for a in ALGORITHMS if a in rows["algorithm"].to_list()] or [None]
     figure = Figure(figsize=(9, 1.6 + 0.35 * max(1, rows.height)), dpi=dpi, layout="constrained")
@@ -362,9 +373,48 @@ def plot_delta(
     return save_png(figure, path, dpi=dpi)
 
 
+def _curves_by_variant(
+    episodes: pl.DataFrame,
+) -> dict[tuple[str, int | None], dict[str, pl.DataFrame]]:
+    """(algorithm, elimination start) -> config -> its curve (:func:`_drawn_curve`), each
+    configuration's rows taken once (a slice of the table where they are contiguous, as in an
+    experiment's), where a filter of the whole table per panel, curve and configuration
+    scanned Table 1's 1.7 million rows forty times."""
+    found: dict[tuple[str, int | None], dict[str, pl.DataFrame]] = {}
+    for config, rows in split_by_config(episodes).items():
+        variants = rows.select("algorithm", "elimination_start").unique(maintain_order=True)
+        for algorithm, start in variants.iter_rows():
+            variant = rows
+            if variants.height > 1:  # a configuration of several variants: each drawn apart
+                variant = rows.filter(
+                    (pl.col("algorithm") == algorithm)
+                    & pl.col("elimination_start").eq_missing(start)
+                )
+            found.setdefault((algorithm, start), {})[config] = _drawn_curve(variant)
+    return found
+
+
+def _drawn_curve(rows: pl.DataFrame) -> pl.DataFrame:
+    """The columns of :func:`ose_marl.metrics.learning_curve` that Figure 6 draws (``episode,
+    mean_steps, q25_steps, q75_steps``), the same values, from the per-(run, episode) sums
+    (:func:`ose_marl.metrics.run_episode_sums`, a reshape of an experiment's rows) and one
+    small group-by, where learning_curve makes three of all the rows."""
+    sums = run_episode_sums(rows.select("run", "episode", "steps"))
+    return (
+        sums.group_by("episode")
+        .agg(
+            # y_i over (run, robot) rows, as learning_curve: the sums of whole numbers are exact.
+            mean_steps=pl.col("steps").sum() / pl.col("rows").sum(),
+            q25_steps=(pl.col("steps") / pl.col("rows")).quantile(0.25, interpolation="linear"),
+            q75_steps=(pl.col("steps") / pl.col("rows")).quantile(0.75, interpolation="linear"),
+        )
+        .sort("episode")
+    )
+
+
 def _draw_panel(
     axes: Axes,
-    episodes: pl.DataFrame,
+    curves: dict[tuple[str, int | None], dict[str, pl.DataFrame]],
     *,
     algorithm: str,
     starts: tuple[int, ...],
@@ -373,6 +423,8 @@ def _draw_panel(
     last: int,
 ) -> None:
     """One panel: the algorithm's baseline and its OSE variants for ``starts``."""
+    from matplotlib.ticker import NullFormatter
+
     name = greek(ALGORITHMS.get(algorithm, algorithm))
     axes.set_title(f"{name} vs OSE-{name}, p ∈ {{{', '.join(map(str, starts))}}}")
     axes.set_xlabel("episode")
@@ -382,20 +434,14 @@ def _draw_panel(
     axes.set_yticks(STEP_TICKS, [str(tick) for tick in STEP_TICKS])
     axes.yaxis.set_minor_formatter(NullFormatter())
     axes.set_ylabel("steps per episode (log scale)")
-    curves = [(None, BASELINE_COLOUR), *zip(starts, VARIANT_COLOURS, strict=False)]
+    drawn_curves = [(None, BASELINE_COLOUR), *zip(starts, VARIANT_COLOURS, strict=False)]
     drawn = 0
-    for start, colour in curves:
-        selected = episodes.filter(
-            pl.col("elimination_start").is_null()
-            if start is None
-            else pl.col("elimination_start") == start
-        )
-        if selected.is_empty():
-            continue
-        for config in sorted(selected["config"].unique().to_list()):
+    for start, colour in drawn_curves:
+        by_config = curves.get((algorithm, start), {})
+        for config in sorted(by_config):
             _draw_curve(
                 axes,
-                selected.filter(pl.col("config") == config),
+                by_config[config],
                 label=greek(config),
                 colour=colour,
                 rel_tol=rel_tol,
@@ -412,7 +458,7 @@ def _draw_panel(
 
 def _draw_curve(
     axes: Axes,
-    episodes: pl.DataFrame,
+    curve: pl.DataFrame,
     *,
     label: str,
     colour: str,
@@ -420,7 +466,6 @@ def _draw_curve(
     abs_tol: float,
     last: int,
 ) -> None:
-    curve = learning_curve(episodes)
     x = curve["episode"].to_numpy()
     settled = convergence_episode(curve, rel_tol=rel_tol, abs_tol=abs_tol, last=last)
     final = int(x[-1])

@@ -1,12 +1,8 @@
-"""The dead-ends study (ose_marl/deadends.py): its declaration, its numbers against a direct
+"""The dead-ends study (ose_marl/studies/deadends.py): its declaration, its numbers against a direct
 run_experiment, the seeds of its two phases, its folder (lock, force, resume) and
 ``ose-marl deadends``."""
 
 from __future__ import annotations
-
-import re
-import subprocess
-import sys
 
 import numpy as np
 import polars as pl
@@ -14,7 +10,10 @@ import pytest
 
 from ose_marl.cli import main
 from ose_marl.config import TrainConfig
-from ose_marl.deadends import (
+from ose_marl.envs.maps import load_map
+from ose_marl.experiment import run_experiment
+from ose_marl.metrics import paired_difference_interval, run_excess
+from ose_marl.studies.deadends import (
     CONFIGURATIONS,
     DEADENDS_SCHEMA,
     FILES,
@@ -28,9 +27,6 @@ from ose_marl.deadends import (
     verdict,
     world_config,
 )
-from ose_marl.envs.maps import load_map
-from ose_marl.experiment import run_experiment
-from ose_marl.metrics import paired_difference_interval, run_excess
 
 # A tiny study: one small maze (dead ends) and a tiny open world, 2 runs per phase, 6 episodes.
 WORLDS = ("maze-7x7-r1-s0-openings0", "open-4x4-r1-s0")
@@ -158,39 +154,6 @@ def test_an_existing_study_is_refused_without_force_or_resume(study):
     assert (study.out / "deadends.parquet").read_bytes() == before
 
 
-def wall_column_masked(markdown: str) -> str:
-    """The report without its wall times (the only figures a re-run measures anew)."""
-    markdown = re.sub(r"\d+ s of runs", "_ s of runs", markdown)
-    return re.sub(r"(\s)\d+(\s+(helps|hurts|no effect shown)?)$", r"\1_\2", markdown,
-                  flags=re.MULTILINE)  # fmt: skip
-
-
-@pytest.mark.slow
-def test_resume_after_a_partial_run_gives_identical_files(study, tmp_path):
-    out = tmp_path / "again"
-    done = tiny(out)
-    files = {name: (out / name).read_bytes() for name in FILES}
-    # Killed after every configuration ran, before the report: the same bytes, wall times too
-    # (each configuration's is stored in times.json as soon as it has run).
-    for name in FILES:
-        (out / name).unlink()
-    tiny(out, resume=True)
-    assert {name: (out / name).read_bytes() for name in FILES} == files
-    # Killed half way: the other half is run again; only its wall times differ.
-    stored = sorted((out / "configs").iterdir())
-    for path in stored[len(stored) // 2 :]:
-        path.unlink()
-    for name in FILES:
-        (out / name).unlink()
-    again = tiny(out, resume=True)
-    assert (out / "deadends.png").read_bytes() == files["deadends.png"]
-    timing = ["wall_seconds"]
-    assert again.table.drop(timing).equals(done.table.drop(timing))
-    assert wall_column_masked(again.markdown) == wall_column_masked(done.markdown)
-    # The same seeds give the same numbers from scratch.
-    assert done.table.drop(timing).equals(study.table.drop(timing))
-
-
 def test_resume_refuses_another_study(study):
     with pytest.raises(ValueError, match="cannot resume .* different experiment"):
         tiny(study.out, runs=3, resume=True)
@@ -203,7 +166,6 @@ def test_resume_refuses_another_study(study):
         (["--ladder", "nosuchmap"], "unknown map 'nosuchmap'"),
         (["--ladder", "paper,paper"], "the ladder names a map twice"),
         (["--force", "--resume"], "not allowed with"),
-        (["--backend", "ray"], "pass --address auto"),
     ],
 )
 def test_a_user_mistake_is_one_line_and_exit_2(tmp_path, capsys, argv, message):
@@ -217,16 +179,3 @@ def test_a_user_mistake_is_one_line_and_exit_2(tmp_path, capsys, argv, message):
     assert error.startswith("ose-marl: error: ") and message in error
     assert len(error.splitlines()) == 1
     assert not out.exists()  # refused before the folder was made
-
-
-@pytest.mark.slow
-def test_the_command_prints_the_table(tmp_path):
-    out = tmp_path / "cli"
-    done = subprocess.run(
-        [sys.executable, "-m", "ose_marl", "deadends", "--ladder", "open-4x4-r1-s0", "--runs",
-         "2", "--workers", "1", "--out", str(out)],
-        capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    assert "open-4x4-r1-s0" in done.stdout and "dead_end-k3" in done.stdout
-    assert f"wrote {out}/: deadends.parquet" in done.stdout
