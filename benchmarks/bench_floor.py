@@ -46,7 +46,7 @@ from ose_marl.envs.core import action_targets as make_action_targets
 from ose_marl.envs.core import neighbours as make_neighbours
 from ose_marl.envs.maps import load_map
 from ose_marl.rng import next_double, robot_states
-from ose_marl.scaling import rung_config
+from ose_marl.studies.scaling import rung_config
 from ose_marl.td import td_params, trace_capacity
 from ose_marl.views import keep_alive, unowned
 
