@@ -172,6 +172,7 @@ def _compile_run_batch(fingerprint: str):
     ):  # fmt: skip
         """Run ``run`` (generator states ``rng_states: (n_robots, 4)``), written into its rows
         of the outputs."""
+        assert len(fingerprint) > 0  # in numba's cache key, as the kernel's (below)
         n_robots = rng_states.shape[0]
         n_episodes = epsilons.shape[0]
         n_states, n_actions = action_targets.shape
@@ -275,6 +276,12 @@ def _compile_run_batch(fingerprint: str):
         out_eliminated_by[run] = eliminated_by
         keep_alive(owners)
 
+    # The kernel calls run_one as a global, not as a closure variable: numba's cache key pickles
+    # a function's closure variables, and a dispatcher pickles with an id new in every process,
+    # so a closure over run_one would compile the kernel afresh (~10 s of CPU) in each process.
+    global _run_one
+    _run_one = run_one
+
     @numba.njit(cache=True, error_model="numpy", parallel=True)
     def run_batch_kernel(
         obstacle, goal, starts, action_targets, neighbours, rewards, max_cycles, epsilons,
@@ -291,7 +298,7 @@ def _compile_run_batch(fingerprint: str):
         )
         out_eliminated_by = np.zeros((n_runs, n_robots, n_states), dtype=np.int8)
         for run in numba.prange(n_runs):
-            run_one(
+            _run_one(
                 obstacle, goal, starts, action_targets, neighbours, rewards, max_cycles,
                 epsilons, active, thresholds, td, ose, rng_states[run], trace_capacity, keep_q,
                 keep_eliminations, run, out_tally, out_q, out_eliminated_at, out_eliminated_by,

@@ -1,0 +1,53 @@
+"""numba's on-disk cache must serve the compiled kernels to every new process (a CLI run, a
+worker, a test's subprocess): a kernel that misses it compiles afresh, ~10 s of CPU or more.
+
+numba keys a cached function by its bytecode and a pickle of its closure variables; a closure
+variable that pickles differently in each process (a dispatcher: it carries an id new in every
+process) makes every process miss. This happened once (the kernel closed over ``run_one``).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+# In a fresh interpreter: every compiled function with a cache among the modules of ose_marl
+# (module attributes and the kernel), and the hash of what numba puts in its cache key.
+SCRIPT = """
+import hashlib, importlib, json, pkgutil
+import numba
+from numba.core.serialize import dumps
+import ose_marl
+names = ["ose_marl.engine", "ose_marl.episode", "ose_marl.td", "ose_marl.elimination",
+         "ose_marl.deadend", "ose_marl.rng", "ose_marl.views", "ose_marl.learners",
+         "ose_marl.envs.core", "ose_marl.envs.grid"]
+found = {}
+for name in names:
+    module = importlib.import_module(name)
+    for attribute, value in vars(module).items():
+        if isinstance(value, numba.core.registry.CPUDispatcher) and value._cache is not None:
+            found[f"{name}.{attribute}"] = value
+found["ose_marl.engine._run_one"] = ose_marl.engine._run_one
+keys = {}
+for name, dispatcher in sorted(found.items()):
+    closure = dispatcher.py_func.__closure__ or ()
+    cells = tuple(cell.cell_contents for cell in closure)
+    keys[name] = hashlib.sha256(dumps(cells)).hexdigest()
+print(json.dumps(keys))
+"""
+
+
+def _cache_keys() -> dict[str, str]:
+    done = subprocess.run(
+        [sys.executable, "-c", SCRIPT], capture_output=True, text=True, check=True, timeout=120
+    )
+    return json.loads(done.stdout)
+
+
+def test_every_cached_kernel_has_the_same_cache_key_in_every_process():
+    first, second = _cache_keys(), _cache_keys()
+    assert "ose_marl.engine._run_batch" in first and "ose_marl.engine._run_one" in first
+    assert len(first) >= 10  # the episode protocol's, the TD, OSE and dead-end kernels too
+    differing = sorted(name for name in first if first[name] != second.get(name))
+    assert differing == [], f"these kernels would compile afresh in every process: {differing}"
