@@ -10,6 +10,7 @@ teardown asserts that none is left.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -34,7 +35,7 @@ from ose_marl.cli import main
 from ose_marl.config import TrainConfig
 from ose_marl.experiment import ExperimentInterrupted, run_experiment
 from ose_marl.paper import variant
-from ose_marl.ray_backend import ClusterError, RayBackend, parse_address, probe
+from ose_marl.ray_backend import LOST_AFTER, ClusterError, RayBackend, parse_address, probe
 
 pytestmark = pytest.mark.slow
 
@@ -374,10 +375,21 @@ def test_a_killed_node_is_replaced_and_the_files_are_identical(cluster, referenc
     assert same_files(tmp_path, reference)
 
 
+#: ``ose-marl`` whose Ray backends give up on an unreachable head node after
+#: :data:`TEST_LOST_AFTER` seconds instead of the 30 s a user gets (the test waits it out).
+SHORT_WATCHDOG_CLI = (
+    "import sys; from ose_marl.ray_backend import RayBackend; "
+    "RayBackend.__init__.__kwdefaults__['lost_after'] = {lost_after}; "
+    "from ose_marl.cli import main; sys.exit(main())"
+)
+TEST_LOST_AFTER = 6.0
+
+
 def test_a_cluster_that_goes_away_ends_the_command_with_one_line(tmp_path):
     doomed = LocalCluster(1)
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "ose_marl", "experiment", *FLAGS, "--runs", "12",
+    launcher = SHORT_WATCHDOG_CLI.format(lost_after=TEST_LOST_AFTER)
+    command = [sys.executable, "-c", launcher, "experiment", *FLAGS, "--runs", "12",
                "--engine", "pettingzoo", "--backend", "ray", "--address", doomed.address,
                "--out", str(out)]  # fmt: skip
     try:
@@ -392,11 +404,13 @@ def test_a_cluster_that_goes_away_ends_the_command_with_one_line(tmp_path):
         _, stderr = driver.communicate(timeout=120)
     finally:
         doomed.stop()
-    assert time.monotonic() - killed_at < 90  # the watchdog's 30 s, not Ray's minutes
+    # the watchdog's seconds, not Ray's own 60 s or more
+    assert time.monotonic() - killed_at < TEST_LOST_AFTER + 30
     assert driver.returncode == 2
-    assert stderr.splitlines()[-1].startswith(
-        f"ose-marl: error: the Ray cluster at {doomed.address} went away"
-    )
+    last = stderr.splitlines()[-1]
+    assert last.startswith(f"ose-marl: error: the Ray cluster at {doomed.address} went away"), last
+    silent = int(re.search(r"has not answered for (\d+) s", last)[1])
+    assert TEST_LOST_AFTER <= silent < LOST_AFTER, last
     assert "Traceback" not in stderr  # at most Ray's own log lines before ours
     for path in (out / "configs").glob("*.parquet"):
         assert pl.read_parquet(path).height == 12 * 30 * 3
