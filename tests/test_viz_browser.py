@@ -50,7 +50,13 @@ VIEWPORT = {"width": 1440, "height": 900}
 TAB_POSITIONS = {"return": (1048, 468), "threshold": (1268, 468)}
 CRASH_TEXTS = ("Rerun has crashed", "An error occurred during loading")
 LOAD_SECONDS = 240
+#: A picture counts as drawn once every screenshot over this many seconds is the same (the
+#: viewer redraws only when something changes, so a finished dashboard gives equal screenshots).
 SETTLE_SECONDS = 5
+#: Seconds between those screenshots: a finished dashboard is seen within this of settling.
+POLL_SECONDS = 0.5
+#: Seconds the time cursor must stay where a click put it (follow mode jumped back at once).
+STAY_SECONDS = 5
 #: A software-rendered frame of a busy dashboard can take long on a loaded machine.
 SCREENSHOT_SECONDS = 180
 TILE = 60
@@ -75,7 +81,13 @@ def pixels(png: bytes) -> np.ndarray:
 
 
 def colours(image: np.ndarray) -> int:
-    return len(np.unique(image.reshape(-1, 3), axis=0))
+    """How many distinct RGB colours ``image`` has: each colour packed into one integer marks
+    its slot in a table of every colour, which takes milliseconds where
+    ``np.unique(..., axis=0)`` sorts a 1440 x 900 screenshot's rows for a second or two."""
+    red, green, blue = image.reshape(-1, 3).T
+    seen = np.zeros(1 << 24, dtype=bool)
+    seen[(red << 16) | (green << 8) | blue] = True
+    return int(np.count_nonzero(seen))
 
 
 def blank_fraction(image: np.ndarray) -> float:
@@ -98,14 +110,19 @@ def timeline_row(image: np.ndarray) -> int:
     return int(np.argmax(dark[:, image.shape[1] // 4 :].sum(axis=1)))
 
 
-def time_panel(image: np.ndarray) -> tuple[int, int, bool]:
+def time_panel(image: np.ndarray) -> tuple[int, int, bool] | None:
     """From the collapsed time panel at the bottom: the time cursor's x, the x where the
-    timeline ends, and whether the play button is lit (playing or following)."""
+    timeline ends, and whether the play button is lit (playing or following); None without a
+    timeline there (a viewer still loading a large recording shows its default layout, whose
+    bottom rows are blank, and can hold it still for seconds)."""
     strip = image[-40:]
     dark = strip.mean(axis=2) < 90
     width = strip.shape[1]
     line = timeline_row(image)
-    end = int(np.flatnonzero(dark[line, : width - 100])[-1])
+    timeline = np.flatnonzero(dark[line, : width - 100])
+    if timeline.size == 0:
+        return None
+    end = int(timeline[-1])
     # The cursor is a downward triangle (about 10 px wide) above the line: the widest dark run
     # of at most 15 px in those rows (the wide bar of the loaded range is no cursor).
     best, cursor = 0, -1
@@ -169,17 +186,21 @@ class Page:
         self.page.wait_for_function("document.title.length > 0")
 
     def settled(self, timeout: float = LOAD_SECONDS) -> np.ndarray:
-        """A screenshot once two taken a few seconds apart agree and the picture is rich (the
-        software renderer takes a while to draw every view; a loading screen is plain)."""
+        """A screenshot once every one taken over :data:`SETTLE_SECONDS` agrees and the picture
+        is rich (the software renderer takes a while to draw every view; a loading screen is
+        plain). Screenshots are taken every :data:`POLL_SECONDS`, so the wait ends soon after
+        the viewer stops drawing."""
         deadline = time.monotonic() + timeout
-        previous = b""
+        previous, since = b"", time.monotonic()
         while time.monotonic() < deadline:
-            time.sleep(SETTLE_SECONDS)
             png = self.page.screenshot(timeout=SCREENSHOT_SECONDS * 1000)
-            self.latest.write_bytes(png)
-            if png == previous and colours(pixels(png)) > 500:
+            now = time.monotonic()
+            if png != previous:
+                self.latest.write_bytes(png)
+                previous, since = png, now
+            elif now - since >= SETTLE_SECONDS and colours(pixels(png)) > 500:
                 break
-            previous = png
+            time.sleep(POLL_SECONDS)
         self.png = png
         return pixels(png)
 
@@ -188,8 +209,8 @@ class Page:
         deadline = time.monotonic() + timeout
         image = self.settled(timeout)
         while time.monotonic() < deadline:
-            cursor, end, lit = time_panel(image)
-            if not lit and abs(cursor - end) <= 6:
+            panel = time_panel(image)
+            if panel is not None and not panel[2] and abs(panel[0] - panel[1]) <= 6:
                 break
             image = self.settled(timeout)
         return image
@@ -212,7 +233,9 @@ def check_views_drawn(page: Page, image: np.ndarray, blank_allowed: float) -> No
 
 
 def check_paused_on_the_last_episode(image: np.ndarray) -> None:
-    cursor, end, lit = time_panel(image)
+    panel = time_panel(image)
+    assert panel is not None, "no timeline at the bottom: the dashboard has not loaded"
+    cursor, end, lit = panel
     assert not lit, "the time panel is playing or following, not paused"
     assert abs(cursor - end) <= 6, f"the time cursor is at x={cursor}, the last episode at {end}"
 
@@ -302,9 +325,11 @@ def test_run_opens_paused_on_the_last_episode_and_a_click_stays(browser, urls, t
     target = end - (end - VIEWPORT["width"] // 4) // 2
     page.page.mouse.click(target, height - 40 + timeline_row(image))
     image = page.settled()
-    time.sleep(SETTLE_SECONDS)
+    time.sleep(STAY_SECONDS)
     image = page.settled()
-    cursor, end_after, lit = time_panel(image)
+    panel = time_panel(image)
+    assert panel is not None, "the timeline is gone after the click"
+    cursor, end_after, lit = panel
     assert not lit and abs(cursor - target) <= 8 and abs(end_after - end) <= 2
     # The metrics tabs, each on its own axis: return, then threshold I(k).
     for tab in ("return", "threshold"):
