@@ -7,6 +7,14 @@ import polars as pl
 import pytest
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The browser tests first. pyproject runs the suite on two xdist workers, a module to a
+    worker, in this order: the browser module, the longest by minutes, then has one worker to
+    itself from the start while the other takes the rest, instead of starting last and running
+    on alone."""
+    items.sort(key=lambda item: item.get_closest_marker("browser") is None)
+
+
 @pytest.fixture(autouse=True, scope="session")
 def _rerun_writes_nothing_home(tmp_path_factory: pytest.TempPathFactory):
     """rerun's SDK and CLI keep config and analytics under the home folder unless CI is set."""
