@@ -1,9 +1,9 @@
 """What ``ose-marl table1`` loads (issue 18 item 6): the command imports what it uses.
 
 Each import below costs CPU seconds that the kernel does not: ``scipy.stats`` (about 0.8 s,
-it parses its docstrings) is not needed at all (:mod:`ose_marl.metrics` writes out its
-bootstrap and Wilson interval), matplotlib (about 0.5 s) only for the figures, rerun only with
-``--record``. Each check runs in a fresh interpreter, as the command does.
+it parses its docstrings) only once the summary computes its intervals (its bootstrap and
+Wilson interval), matplotlib (about 0.5 s) only for the figures, rerun only with ``--record``.
+Each check runs in a fresh interpreter, as the command does.
 """
 
 from __future__ import annotations
@@ -43,21 +43,25 @@ def test_the_cli_and_the_table1_study_load_neither_scipy_stats_nor_matplotlib_no
 
 
 @pytest.mark.slow  # a whole (small) table1 run in a fresh interpreter
-def test_table1_loads_matplotlib_for_its_figures_only_and_never_scipy_stats(tmp_path) -> None:
-    # The figures' functions are wrapped to note what is loaded when the first is called; the
-    # notes after the command show that the probe works (matplotlib is loaded by then).
+def test_table1_loads_scipy_stats_for_its_intervals_and_matplotlib_for_its_figures_only(
+    tmp_path,
+) -> None:
+    # The summary and the figures' functions are wrapped to note what is loaded when each is
+    # first called; the notes after the command show that the probe works.
     out = tmp_path / "t1"
     script = f"""
 import json, sys
 import ose_marl.report as report
+import ose_marl.experiment as experiment
 seen = {{}}
-def noting(name, draw):
+def noting(when, draw):
     def wrapper(*args, **kwargs):
-        seen.setdefault("before the figures", [m for m in {HEAVY!r} if m in sys.modules])
+        seen.setdefault(when, [m for m in {HEAVY!r} if m in sys.modules])
         return draw(*args, **kwargs)
     return wrapper
-report.plot_figure6 = noting("figure6", report.plot_figure6)
-report.plot_delta = noting("delta", report.plot_delta)
+experiment.summarize = noting("before the summary", experiment.summarize)
+report.plot_figure6 = noting("before the figures", report.plot_figure6)
+report.plot_delta = noting("before the figures", report.plot_delta)
 from ose_marl.cli import main
 status = main(["table1", "--runs", "2", "--episodes", "3", "--workers", "1",
                "--out", {str(out)!r}])
@@ -66,5 +70,10 @@ seen["status"] = status
 print(json.dumps(seen))
 """
     seen = loaded_modules(script)
-    assert seen == {"before the figures": [], "after": ["matplotlib"], "status": 0}
+    assert seen == {
+        "before the summary": [],
+        "before the figures": ["scipy.stats"],
+        "after": ["scipy.stats", "matplotlib"],
+        "status": 0,
+    }
     assert Path(out, "figure6.png").stat().st_size > 0
