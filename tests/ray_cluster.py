@@ -108,6 +108,18 @@ def ray_processes(pid: int) -> dict[int, str]:
     }
 
 
+def wait_until_ray_is_gone(timeout: float = 30) -> dict[int, str]:
+    """Wait (reaping) until no Ray process descended from this one is left, at most
+    ``timeout`` seconds; the Ray processes still there (none, normally)."""
+    deadline = time.monotonic() + timeout
+    while ray_processes(os.getpid()) and time.monotonic() < deadline:
+        reap_zombies()
+        time.sleep(0.5)
+    left = ray_processes(os.getpid())
+    reap_zombies()
+    return left
+
+
 def wait_for_port(port: int, timeout: float) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -386,9 +386,8 @@ def test_a_private_ray_instance_writes_nothing_into_the_home_folder(tmp_path):
     import os
     import subprocess
     import sys
-    import time
 
-    from ray_cluster import ray_processes, reap_zombies, set_subreaper
+    from ray_cluster import reap_zombies, set_subreaper, wait_until_ray_is_gone
 
     home = tmp_path / "home"
     home.mkdir()
@@ -401,11 +400,7 @@ def test_a_private_ray_instance_writes_nothing_into_the_home_folder(tmp_path):
     try:
         done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
     finally:
-        deadline = time.monotonic() + 30
-        while ray_processes(os.getpid()) and time.monotonic() < deadline:
-            reap_zombies()
-            time.sleep(0.5)
-        left = ray_processes(os.getpid())
+        left = wait_until_ray_is_gone()
         for pid in left:
             os.kill(pid, 9)
         reap_zombies()

@@ -27,8 +27,8 @@ from ray_cluster import (
     LocalCluster,
     free_port,
     ray_processes,
-    reap_zombies,
     set_subreaper,
+    wait_until_ray_is_gone,
 )
 
 from ose_marl.cli import main
@@ -62,12 +62,7 @@ def ray_environment():
         import ray
 
         ray.shutdown()
-        deadline = time.monotonic() + 30
-        while ray_processes(os.getpid()) and time.monotonic() < deadline:
-            reap_zombies()
-            time.sleep(0.5)
-        left = ray_processes(os.getpid())
-        reap_zombies()
+        left = wait_until_ray_is_gone()
         set_subreaper(False)
         patch.undo()
         assert not left, f"Ray processes left behind: {left}"

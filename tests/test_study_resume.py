@@ -181,9 +181,8 @@ def ray_head():
     from ray_cluster import (
         RAY_ENV,
         LocalCluster,
-        ray_processes,
-        reap_zombies,
         set_subreaper,
+        wait_until_ray_is_gone,
     )
 
     patch = pytest.MonkeyPatch()
@@ -200,12 +199,7 @@ def ray_head():
         ray.shutdown()
         if cluster is not None:
             cluster.stop()
-        deadline = time.monotonic() + 30
-        while ray_processes(os.getpid()) and time.monotonic() < deadline:
-            reap_zombies()
-            time.sleep(0.5)
-        left = ray_processes(os.getpid())
-        reap_zombies()
+        left = wait_until_ray_is_gone()
         set_subreaper(False)
         patch.undo()
         assert not left, f"Ray processes left behind: {left}"
