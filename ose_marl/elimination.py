@@ -43,6 +43,10 @@ class OSEParams(NamedTuple):
     """k: failed tries after which a move is known closed (SPEC 5.2)."""
     visited_guard: bool = True
     """A move into a cell the robot has stood on is never known closed by failed tries."""
+    records_visits: bool = True
+    """Some rule reads ``last_visit`` (OSE with ``counters = "visited"``, or dead-end filling), so
+    the protocol keeps it; without one it writes nothing there: one store less per step, into
+    an array of the grid's size (docs/performance.md)."""
 
 
 def ose_params(config) -> OSEParams:
@@ -57,6 +61,7 @@ def ose_params(config) -> OSEParams:
         config.timing == "step",
         int(config.closed_after),
         bool(config.visited_guard),
+        (config.uses_ose and config.counters == "visited") or config.fills_dead_ends,
     )
 
 

@@ -195,7 +195,8 @@ def _compile_run_batch(fingerprint: str):
         states = rng_states.copy()
         cells = np.empty(n_robots, dtype=np.int64)
         actions = np.empty(n_robots, dtype=np.int64)
-        live = np.empty(n_robots, dtype=np.bool_)
+        live = np.ones(n_robots, dtype=np.bool_)
+        on_grid = np.empty(n_robots, dtype=np.int64)
         new_cells = np.empty(n_robots, dtype=np.int64)
         bumped = np.empty(n_robots, dtype=np.bool_)
         reached = np.empty(n_robots, dtype=np.bool_)
@@ -206,12 +207,12 @@ def _compile_run_batch(fingerprint: str):
         owners = (
             q, e, trace, trace_len, insignificance, eliminated, protected, allowed, last_visit,
             eliminated_at, eliminated_by, counts, left, started, tally, states, cells, actions,
-            live, new_cells, bumped, reached, target, flags, claim,
+            live, on_grid, new_cells, bumped, reached, target, flags, claim,
         )  # fmt: skip
         (
             q, e, trace, trace_len, insignificance, eliminated, protected, allowed, last_visit,
             eliminated_at, eliminated_by, counts, left, started, tally, states, cells, actions,
-            live, new_cells, bumped, reached, target, flags, claim,
+            live, on_grid, new_cells, bumped, reached, target, flags, claim,
         ) = unowned(owners)  # fmt: skip
         obstacle, goal, action_targets, neighbours = unowned(
             (obstacle, goal, action_targets, neighbours)
@@ -222,7 +223,7 @@ def _compile_run_batch(fingerprint: str):
             epsilon = epsilons[k]
             for i in range(n_robots):
                 cells[i] = starts[i]
-                live[i] = True
+                on_grid[i] = i
                 actions[i] = begin_episode(
                     q[i], trace_len[i], allowed[i], protected[i], started[i], last_visit[i],
                     tally[i], cells[i], episode, epsilon, states[i], ose,
@@ -230,31 +231,35 @@ def _compile_run_batch(fingerprint: str):
             t = 0
             n_live = n_robots
             while n_live > 0:
+                # The robots still on the grid, compacted: entry j is robot on_grid[j], and the
+                # rule's arrays hold the first n_live entries only (finished robots hold no
+                # tile, so leaving them out changes nothing but the loops' length).
                 resolve_moves_into(
-                    cells, actions, live, obstacle, goal, new_cells, bumped, reached, target,
-                    flags, claim,
+                    cells[:n_live], actions[:n_live], live[:n_live], obstacle, goal,
+                    new_cells[:n_live], bumped[:n_live], reached[:n_live], target[:n_live],
+                    flags[:, :n_live], claim,
                 )  # fmt: skip
                 t += 1
-                for i in range(n_robots):
-                    if not live[i]:
-                        continue
+                kept = 0
+                for j in range(n_live):
+                    i = on_grid[j]
                     reward = step_reward(
-                        bumped[i], reached[i], move_reward, goal_reward, bump_reward
+                        bumped[j], reached[j], move_reward, goal_reward, bump_reward
                     )
                     # The env's episode end: the goal terminates, max_cycles truncates.
                     action = transition(
                         q[i], e[i], trace[i], trace_len[i], allowed[i], protected[i],
-                        last_visit[i], tally[i], cells[i], actions[i], reward, new_cells[i],
-                        bumped[i], reached[i], t >= max_cycles, episode, epsilon, states[i],
+                        last_visit[i], tally[i], cells[j], actions[j], reward, new_cells[j],
+                        bumped[j], reached[j], t >= max_cycles, episode, epsilon, states[i],
                         td, counts[i], left[i], started[i], eliminated[i], eliminated_by[i],
                         action_targets, neighbours, ose,
                     )  # fmt: skip
-                    cells[i] = new_cells[i]
-                    if action == DONE:
-                        live[i] = False
-                        n_live -= 1
-                    else:
-                        actions[i] = action
+                    if action != DONE:
+                        on_grid[kept] = i
+                        cells[kept] = new_cells[j]
+                        actions[kept] = action
+                        kept += 1
+                n_live = kept
             for i in range(n_robots):
                 end_episode(
                     q[i], insignificance[i], eliminated[i], protected[i], allowed[i],

@@ -53,7 +53,8 @@ def begin_episode(
     clear_traces(trace_len)
     for k in range(REACHED + 1):
         tally[k] = 0.0
-    last_visit[cell] = episode
+    if ose.records_visits:
+        last_visit[cell] = episode
     started[cell] = True
     if ose.protect_starts:
         protected[cell] = True
@@ -80,8 +81,10 @@ def transition(
     tally[RETURN] += reward
     if bumped:
         tally[BUMPS] += 1.0
-    last_visit[next_cell] = episode
-    record_move(counts, left, cell, action, next_cell)
+    if ose.records_visits:
+        last_visit[next_cell] = episode
+    if ose.dead_end or td.exploration_bonus > 0.0:
+        record_move(counts, left, cell, action, next_cell)
     if terminated:
         protected[next_cell] = True
     if ose.dead_end and ose.fill_after_step:
