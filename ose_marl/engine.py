@@ -384,7 +384,7 @@ def run_batch(
     epsilons = np.array([config.learner.epsilon(k) for k in episodes], dtype=np.float64)
     active = np.array([elimination.active(k) for k in episodes], dtype=np.bool_)
     thresholds = np.array([elimination.threshold(k) for k in episodes], dtype=np.float64)
-    td = td_params(config.learner)
+    td = td_params(config.learner, config.elimination)
     keep_eliminations = keep_eliminations or keep_tables
     _check_batch_memory(config, len(seeds), threads, keep_tables, keep_eliminations)
     previous_threads = numba.get_num_threads()

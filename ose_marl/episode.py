@@ -133,9 +133,10 @@ def end_episode(
             action_targets, neighbours, OFF_GRID, -1, -1, ose,
         )  # fmt: skip
     tally[ELIMINATED] += newly
-    counted = 0
-    for s in range(insignificance.shape[0]):
-        if insignificance[s] != 0.0:
-            counted += 1
-    tally[INSIGNIFICANT] = counted
+    if active:  # only a sweep changes the counters: otherwise the count stands
+        counted = 0
+        for s in range(insignificance.shape[0]):
+            if insignificance[s] != 0.0:
+                counted += 1
+        tally[INSIGNIFICANT] = counted
     return newly

@@ -89,7 +89,7 @@ class Learner:
         self.started = np.zeros(n_states, dtype=np.bool_)
         self.episode = 0
         self.epsilon = config.epsilon0
-        self._td = td_params(config)
+        self._td = td_params(config, elimination)
         self._ose = ose_params(elimination)
         self._e, self._trace, self._trace_len = trace_arrays(n_states, n_actions, self._td)
         self._last_visit = np.zeros(n_states, dtype=np.int64)

@@ -50,10 +50,16 @@ class TDParams(NamedTuple):
     """A trace below this after its decay is dropped (0: never)."""
     exploration_bonus: float = 0.0
     """beta of the count bonus beta / sqrt(n(s, a)) the update adds to the reward (SPEC 5.1)."""
+    masked: bool = True
+    """Some rule may eliminate states, so ``allowed`` may hold False entries and every choice
+    and max reads it. False: nothing is ever eliminated, every action stays allowed, and the
+    step does not read the mask (five loads less per choice and per max, docs/performance.md)."""
 
 
-def td_params(config) -> TDParams:
-    """The :class:`TDParams` of a :class:`ose_marl.config.LearnerConfig`."""
+def td_params(config, elimination=None) -> TDParams:
+    """The :class:`TDParams` of a :class:`ose_marl.config.LearnerConfig`; with the run's
+    :class:`ose_marl.config.EliminationConfig`, ``masked`` says whether it eliminates at all
+    (without one, the mask is always read, which is right for every run)."""
     return TDParams(
         ALGORITHM_CODES[config.algorithm],
         float(config.alpha),
@@ -62,6 +68,7 @@ def td_params(config) -> TDParams:
         config.traces == "replacing",
         float(config.trace_cutoff),
         float(config.exploration_bonus),
+        elimination is None or bool(elimination.enabled),
     )
 
 
@@ -113,11 +120,13 @@ def trace_arrays(n_states: int, n_actions: int, params: TDParams):
 
 
 @numba.njit(cache=True, inline="always")
-def select_action(q_row, allowed_row, epsilon, state):
+def select_action(q_row, allowed_row, epsilon, state, masked=True):
     """epsilon-greedy over the allowed actions (paper eq. 8, SPEC 2).
 
     Draws exactly two numbers from ``state``: the explore coin, then the pick (uniform among the
-    allowed actions when exploring, uniform among the tied greedy ones otherwise).
+    allowed actions when exploring, uniform among the tied greedy ones otherwise). With
+    ``masked=False`` (nothing is ever eliminated, :attr:`TDParams.masked`) every action is
+    allowed and ``allowed_row`` is not read: the same choice.
     """
     coin = next_double(state)
     pick = next_double(state)
@@ -125,18 +134,18 @@ def select_action(q_row, allowed_row, epsilon, state):
     if coin < epsilon:
         n_allowed = 0
         for a in range(n_actions):
-            if allowed_row[a]:
+            if not masked or allowed_row[a]:
                 n_allowed += 1
         choice = int(pick * n_allowed)
         for a in range(n_actions):
-            if allowed_row[a]:
+            if not masked or allowed_row[a]:
                 if choice == 0:
                     return a
                 choice -= 1
     best = -np.inf
     n_best = 0
     for a in range(n_actions):
-        if allowed_row[a]:
+        if not masked or allowed_row[a]:
             if q_row[a] > best:
                 best = q_row[a]
                 n_best = 1
@@ -144,7 +153,7 @@ def select_action(q_row, allowed_row, epsilon, state):
                 n_best += 1
     choice = int(pick * n_best)
     for a in range(n_actions):
-        if allowed_row[a] and q_row[a] == best:
+        if (not masked or allowed_row[a]) and q_row[a] == best:
             if choice == 0:
                 return a
             choice -= 1
@@ -152,11 +161,11 @@ def select_action(q_row, allowed_row, epsilon, state):
 
 
 @numba.njit(cache=True, inline="always")
-def greedy_value(q_row, allowed_row):
-    """max over the allowed actions of ``q_row``."""
+def greedy_value(q_row, allowed_row, masked=True):
+    """max over the allowed actions of ``q_row`` (over all of them with ``masked=False``)."""
     best = -np.inf
     for a in range(q_row.shape[0]):
-        if allowed_row[a] and q_row[a] > best:
+        if (not masked or allowed_row[a]) and q_row[a] > best:
             best = q_row[a]
     return best
 
@@ -186,7 +195,7 @@ def td_update(
     if terminal:
         target = reward
     elif params.algorithm == WATKINS:
-        best_next = greedy_value(q[next_cell], allowed[next_cell])
+        best_next = greedy_value(q[next_cell], allowed[next_cell], params.masked)
         target = reward + params.gamma * best_next
         # Judged before the update, as a' was chosen (paper Fig. 2: a* before the sweep).
         exploratory = q[next_cell, next_action] < best_next
@@ -227,7 +236,7 @@ def td_step(
     q, e, trace, trace_len, cell, action, reward, next_cell, allowed, epsilon, state, params
 ):
     """A non-terminal step: choose a' in s' (epsilon-greedy), update, return a'."""
-    next_action = select_action(q[next_cell], allowed[next_cell], epsilon, state)
+    next_action = select_action(q[next_cell], allowed[next_cell], epsilon, state, params.masked)
     td_update(
         q, e, trace, trace_len, cell, action, reward, next_cell, next_action, False, allowed, params
     )
