@@ -162,6 +162,20 @@ def _compile_run_batch(fingerprint: str):
     runs on :func:`unowned` views of its arrays (owned by the same function, kept alive to its
     end), whose counts cost nothing, and the protocol stays the one function both engines call.
     One run is one non-parallel function, so the views never cross the ``prange`` boundary.
+
+    Three more things the loop does not do, each measured in docs/performance.md (issue 21):
+
+    - **It steps only the robots still on the grid.** Finished robots hold no tile, so the
+      collision rule and the per-robot loop run over a compacted list of the live robots
+      (``on_grid``, kept in robot order), not over all robots with a test each: an episode
+      lasts as long as its slowest robot, and with 32 robots the loops ran about 3.6 times
+      over the robots that were still moving (100 x 100 world, +30-37%).
+    - **It writes no record that no rule reads.** ``last_visit`` is kept only for OSE's
+      ``counters = "visited"`` and dead-end filling (``ose.records_visits``), n(s, a) and
+      left(s, a) only for dead-end filling and the count bonus: each is one store per step
+      into an array of the grid's size.
+    - **It reads no mask that cannot change.** Without an elimination rule every action stays
+      allowed, and ``td.masked = False`` keeps the choice and the max from reading ``allowed``.
     """
 
     @numba.njit(cache=True, error_model="numpy")

@@ -14,11 +14,12 @@ Shapes of one robot's arrays: ``q: (n_states, n_actions)`` float64; ``e, trace, 
 eligibility trace's list, as in :mod:`ose_marl.td`; ``allowed: (n_states, n_actions)`` bool;
 ``insignificance: (n_states,)`` float64; ``eliminated, protected: (n_states,)`` bool;
 ``last_visit: (n_states,)`` int64, the last episode in which the robot was in each state (0:
-never); ``tally: (TALLY_SIZE,)`` float64, the counters below; ``rng: (4,)`` uint64. Dead-end
-filling (SPEC 5) and the count bonus (SPEC 5.1) add the robot's own record of its moves:
-``counts: (n_states, n_actions)`` int64 n(s, a), ``left: (n_states, n_actions)`` bool,
-``started: (n_states,)`` bool (every start cell it has had) and ``eliminated_by: (n_states,)``
-int8, why each state is in E (:mod:`ose_marl.deadend`).
+never), kept only when a rule reads it (``ose.records_visits``); ``tally: (TALLY_SIZE,)``
+float64, the counters below; ``rng: (4,)`` uint64. Dead-end filling (SPEC 5) and the count bonus
+(SPEC 5.1) add the robot's own record of its moves, kept only when one of them is on: ``counts:
+(n_states, n_actions)`` int64 n(s, a), ``left: (n_states, n_actions)`` bool, ``started:
+(n_states,)`` bool (every start cell it has had) and ``eliminated_by: (n_states,)`` int8, why
+each state is in E (:mod:`ose_marl.deadend`).
 """
 
 from __future__ import annotations

@@ -54,8 +54,10 @@ class Learner:
         (:data:`ose_marl.deadend.BY_OSE`, :data:`~ose_marl.deadend.BY_DEAD_END`).
     counts : (n_states, n_actions) int64
         n(s, a): how often the robot chose a in s (the count bonus's n, dead-end filling's tries).
+        Kept only when a rule reads it (the count bonus, dead-end filling); otherwise it stays 0.
     left : (n_states, n_actions) bool
-        Whether choosing a in s ever took the robot to another cell (SPEC 5.1).
+        Whether choosing a in s ever took the robot to another cell (SPEC 5.1); kept like
+        ``counts``.
     started : (n_states,) bool
         Every cell the robot has started an episode in.
     episode : int

@@ -625,3 +625,49 @@ def test_a_dead_end_run_tells_its_recorder_there_is_no_threshold():
     config = TrainConfig(elimination=EliminationConfig(rule="dead_end"), episodes=3)
     assert run_info(config, parallel_env(map=config.map)).threshold_max is None
     assert run_info(TrainConfig(episodes=3), parallel_env()).threshold_max == 32.0
+
+
+@pytest.mark.parametrize(
+    ("learner", "elimination", "counted"),
+    [
+        (LearnerConfig(), EliminationConfig(enabled=False), False),
+        (LearnerConfig(), EliminationConfig(rule="ose"), False),
+        (LearnerConfig(exploration_bonus=2.0), EliminationConfig(enabled=False), True),
+        (LearnerConfig(), EliminationConfig(rule="dead_end"), True),
+    ],
+    ids=["no-rule", "ose", "count-bonus", "dead-end"],
+)
+def test_the_moves_are_counted_only_for_a_rule_that_reads_them(learner, elimination, counted):
+    # n(s, a) and left(s, a) feed the count bonus and dead-end filling only; without either the
+    # protocol writes neither (one store less per step) and they stay 0 / False.
+    robot = Learner(
+        learner, elimination, CORRIDOR_TARGETS, CORRIDOR_NEIGHBOURS, robot_states(0, 1)[0]
+    )
+    run_corridor_episode(robot)
+    run_corridor_episode(robot)
+    expected = [2, 2, 0] if counted else [0, 0, 0]
+    assert robot.counts[:, 0].tolist() == expected
+    assert robot.left[:, 0].tolist() == [counted, counted, False]
+
+
+@pytest.mark.parametrize(
+    ("elimination", "recorded"),
+    [
+        (EliminationConfig(enabled=False), False),
+        (EliminationConfig(counters="all"), False),
+        (EliminationConfig(counters="visited"), True),
+        (EliminationConfig(enabled=False, counters="visited"), False),
+        (EliminationConfig(rule="dead_end"), True),
+        (EliminationConfig(rule="ose+dead_end"), True),
+    ],
+    ids=["no-rule", "ose-all", "ose-visited", "disabled-visited", "dead-end", "ose+dead-end"],
+)
+def test_visits_are_recorded_only_for_a_rule_that_reads_them(elimination, recorded):
+    assert ose_params(elimination).records_visits is recorded
+    robot = Learner(
+        LearnerConfig(), elimination, CORRIDOR_TARGETS, CORRIDOR_NEIGHBOURS, robot_states(0, 1)[0]
+    )
+    run_corridor_episode(robot)
+    run_corridor_episode(robot)
+    # The corridor 0 -> 1 -> 2 in episodes 1 and 2: the last episode each cell was stood on.
+    assert robot._last_visit.tolist() == ([2, 2, 2] if recorded else [0, 0, 0])

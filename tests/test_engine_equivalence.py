@@ -177,3 +177,38 @@ def test_dead_end_equivalence_is_not_vacuous():
     plain = params["baseline-bonus-q_lambda"]
     without = replace(plain, learner=replace(plain.learner, exploration_bonus=0.0))
     assert not np.array_equal(run_batch(plain, SEEDS).q, run_batch(without, SEEDS).q)
+
+
+#: Eight robots on an 8 x 8 map: they block each other and leave the grid at different steps.
+CROWDED = "random-8x8-r8-s2"
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"elimination.enabled": False},
+        {"elimination.enabled": False, "learner.algorithm": "sarsa_lambda"},
+        {"elimination.enabled": False, "learner.exploration_bonus": 0.5},
+        {"elimination.start": 2, "elimination.initial_threshold": 2.0},
+        {"elimination.rule": "ose+dead_end", "elimination.timing": "step", "elimination.start": 2},
+    ],
+    ids=["q", "sarsa", "count-bonus", "ose", "ose+dead-end-step"],
+)
+def test_fast_engine_equals_the_pettingzoo_loop_when_robots_finish_apart(overrides):
+    # The engine steps only the robots still on the grid, a list it compacts as robots finish;
+    # the PettingZoo loop steps every live agent of the env. Both must agree step for step.
+    config = TrainConfig().override(
+        {"map": CROWDED, "episodes": 12, "max_cycles": 120, **overrides}
+    )
+    batch = run_batch(config, SEEDS)
+    steps = batch.steps
+    # Not vacuous: in most episodes the robots leave the grid at different steps, and some bump.
+    assert (steps.max(axis=2) > steps.min(axis=2)).mean() > 0.5
+    assert batch.tally[..., 2].sum() > 0  # BUMPS
+    frame = batch.table()
+    for run, seed in enumerate(SEEDS):
+        reference = train(config.with_seed(seed))
+        assert frame.filter(run=run).drop("run", "seed").equals(reference.table), f"seed {seed}"
+        for i, learner in enumerate(reference.learners.values()):
+            np.testing.assert_array_equal(batch.q[run, i], learner.q)
+            np.testing.assert_array_equal(batch.final_eliminated[run, i], learner.eliminated)

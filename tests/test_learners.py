@@ -8,7 +8,16 @@ import pytest
 from ose_marl.config import EliminationConfig, LearnerConfig
 from ose_marl.learners import Learner
 from ose_marl.rng import next_double, robot_states
-from ose_marl.td import SARSA, WATKINS, TDParams, select_action, td_update, trace_arrays
+from ose_marl.td import (
+    SARSA,
+    WATKINS,
+    TDParams,
+    greedy_value,
+    select_action,
+    td_params,
+    td_update,
+    trace_arrays,
+)
 
 NO_OSE = EliminationConfig(enabled=False)
 
@@ -191,3 +200,39 @@ def test_next_double_matches_a_reference_xoshiro256starstar():
         state[3] = rotl(state[3], 45)
         expected.append((result >> 11) * 2.0**-53)
     assert _draws(11, 4) == expected
+
+
+def test_an_unmasked_choice_reads_no_mask_and_a_masked_one_obeys_it():
+    # masked=False (TDParams.masked: no rule eliminates) takes every action as allowed, so a
+    # mask with False entries is ignored; with the mask read, action 1 (the best) is excluded.
+    q_row = np.array([0.0, 5.0, 1.0, 2.0, 3.0])
+    allowed = np.array([True, False, True, True, True])
+    state = robot_states(11, 1)[0]
+    assert select_action(q_row, allowed, 0.0, state.copy(), True) == 4
+    assert select_action(q_row, allowed, 0.0, state.copy(), False) == 1
+    assert greedy_value(q_row, allowed, True) == 3.0
+    assert greedy_value(q_row, allowed, False) == 5.0
+    # Both draw the same two numbers: the streams stay aligned whichever is used.
+    masked, unmasked = state.copy(), state.copy()
+    select_action(q_row, allowed, 0.0, masked, True)
+    select_action(q_row, allowed, 0.0, unmasked, False)
+    np.testing.assert_array_equal(masked, unmasked)
+    # Exploring over all five actions when unmasked: pick p lands on action int(5 p).
+    for seed in range(20):
+        _coin, pick = _draws(seed, 2)
+        action = select_action(q_row, allowed, 1.0, robot_states(seed, 1)[0], False)
+        assert action == int(pick * 5)
+
+
+@pytest.mark.parametrize(
+    ("elimination", "masked"),
+    [
+        (None, True),
+        (EliminationConfig(enabled=False), False),
+        (EliminationConfig(), True),
+        (EliminationConfig(rule="dead_end"), True),
+    ],
+    ids=["unknown", "disabled", "ose", "dead-end"],
+)
+def test_the_mask_is_read_whenever_a_rule_can_eliminate(elimination, masked):
+    assert td_params(LearnerConfig(), elimination).masked is masked
