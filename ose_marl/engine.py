@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -72,6 +73,43 @@ def kernel_fingerprint() -> str:
     for module in INLINED_MODULES:
         digest.update(Path(module.__file__).read_bytes())
     return digest.hexdigest()
+
+
+class World(NamedTuple):
+    """What the kernel knows of the world, as compiled code takes it (built by
+    :func:`world_arrays`): the map, its geometry, the rewards and the episode's length."""
+
+    obstacle: np.ndarray  # (height, width) bool
+    goal: np.ndarray  # (height, width) bool
+    starts: np.ndarray  # (n_robots,) int64, each robot's start cell
+    action_targets: np.ndarray  # (n_states, n_actions) int64, the cell each action aims at
+    neighbours: np.ndarray  # (n_states, k) int64, padded with -1
+    rewards: np.ndarray  # (3,) float64: move, goal, bump (paper eq. 19)
+    max_cycles: int
+
+
+class Schedules(NamedTuple):
+    """The per-episode schedules of a configuration, one entry per episode."""
+
+    epsilon: np.ndarray  # (episodes,) float64
+    active: np.ndarray  # (episodes,) bool, whether OSE's sweep runs after the episode
+    threshold: np.ndarray  # (episodes,) float64, I(k); nan without OSE
+
+
+class Keep(NamedTuple):
+    """Which final arrays of each run the kernel keeps (two booleans that must not swap)."""
+
+    q: bool
+    eliminations: bool
+
+
+class Outputs(NamedTuple):
+    """The kernel's outputs, one row per run (see :class:`BatchResult`)."""
+
+    tally: np.ndarray
+    q: np.ndarray
+    eliminated_at: np.ndarray
+    eliminated_by: np.ndarray
 
 
 @dataclass
@@ -179,14 +217,14 @@ def _compile_run_batch(fingerprint: str):
     """
 
     @numba.njit(cache=True, error_model="numpy")
-    def run_one(
-        obstacle, goal, starts, action_targets, neighbours, rewards, max_cycles, epsilons,
-        active, thresholds, td, ose, rng_states, trace_capacity, keep_q, keep_eliminations,
-        run, out_tally, out_q, out_eliminated_at, out_eliminated_by,
-    ):  # fmt: skip
+    def run_one(world, schedules, td, ose, rng_states, trace_capacity, keep, run, out):
         """Run ``run`` (generator states ``rng_states: (n_robots, 4)``), written into its rows
-        of the outputs."""
+        of ``out`` (:class:`Outputs`)."""
         assert len(fingerprint) > 0  # in numba's cache key, as the kernel's (below)
+        obstacle, goal, starts, action_targets, neighbours, rewards, max_cycles = world
+        epsilons, active, thresholds = schedules
+        keep_q, keep_eliminations = keep
+        out_tally, out_q, out_eliminated_at, out_eliminated_by = out
         n_robots = rng_states.shape[0]
         n_episodes = epsilons.shape[0]
         n_states, n_actions = action_targets.shape
@@ -302,27 +340,22 @@ def _compile_run_batch(fingerprint: str):
     _run_one = run_one
 
     @numba.njit(cache=True, error_model="numpy", parallel=True)
-    def run_batch_kernel(
-        obstacle, goal, starts, action_targets, neighbours, rewards, max_cycles, epsilons,
-        active, thresholds, td, ose, rng_states, trace_capacity, keep_q, keep_eliminations,
-    ):  # fmt: skip
+    def run_batch_kernel(world, schedules, td, ose, rng_states, trace_capacity, keep):
+        """Every run of ``rng_states: (n_runs, n_robots, 4)``, in parallel; returns the
+        :class:`Outputs` arrays."""
         assert len(fingerprint) > 0  # in numba's cache key: a changed kernel source recompiles
         n_runs, n_robots = rng_states.shape[0], rng_states.shape[1]
-        n_episodes = epsilons.shape[0]
-        n_states, n_actions = action_targets.shape
-        out_tally = np.zeros((n_runs, n_episodes, n_robots, TALLY_SIZE))
-        out_q = np.zeros((n_runs if keep_q else 0, n_robots, n_states, n_actions))
-        out_eliminated_at = np.zeros(
-            (n_runs if keep_eliminations else 0, n_robots, n_states), dtype=np.int64
+        n_episodes = schedules.epsilon.shape[0]
+        n_states, n_actions = world.action_targets.shape
+        out = (
+            np.zeros((n_runs, n_episodes, n_robots, TALLY_SIZE)),
+            np.zeros((n_runs if keep.q else 0, n_robots, n_states, n_actions)),
+            np.zeros((n_runs if keep.eliminations else 0, n_robots, n_states), dtype=np.int64),
+            np.zeros((n_runs, n_robots, n_states), dtype=np.int8),
         )
-        out_eliminated_by = np.zeros((n_runs, n_robots, n_states), dtype=np.int8)
         for run in numba.prange(n_runs):
-            _run_one(
-                obstacle, goal, starts, action_targets, neighbours, rewards, max_cycles,
-                epsilons, active, thresholds, td, ose, rng_states[run], trace_capacity, keep_q,
-                keep_eliminations, run, out_tally, out_q, out_eliminated_at, out_eliminated_by,
-            )  # fmt: skip
-        return out_tally, out_q, out_eliminated_at, out_eliminated_by
+            _run_one(world, schedules, td, ose, rng_states[run], trace_capacity, keep, run, out)
+        return out
 
     return run_batch_kernel
 
@@ -332,6 +365,21 @@ _run_batch = _compile_run_batch(kernel_fingerprint())
 
 #: Largest seed of a run: its generators' seed is a signed 64-bit integer.
 MAX_RUN_SEED = 2**63 - 1
+
+
+def world_arrays(config: TrainConfig) -> World:
+    """The :class:`World` of ``config``: its map's arrays, the geometry of its connectivity."""
+    world = config.map
+    height, width = world.height, world.width
+    return World(
+        np.ascontiguousarray(world.obstacle),
+        np.ascontiguousarray(world.goal),
+        np.ascontiguousarray(world.starts, dtype=np.int64),
+        make_action_targets(height, width),
+        make_neighbours(height, width, config.elimination.connectivity),
+        np.array(config.rewards, dtype=np.float64),
+        int(config.max_cycles),
+    )
 
 
 def check_seeds(seeds) -> np.ndarray:
@@ -383,11 +431,8 @@ def run_batch(
             "TrainConfig(...) or TrainConfig.from_dict(...))"
         )
     seeds = check_seeds(seeds)
-    world = config.map
-    height, width = world.height, world.width
-    targets = make_action_targets(height, width)
-    neighbours = make_neighbours(height, width, config.elimination.connectivity)
-    n_robots = world.n_robots
+    world = world_arrays(config)
+    n_robots = len(world.starts)
     rng_states = (
         np.stack([robot_states(int(seed), n_robots) for seed in seeds])
         if len(seeds)
@@ -406,22 +451,13 @@ def run_batch(
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     try:
         tally, q, eliminated_at, eliminated_by = _run_batch(
-            np.ascontiguousarray(world.obstacle),
-            np.ascontiguousarray(world.goal),
-            np.ascontiguousarray(world.starts, dtype=np.int64),
-            targets,
-            neighbours,
-            np.array(config.rewards, dtype=np.float64),
-            config.max_cycles,
-            epsilons,
-            active,
-            thresholds,
+            world,
+            Schedules(epsilons, active, thresholds),
             td,
             ose_params(elimination),
             rng_states,
-            trace_capacity(height * width, targets.shape[1], td),
-            keep_tables,
-            keep_eliminations,
+            trace_capacity(*world.action_targets.shape, td),
+            Keep(keep_tables, keep_eliminations),
         )
     finally:
         numba.set_num_threads(previous_threads)
