@@ -103,3 +103,34 @@ def test_floor_benchmark_smoke_prints_every_row(tmp_path):
     assert rows["floor, lambda = 0.5"][1] == 1.0  # the reference row of the ratios
     assert all(rate > 0 for rate, _ in rows.values())
     assert "Q(lambda): large world / paper map = " in out
+
+
+@pytest.mark.slow
+def test_kernel_ab_benchmark_smoke_times_both_versions_in_one_process(tmp_path):
+    # The base version is HEAD extracted with git archive and renamed ose_marl_base; both
+    # engines give every row a rate, and the ratio column is their quotient's median.
+    env = {**os.environ, "CI": "true", "XDG_CONFIG_HOME": str(tmp_path)}
+    completed = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "bench_kernel_ab.py"), "--smoke"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=900,
+        check=False,
+    )
+    assert completed.returncode == 0, completed.stderr
+    out = completed.stdout
+    assert "machine:" in out and "HEAD (base) against the working tree (new)" in out
+    rows = {}
+    for line in out.splitlines():
+        name, _, figures = line.partition("  ")
+        parts = figures.split()
+        if len(parts) >= 3 and parts[0].replace(".", "", 1).isdigit():
+            rows[name.strip()] = [float(p.strip("[],")) for p in parts]
+    assert set(rows) == {"Q", "OSE-SARSA"}, out
+    for base, new, ratio, low, high in rows.values():
+        assert base > 0 and new > 0
+        # One pair: the median, the low and the high are the one ratio, new / base (rounded).
+        assert low == ratio == high
+        assert abs(ratio - new / base) <= 0.0015
