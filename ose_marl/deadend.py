@@ -90,12 +90,20 @@ def fill_dead_ends(
 ):  # fmt: skip
     """Add dead ends to E until none remains (SPEC 5.4); returns how many states were added.
 
-    With ``first_seed < 0`` every visited state is examined; otherwise only ``first_seed`` and
+    With ``first_seed < 0`` every state visited in episode ``second_seed`` or later is examined
+    (``second_seed <= 1``: every visited state); otherwise only ``first_seed`` and
     ``second_seed`` (-1: none) are, which is the same fixpoint when the rule ran after the
     previous step: a step changes only the counts of the cell it left and the visit of the cell
     it entered, and moves the protection of the current cell from the one to the other. Each
     filled state's visited move targets are examined again. Being a dead end only gets easier as
     E grows, so the fixpoint (the set of states filled) does not depend on the order.
+
+    After an episode the same argument gives the cells visited in that episode: if the rule ran
+    at the end of the one before (and, with ``timing = "step"``, after every step), only those
+    cells' counts, visits and protection changed since; a first visit of a cell only opens the
+    moves into it, and protection and start cells only grow. What else can close a move is a
+    state entering E, which a fill follows itself, and OSE's sweep, after which
+    :func:`ose_marl.episode.end_episode` examines every visited state.
     """
     n_states = eliminated.shape[0]
     # Unowned (ose_marl.views): the tests below bind ``queued`` once per cell examined.
@@ -104,7 +112,9 @@ def fill_dead_ends(
     n_pending = 0
     if first_seed < 0:
         for s in range(n_states - 1, -1, -1):
-            if fillable(s, current, eliminated, protected, started, last_visit):
+            if last_visit[s] >= second_seed and fillable(
+                s, current, eliminated, protected, started, last_visit
+            ):
                 pending[n_pending] = s
                 queued[s] = True
                 n_pending += 1

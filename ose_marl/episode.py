@@ -129,9 +129,12 @@ def end_episode(
                 if eliminated[s] and eliminated_by[s] == NOT_ELIMINATED:
                     eliminated_by[s] = BY_OSE
     if ose.dead_end:
+        # The cells visited in this episode, or every visited cell after OSE eliminated some
+        # (fill_dead_ends: the same fixpoint, examined where something changed).
+        since = 1 if newly > 0 else episode
         newly += fill_dead_ends(
             eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
-            action_targets, neighbours, OFF_GRID, -1, -1, ose,
+            action_targets, neighbours, OFF_GRID, -1, since, ose,
         )  # fmt: skip
     tally[ELIMINATED] += newly
     if active:  # only a sweep changes the counters: otherwise the count stands

@@ -306,11 +306,27 @@ def test_step_filling_reaches_the_full_fixpoint_after_every_step():
             rule="dead_end", timing="step", closed_after=closed_after, visited_guard=guard
         )
         config = TrainConfig(elimination=elimination, map=world, episodes=6, max_cycles=150)
-        checked = run_checking_fixpoint(config)
+        checked, _ = run_checking_fixpoint(config)
         assert checked > 100
 
 
-def run_checking_fixpoint(config: TrainConfig) -> int:
+@pytest.mark.parametrize("timing", ["episode", "step"])
+@pytest.mark.parametrize(
+    ("rule", "kind"), [("dead_end", "maze"), ("dead_end", "random"), ("ose+dead_end", "maze")]
+)
+def test_episode_filling_reaches_the_full_fixpoint_after_every_episode(rule, kind, timing):
+    # After an episode the fill examines only the cells visited in it (every visited cell
+    # after OSE eliminated some); a fill over every visited state then finds nothing more.
+    world = generate_map(kind, 11, 11, 3, 4)
+    elimination = EliminationConfig(
+        rule=rule, timing=timing, start=2, initial_threshold=2.0, closed_after=2
+    )
+    config = TrainConfig(elimination=elimination, map=world, episodes=12, max_cycles=200)
+    checked, filled = run_checking_fixpoint(config, after_steps=timing == "step")
+    assert checked >= 3 * 12 and filled > 0  # not vacuous: states were filled
+
+
+def run_checking_fixpoint(config: TrainConfig, after_steps: bool = True) -> tuple[int, int]:
     from ose_marl.envs.grid_navigation_v0 import parallel_env
 
     env = parallel_env(map=config.map, max_cycles=config.max_cycles)
@@ -335,20 +351,31 @@ def run_checking_fixpoint(config: TrainConfig) -> int:
                     rewards[agent], observations[agent], terminated=terminations[agent],
                     truncated=truncations[agent], bumped=infos[agent]["bumped"],
                 )  # fmt: skip
-                more = fill_dead_ends(
-                    learner.eliminated.copy(), learner.eliminated_by.copy(), learner.protected,
-                    learner.started, learner.allowed.copy(), learner.counts, learner.left,
-                    learner._last_visit, learner.action_targets, learner.neighbours,
-                    int(observations[agent]), -1, -1, params,
-                )  # fmt: skip
-                assert more == 0, f"episode {episode}: {agent}'s step fill missed {more}"
-                checked += 1
+                if after_steps:
+                    more = fill_dead_ends(
+                        learner.eliminated.copy(), learner.eliminated_by.copy(),
+                        learner.protected, learner.started, learner.allowed.copy(),
+                        learner.counts, learner.left, learner._last_visit,
+                        learner.action_targets, learner.neighbours, int(observations[agent]),
+                        -1, -1, params,
+                    )  # fmt: skip
+                    assert more == 0, f"episode {episode}: {agent}'s step fill missed {more}"
+                    checked += 1
                 if action is not None:
                     next_actions[agent] = action
             actions = next_actions
-        for learner in learners.values():
+        for agent, learner in learners.items():
             learner.end_episode()
-    return checked
+            more = fill_dead_ends(
+                learner.eliminated.copy(), learner.eliminated_by.copy(), learner.protected,
+                learner.started, learner.allowed.copy(), learner.counts, learner.left,
+                learner._last_visit, learner.action_targets, learner.neighbours, OFF_GRID,
+                -1, -1, params,
+            )  # fmt: skip
+            assert more == 0, f"episode {episode}: {agent}'s end-of-episode fill missed {more}"
+            checked += 1
+    filled = sum(int((learner.eliminated_by == BY_DEAD_END).sum()) for learner in learners.values())
+    return checked, filled
 
 
 @pytest.mark.parametrize(
