@@ -10,13 +10,19 @@ and forced.
     out/summary.parquet          one row per configuration (tables.SUMMARY_SCHEMA)
     out/.ose-marl.lock           while a process uses the folder: which one (FolderLock)
 
+A study (:mod:`ose_marl.studies`) keeps one experiment in its folder or several in sub-folders
+(its phases), and its report's files; ``out/study.json`` (:data:`STUDY_FILE`) lists them all, so
+that ``force`` replaces a study whole (:func:`remove_study`): every phase's listed files, its
+report and recording, the record last, so that a kill half-way leaves a record of what is left.
+
 One process at a time: :class:`FolderLock` refuses a folder that another running process uses,
 naming it, and takes over the lock a killed process left behind. Every file is written
 atomically. A folder that already holds files is refused unless ``resume`` (finished
 configurations are read back instead of run again; the folder must hold the same experiment,
 compared field by field, maps by content; a corrupt configuration file is noted and re-run) or
 ``force`` (the files this experiment's ``experiment.json`` lists are removed first, and nothing
-else). This module knows nothing of how the runs are scheduled (:mod:`ose_marl.backends`).
+else; a study's phase folders and report with it, by :data:`STUDY_FILE`). This module
+knows nothing of how the runs are scheduled (:mod:`ose_marl.backends`).
 """
 
 from __future__ import annotations
@@ -51,6 +57,7 @@ EPISODES_FILE = "episodes.parquet"
 SUMMARY_FILE = "summary.parquet"
 CONFIGS_DIR = "configs"
 LOCK_FILE = ".ose-marl.lock"
+STUDY_FILE = "study.json"
 #: flock errors of file systems that do not support it; the lock record alone then decides.
 NO_FLOCK = (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS)
 
@@ -286,7 +293,7 @@ class ExperimentFolder:
         if removed:
             names = ", ".join(str(path.relative_to(folder)) for path in removed)
             self.notes.append(f"removed what killed processes left half-written: {names}")
-        if any(path.name != LOCK_FILE for path in folder.iterdir()):
+        if any(path.name not in (LOCK_FILE, STUDY_FILE) for path in folder.iterdir()):
             if force:
                 self._remove_own_files()
             elif resume:
@@ -373,11 +380,17 @@ class ExperimentFolder:
         files = stored.get("files")
         if isinstance(files, list):
             listed |= {name for name in files if isinstance(name, str)}
-        ours = (self.path.resolve(), (self.path / CONFIGS_DIR).resolve())
-        for name in sorted(listed):
-            path = (self.path / name).resolve()
-            if path.parent in ours and path.name != LOCK_FILE and path.is_file():
-                path.unlink()
+        _remove_listed(self.path, listed)
+
+
+def _remove_listed(folder: Path, names: set[str]) -> None:
+    """Remove the files ``names`` (relative) of an experiment's folder, in it or in its
+    ``configs/``; ``experiment.json`` last, so that what a kill leaves is still described."""
+    ours = (folder.resolve(), (folder / CONFIGS_DIR).resolve())
+    for name in sorted(names, key=lambda name: (name == EXPERIMENT_FILE, name)):
+        path = (folder / name).resolve()
+        if path.parent in ours and path.name != LOCK_FILE and path.is_file():
+            path.unlink()
 
 
 def _config_file_problem(
@@ -424,3 +437,113 @@ def _flatten(data: Any) -> dict[str, Any]:
 def _short(value: Any) -> str:
     text = json.dumps(value)
     return text if len(text) <= 80 else text[:77] + "..."
+
+
+# A study's folder: what study.json records, and removing a study whole.
+
+
+def read_study(folder: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """The record of the study in ``folder`` (:data:`STUDY_FILE`), or None if it holds none.
+
+    ``phases``: every phase folder the study has run or started (relative; ``""`` the folder
+    itself); ``declared``: those it declares up front (what ``resume`` compares); ``files``: its
+    report's files; ``recording``: its recording's file name, or None.
+    """
+    path = Path(folder) / STUDY_FILE
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(
+            f"{path} is unreadable ({error}); it says what the study in {folder} wrote: restore "
+            "it, or remove that study's files yourself"
+        ) from None
+    names = ("phases", "declared", "files")
+    if not (
+        isinstance(record, dict)
+        and all(
+            isinstance(record.get(key), list) and all(isinstance(n, str) for n in record[key])
+            for key in names
+        )
+        and isinstance(record.get("recording"), str | None)
+    ):
+        raise ValueError(
+            f"{path} is not a study's record (lists of phases, declared and files); restore it, "
+            f"or remove the study's files in {folder} yourself"
+        )
+    return record
+
+
+def write_study(
+    folder: str | os.PathLike[str],
+    *,
+    phases: Sequence[str],
+    declared: Sequence[str],
+    files: Sequence[str],
+    recording: str | None,
+) -> None:
+    """Write the record of the study in ``folder`` (see :func:`read_study`), atomically."""
+    record = {
+        "phases": list(phases),
+        "declared": list(declared),
+        "files": list(files),
+        "recording": recording,
+    }
+    write_atomic_text(Path(folder) / STUDY_FILE, json.dumps(record, indent=2) + "\n")
+
+
+def remove_study(folder: str | os.PathLike[str], record: dict[str, Any]) -> None:
+    """Remove what the study ``record`` (:func:`read_study`) lists from ``folder``, and nothing
+    else: each phase's listed files (its ``experiment.json`` says which), its folders once empty,
+    the report's files and the recording, and the record last. Killed half-way, the record still
+    lists what is left, so another ``force`` finishes the removal and ``resume`` compares the
+    study. Each phase's lock is held while its files go (another process using it refuses)."""
+    folder = Path(folder)
+    top = folder.resolve()
+    for phase in record["phases"]:
+        path = (folder / phase).resolve()
+        if not (path == top or top in path.parents) or not path.is_dir():
+            continue  # outside the study's folder (a hand-edited record), or already removed
+        with folder_lock(path):
+            for where in (path, path / CONFIGS_DIR):
+                remove_stale_temporaries(where)
+            stored = _listed_files(path / EXPERIMENT_FILE)
+            _remove_listed(path, stored)
+        for empty in (path / CONFIGS_DIR, *_parents_below(path, top)):
+            with contextlib.suppress(OSError):  # not empty: it holds what the study did not write
+                empty.rmdir()
+    for name in (*record["files"], *([record["recording"]] if record["recording"] else [])):
+        path = (folder / name).resolve()
+        if path.parent == top and path.name not in (LOCK_FILE, STUDY_FILE) and path.is_file():
+            path.unlink()
+    (folder / STUDY_FILE).unlink(missing_ok=True)
+
+
+def experiments_below(folder: str | os.PathLike[str], depth: int = 2) -> list[str]:
+    """The sub-folders of ``folder`` (down to ``depth`` levels) that hold an experiment
+    (``experiment.json``), relative, sorted."""
+    folder = Path(folder)
+    found = []
+    for level in range(1, depth + 1):
+        pattern = "/".join(["*"] * level) + f"/{EXPERIMENT_FILE}"
+        found += [str(path.parent.relative_to(folder)) for path in folder.glob(pattern)]
+    return sorted(found)
+
+
+def _listed_files(path: Path) -> set[str]:
+    """The files an ``experiment.json`` lists (with itself), or none if it is missing or
+    unreadable (then nothing of that experiment is removed)."""
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return set()
+    files = stored.get("files") if isinstance(stored, dict) else None
+    if not isinstance(files, list):
+        return set()
+    return {EXPERIMENT_FILE, *(name for name in files if isinstance(name, str))}
+
+
+def _parents_below(path: Path, top: Path) -> list[Path]:
+    """``path`` and its parents up to, not including, ``top``: innermost first."""
+    return [] if path == top else [path, *(p for p in path.parents if top in p.parents)]

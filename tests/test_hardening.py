@@ -35,7 +35,7 @@ SMALL = ["experiment", "--runs", "2", "--episodes", "3", "--algorithms", "q_lamb
          "--elimination-starts", "none,2", "--workers", "1"]  # fmt: skip
 #: What SMALL writes.
 SMALL_FILES = ["configs/ose-q-lambda-p2.parquet", "configs/q-lambda.parquet", "episodes.parquet",
-               "experiment.json", "summary.parquet"]  # fmt: skip
+               "experiment.json", "study.json", "summary.parquet"]  # fmt: skip
 #: What a kill test's experiment runs: robots that walk at random (epsilon 1) for up to 5000
 #: steps an episode, so that it works long enough to be killed while it works.
 LONG = ["experiment", "--runs", "200", "--episodes", "50", "--epsilon-schedule", "constant",
@@ -420,7 +420,7 @@ def test_interrupt_during_a_save_counts_only_finished_saves(tmp_path, capsys, mo
     status, _, err = run([*SMALL, "--out", out], capsys)
     assert status == 130
     assert err.startswith(f"ose-marl: interrupted: 1 of 2 configurations saved in {out};")
-    assert sorted(files_under(out)) == ["configs/q-lambda.parquet", "experiment.json"]
+    assert sorted(files_under(out)) == ["configs/q-lambda.parquet", "experiment.json", "study.json"]
 
 
 # -- 6. map names keep their dots ------------------------------------------------------------------

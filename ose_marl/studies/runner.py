@@ -14,7 +14,9 @@ runner:
    declared up front;
 2. creates and probes the output folder, and holds its lock
    (:func:`ose_marl.folder.folder_lock`) over the whole study, every phase and the report
-   included; a study's report files already there are refused unless ``resume`` or ``force``;
+   included; records the study in it (:data:`ose_marl.folder.STUDY_FILE`: its phases, report
+   and recording); a study already there is refused unless ``resume`` (the same study) or
+   ``force`` (removed whole first, nothing else: :func:`ose_marl.folder.remove_study`);
 3. runs each phase's experiment (:func:`ose_marl.experiment.run_experiment`) on one backend
    (made here unless given, and kept up over the whole study: :func:`ose_marl.backends.hold`),
    with resume / force and the one :class:`~ose_marl.statistics.Statistics`;
@@ -41,7 +43,15 @@ from ose_marl.experiment import (
     check_memory_of,
     run_experiment,
 )
-from ose_marl.folder import check_label_file_name, folder_lock
+from ose_marl.folder import (
+    STUDY_FILE,
+    check_label_file_name,
+    experiments_below,
+    folder_lock,
+    read_study,
+    remove_study,
+    write_study,
+)
 from ose_marl.io import remove_stale_temporaries
 from ose_marl.statistics import Statistics
 
@@ -161,15 +171,16 @@ def run_study(
     # The folder created, probed and held from before the first run to the last file; the
     # backend up over the whole study, started before any timed configuration's clock.
     with folder_lock(out) as lock, hold(backend, start=True):
-        notes = []
-        if phased:
-            notes = _prepare_report_files(out, study.files, resume=resume, force=force)
-            # The folder's lock taken over (a phase in the folder itself notes it as well).
-            if lock.stale is not None:
-                notes.append(
-                    f"took over the lock of process {lock.stale['pid']} "
-                    f"({lock.stale.get('command', '?')}), which has ended"
-                )
+        notes, folder = _prepare_study_folder(
+            out, study.files, [phase.folder for phase in declared], record,
+            resume=resume, force=force, phased=phased,
+        )  # fmt: skip
+        # The folder's lock taken over (a phase in the folder itself notes it as well).
+        if phased and lock.stale is not None:
+            notes.append(
+                f"took over the lock of process {lock.stale['pid']} "
+                f"({lock.stale.get('command', '?')}), which has ended"
+            )
         options = {
             "backend": backend, "workers": workers, "engine": engine, "resume": resume,
             "force": force, "progress": progress, "statistics": statistics,
@@ -178,14 +189,20 @@ def run_study(
         phases = declared  # checked above, before the folder
         while phases:
             for phase in phases:
-                results[phase.folder] = run_experiment(
-                    phase.plan, runs, out=out / phase.folder, keep_eliminations=record is not None,
-                    **options,
-                )  # fmt: skip
+                try:
+                    results[phase.folder] = run_experiment(
+                        phase.plan, runs, out=out / phase.folder,
+                        keep_eliminations=record is not None, **options,
+                    )  # fmt: skip
+                except (ValueError, FileExistsError):
+                    if not results:  # refused before it wrote: leave the folder as it was
+                        folder.undo()
+                    raise
             phases = _declared(study, results)
             for phase in phases:  # declared once earlier phases ran: checked now
                 _check_phase(phase, runs, workers, engine, resume, force, record)
                 _check_memory(phase, runs, record, backend)
+            folder.add([phase.folder for phase in phases])  # listed before they write
         context = StudyContext(out, runs, statistics, engine, time.perf_counter() - began)
         last = results[next(reversed(results))]
         report = study.report(results if phased else last, context)
@@ -246,28 +263,109 @@ def _check_record(record: str, phased: bool, declared: list[Phase]) -> None:
         )
 
 
-def _prepare_report_files(
-    out: Path, files: Sequence[str], *, resume: bool, force: bool
-) -> list[str]:
-    """A study of several experiments has its report's files at the top of its folder: refuse
-    them there unless ``resume`` (they are written again at the end) or ``force`` (removed now,
-    so that a study stopped before its report leaves none of another's). What a killed process
-    left half-written there is removed (and noted)."""
-    removed = [path.name for path in remove_stale_temporaries(out)]
-    existing = [name for name in files if (out / name).exists()]
-    if existing and not (resume or force):
-        raise FileExistsError(
-            f"output folder {out} already holds a study ({', '.join(existing)}); pass --resume "
-            "to continue it, --force to replace it, or choose another --out"
+class _StudyRecord:
+    """The study's :data:`~ose_marl.folder.STUDY_FILE` as the runner keeps it up to date: every
+    phase listed before it writes (so that ``force`` finds it), the record removed again if the
+    first phase refuses the folder before writing anything (a record this run wrote)."""
+
+    def __init__(self, out: Path, record: dict[str, Any], *, created: bool) -> None:
+        self.out, self.record, self.created = out, record, created
+        write_study(out, **record)
+
+    def add(self, phases: Sequence[str]) -> None:
+        new = [phase for phase in phases if phase not in self.record["phases"]]
+        if new:
+            self.record["phases"] = [*self.record["phases"], *new]
+            write_study(self.out, **self.record)
+
+    def undo(self) -> None:
+        if self.created:
+            (self.out / STUDY_FILE).unlink(missing_ok=True)
+
+
+def _prepare_study_folder(
+    out: Path,
+    files: Sequence[str],
+    declared: list[str],
+    record: str | None,
+    *,
+    resume: bool,
+    force: bool,
+    phased: bool,
+) -> tuple[list[str], _StudyRecord]:
+    """Make ``out`` ready for the study, and record it (:func:`ose_marl.folder.read_study`).
+
+    A study already there (its record) is refused unless ``resume`` (the same study: the same
+    phases declared up front and the same report files; each phase then compares its own
+    experiment) or ``force`` (removed whole first: :func:`ose_marl.folder.remove_study`). A
+    folder written before studies were recorded holds no record: ``force`` then refuses the
+    experiments in it that this study does not run (whose study wrote them cannot be told),
+    and a study of several experiments has its report's files at the top of its folder, refused
+    unless ``resume`` (written again at the end) or ``force`` (removed now, so that a study
+    stopped before its report leaves none of another's). What a killed process left
+    half-written at the top is removed (and noted)."""
+    # A study of one experiment in the folder: that experiment removes (and notes) them.
+    removed = [path.name for path in remove_stale_temporaries(out)] if phased else []
+    notes = [f"removed what killed processes left half-written: {', '.join(removed)}"]
+    notes = notes if removed else []
+    stored = read_study(out)
+    phases = declared
+    if stored is not None:
+        if force:
+            remove_study(out, stored)
+        elif resume:
+            if stored["declared"] != declared or stored["files"] != list(files):
+                raise ValueError(
+                    f"cannot resume in {out}: it holds a different study "
+                    f"({_study_difference(stored, declared, files)}); repeat the original "
+                    "command with --resume, or pass --force to replace it"
+                )
+            phases = list(dict.fromkeys([*stored["phases"], *declared]))
+            record = stored["recording"] if record is None else record
+        elif phased:  # a study of one experiment in the folder: that experiment refuses it
+            held = [name for name in stored["files"] if (out / name).exists()]
+            held = held or [name for name in stored["phases"] if (out / name).exists()]
+            raise FileExistsError(
+                f"output folder {out} already holds a study ({', '.join(held or [STUDY_FILE])}); "
+                "pass --resume to continue it, --force to replace it, or choose another --out"
+            )
+    elif force:
+        foreign = [name for name in experiments_below(out) if name not in declared]
+        if foreign:
+            raise FileExistsError(
+                f"output folder {out} holds experiments this study does not run "
+                f"({', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}) and no "
+                f"{STUDY_FILE} that says which study wrote them: remove them yourself, or "
+                "choose another --out"
+            )
+    if phased:
+        existing = [name for name in files if (out / name).exists()]
+        if existing and not (resume or force):
+            raise FileExistsError(
+                f"output folder {out} already holds a study ({', '.join(existing)}); pass "
+                "--resume to continue it, --force to replace it, or choose another --out"
+            )
+        if force:
+            for name in existing:
+                (out / name).unlink()
+    study = {"phases": phases, "declared": declared, "files": list(files), "recording": record}
+    return notes, _StudyRecord(out, study, created=stored is None or force)
+
+
+def _study_difference(stored: dict[str, Any], declared: list[str], files: Sequence[str]) -> str:
+    """The first difference between the recorded study and this one, for a refused resume."""
+    if stored["files"] != list(files):
+        return f"its report is {', '.join(stored['files'])}, this study's {', '.join(files)}"
+    there = [name or "." for name in stored["declared"]]
+    here = [name or "." for name in declared]
+    only_there = [name for name in there if name not in here]
+    only_here = [name for name in here if name not in there]
+    if only_there or only_here:
+        return (
+            f"phases {', '.join(only_there) or 'none'} only there and "
+            f"{', '.join(only_here) or 'none'} only now"
         )
-    if force:
-        for name in existing:
-            (out / name).unlink()
-    return (
-        [f"removed what killed processes left half-written: {', '.join(removed)}"]
-        if removed
-        else []
-    )
+    return f"phases in the order {', '.join(there)} there, {', '.join(here)} now"
 
 
 def _record(
