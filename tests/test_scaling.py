@@ -116,7 +116,9 @@ def test_the_study_writes_one_row_per_rung_and_configuration(study):
     table = study.table
     assert dict(table.schema) == SCALING_SCHEMA
     # runs/: every configuration's experiment, so that a killed study resumes (issue 18).
-    assert sorted(path.name for path in study.out.iterdir()) == sorted([*FILES, "runs", "study.json"])
+    assert sorted(path.name for path in study.out.iterdir()) == sorted(
+        [*FILES, "runs", "study.json"]
+    )
     assert pl.read_parquet(study.out / "scaling.parquet").equals(table)
     assert table.select("map", "config", "reading").rows() == [
         ("paper", "Q(lambda)", None),
