@@ -140,13 +140,18 @@ class LocalBackend:
             pool.shutdown(wait=True, cancel_futures=True)
 
 
-def hold(backend: Backend | None, *, start: bool = False) -> contextlib.AbstractContextManager[Any]:
+def hold(
+    backend: Backend | None, *, start: bool = False, sample: Task | None = None
+) -> contextlib.AbstractContextManager[Any]:
     """Keep ``backend`` up over a block of several experiments (a study): its ``held()`` if it
     has one (:meth:`ose_marl.ray_backend.RayBackend.held` starts Ray once, not per
-    experiment; with ``start`` before the block, so that no experiment's time includes it),
-    else nothing to do."""
+    experiment; with ``start`` before the block, so that no experiment's time includes it, and
+    with ``sample``, a task like the block's, its workers started and their kernels loaded
+    too), else nothing to do."""
     held = getattr(backend, "held", None)
-    return held(start=start) if held is not None else contextlib.nullcontext(backend)
+    if held is None:
+        return contextlib.nullcontext(backend)
+    return held(start=start, sample=sample)
 
 
 def make_backend(name: str, *, workers: int | None = None, address: str | None = None) -> Backend:

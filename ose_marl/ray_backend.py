@@ -26,7 +26,10 @@ What happens when things fail (``docs/distributed.md``):
 - Ctrl-C: the outstanding tasks are cancelled and KeyboardInterrupt is re-raised.
 
 numba compiles the kernels once per node (about 30 s cold, then cached on disk): before the
-tasks, one small task per node compiles them there, shown as "compiling on <node>".
+tasks, one small task per node compiles them there, shown as "compiling on <node>". A study
+holds the backend with a sample task (:meth:`RayBackend.held`): then, before any timed clock,
+one such task per CPU starts every worker process, imports the engine in it and loads the
+compiled kernel, so that a configuration's wall seconds measure its runs, not Ray's start-up.
 """
 
 from __future__ import annotations
@@ -243,6 +246,9 @@ class RayBackend:
         self._set_token = False  # whether this instance put its token in the environment
         self._held = 0
         """How many :meth:`held` blocks are open: while any is, :meth:`run` leaves Ray up."""
+        self._prepared: set[str] = set()
+        """The engines every node has compiled, with the driver's sources checked, since Ray
+        was started or joined."""
 
     def check(self) -> None:
         """Fail now, with one line, if Ray is missing or the address does not answer."""
@@ -273,7 +279,10 @@ class RayBackend:
             ray = self._ray
             gcs = ray.get_runtime_context().gcs_address
             nodes = self._usable_nodes()
-            self._prepare_nodes(nodes, tasks[0], on_status)
+            if tasks[0].engine in self._prepared:
+                on_status("runs")
+            else:
+                self._prepare_nodes(nodes, tasks[0], on_status)
             cpus = sum(int(node["Resources"]["CPU"]) for node in nodes)
             limit = self._workers if self.address is not None and self._workers else None
             self._run_tasks(tasks, limit or IN_FLIGHT_PER_CPU * cpus, gcs, on_result)
@@ -282,15 +291,21 @@ class RayBackend:
                 self.close()
 
     @contextlib.contextmanager
-    def held(self, *, start: bool = False) -> Iterator[RayBackend]:
+    def held(self, *, start: bool = False, sample: Task | None = None) -> Iterator[RayBackend]:
         """One connection over every :meth:`run` in the block (a study's many experiments):
         Ray (a private instance, or the cluster joined) starts at the first run, or with
         ``start`` now (so that no run's time includes it), and is left at the block's end, not
-        once per run."""
+        once per run. With ``start`` and ``sample`` (a task like the block's), every CPU of the
+        cluster runs a one-run, one-episode version of it now: Ray starts a worker process per
+        CPU and each imports the engine and loads its compiled kernel, which the first timed
+        configuration would otherwise pay for (about 1.7 s of a private instance's 2 workers
+        on a 2-core machine)."""
         self._held += 1
         try:
             if start:
                 self._connect()
+                if sample is not None and sample.engine not in self._prepared:
+                    self._prepare_nodes(self._usable_nodes(), sample, per_cpu=True)
             yield self
         finally:
             self._held -= 1
@@ -304,6 +319,7 @@ class RayBackend:
         if not self._joined_own_session:
             self._ray.shutdown()
         self._ray = None
+        self._prepared.clear()
         if self._owned_temp is not None:
             shutil.rmtree(self._owned_temp, ignore_errors=True)
             self._owned_temp = None
@@ -396,10 +412,16 @@ class RayBackend:
         return nodes
 
     def _prepare_nodes(
-        self, nodes: list[dict[str, Any]], task: Task, on_status: Callable[[str], None]
+        self,
+        nodes: list[dict[str, Any]],
+        task: Task,
+        on_status: Callable[[str], None] = lambda message: None,
+        *,
+        per_cpu: bool = False,
     ) -> None:
-        """One compile task per node, each pinned to its node (softly: if the node dies, it runs
-        elsewhere, harmlessly); then check every node runs the driver's code."""
+        """One compile task per node (``per_cpu``: per CPU of the node, all at once, so that
+        each lands in a worker process of its own), each pinned to its node (softly: if the node
+        dies, it runs elsewhere, harmlessly); then check every node runs the driver's code."""
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
         ray = self._ray
@@ -409,9 +431,10 @@ class RayBackend:
         for node in nodes:
             strategy = NodeAffinitySchedulingStrategy(node["NodeID"], soft=True)
             options = {"num_cpus": 1, "max_retries": self.max_retries, "retry_exceptions": False}
-            ref = remote.options(scheduling_strategy=strategy, **options).remote(task)
-            pending[ref] = names[node["NodeID"]]
-            on_status(f"compiling on {pending[ref]}")
+            for _ in range(int(node["Resources"]["CPU"]) if per_cpu else 1):
+                ref = remote.options(scheduling_strategy=strategy, **options).remote(task)
+                pending[ref] = names[node["NodeID"]]
+            on_status(f"compiling on {names[node['NodeID']]}")
         expected = source_fingerprint()
         try:
             while pending:
@@ -435,6 +458,7 @@ class RayBackend:
         except BaseException:
             _cancel(ray, pending)
             raise
+        self._prepared.add(task.engine)
         on_status("runs")
 
     def _run_tasks(

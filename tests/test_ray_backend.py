@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -256,6 +257,48 @@ def test_private_instance_gives_identical_files_on_127_0_0_1_and_leaves_nothing(
     assert not ray.is_initialized()
     assert list(temp.iterdir()) == []  # Ray's files are removed with the instance
     temp.rmdir()
+
+
+def test_a_held_backend_with_a_sample_loads_the_kernel_in_every_worker_first():
+    """Regression: ``scaling --backend ray`` timed its first configuration with the workers'
+    start-up (~1.8 s of 1.9 s on an idle 2-core machine): held with a sample task, every worker
+    process has imported the engine and loaded its kernel before the block's first run, and
+    without one (before, always) none has. Fails on main ac145b0 (held takes no sample)."""
+    from ose_marl.tasks import Task
+
+    temp = Path("/tmp") / f"ose-ray-test-{os.getpid()}"  # short: Ray's socket paths
+    temp.mkdir()
+
+    def kernel_in_worker():
+        import sys
+        import time
+
+        time.sleep(1.0)  # the probes run at once, one per worker process
+        engine = sys.modules.get("ose_marl.engine")
+        loaded = engine is not None and bool(engine._run_batch.signatures)
+        return os.getpid(), loaded
+
+    def probe_workers(backend):
+        import ray
+
+        probe = ray.remote(num_cpus=1)(kernel_in_worker)
+        return sorted(ray.get([probe.remote() for _ in range(2)]))
+
+    sample = Task(0, CONFIGS[1], 0, 1, "fast")
+    try:
+        backend = RayBackend(2, temp_dir=temp)
+        with backend.held(start=True):
+            cold = probe_workers(backend)
+        backend = RayBackend(2, temp_dir=temp)
+        with backend.held(start=True, sample=sample):
+            warm = probe_workers(backend)
+            statuses = []
+            backend.run([sample], lambda result: None, statuses.append)
+    finally:
+        shutil.rmtree(temp, ignore_errors=True)
+    assert len({pid for pid, _ in cold}) == 2 and [loaded for _, loaded in cold] == [False] * 2
+    assert len({pid for pid, _ in warm}) == 2 and [loaded for _, loaded in warm] == [True] * 2
+    assert statuses == ["runs"]  # compiled and checked already: not again in the first run
 
 
 # -- a two-node cluster -------------------------------------------------------------------------

@@ -17,6 +17,7 @@ from ose_marl.folder import LOCK_FILE
 from ose_marl.statistics import Statistics
 from ose_marl.studies import Phase, StudyContext, run_study
 from ose_marl.studies.paper import TABLE1_FILES, Table1
+from ose_marl.tasks import Task
 
 TINY = TrainConfig(episodes=3, map="corridor")
 
@@ -219,7 +220,7 @@ def test_a_held_ray_backend_is_started_and_left_once_per_study(monkeypatch):
     monkeypatch.setattr(backend, "_usable_nodes", lambda: [{"Resources": {"CPU": 1}}])
     monkeypatch.setattr(backend, "_prepare_nodes", lambda *args: None)
     monkeypatch.setattr(backend, "_run_tasks", lambda *args: events.append("run"))
-    task = object()
+    task = Task(0, TINY, 0, 1, "fast")
     backend.run([task], lambda result: None)
     backend.run([task], lambda result: None)
     assert events == ["start", "run", "stop", "start", "run", "stop"]
@@ -237,10 +238,10 @@ def test_scaling_holds_its_backend_over_the_study(tmp_path, monkeypatch):
     class Backend:
         workers = 1
 
-        def held(self, *, start=False):
+        def held(self, *, start=False, sample=None):
             import contextlib
 
-            held.append(start)
+            held.append((start, sample.config.map.name, sample.engine))
             return contextlib.nullcontext(self)
 
         def run(self, tasks, on_result, on_status=lambda message: None):
@@ -253,7 +254,7 @@ def test_scaling_holds_its_backend_over_the_study(tmp_path, monkeypatch):
 
     run_scaling(["corridor"], 2, out=tmp_path, readings={"spec": {}}, backend=Backend(),
                 progress=False)  # fmt: skip
-    assert held == [True]
+    assert held == [(True, "corridor", "fast")]
 
 
 def test_the_source_fingerprint_needs_no_top_level_envs(tmp_path):

@@ -54,6 +54,7 @@ from ose_marl.folder import (
 )
 from ose_marl.io import remove_stale_temporaries
 from ose_marl.statistics import Statistics
+from ose_marl.tasks import Task
 
 
 @dataclass(frozen=True)
@@ -169,8 +170,10 @@ def run_study(
         _check_memory(phase, runs, record, backend)
     out = Path(out)
     # The folder created, probed and held from before the first run to the last file; the
-    # backend up over the whole study, started before any timed configuration's clock.
-    with folder_lock(out) as lock, hold(backend, start=True):
+    # backend up over the whole study, started (its workers too) before any timed
+    # configuration's clock.
+    sample = Task(0, declared[0].plan.configs[0], 0, 1, engine)
+    with folder_lock(out) as lock, hold(backend, start=True, sample=sample):
         notes, folder = _prepare_study_folder(
             out, study.files, [phase.folder for phase in declared], record,
             resume=resume, force=force, phased=phased,
