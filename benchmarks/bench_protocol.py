@@ -5,9 +5,16 @@
 (b) ``ose-marl table1 --runs R --workers N`` as a fresh process: the interpreter, the imports,
     the runs, the tables, the summary with its bootstrap intervals, the figures and the files.
 
-They alternate ``--repeats`` times, so that both see the same load on a shared machine; the
-figure of merit is (b) / (a), wall time, reported for the best pair and as the median of the
-ratios. CPU time (this process or the child, all threads) is printed beside it: on a busy
+(c) the fixed floor: a fresh interpreter that only imports what ``ose-marl table1`` cannot
+    avoid (:data:`FLOOR_MODULES`: numpy, polars, numba, scipy.stats for the intervals,
+    matplotlib with Agg for the figures), and what it leaves of the issue's budget: end to end
+    within 1.3x the kernel's wall time and 1.25x its CPU time allows 0.3x and 0.25x of the
+    kernel outside it; when the floor alone takes more, the target is out of reach of the
+    libraries the project prescribes, however lean the command.
+
+They alternate ``--repeats`` times, so that all three see the same load on a shared machine;
+the figure of merit is (b) / (a), wall time, reported for the best pair and as the median of
+the ratios. CPU time (this process or the child, all threads) is printed beside it: on a busy
 machine it says how much work each side did when wall times say little.
 
 ``--phases`` instead runs (b) once with a timer around each phase of the command (the
@@ -68,6 +75,55 @@ def end_to_end(runs: int, workers: int, out: Path) -> tuple[float, float]:
     wall, cpu = time.perf_counter(), cpu_seconds(resource.RUSAGE_CHILDREN)
     subprocess.run(command, check=True, capture_output=True, env={**os.environ, "CI": "true"})
     return time.perf_counter() - wall, cpu_seconds(resource.RUSAGE_CHILDREN) - cpu
+
+
+#: What ``ose-marl table1`` imports whatever it is made to do (issue 18's mission prescribes the
+#: libraries): the arrays, the tables, the kernel's compiler, the intervals and the figures.
+FLOOR_MODULES = (
+    "numpy", "polars", "numba", "scipy.stats", "matplotlib.figure",
+    "matplotlib.backends.backend_agg",
+)  # fmt: skip
+FLOOR_IMPORTS = "import matplotlib\nmatplotlib.use('Agg')\nimport " + ", ".join(FLOOR_MODULES)
+#: Issue 18's target: end to end within these multiples of the kernel (median wall, CPU).
+WALL_TARGET, CPU_TARGET = 1.3, 1.25
+
+
+def import_floor() -> tuple[float, float]:
+    """Wall and CPU seconds of a fresh interpreter importing :data:`FLOOR_MODULES`."""
+    wall, cpu = time.perf_counter(), cpu_seconds(resource.RUSAGE_CHILDREN)
+    subprocess.run([sys.executable, "-c", FLOOR_IMPORTS], check=True, capture_output=True)
+    return time.perf_counter() - wall, cpu_seconds(resource.RUSAGE_CHILDREN) - cpu
+
+
+def floor_lines(kernel: tuple[float, float], floor: tuple[float, float]) -> list[str]:
+    """What the floor leaves of the budget outside a kernel of ``kernel`` (wall, CPU) seconds.
+
+    >>> for line in floor_lines((4.06, 8.0), (1.6, 1.77)):
+    ...     print(line)
+    floor, the imports table1 cannot avoid: 1.60 s wall, 1.77 s CPU
+    budget outside the kernel at 1.3x / 1.25x: 1.22 s wall, 2.00 s CPU
+    left after the floor: -0.38 s wall, 0.23 s CPU
+    best possible with the floor: 1.39x wall, 1.22x CPU: the wall target is below the floor
+    """
+    (k_wall, k_cpu), (f_wall, f_cpu) = kernel, floor
+    budget_wall, budget_cpu = (WALL_TARGET - 1) * k_wall, (CPU_TARGET - 1) * k_cpu
+    best_wall, best_cpu = (k_wall + f_wall) / k_wall, (k_cpu + f_cpu) / k_cpu
+    out_of_reach = [name for name, best, target in (("wall", best_wall, WALL_TARGET),
+                                                     ("CPU", best_cpu, CPU_TARGET))
+                    if best > target]  # fmt: skip
+    verdict = (
+        f"the {' and '.join(out_of_reach)} target{'s are' if len(out_of_reach) > 1 else ' is'} "
+        "below the floor"
+        if out_of_reach
+        else "both targets are above the floor"
+    )
+    return [
+        f"floor, the imports table1 cannot avoid: {f_wall:.2f} s wall, {f_cpu:.2f} s CPU",
+        f"budget outside the kernel at {WALL_TARGET}x / {CPU_TARGET}x: {budget_wall:.2f} s "
+        f"wall, {budget_cpu:.2f} s CPU",
+        f"left after the floor: {budget_wall - f_wall:.2f} s wall, {budget_cpu - f_cpu:.2f} s CPU",
+        f"best possible with the floor: {best_wall:.2f}x wall, {best_cpu:.2f}x CPU: {verdict}",
+    ]
 
 
 #: The phases of ``ose-marl table1``: (module, attribute or Class.method, phase). The kernel's
@@ -182,24 +238,27 @@ def main() -> None:
 
     run_batch(TrainConfig(episodes=2), [0], threads=args.workers)  # load the kernel once
     out = Path(tempfile.mkdtemp(prefix="bench-protocol-"))
-    pairs = []
+    pairs, floors = [], []
     try:
         for _ in range(repeats):
             kernel = kernel_alone(runs, args.workers)
             whole = end_to_end(runs, args.workers, out)
+            floors.append(import_floor())
             pairs.append((kernel, whole))
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
     print(f"machine: {describe_machine()}")
+    print(f"floor: a fresh interpreter importing {', '.join(FLOOR_MODULES)} (matplotlib: Agg)")
     steps = pairs[0][0][2]
     print(f"Table 1 protocol: 14 configurations x {runs} runs = {steps:,} robot-steps, "
           f"{args.workers} workers, {repeats} alternating repeats")  # fmt: skip
-    for (k_wall, k_cpu, _), (e_wall, e_cpu) in pairs:
+    for ((k_wall, k_cpu, _), (e_wall, e_cpu)), (f_wall, f_cpu) in zip(pairs, floors, strict=True):
         print(
             f"  kernel {k_wall:6.2f} s wall ({k_cpu:6.2f} s CPU, {steps / k_wall:,.0f} "
             f"robot-steps/s) | ose-marl table1 {e_wall:6.2f} s wall ({e_cpu:6.2f} s CPU) | "
-            f"ratio {e_wall / k_wall:.2f} wall, {e_cpu / k_cpu:.2f} CPU"
+            f"ratio {e_wall / k_wall:.2f} wall, {e_cpu / k_cpu:.2f} CPU | floor {f_wall:.2f} s "
+            f"wall ({f_cpu:.2f} s CPU)"
         )
     best_kernel, best_whole = min(pairs, key=lambda pair: pair[1][0])
     ratios = [whole[0] / kernel[0] for kernel, whole in pairs]
@@ -208,6 +267,11 @@ def main() -> None:
         f"its kernel), median {statistics.median(ratios):.2f}; CPU "
         f"{statistics.median(whole[1] / kernel[1] for kernel, whole in pairs):.2f}"
     )
+    # The medians of the kernel and the floor: what the floor leaves of the budget.
+    kernel = tuple(statistics.median(k[i] for k, _ in pairs) for i in (0, 1))
+    floor = tuple(statistics.median(f[i] for f in floors) for i in (0, 1))
+    for line in floor_lines(kernel, floor):
+        print(line)
 
 
 if __name__ == "__main__":

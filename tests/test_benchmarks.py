@@ -77,6 +77,10 @@ def test_scaling_benchmark_smoke(tmp_path):
 def test_protocol_benchmark_smoke(tmp_path):
     out = run_script("bench_protocol.py", "--smoke", tmp_path=tmp_path)
     assert "14 configurations x 4 runs" in out and "end to end / kernel: " in out
+    # The fixed floor beside the ratio (its arithmetic: tests/test_protocol_floor.py).
+    assert "floor: a fresh interpreter importing numpy, polars, numba, scipy.stats" in out
+    assert out.count(" | floor ") == 1 and "left after the floor: " in out
+    assert "best possible with the floor: " in out
 
 
 @pytest.mark.slow
