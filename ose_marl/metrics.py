@@ -58,6 +58,25 @@ _BATCH = 500
 _ONE_THREAD_PRODUCT = 65536 * 4
 
 
+def one_thread_product(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """``left @ right`` (2-D) in blocks of ``left``'s rows small enough that OpenBLAS computes
+    each on the calling thread (:data:`_ONE_THREAD_PRODUCT`): a bootstrap's resampled means,
+    many small products whose threads would cost several times their arithmetic. Of whole
+    numbers (the summary's sums, a recording's steps) every product is exact, so the split
+    changes no value; of others the rounding may differ with the block's size (OpenBLAS picks
+    its kernels by the matrices' sizes and the CPU).
+
+    >>> one_thread_product(np.arange(6.0).reshape(3, 2), np.eye(2)).tolist()
+    [[0.0, 1.0], [2.0, 3.0], [4.0, 5.0]]
+    """
+    block = max(1, _ONE_THREAD_PRODUCT // max(1, right.size))
+    if len(left) <= block:
+        return left @ right
+    return np.concatenate(
+        [left[first : first + block] @ right for first in range(0, len(left), block)]
+    )
+
+
 def require_columns(frame: pl.DataFrame, columns: Iterable[str], *, what: str) -> None:
     """Raise ``ValueError`` naming every column of ``columns`` that ``frame`` lacks.
 
@@ -417,18 +436,13 @@ def convergence_episode_interval(
     """
     runs = step_sums.shape[0]
     sums = np.ascontiguousarray(step_sums, dtype=np.float64)
-    # Resamples per matrix product: few enough that OpenBLAS computes it on this thread.
-    block = max(1, _ONE_THREAD_PRODUCT // sums.size)
 
     def statistic(indices, axis=-1):
         indices = np.asarray(indices)
         flat = indices.reshape(-1, runs)
         offsets = flat + np.arange(flat.shape[0])[:, None] * runs
         counts = np.bincount(offsets.ravel(), minlength=flat.size).reshape(flat.shape)
-        counts = counts.astype(np.float64)
-        totals = np.concatenate(
-            [counts[first : first + block] @ sums for first in range(0, len(counts), block)]
-        )
+        totals = one_thread_product(counts.astype(np.float64), sums)
         curves = totals / (runs * rows_per_episode)
         episodes = convergence_episodes(curves, rel_tol=rel_tol, abs_tol=abs_tol, last=last)
         return episodes.reshape(indices.shape[:-1]).astype(np.float64)

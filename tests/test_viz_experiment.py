@@ -64,6 +64,72 @@ def test_bootstrap_interval_equals_scipys_own_on_the_curves():
     assert np.all(low < mean) and np.all(mean < high)
 
 
+#: A recording's curves: each run's steps summed over its robots per episode (400 runs as the
+#: paper, 3 robots, 20 episodes).
+SUMS = np.random.default_rng(5).integers(3, 1500, size=(400, 20))
+
+
+def row_by_row(left, right):
+    return np.concatenate([left[row : row + 1] @ right for row in range(len(left))])
+
+
+def test_recorded_bands_do_not_depend_on_how_the_product_is_split(monkeypatch):
+    """Regression: the bands came from one float32 product of fractions (per-run means), whose
+    rounding depends on the matrices' sizes and the CPU's BLAS kernels (main ac145b0: other
+    bytes with OPENBLAS_CORETYPE=Haswell than SkylakeX); whole-number sums are exact however
+    they are summed. Fails on main (no robots=, one product on every core)."""
+    import ose_marl.viz.experiment as experiment
+
+    def bands():
+        return mean_curve_interval(SUMS, bootstrap_generator("x"), robots=3)
+
+    blocked = bands()
+    monkeypatch.setattr(experiment, "one_thread_product", row_by_row)
+    rows = bands()
+    monkeypatch.setattr(experiment, "one_thread_product", np.matmul)
+    whole = bands()
+    for one, other, third in zip(blocked, rows, whole, strict=True):
+        assert one.tobytes() == other.tobytes() == third.tobytes()
+    mean, low, high = blocked
+    assert mean.tolist() == (SUMS / 3).mean(axis=0).tolist()
+    assert np.all(low < mean) and np.all(mean < high)
+
+
+def test_bands_of_sums_are_those_of_the_per_run_means():
+    """``robots`` divides the sums: the same interval as of the means (which round)."""
+    of_sums = mean_curve_interval(SUMS, bootstrap_generator("x"), robots=3)
+    of_means = mean_curve_interval(SUMS / 3, bootstrap_generator("x"))
+    for one, other in zip(of_sums, of_means, strict=True):
+        np.testing.assert_allclose(one, other, rtol=1e-12)
+
+
+@pytest.mark.slow  # a fresh interpreter per BLAS kernel
+@pytest.mark.parametrize("core", ["Haswell", "Sandybridge"])
+def test_recorded_bands_are_the_same_bytes_with_every_blas_kernel(core):
+    """numpy's OpenBLAS picks its kernels by CPU (DYNAMIC_ARCH; OPENBLAS_CORETYPE forces one):
+    the bands must not change with them."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import hashlib, numpy as np\n"
+        "from ose_marl.viz.experiment import bootstrap_generator, mean_curve_interval\n"
+        "sums = np.random.default_rng(5).integers(3, 1500, size=(400, 20))\n"
+        "parts = mean_curve_interval(sums, bootstrap_generator('x'), robots=3)\n"
+        "print(hashlib.sha256(b''.join(p.tobytes() for p in parts)).hexdigest())\n"
+    )
+    completed = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True,
+        env={**os.environ, "CI": "true", "OPENBLAS_CORETYPE": core},
+    )  # fmt: skip
+    here = mean_curve_interval(SUMS, bootstrap_generator("x"), robots=3)
+    assert (
+        completed.stdout.strip() == hashlib.sha256(b"".join(p.tobytes() for p in here)).hexdigest()
+    )
+
+
 def test_bootstrap_of_a_single_run_is_its_curve():
     curve = np.array([[5.0, 4.0, 3.0]])
     mean, low, high = mean_curve_interval(curve, bootstrap_generator("x"))

@@ -27,7 +27,7 @@ from rerun.encodings import ChannelDatatype, ImageFormat
 from ose_marl.deadend import BY_DEAD_END, BY_OSE
 from ose_marl.envs.palette import robot_colour
 from ose_marl.io import atomic_target
-from ose_marl.metrics import bootstrap_bounds
+from ose_marl.metrics import bootstrap_bounds, one_thread_product
 from ose_marl.statistics import BOOTSTRAP_SEED, RESAMPLES, Statistics
 from ose_marl.statistics import CONFIDENCE as CONFIDENCE
 from ose_marl.viz import paths, style
@@ -266,23 +266,37 @@ def bootstrap_generator(label: str, seed: int = BOOTSTRAP_SEED) -> np.random.Gen
 
 
 def mean_curve_interval(
-    curves: np.ndarray, rng: np.random.Generator, statistics: Statistics | None = None
+    curves: np.ndarray,
+    rng: np.random.Generator,
+    statistics: Statistics | None = None,
+    *,
+    robots: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean over runs of ``curves`` ``(R, K)`` and its percentile-bootstrap interval, each (K,),
-    at ``statistics``' confidence level and resamples (default: the defaults).
+    """Mean over runs of ``curves / robots`` (``curves (R, K)``) and its percentile-bootstrap
+    interval, each (K,), at ``statistics``' confidence level and resamples (default: the
+    defaults). A recording passes each run's steps summed over its ``robots`` robots: whole
+    numbers, so every resample's sum is exact and the bands are the same bytes on any machine.
 
     Runs are resampled (:func:`ose_marl.metrics.bootstrap_bounds`); its data are the run
     indices, and the vectorised statistic turns each resample into run counts and the mean curve
-    into one matrix product (``counts @ curves``), instead of gathering ``resamples x R x K``
-    values.
+    into a matrix product (``counts @ curves``, in blocks that OpenBLAS computes on this thread:
+    :func:`ose_marl.metrics.one_thread_product`, as the summary's), instead of gathering
+    ``resamples x R x K`` values. Sums of whole numbers are exact (float32 while they stay
+    below 2**24, else float64), which float32 sums of fractions are not: those round differently
+    with the block's size and with the CPU's BLAS kernels.
     """
     statistics = Statistics() if statistics is None else statistics
     n_runs = curves.shape[0]
-    mean = curves.mean(axis=0)
+    mean = (curves / robots).mean(axis=0)
     if n_runs < 2:
         return mean, mean.copy(), mean.copy()
 
-    curves32 = curves.astype(np.float32)
+    # Whole numbers whose resampled sums stay below 2**24 are exact in float32 (half the cost of
+    # float64); anything else is summed in float64.
+    whole = bool(np.all(curves == np.round(curves)))
+    small = n_runs * float(np.abs(curves).max(initial=0)) < 2**24
+    dtype = np.float32 if whole and small else np.float64
+    values = np.ascontiguousarray(curves, dtype=dtype)
 
     def resampled_means(indices: np.ndarray, axis: int = -1) -> np.ndarray:
         indices = np.moveaxis(np.asarray(indices), axis, -1)
@@ -290,8 +304,8 @@ def mean_curve_interval(
         rows = indices.reshape(-1, n_runs)
         offsets = n_runs * np.arange(len(rows))[:, None]
         counts = np.bincount((rows + offsets).ravel(), minlength=rows.size)
-        # float32 counts and curves: a BLAS matrix product (int64 is many times slower)
-        means = counts.reshape(len(rows), n_runs).astype(np.float32) @ curves32 / n_runs
+        counts = counts.reshape(len(rows), n_runs).astype(dtype)
+        means = one_thread_product(counts, values).astype(np.float64) / (n_runs * robots)
         return np.moveaxis(means.reshape(*batch, -1), -1, 0)  # (K, *batch)
 
     low, high = bootstrap_bounds(
@@ -445,7 +459,8 @@ def _send_config(
     shape = grid.shape
     n_episodes = runs.steps.shape[1]
     episodes = [rr.TimeColumn(paths.TIMELINE_EPISODE, sequence=np.arange(1, n_episodes + 1))]
-    mean, low, high = mean_curve_interval(runs.steps.mean(axis=2), rng, statistics)
+    robots = runs.steps.shape[2]
+    mean, low, high = mean_curve_interval(runs.steps.sum(axis=2), rng, statistics, robots=robots)
     curve, interval = paths.learning_curve_entity(slug), paths.interval_entity(slug)
     stream.log(
         curve, rr.SeriesLines(colors=[colour], widths=[2.0], names=[runs.label]), static=True
