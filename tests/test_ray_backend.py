@@ -16,6 +16,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, HTTPServer
@@ -266,8 +267,7 @@ def test_a_held_backend_with_a_sample_loads_the_kernel_in_every_worker_first():
     without one (before, always) none has. Fails on main ac145b0 (held takes no sample)."""
     from ose_marl.tasks import Task
 
-    temp = Path("/tmp") / f"ose-ray-test-{os.getpid()}"  # short: Ray's socket paths
-    temp.mkdir()
+    temp = Path(tempfile.mkdtemp(prefix="ose-ray-warm-", dir="/tmp"))  # short: socket paths
 
     def kernel_in_worker():
         import sys
