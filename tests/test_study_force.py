@@ -222,3 +222,11 @@ def test_an_unreadable_record_is_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match=rf"{tmp_path / STUDY_FILE} is unreadable"):
         run(Phases(("a",)), tmp_path, force=True)
     assert (tmp_path / "a" / "experiment.json").exists()
+
+
+def test_resume_of_another_kind_of_study_is_refused_naming_the_reports(tmp_path):
+    """A study of one experiment resumed in another's folder: the configurations may agree
+    (table1's are experiment's defaults), the reports do not."""
+    run(Phases(("a",)), tmp_path)
+    with pytest.raises(ValueError, match=r"report files report.txt there, other.txt now"):
+        run(Phases(("a",), files=("other.txt",)), tmp_path, resume=True)

@@ -358,7 +358,8 @@ def _prepare_study_folder(
 def _study_difference(stored: dict[str, Any], declared: list[str], files: Sequence[str]) -> str:
     """The first difference between the recorded study and this one, for a refused resume."""
     if stored["files"] != list(files):
-        return f"its report is {', '.join(stored['files'])}, this study's {', '.join(files)}"
+        there, here = ", ".join(stored["files"]) or "none", ", ".join(files) or "none"
+        return f"report files {there} there, {here} now"
     there = [name or "." for name in stored["declared"]]
     here = [name or "." for name in declared]
     only_there = [name for name in there if name not in here]
