@@ -141,17 +141,21 @@ class LocalBackend:
 
 
 def hold(
-    backend: Backend | None, *, start: bool = False, sample: Task | None = None
+    backend: Backend | None,
+    *,
+    start: bool = False,
+    sample: Task | None = None,
+    on_status: Callable[[str], None] | None = None,
 ) -> contextlib.AbstractContextManager[Any]:
     """Keep ``backend`` up over a block of several experiments (a study): its ``held()`` if it
     has one (:meth:`ose_marl.ray_backend.RayBackend.held` starts Ray once, not per
     experiment; with ``start`` before the block, so that no experiment's time includes it, and
     with ``sample``, a task like the block's, its workers started and their kernels loaded
-    too), else nothing to do."""
+    too, saying so to ``on_status``), else nothing to do."""
     held = getattr(backend, "held", None)
     if held is None:
         return contextlib.nullcontext(backend)
-    return held(start=start, sample=sample)
+    return held(start=start, sample=sample, on_status=on_status)
 
 
 def make_backend(name: str, *, workers: int | None = None, address: str | None = None) -> Backend:

@@ -291,7 +291,13 @@ class RayBackend:
                 self.close()
 
     @contextlib.contextmanager
-    def held(self, *, start: bool = False, sample: Task | None = None) -> Iterator[RayBackend]:
+    def held(
+        self,
+        *,
+        start: bool = False,
+        sample: Task | None = None,
+        on_status: Callable[[str], None] | None = None,
+    ) -> Iterator[RayBackend]:
         """One connection over every :meth:`run` in the block (a study's many experiments):
         Ray (a private instance, or the cluster joined) starts at the first run, or with
         ``start`` now (so that no run's time includes it), and is left at the block's end, not
@@ -299,13 +305,14 @@ class RayBackend:
         cluster runs a one-run, one-episode version of it now: Ray starts a worker process per
         CPU and each imports the engine and loads its compiled kernel, which the first timed
         configuration would otherwise pay for (about 1.7 s of a private instance's 2 workers
-        on a 2-core machine)."""
+        on a 2-core machine); ``on_status`` hears which nodes compile meanwhile."""
         self._held += 1
         try:
             if start:
                 self._connect()
                 if sample is not None and sample.engine not in self._prepared:
-                    self._prepare_nodes(self._usable_nodes(), sample, per_cpu=True)
+                    status = on_status or (lambda message: None)
+                    self._prepare_nodes(self._usable_nodes(), sample, status, per_cpu=True)
             yield self
         finally:
             self._held -= 1

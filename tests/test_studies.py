@@ -238,7 +238,7 @@ def test_scaling_holds_its_backend_over_the_study(tmp_path, monkeypatch):
     class Backend:
         workers = 1
 
-        def held(self, *, start=False, sample=None):
+        def held(self, *, start=False, sample=None, on_status=None):
             import contextlib
 
             held.append((start, sample.config.map.name, sample.engine))

@@ -9,6 +9,7 @@ on the runner before study.json (checked against main at ac145b0).
 
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -230,3 +231,41 @@ def test_resume_of_another_kind_of_study_is_refused_naming_the_reports(tmp_path)
     run(Phases(("a",)), tmp_path)
     with pytest.raises(ValueError, match=r"report files report.txt there, other.txt now"):
         run(Phases(("a",), files=("other.txt",)), tmp_path, resume=True)
+
+
+class Starting:
+    """A backend that notes when it is started and, if ``fails``, cannot start."""
+
+    workers = 1
+
+    def __init__(self, fails: bool = False) -> None:
+        self.fails, self.started = fails, 0
+
+    def held(self, *, start=False, sample=None, on_status=None):
+        self.started += 1
+        if self.fails:
+            raise ConnectionError("no cluster answered")
+        return contextlib.nullcontext(self)
+
+    def run(self, tasks, on_result, on_status=lambda message: None):
+        from ose_marl.tasks import run_task
+
+        for task in tasks:
+            on_result(run_task(task))
+
+
+def test_a_study_already_there_is_refused_before_the_backend_starts(tmp_path):
+    """Regression: the runner started the backend (a Ray instance, its workers) before it
+    looked at the folder (main ac145b0: started, then refused)."""
+    run(Phases(("a",)), tmp_path, backend=Starting())
+    backend = Starting()
+    with pytest.raises(FileExistsError, match="already holds a study"):
+        run(Phases(("a",)), tmp_path, backend=backend)
+    assert backend.started == 0
+
+
+def test_a_backend_that_cannot_start_leaves_no_record(tmp_path):
+    with pytest.raises(ConnectionError):
+        run(Phases(("a",)), tmp_path, backend=Starting(fails=True))
+    assert files_under(tmp_path) == []
+    run(Phases(("a",)), tmp_path, backend=Starting())  # nothing to refuse: the folder is empty

@@ -28,6 +28,7 @@ runner:
 from __future__ import annotations
 
 import os
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -169,11 +170,9 @@ def run_study(
     for phase in declared:
         _check_memory(phase, runs, record, backend)
     out = Path(out)
-    # The folder created, probed and held from before the first run to the last file; the
-    # backend up over the whole study, started (its workers too) before any timed
-    # configuration's clock.
     sample = Task(0, declared[0].plan.configs[0], 0, 1, engine)
-    with folder_lock(out) as lock, hold(backend, start=True, sample=sample):
+    # The folder created, probed and held from before the first run to the last file.
+    with folder_lock(out) as lock:
         notes, folder = _prepare_study_folder(
             out, study.files, [phase.folder for phase in declared], record,
             resume=resume, force=force, phased=phased,
@@ -189,23 +188,35 @@ def run_study(
             "force": force, "progress": progress, "statistics": statistics,
         }  # fmt: skip
         results: dict[str, ExperimentResult] = {}
-        phases = declared  # checked above, before the folder
-        while phases:
-            for phase in phases:
-                try:
-                    results[phase.folder] = run_experiment(
-                        phase.plan, runs, out=out / phase.folder,
-                        keep_eliminations=record is not None, **options,
-                    )  # fmt: skip
-                except (ValueError, FileExistsError):
-                    if not results:  # refused before it wrote: leave the folder as it was
-                        folder.undo()
-                    raise
-            phases = _declared(study, results)
-            for phase in phases:  # declared once earlier phases ran: checked now
-                _check_phase(phase, runs, workers, engine, resume, force, record)
-                _check_memory(phase, runs, record, backend)
-            folder.add([phase.folder for phase in phases])  # listed before they write
+        written = False  # whether a phase may have written into the folder
+        try:
+            # The backend up over every phase, started (its workers too) before any timed
+            # configuration's clock.
+            with hold(backend, start=True, sample=sample, on_status=_status_line(progress)):
+                phases = declared  # checked above, before the folder
+                while phases:
+                    for phase in phases:
+                        try:
+                            results[phase.folder] = run_experiment(
+                                phase.plan, runs, out=out / phase.folder,
+                                keep_eliminations=record is not None, **options,
+                            )  # fmt: skip
+                        except (ValueError, FileExistsError):
+                            written = written or bool(results)  # refused before it wrote
+                            raise
+                        except BaseException:
+                            written = True
+                            raise
+                        written = True
+                    phases = _declared(study, results)
+                    for phase in phases:  # declared once earlier phases ran: checked now
+                        _check_phase(phase, runs, workers, engine, resume, force, record)
+                        _check_memory(phase, runs, record, backend)
+                    folder.add([phase.folder for phase in phases])  # listed before they write
+        except BaseException:
+            if not written:  # the backend did not start, or the first phase refused the folder
+                folder.undo()
+            raise
         context = StudyContext(out, runs, statistics, engine, time.perf_counter() - began)
         last = results[next(reversed(results))]
         report = study.report(results if phased else last, context)
@@ -264,6 +275,19 @@ def _check_record(record: str, phased: bool, declared: list[Phase]) -> None:
             "--record draws one map, and these configurations run on several: record a study "
             "of one map"
         )
+
+
+def _status_line(progress: bool):
+    """What the backend says while it starts (``compiling on <node>``), one line each on a
+    terminal's stderr, as the progress bar, which is not up yet; None without progress."""
+    if not (progress and sys.stderr.isatty()):
+        return None
+
+    def status(message: str) -> None:
+        if message != "runs":  # the progress bar's cue that the runs start
+            print(f"ose-marl: {message}", file=sys.stderr)
+
+    return status
 
 
 class _StudyRecord:
