@@ -285,15 +285,15 @@ def test_a_held_backend_with_a_sample_loads_the_kernel_in_every_worker_first():
         return sorted(ray.get([probe.remote() for _ in range(2)]))
 
     sample = Task(0, CONFIGS[1], 0, 1, "fast")
+    backend = RayBackend(2, temp_dir=temp)
     try:
-        backend = RayBackend(2, temp_dir=temp)
-        with backend.held(start=True):
+        with backend.held(start=True):  # started: its workers, but no engine in them
             cold = probe_workers(backend)
-        backend = RayBackend(2, temp_dir=temp)
-        with backend.held(start=True, sample=sample):
-            warm = probe_workers(backend)
-            statuses = []
-            backend.run([sample], lambda result: None, statuses.append)
+            with backend.held(start=True, sample=sample):
+                warm = probe_workers(backend)
+                statuses = []
+                backend.run([sample], lambda result: None, statuses.append)
+        assert list(temp.iterdir()) == []  # Ray's files are removed with the instance
     finally:
         shutil.rmtree(temp, ignore_errors=True)
     assert len({pid for pid, _ in cold}) == 2 and [loaded for _, loaded in cold] == [False] * 2
