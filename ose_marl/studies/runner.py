@@ -30,7 +30,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -202,10 +202,9 @@ def run_study(
                                 keep_eliminations=record is not None, **options,
                             )  # fmt: skip
                         except (ValueError, FileExistsError):
-                            written = written or bool(results)  # refused before it wrote
-                            raise
+                            raise  # refused before it wrote anything
                         except BaseException:
-                            written = True
+                            written = True  # stopped: what it saved stays, and its record
                             raise
                         written = True
                     phases = _declared(study, results)
@@ -277,7 +276,7 @@ def _check_record(record: str, phased: bool, declared: list[Phase]) -> None:
         )
 
 
-def _status_line(progress: bool):
+def _status_line(progress: bool) -> Callable[[str], None] | None:
     """What the backend says while it starts (``compiling on <node>``), one line each on a
     terminal's stderr, as the progress bar, which is not up yet; None without progress."""
     if not (progress and sys.stderr.isatty()):
@@ -292,8 +291,9 @@ def _status_line(progress: bool):
 
 class _StudyRecord:
     """The study's :data:`~ose_marl.folder.STUDY_FILE` as the runner keeps it up to date: every
-    phase listed before it writes (so that ``force`` finds it), the record removed again if the
-    first phase refuses the folder before writing anything (a record this run wrote)."""
+    phase listed before it writes (so that ``force`` finds it); a record this run wrote is
+    removed again if nothing was written after it (the backend did not start, or the first
+    phase refused the folder)."""
 
     def __init__(self, out: Path, record: dict[str, Any], *, created: bool) -> None:
         self.out, self.record, self.created = out, record, created
