@@ -9,6 +9,7 @@ and forced.
     out/episodes.parquet         every configuration's rows (tables.EXPERIMENT_SCHEMA)
     out/summary.parquet          one row per configuration (tables.SUMMARY_SCHEMA)
     out/.ose-marl.lock           while a process uses the folder: which one (FolderLock)
+    out/study.json               a study's phases, report files and recording (STUDY_FILE)
 
 A study (:mod:`ose_marl.studies`) keeps one experiment in its folder or several in sub-folders
 (its phases), and its report's files; ``out/study.json`` (:data:`STUDY_FILE`) lists them all, so
@@ -389,7 +390,7 @@ def _remove_listed(folder: Path, names: set[str]) -> None:
     ours = (folder.resolve(), (folder / CONFIGS_DIR).resolve())
     for name in sorted(names, key=lambda name: (name == EXPERIMENT_FILE, name)):
         path = (folder / name).resolve()
-        if path.parent in ours and path.name != LOCK_FILE and path.is_file():
+        if path.parent in ours and path.name not in (LOCK_FILE, STUDY_FILE) and path.is_file():
             path.unlink()
 
 
