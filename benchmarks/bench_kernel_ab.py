@@ -1,15 +1,16 @@
 """The engine of a git revision against the working tree's, in one process, calls alternated.
 
 A kernel change of a few percent is smaller than what a shared or virtual machine does to a
-timing from one minute to the next (on the 2-core Intel Xeon of docs/performance.md the same
-row measured 8.9 and 12.8 M robot-steps per CPU second a minute apart). Timing two versions in
-two processes one after the other then measures the machine. This script instead imports both
-versions into one process: ``--base`` (a git revision, default ``main``) is extracted with
-``git archive`` into a temporary folder and renamed ``ose_marl_base`` throughout, the working
-tree's ``ose_marl`` is imported as it is, and each row calls the two engines in turn (A B, then
-B A, ...), so both see the same moments of the machine. The figure of merit is the median of
-the per-pair ratios new / base, with their range; the best rate of each side is printed beside
-it. Both engines run the same configurations, built by each version's own config code.
+timing from one minute to the next (on the idle 2-core Intel Xeon of docs/performance.md the
+same row measured 12.2, 11.9, 9.2 and 11.2 M robot-steps per CPU second within two minutes).
+Timing two versions in two processes one after the other then measures the machine. This
+script instead imports both versions into one process: ``--base`` (a git revision, default
+``main``) is extracted with ``git archive`` into a temporary folder and renamed
+``ose_marl_base`` throughout, the working tree's ``ose_marl`` is imported as it is, and each
+row calls the two engines in turn (A B, then B A, ...), so both see the same moments of the
+machine. The figure of merit is the median of the per-pair ratios new / base, with their
+range; the best rate of each side is printed beside it. Both engines run the same
+configurations, built by each version's own config code.
 
     python benchmarks/bench_kernel_ab.py                    # main against the working tree
     python benchmarks/bench_kernel_ab.py --base HEAD~3 --pairs 9 OSE-Q OSE-SARSA
