@@ -170,7 +170,11 @@ def run_study(
     for phase in declared:
         _check_memory(phase, runs, record, backend)
     out = Path(out)
-    sample = Task(0, declared[0].plan.configs[0], 0, 1, engine)
+    # What the backend runs once per worker before the first clock (imports, numba's kernel):
+    # the first configuration's types, one run of one episode of one step, so that it costs
+    # nothing whatever the study's worlds.
+    first = declared[0].plan.configs[0]
+    sample = Task(0, first.override({"episodes": 1, "max_cycles": 1}), 0, 1, engine)
     # The folder created, probed and held from before the first run to the last file.
     with folder_lock(out) as lock:
         notes, folder = _prepare_study_folder(
