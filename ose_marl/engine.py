@@ -247,7 +247,7 @@ def _compile_run_batch(fingerprint: str):
         states = rng_states.copy()
         cells = np.empty(n_robots, dtype=np.int64)
         actions = np.empty(n_robots, dtype=np.int64)
-        live = np.ones(n_robots, dtype=np.bool_)
+        live = np.ones(n_robots, dtype=np.bool_)  # the rule's mask: the list holds live robots only
         on_grid = np.empty(n_robots, dtype=np.int64)
         new_cells = np.empty(n_robots, dtype=np.int64)
         bumped = np.empty(n_robots, dtype=np.bool_)
@@ -347,7 +347,7 @@ def _compile_run_batch(fingerprint: str):
         n_runs, n_robots = rng_states.shape[0], rng_states.shape[1]
         n_episodes = schedules.epsilon.shape[0]
         n_states, n_actions = world.action_targets.shape
-        out = (
+        out = Outputs(
             np.zeros((n_runs, n_episodes, n_robots, TALLY_SIZE)),
             np.zeros((n_runs if keep.q else 0, n_robots, n_states, n_actions)),
             np.zeros((n_runs if keep.eliminations else 0, n_robots, n_states), dtype=np.int64),

@@ -62,11 +62,11 @@ def test_unowned_refuses_what_is_not_a_tuple_of_arrays():
         bad(np.zeros(3))
 
 
-@pytest.mark.slow
-def test_floor_benchmark_smoke_prints_every_row(tmp_path):
+def smoke_run(script: str, tmp_path: Path) -> str:
+    """The output of ``benchmarks/<script> --smoke`` in a fresh process (which must succeed)."""
     env = {**os.environ, "CI": "true", "XDG_CONFIG_HOME": str(tmp_path)}
     completed = subprocess.run(
-        [sys.executable, str(BENCHMARKS / "bench_floor.py"), "--smoke"],
+        [sys.executable, str(BENCHMARKS / script), "--smoke"],
         capture_output=True,
         text=True,
         env=env,
@@ -75,7 +75,12 @@ def test_floor_benchmark_smoke_prints_every_row(tmp_path):
         check=False,
     )
     assert completed.returncode == 0, completed.stderr
-    out = completed.stdout
+    return completed.stdout
+
+
+@pytest.mark.slow
+def test_floor_benchmark_smoke_prints_every_row(tmp_path):
+    out = smoke_run("bench_floor.py", tmp_path)
     assert "machine:" in out
     rows = {}
     for line in out.splitlines():
@@ -109,18 +114,7 @@ def test_floor_benchmark_smoke_prints_every_row(tmp_path):
 def test_kernel_ab_benchmark_smoke_times_both_versions_in_one_process(tmp_path):
     # The base version is HEAD extracted with git archive and renamed ose_marl_base; both
     # engines give every row a rate, and the ratio column is their quotient's median.
-    env = {**os.environ, "CI": "true", "XDG_CONFIG_HOME": str(tmp_path)}
-    completed = subprocess.run(
-        [sys.executable, str(BENCHMARKS / "bench_kernel_ab.py"), "--smoke"],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=tmp_path,
-        timeout=900,
-        check=False,
-    )
-    assert completed.returncode == 0, completed.stderr
-    out = completed.stdout
+    out = smoke_run("bench_kernel_ab.py", tmp_path)
     assert "machine:" in out and "HEAD (base) against the working tree (new)" in out
     rows = {}
     for line in out.splitlines():
