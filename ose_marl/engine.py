@@ -231,7 +231,7 @@ def _compile_run_batch(fingerprint: str):
         move_reward, goal_reward, bump_reward = rewards[0], rewards[1], rewards[2]
         q = np.zeros((n_robots, n_states, n_actions))
         e = np.zeros((n_robots, trace_capacity))
-        trace = np.zeros((n_robots, trace_capacity, 2), dtype=np.int64)
+        trace = np.zeros((n_robots, trace_capacity), dtype=np.uint64)
         trace_len = np.zeros((n_robots, 1), dtype=np.int64)
         insignificance = np.zeros((n_robots, n_states))
         eliminated = np.zeros((n_robots, n_states), dtype=np.bool_)

@@ -28,8 +28,9 @@ PAIR_BYTES = 8 + 1
 #: Bytes per state of one robot's learner: insignificance (float64), eliminated and protected
 #: (bool), the last visit (int64).
 STATE_BYTES = 8 + 1 + 1 + 8
-#: Bytes per entry of an eligibility trace: its value (float64) and its (state, action) (int64).
-TRACE_ENTRY_BYTES = 8 + 16
+#: Bytes per entry of an eligibility trace: its value (float64) and its flat (state, action)
+#: index (uint64).
+TRACE_ENTRY_BYTES = 8 + 8
 #: The environment's per-cell lists (an observation object and a position tuple per cell) and
 #: scratch arrays, in bytes per cell.
 ENV_CELL_BYTES = 200

@@ -5,9 +5,10 @@ step at a time through the PettingZoo loop; the fast engine calls the very same 
 its compiled loop, so both paths compute bit-identical tables.
 
 Shapes: ``q: (n_states, n_actions)``; ``allowed: (n_states, n_actions)`` bool. The eligibility
-trace is a list of the (state, action) pairs whose trace is live: ``trace: (capacity, 2)`` int64
-pairs and ``e: (capacity,)`` float64 their traces, of which the first ``trace_len[0]`` are in
-use. Every update (paper eq. 11) walks this list, not the whole table.
+trace is a list of the (state, action) pairs whose trace is live: ``trace: (capacity,)`` uint64
+flat pair indices ``s * n_actions + a`` (:func:`trace_pairs` reads them back) and ``e:
+(capacity,)`` float64 their traces, of which the first ``trace_len[0]`` are in use. Every update
+(paper eq. 11) walks this list, not the whole table.
 
 **Pruning.** After its decay, an entry whose trace has fallen below ``trace_cutoff`` is dropped
 from the list (its trace becomes 0); SPEC section 2 has no cutoff, so ``trace_cutoff = 0`` keeps
@@ -30,6 +31,7 @@ import numpy as np
 
 from ose_marl.envs.core import STAY
 from ose_marl.rng import next_double
+from ose_marl.views import flat as flat_view
 
 #: Algorithm codes used inside compiled code.
 SARSA, WATKINS = 0, 1
@@ -109,12 +111,22 @@ def trace_capacity(n_states: int, n_actions: int, params: TDParams) -> int:
     return min(pairs, live + TRACE_MARGIN)
 
 
+def trace_pairs(trace: np.ndarray, trace_len: np.ndarray, n_actions: int):
+    """The live entries of a trace list as ``(states, actions)``, two int64 arrays in list order.
+
+    >>> trace_pairs(np.array([7, 3, 0], dtype=np.uint64), np.array([2]), 5)
+    (array([1, 0]), array([2, 3]))
+    """
+    pairs = trace[: int(trace_len[0])].astype(np.int64)
+    return pairs // n_actions, pairs % n_actions
+
+
 def trace_arrays(n_states: int, n_actions: int, params: TDParams):
     """An empty trace: ``(e, trace, trace_len)`` of :func:`trace_capacity` entries."""
     capacity = trace_capacity(n_states, n_actions, params)
     return (
         np.zeros(capacity),
-        np.zeros((capacity, 2), dtype=np.int64),
+        np.zeros(capacity, dtype=np.uint64),
         np.zeros(1, dtype=np.int64),
     )
 
@@ -205,26 +217,28 @@ def td_update(
     decay = params.gamma * params.trace_decay
     cutoff = params.trace_cutoff
 
+    # The list holds flat pair indices s * n_actions + a, unsigned: one index, no wraparound test
+    # (numba tests every signed index for a negative value), into the table's flat view.
+    flat = flat_view(q)
+    pair = np.uint64(cell * q.shape[1] + action)
     kept = 0
     listed = False
     for k in range(trace_len[0]):
-        s, a = trace[k, 0], trace[k, 1]
+        entry = trace[k]
         eligibility = e[k]
-        if s == cell and a == action:
+        if entry == pair:
             listed = True
             eligibility = 1.0 if params.replacing else eligibility + 1.0
-        q[s, a] += step * eligibility
+        flat[entry] += step * eligibility
         eligibility *= decay
         if eligibility >= cutoff:
-            trace[kept, 0] = s
-            trace[kept, 1] = a
+            trace[kept] = entry
             e[kept] = eligibility
             kept += 1
     if not listed:
-        q[cell, action] += step
+        flat[pair] += step
         if decay >= cutoff:
-            trace[kept, 0] = cell
-            trace[kept, 1] = action
+            trace[kept] = pair
             e[kept] = decay
             kept += 1
     # The episode's end and Watkins' cut clear every trace; so does lambda = 0 (one-step TD).

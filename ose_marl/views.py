@@ -21,6 +21,7 @@ from __future__ import annotations
 import numba
 from numba import types
 from numba.core import cgutils
+from numba.core.imputils import impl_ret_borrowed
 from numba.extending import intrinsic
 
 
@@ -61,3 +62,37 @@ def keep_alive(owners):
     """Nothing; a use of ``owners`` after the last use of their :func:`unowned` views, so that
     numba does not free them earlier (it frees an array after its name's last use)."""
     return len(owners)
+
+
+@intrinsic
+def flat(typingctx, array):
+    """The C-contiguous ``array`` as a one-dimensional view of the same data, in C order.
+
+    ``array.reshape(-1)`` is the same view, but numba's reshape calls a C helper to check that
+    no copy is needed, which costs more than the loop it serves in the TD update; a C-contiguous
+    array needs no check. Like any view, it counts a reference to its owner (nothing for an
+    :func:`unowned` view).
+    """
+    if not isinstance(array, types.Array) or array.layout != "C":
+        return None
+    result = array.copy(ndim=1, layout="C")
+
+    def codegen(context, builder, signature, args):
+        (value,) = args
+        source = context.make_array(array)(context, builder, value=value)
+        size = cgutils.intp_t(1)
+        for extent in cgutils.unpack_tuple(builder, source.shape):
+            size = builder.mul(size, extent)
+        out = context.make_array(result)(context, builder)
+        context.populate_array(
+            out,
+            data=source.data,
+            shape=[size],
+            strides=[source.itemsize],
+            itemsize=source.itemsize,
+            meminfo=source.meminfo,
+            parent=source.parent,
+        )
+        return impl_ret_borrowed(context, builder, result, out._getvalue())
+
+    return result(array), codegen

@@ -1,4 +1,4 @@
-"""The engine's unowned views, and a smoke run of the floor benchmark (benchmarks/bench_floor.py)."""
+"""The engine's unowned and flat views, and smoke runs of the kernel benchmarks (benchmarks/)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numba
 import numpy as np
 import pytest
 
-from ose_marl.views import keep_alive, unowned
+from ose_marl.views import flat, keep_alive, unowned
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 
@@ -60,6 +60,36 @@ def test_unowned_refuses_what_is_not_a_tuple_of_arrays():
 
     with pytest.raises(numba.core.errors.TypingError):
         bad(np.zeros(3))
+
+
+@numba.njit
+def _through_flat_views(q):
+    """Write q[1, 2, 3] and read q[0, 1, 0] through flat views of ``q[1]`` and ``q[0]``, one of
+    them taken of an unowned view; returns (length of the first, value read)."""
+    owners = (q,)
+    (view,) = unowned(owners)
+    row_major = flat(view[1])
+    row_major[2 * q.shape[2] + 3] = -4.0
+    seen = (row_major.shape[0], flat(q[0])[1 * q.shape[2] + 0])
+    keep_alive(owners)
+    return seen
+
+
+def test_flat_views_index_the_table_in_c_order():
+    q = np.arange(2 * 3 * 5, dtype=np.float64).reshape(2, 3, 5)
+    # q[0, 1, 0] = 5 (row-major: 0 * 15 + 1 * 5 + 0); flat index of q[1, 2, 3] = 2 * 5 + 3 = 13.
+    assert _through_flat_views(q) == (15, 5.0)
+    assert q[1, 2, 3] == -4.0
+    assert np.count_nonzero(q == -4.0) == 1
+
+
+def test_flat_refuses_an_array_that_is_not_c_contiguous():
+    @numba.njit
+    def bad(x):
+        return flat(x[:, 1])
+
+    with pytest.raises(numba.core.errors.TypingError):
+        bad(np.zeros((3, 4)))
 
 
 def smoke_run(script: str, tmp_path: Path) -> str:

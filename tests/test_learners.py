@@ -17,6 +17,7 @@ from ose_marl.td import (
     td_params,
     td_update,
     trace_arrays,
+    trace_pairs,
 )
 
 NO_OSE = EliminationConfig(enabled=False)
@@ -108,8 +109,11 @@ def _one_update(q, next_action, algorithm, allowed=None):
     e, trace, trace_len = trace_arrays(*q.shape, params)
     allowed = np.ones(q.shape, dtype=np.bool_) if allowed is None else allowed
     td_update(q, e, trace, trace_len, 0, 0, 0.0, 1, next_action, False, allowed, params)
+    states, actions = trace_pairs(trace, trace_len, q.shape[1])
     n = int(trace_len[0])
-    return {(int(s), int(a)): float(value) for (s, a), value in zip(trace[:n], e[:n], strict=True)}
+    return {
+        (int(s), int(a)): float(value) for s, a, value in zip(states, actions, e[:n], strict=True)
+    }
 
 
 def test_watkins_cuts_traces_after_an_exploratory_action():

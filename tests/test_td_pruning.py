@@ -4,14 +4,21 @@ dense reference, the edge where nothing decays, and both engines agreeing with p
 from __future__ import annotations
 
 import itertools
-import math
 
 import numpy as np
 import pytest
 
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.engine import run_batch
-from ose_marl.td import SARSA, WATKINS, TDParams, td_update, trace_arrays, trace_capacity
+from ose_marl.td import (
+    SARSA,
+    WATKINS,
+    TDParams,
+    td_update,
+    trace_arrays,
+    trace_capacity,
+    trace_pairs,
+)
 from ose_marl.training import train
 
 # The paper's learner: gamma lambda = 0.95 * 0.5 = 0.475.
@@ -105,7 +112,8 @@ def test_pruned_update_equals_the_dense_reference(algorithm, replacing, cutoff):
         np.testing.assert_array_equal(q, reference.q)
         n = int(trace_len[0])
         dense = np.zeros(shape)
-        dense[trace[:n, 0], trace[:n, 1]] = e[:n]
+        states, actions = trace_pairs(trace, trace_len, shape[1])
+        dense[states, actions] = e[:n]
         np.testing.assert_array_equal(dense, reference.e)
         longest = max(longest, n)
         cell = next_cell
@@ -153,7 +161,7 @@ def test_the_list_does_not_grow_with_the_world():
     # The same learner on a 10 x 10 and a 200 x 200 world: the same 21 entries.
     sizes = [len(trace_arrays(n, 5, PAPER)[0]) for n in (100, 40_000)]
     assert sizes == [21, 21]
-    assert math.prod(trace_arrays(40_000, 5, params(trace_cutoff=0.0))[1].shape) == 400_000
+    assert trace_arrays(40_000, 5, params(trace_cutoff=0.0))[1].shape == (200_000,)
 
 
 def engine_configs():
