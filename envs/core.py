@@ -162,6 +162,7 @@ def resolve_moves_into(
     if claim is None:
         claim = np.full(height * width, NO_ROBOT, dtype=np.int64)
     moving = flags[0]
+    unsigned_width = np.uint64(width)
 
     # Rule 1: off the grid or into an obstacle is blocked. The other proposals claim their cell.
     for i in range(n):
@@ -171,8 +172,10 @@ def resolve_moves_into(
         moving[i] = False
         if not live[i] or actions[i] == STAY:
             continue
-        row = cells[i] // width + ACTION_DELTAS[actions[i], 0]
-        col = cells[i] % width + ACTION_DELTAS[actions[i], 1]
+        # Unsigned (a cell is never negative): one division gives both, with no sign fix-up.
+        here = np.uint64(cells[i])
+        row = np.int64(here // unsigned_width) + ACTION_DELTAS[actions[i], 0]
+        col = np.int64(here % unsigned_width) + ACTION_DELTAS[actions[i], 1]
         if row < 0 or row >= height or col < 0 or col >= width or obstacle[row, col]:
             bumped[i] = True
             continue
@@ -211,7 +214,8 @@ def resolve_moves_into(
             claim[target[i]] = NO_ROBOT
         if moving[i]:
             new_cells[i] = target[i]
-            reached[i] = goal[target[i] // width, target[i] % width]
+            there = np.uint64(target[i])
+            reached[i] = goal[there // unsigned_width, there % unsigned_width]
         else:
             new_cells[i] = cells[i]
 
