@@ -182,6 +182,7 @@ def resolve_moves_into(
         cell = row * width + col
         target[i] = cell
         moving[i] = True
+        reached[i] = goal[row, col]  # if it arrives (rule 5 clears it for a robot that stays)
         claim[cell] = i if claim[cell] == NO_ROBOT else SEVERAL_ROBOTS
 
     # Rules 2 and 3: a cell claimed by several robots blocks them all; a robot whose cell is
@@ -214,10 +215,9 @@ def resolve_moves_into(
             claim[target[i]] = NO_ROBOT
         if moving[i]:
             new_cells[i] = target[i]
-            there = np.uint64(target[i])
-            reached[i] = goal[there // unsigned_width, there % unsigned_width]
         else:
             new_cells[i] = cells[i]
+            reached[i] = False
 
 
 @numba.njit(cache=True, inline="always")
