@@ -144,13 +144,15 @@ def select_action(q_row, allowed_row, epsilon, state, masked=True):
     pick = next_double(state)
     n_actions = q_row.shape[0]
     if coin < epsilon:
+        if not masked:  # every action allowed: the pick-th of them
+            return int(pick * n_actions)
         n_allowed = 0
         for a in range(n_actions):
-            if not masked or allowed_row[a]:
+            if allowed_row[a]:
                 n_allowed += 1
         choice = int(pick * n_allowed)
         for a in range(n_actions):
-            if not masked or allowed_row[a]:
+            if allowed_row[a]:
                 if choice == 0:
                     return a
                 choice -= 1
