@@ -53,7 +53,7 @@ from ose_marl.episode import (
 from ose_marl.rng import robot_states
 from ose_marl.tables import RUN_SCHEMA
 from ose_marl.td import td_params, trace_capacity
-from ose_marl.views import keep_alive, unowned
+from ose_marl.views import keep_alive, prefetch, unowned
 
 #: The modules whose compiled functions the engine's loop inlines (see :func:`kernel_fingerprint`).
 INLINED_MODULES = (
@@ -182,6 +182,11 @@ class BatchResult:
         return frame.cast({"run": pl.Int64, "seed": pl.Int64, **RUN_SCHEMA})
 
 
+#: Q tables of more bytes than this (all robots') outgrow the caches: the kernel then asks the
+#: processor for the Q row of the cell each robot aims at, one step ahead (see run_one).
+PREFETCH_ABOVE = 1 << 20
+
+
 def _compile_run_batch(fingerprint: str):
     """The engine's kernel: runs in parallel (``prange``), each with its own arrays and generators.
 
@@ -214,6 +219,15 @@ def _compile_run_batch(fingerprint: str):
       into an array of the grid's size.
     - **It reads no mask that cannot change.** Without an elimination rule every action stays
       allowed, and ``td.masked = False`` keeps the choice and the max from reading ``allowed``.
+
+    And one thing it does early: **it asks for the next Q row a step ahead.** When all robots'
+    Q tables together outgrow the caches (:data:`PREFETCH_ABOVE`, the 100 x 100 world with 32
+    robots: 12.8 MB), the first read of the row of the cell a robot has just entered waited
+    for memory (perf: the largest single cost of a step there). Once a robot has chosen its
+    next action, the row of the cell that action aims at is prefetched
+    (:func:`ose_marl.views.prefetch`); the rest of the step, every other robot's, hides the
+    wait. A hint only: it changes no value. Below the bound (the paper map: 12 KB) it is not
+    issued, as it would only cost.
     """
 
     @numba.njit(cache=True, error_model="numpy")
@@ -229,6 +243,7 @@ def _compile_run_batch(fingerprint: str):
         n_episodes = epsilons.shape[0]
         n_states, n_actions = action_targets.shape
         move_reward, goal_reward, bump_reward = rewards[0], rewards[1], rewards[2]
+        prefetching = n_robots * n_states * n_actions * 8 > PREFETCH_ABOVE
         q = np.zeros((n_robots, n_states, n_actions))
         e = np.zeros((n_robots, trace_capacity))
         trace = np.zeros((n_robots, trace_capacity), dtype=np.uint64)
@@ -307,6 +322,8 @@ def _compile_run_batch(fingerprint: str):
                         action_targets, neighbours, ose,
                     )  # fmt: skip
                     if action != DONE:
+                        if prefetching:  # the row of the cell it aims at: see the docstring
+                            prefetch(q[i], action_targets[new_cells[j], action])
                         on_grid[kept] = i
                         cells[kept] = new_cells[j]
                         actions[kept] = action

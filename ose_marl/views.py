@@ -14,11 +14,15 @@ last use of the views::
 
 An unowned view must not outlive its owner: never return one or store it beyond the function
 that holds the owner.
+
+Two more helpers of the same low level: :func:`flat`, a one-dimensional view of a C-contiguous
+array without numba's reshape check, and :func:`prefetch`, a hint that a row will be read soon.
 """
 
 from __future__ import annotations
 
 import numba
+from llvmlite import ir
 from numba import types
 from numba.core import cgutils
 from numba.core.imputils import impl_ret_borrowed
@@ -96,3 +100,40 @@ def flat(typingctx, array):
         return impl_ret_borrowed(context, builder, result, out._getvalue())
 
     return result(array), codegen
+
+
+@intrinsic
+def prefetch(typingctx, array, row):
+    """A hint to the processor that ``array[row]`` (a row of a C-contiguous 2-D array) will be
+    read soon: ``llvm.prefetch`` of its first and last elements, so that a row across two cache
+    lines is fetched whole. It reads and changes nothing, and cannot fault: ``row`` is not
+    checked, and a row outside the array only wastes the hint."""
+    if not (isinstance(array, types.Array) and array.ndim == 2 and array.layout == "C"):
+        return None
+    if not isinstance(row, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        array_value, row_value = args
+        ary = context.make_array(array)(context, builder, value=array_value)
+        row_value = context.cast(builder, row_value, signature.args[1], types.intp)
+        last = builder.sub(cgutils.unpack_tuple(builder, ary.shape)[1], cgutils.intp_t(1))
+        int32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [cgutils.voidptr_t, int32, int32, int32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        for column in (cgutils.intp_t(0), last):
+            pointer = cgutils.get_item_pointer2(
+                context,
+                builder,
+                ary.data,
+                cgutils.unpack_tuple(builder, ary.shape),
+                cgutils.unpack_tuple(builder, ary.strides),
+                array.layout,
+                [row_value, column],
+            )
+            # read (0), keep in every cache level (3), data not instructions (1)
+            hint = [builder.bitcast(pointer, cgutils.voidptr_t), int32(0), int32(3), int32(1)]
+            builder.call(fn, hint)
+        return context.get_dummy_value()
+
+    return types.none(array, row), codegen

@@ -1,4 +1,4 @@
-"""The engine's unowned and flat views, and smoke runs of the kernel benchmarks (benchmarks/)."""
+"""The engine's unowned and flat views and prefetch hint; smoke runs of the kernel benchmarks."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numba
 import numpy as np
 import pytest
 
-from ose_marl.views import flat, keep_alive, unowned
+from ose_marl.views import flat, keep_alive, prefetch, unowned
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 
@@ -90,6 +90,35 @@ def test_flat_refuses_an_array_that_is_not_c_contiguous():
 
     with pytest.raises(numba.core.errors.TypingError):
         bad(np.zeros((3, 4)))
+
+
+@numba.njit
+def _prefetched_read(q, row):
+    prefetch(q, row)
+    return q[row, 0] + q[row, q.shape[1] - 1]
+
+
+def test_prefetch_hints_both_ends_of_the_row_and_changes_nothing():
+    q = np.arange(12.0).reshape(3, 4)
+    assert _prefetched_read(q, 2) == 8.0 + 11.0
+    assert q.tolist() == np.arange(12.0).reshape(3, 4).tolist()
+    assembly = "\n".join(_prefetched_read.inspect_asm().values())
+    # x86's read prefetch into every cache level, once for the row's first element, once its last
+    assert assembly.count("prefetcht0") == 2
+
+
+def test_prefetch_refuses_what_is_not_a_row_of_a_c_contiguous_table():
+    @numba.njit
+    def column(x):
+        prefetch(x[:, 1:], 0)
+
+    @numba.njit
+    def vector(x):
+        prefetch(x[0], 0)
+
+    for bad in (column, vector):
+        with pytest.raises(numba.core.errors.TypingError):
+            bad(np.zeros((3, 4)))
 
 
 def smoke_run(script: str, tmp_path: Path) -> str:
