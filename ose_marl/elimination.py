@@ -102,16 +102,21 @@ def forbid_entering(allowed, action_targets, neighbours, cell):
 @numba.njit(cache=True, inline="always")
 def eliminate_step(
     q, insignificance, eliminated, protected, allowed, neighbours, action_targets, threshold,
-    last_visit, episode, params,
+    last_visit, episode, params, scratch=None,
 ):  # fmt: skip
     """One end-of-episode OSE sweep (SPEC 3.2, paper eq. 15-16). Returns the newly eliminated count.
 
     Every value is taken before any state of this sweep is eliminated. ``last_visit`` and
-    ``episode`` say which states the robot visited in this episode.
+    ``episode`` say which states the robot visited in this episode. ``scratch``: a caller that
+    sweeps often passes ``(values, newly)``, ``(n_states,)`` float64 and int64 arrays it keeps,
+    so the sweep allocates nothing; without it the sweep allocates both.
     """
     n_states, n_actions = q.shape
     # Unowned (ose_marl.views): the test below binds ``values`` once per state.
-    owners = (np.empty(n_states), np.empty(n_states, dtype=np.int64))
+    if scratch is None:
+        owners = (np.empty(n_states), np.empty(n_states, dtype=np.int64))
+    else:
+        owners = scratch
     values, newly = unowned(owners)
     for s in range(n_states):
         value = q[s, 0]

@@ -270,6 +270,7 @@ def _compile_run_batch(fingerprint: str):
         target = np.empty(n_robots, dtype=np.int64)
         flags = np.empty((2, n_robots), dtype=np.bool_)
         claim = np.full(n_states, NO_ROBOT, dtype=np.int64)
+        sweep_scratch = (np.empty(n_states), np.empty(n_states, dtype=np.int64))
         # From here on every name is an unowned view of its array (see the docstring above).
         owners = (
             q, e, trace, trace_len, insignificance, eliminated, protected, allowed, last_visit,
@@ -334,7 +335,7 @@ def _compile_run_batch(fingerprint: str):
                     q[i], insignificance[i], eliminated[i], protected[i], allowed[i],
                     last_visit[i], neighbours, action_targets, episode, active[k],
                     thresholds[k], ose, tally[i], counts[i], left[i], started[i],
-                    eliminated_by[i],
+                    eliminated_by[i], sweep_scratch,
                 )  # fmt: skip
                 # Not only when the sweep eliminated: with timing "step" states also go
                 # during the episode.
@@ -349,6 +350,7 @@ def _compile_run_batch(fingerprint: str):
             out_eliminated_at[run] = eliminated_at
         out_eliminated_by[run] = eliminated_by
         keep_alive(owners)
+        keep_alive(sweep_scratch)
 
     # The kernel calls run_one as a global, not as a closure variable: numba's cache key pickles
     # a function's closure variables, and a dispatcher pickles with an id new in every process,

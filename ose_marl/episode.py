@@ -108,7 +108,7 @@ def transition(
 @numba.njit(cache=True, inline="always")
 def end_episode(
     q, insignificance, eliminated, protected, allowed, last_visit, neighbours, action_targets,
-    episode, active, threshold, ose, tally, counts, left, started, eliminated_by,
+    episode, active, threshold, ose, tally, counts, left, started, eliminated_by, scratch=None,
 ):  # fmt: skip
     """After the robot's episode: the OSE sweep when ``active`` (k >= p, SPEC 3.2), then dead-end
     filling when the rule has it (from episode 1 on, SPEC 5.4), then counts.
@@ -122,7 +122,7 @@ def end_episode(
     if active:
         newly = eliminate_step(
             q, insignificance, eliminated, protected, allowed, neighbours, action_targets,
-            threshold, last_visit, episode, ose,
+            threshold, last_visit, episode, ose, scratch,
         )  # fmt: skip
         if newly > 0:
             for s in range(eliminated.shape[0]):
