@@ -3,8 +3,9 @@
 The floor is what a robot-step costs when nothing but the method's core is done: 3 robots on the
 paper map, epsilon-greedy over 5 actions with a random tie-break, moves blocked by edges and
 obstacles (a precomputed move table), collisions by a per-cell claim count (a robot whose cell
-is claimed by several robots, or held by another robot, stays), Watkins Q(lambda) with the same
-pruned trace list as :mod:`ose_marl.td`, and no OSE. It is written for this benchmark, not
+is claimed by several robots, or held by another robot, stays), Watkins Q(lambda) with the
+pruning of :mod:`ose_marl.td` (on its own list of (state, action) pairs, the engine's form before
+issue 21's third round), and no OSE. It is written for this benchmark, not
 imported from the engine, so the gap between the two is the engine's cost, measured in one
 process on any machine.
 
