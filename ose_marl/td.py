@@ -203,7 +203,8 @@ def td_update(
     Terminal transitions do not bootstrap (Q(s', .) = 0).
 
     Then e(s, a) += 1 (or = 1), Q += alpha delta e over the list, e *= gamma lambda, and the
-    entries below the cutoff are dropped, in one pass that keeps the survivors in order.
+    entries below the cutoff are dropped: a search for (s, a), then one pass over the list that
+    keeps the survivors in order.
     """
     exploratory = False
     if terminal:
@@ -223,14 +224,20 @@ def td_update(
     # (numba tests every signed index for a negative value), into the table's flat view.
     flat = flat_view(q)
     pair = np.uint64(cell * q.shape[1] + action)
+    # (s, a) is listed at most once: found first (a loop of compares alone, which the compiler
+    # vectorises), its trace raised, and the update loop then treats every entry alike.
+    n = trace_len[0]
+    position = -1
+    for k in range(n):
+        if trace[k] == pair:
+            position = k
+    listed = position >= 0
+    if listed:
+        e[position] = 1.0 if params.replacing else e[position] + 1.0
     kept = 0
-    listed = False
-    for k in range(trace_len[0]):
+    for k in range(n):
         entry = trace[k]
         eligibility = e[k]
-        if entry == pair:
-            listed = True
-            eligibility = 1.0 if params.replacing else eligibility + 1.0
         flat[entry] += step * eligibility
         eligibility *= decay
         if eligibility >= cutoff:
