@@ -243,8 +243,8 @@ def _compile_run_batch(fingerprint: str):
         n_episodes = epsilons.shape[0]
         n_states, n_actions = action_targets.shape
         move_reward, goal_reward, bump_reward = rewards[0], rewards[1], rewards[2]
-        prefetching = n_robots * n_states * n_actions * 8 > PREFETCH_ABOVE
         q = np.zeros((n_robots, n_states, n_actions))
+        prefetching = q.nbytes > PREFETCH_ABOVE
         e = np.zeros((n_robots, trace_capacity))
         trace = np.zeros((n_robots, trace_capacity), dtype=np.uint64)
         trace_len = np.zeros((n_robots, 1), dtype=np.int64)

@@ -102,9 +102,13 @@ def test_prefetch_hints_both_ends_of_the_row_and_changes_nothing():
     q = np.arange(12.0).reshape(3, 4)
     assert _prefetched_read(q, 2) == 8.0 + 11.0
     assert q.tolist() == np.arange(12.0).reshape(3, 4).tolist()
-    assembly = "\n".join(_prefetched_read.inspect_asm().values())
-    # x86's read prefetch into every cache level, once for the row's first element, once its last
-    assert assembly.count("prefetcht0") == 2
+    # The compiled code asks for two addresses, the row's first element and its last: a read
+    # (0) kept in every cache level (3) of data (1). Read from LLVM's IR, so on any processor.
+    code = "\n".join(_prefetched_read.inspect_llvm().values())
+    hints = [line for line in code.splitlines() if "call void @llvm.prefetch" in line]
+    assert len(hints) == 2
+    assert all(line.rstrip().endswith("i32 0, i32 3, i32 1)") for line in hints)
+    assert len({line.split("(")[1].split(",")[0] for line in hints}) == 2  # two addresses
 
 
 def test_prefetch_refuses_what_is_not_a_row_of_a_c_contiguous_table():
