@@ -161,6 +161,28 @@ def command_deadends(args: argparse.Namespace) -> int:
     return 0
 
 
+def command_rules(args: argparse.Namespace) -> int:
+    from ose_marl.studies.rules import FILES, run_rules
+
+    result = run_rules(
+        args.ladder,
+        args.runs,
+        out=args.out,
+        base=TrainConfig(seed=args.seed),
+        force=args.force,
+        resume=args.resume,
+        confidence=args.confidence,
+        backend=backend_from_args(args),
+        workers=args.workers,
+        engine=args.engine,
+    )
+    print_notes(result.notes)
+    print(result.markdown)
+    print(f"wrote {args.out}/: {', '.join(FILES)} (and experiment.json, configs/, "
+          f"episodes.parquet, summary.parquet; {result.seconds:.0f} s of runs)")  # fmt: skip
+    return 0
+
+
 def _recorded(recording: Path | None) -> None:
     if recording is not None:
         print(f"wrote the experiment recording {recording}; open it with: {PROG} view {recording}")

@@ -34,6 +34,7 @@ STUDIES = (
     ("ose_marl.studies.sweep", handlers.command_sweep),
     ("ose_marl.studies.scaling", handlers.command_scaling),
     ("ose_marl.studies.deadends", handlers.command_deadends),
+    ("ose_marl.studies.rules", handlers.command_rules),
 )
 
 

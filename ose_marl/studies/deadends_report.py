@@ -351,7 +351,12 @@ def recommendation(table: pl.DataFrame) -> str:
 
 
 def plot_deadends(
-    table: pl.DataFrame, path: str | os.PathLike[str], *, confidence: float, dpi: int = 120
+    table: pl.DataFrame,
+    path: str | os.PathLike[str],
+    *,
+    confidence: float,
+    dpi: int = 120,
+    title: str = "Dead-end filling and the count bonus against the baseline, held-out seeds",
 ) -> Path:
     """Relative Δ excess over episodes 1..50 on the confirmation seeds, with intervals, by
     world side: one panel per family (maze openings and robots, each null kind), one colour per
@@ -396,5 +401,5 @@ def plot_deadends(
     for axes in list(grid.flat)[len(families) :]:
         axes.set_visible(False)
     grid.flat[0].legend(fontsize="x-small")
-    figure.suptitle("Dead-end filling and the count bonus against the baseline, held-out seeds")
+    figure.suptitle(title)
     return save_png(figure, path, dpi=dpi)
