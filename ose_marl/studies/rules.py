@@ -89,11 +89,12 @@ from ose_marl.running.experiments import ExperimentResult
 from ose_marl.studies.command_line import Option, StudyCommand, bounded_int, comma_list
 from ose_marl.studies.deadends import Deadends, DeadendsResult
 from ose_marl.studies.deadends_protocol import BASELINE, EPISODES, too_few_runs
-from ose_marl.studies.deadends_report import deadends_table, plot_deadends
+from ose_marl.studies.deadends_report import deadends_table
 from ose_marl.studies.rules_report import (
     RULES_SCHEMA,
     Decision,
     family,
+    plot_rules,
     reachable_columns,
     rules_markdown,
 )
@@ -153,8 +154,7 @@ class Rules(Deadends):
                                   rule=RULE, notes=self.notes,
                                   new_default=default_rule(decisions))  # fmt: skip
         write_parquet_atomic(table, out / "rules.parquet")
-        plot_deadends(table, out / "rules.png", confidence=confidence,
-                      title="Elimination rules against the baseline, held-out seeds")  # fmt: skip
+        plot_rules(table, out / "rules.png", confidence=confidence)
         write_atomic_text(out / "rules.md", markdown)
         return DeadendsResult(table, markdown, out, seconds, [*self.notes, *result.notes])
 

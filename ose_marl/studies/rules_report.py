@@ -5,8 +5,10 @@ the recommendation per family) and the figure (the dead-ends study's)."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -223,14 +225,15 @@ def rules_markdown(
         "",
         f"**The pre-registered rule** (ose_marl/studies/rules.py). {' '.join(rule.split())}",
         "",
-        "Δ50, Δ100: the paired excess difference against the baseline (same seeds) over "
-        "episodes 1..50 and 1..100, relative to the baseline's excess (negative: fewer wasted "
-        "steps); abs Δ50: the same in steps per robot and episode. Sp: runs with every robot at "
-        "the goal in the final episode. Walled: runs with a robot walled off (upper bound of the "
-        "interval). E: share of the free cells in E at the end. Final/L: the final episode's "
-        "steps over the shortest path. Reach50: the reachable share over 1..50, the part of the "
-        "baseline's excess outside the episodes in which the paired runs are still identical "
-        "(docs/semantics.md#reachable-share): no rule can remove more than that.",
+        "Δ50, Δ100: the paired excess difference against the baseline (same seeds) over episodes "
+        "1..50 and 1..100, relative to the baseline's excess (negative: fewer wasted steps); abs "
+        "Δ50: the same in steps per robot and episode. Sp: runs with every robot at the goal in "
+        "the final episode. Walled: runs with a robot walled off (upper bound of the interval). "
+        "E: states in E at the end over the free cells (path-bound elimination also puts cells it"
+        " never saw into E, walls among them, so its E can exceed 100%). Final/L: the final "
+        "episode's steps over the shortest path. Reach50: the reachable share over 1..50, the "
+        "part of the baseline's excess outside the episodes in which the paired runs are still "
+        "identical (docs/semantics.md#reachable-share): no rule can remove more than that.",
         "",
         "![Relative Δ excess over episodes 1..50 by world](rules.png)",
         "",
@@ -329,3 +332,63 @@ def _recommended_for_both(decisions: Sequence[Decision]) -> dict[str, str]:
         for name, values in chosen.items()
         if counts[name] == len(ALGORITHMS) and len(values) == 1 and None not in values
     }
+
+
+def plot_rules(
+    table: pl.DataFrame, path: str | os.PathLike[str], *, confidence: float, dpi: int = 120
+) -> Path:
+    """A forest plot of the held-out seeds: per world (a row, the headline first), each
+    configuration's relative Δ excess over episodes 1..50 with its interval; one panel per
+    algorithm, 0 (the baseline) marked; hollow where the configuration fails the rule's safety
+    conditions (:func:`_safe`)."""
+    from matplotlib.figure import Figure
+
+    from ose_marl.evaluation.figures import save_png
+    from ose_marl.evaluation.reports import greek
+
+    rows = table.filter((pl.col("phase") == "confirmation") & (pl.col("configuration") != BASELINE))
+    bases = {(r["map"], r["algorithm"]): r for r in table.filter(
+        (pl.col("phase") == "confirmation") & (pl.col("configuration") == BASELINE)
+    ).iter_rows(named=True)}  # fmt: skip
+    worlds = rows["map"].unique(maintain_order=True).to_list() or ["(nothing run)"]
+    names = rows["configuration"].unique(maintain_order=True).to_list()
+    labels = {r["map"]: f"{r['map']}\n({family(r)})" for r in rows.iter_rows(named=True)}
+    figure = Figure(figsize=(12, 0.9 * len(worlds) + 1.6), dpi=dpi, layout="constrained")
+    panels = figure.subplots(1, len(ALGORITHMS), squeeze=False, sharey=True)[0]
+    offsets = np.linspace(-0.3, 0.3, max(1, len(names)))
+    for axes, (algorithm, name) in zip(panels, ALGORITHMS.items(), strict=True):
+        mine = rows.filter(pl.col("algorithm") == algorithm)
+        for k, configuration in enumerate(names):
+            part = mine.filter(pl.col("configuration") == configuration)
+            y = [worlds.index(world) + offsets[k] for world in part["map"]]
+            x = 100 * part["relative_50"].fill_null(np.nan).to_numpy()
+            low = 100 * part["relative_50_low"].fill_null(np.nan).to_numpy()
+            high = 100 * part["relative_50_high"].fill_null(np.nan).to_numpy()
+            axes.errorbar(x, y, xerr=[x - low, high - x], fmt="o", color=f"C{k}", capsize=2,
+                          markersize=4, label=configuration)  # fmt: skip
+            unsafe = [
+                not _safe(r, bases[(r["map"], algorithm)]) for r in part.iter_rows(named=True)
+            ]
+            axes.plot(x[unsafe], np.asarray(y)[unsafe], "o", markersize=6, color=f"C{k}",
+                      markerfacecolor="white", zorder=3)  # fmt: skip
+        axes.axvline(0.0, color="black", linewidth=1)
+        axes.set_title(greek(name), loc="left")
+        axes.set_xlabel(f"Δ excess 1..50 / baseline's excess, % ({confidence:.0%} interval)")
+        axes.grid(True, axis="x", alpha=0.3)
+    panels[0].set_yticks(range(len(worlds)), [labels.get(w, w) for w in worlds], fontsize="small")
+    panels[0].invert_yaxis()
+    panels[-1].legend(fontsize="small", loc="lower left")
+    figure.suptitle(
+        "Elimination rules against the baseline (paired runs, held-out seeds)\nhollow: more "
+        "walled-off runs or a lower Sp than the baseline's interval allows"
+    )
+    return save_png(figure, path, dpi=dpi)
+
+
+def _safe(row: Mapping[str, Any], base: Mapping[str, Any]) -> bool:
+    """The rule's safety conditions on one row: walled-off runs / R at most the upper bound of
+    the baseline's walled-off share, Sp at least the lower bound of the baseline's Sp."""
+    walled = row["walled_runs"] or 0
+    return (
+        walled / row["runs"] <= base["walled_high"] and row["success_rate"] >= base["success_low"]
+    )
