@@ -128,8 +128,10 @@ def reachable_share(
     prefix = identical_prefix(variant, baseline) if prefix is None else prefix
     excess = (
         baseline.filter(pl.col("episode") <= window)
+        .sort("seed", "episode", "robot")
         .group_by("seed", "episode")
         .agg(excess=(pl.col("steps") - pl.col("shortest_path")).cast(pl.Float64).mean())
+        .sort("seed", "episode")  # a fixed order of the sums below: the same bytes every time
     )
     seeds = sorted(prefix)
     shared = np.zeros(len(seeds))
