@@ -31,6 +31,7 @@ KINDS = {
     "scaling": ["scaling", "--ladder", "corridor", "--runs", "2", "--reading", "spec",
                 "--workers", "1"],
     "deadends": ["deadends", "--ladder", "corridor", "--runs", "2", "--workers", "1"],
+    "rules": ["rules", "--ladder", "corridor", "--runs", "2", "--workers", "1"],
 }  # fmt: skip
 
 

@@ -177,6 +177,7 @@ OWN_COMMANDS = {
     "sweep": ["{grid}"],
     "scaling": ["--ladder", "corridor", "--runs", "2", "--reading", "spec"],
     "deadends": ["--ladder", "corridor", "--runs", "2"],
+    "rules": ["--ladder", "corridor", "--runs", "2"],
 }
 #: The flags of the commands that summarize with the command line's statistics.
 STATISTICS_FLAGS = {
@@ -230,6 +231,11 @@ OWN_FLAGS = {
     "deadends": {
         "--ladder": (["--ladder", "open-4x4-r1-s0"], "configs"),
         # The confirmation phase's seeds follow the selection's R seeds.
+        "--runs": (["--runs", "3"], ("runs", "configs")),
+        "--seed": (["--seed", "5"], "configs"),
+    },
+    "rules": {
+        "--ladder": (["--ladder", "open-4x4-r1-s0"], "configs"),
         "--runs": (["--runs", "3"], ("runs", "configs")),
         "--seed": (["--seed", "5"], "configs"),
     },
@@ -339,6 +345,7 @@ def test_every_flag_of_a_study_changes_what_it_runs_or_is_refused(command, flag,
         ("ablation", "ose_marl.studies.ablation"),
         ("scaling", "ose_marl.studies.scaling"),
         ("deadends", "ose_marl.studies.deadends"),
+        ("rules", "ose_marl.studies.rules"),
         ("experiment", None),
         ("sweep", None),
     ],
@@ -358,7 +365,7 @@ def test_a_studys_help_lists_every_file_its_declaration_writes(command, module, 
 
 def test_every_command_that_runs_experiments_says_the_same_of_workers(capsys):
     helps = set()
-    for command in ("experiment", "table1", "ablation", "sweep", "scaling", "deadends"):
+    for command in ("experiment", "table1", "ablation", "sweep", "scaling", "deadends", "rules"):
         _, out, _ = run([command, "--help"], capsys)
         text = " ".join(out.split())
         start = text.index("--workers WORKERS ", text.index("options:")) + len("--workers WORKERS")
@@ -378,7 +385,7 @@ def test_every_study_command_is_declared_with_its_study_and_lists_its_record_fil
         study = importlib.import_module(module)
         names.append(study.COMMAND.name)
         assert study.COMMAND.files == getattr(study, "FILES", ())
-    assert names == ["experiment", "table1", "ablation", "sweep", "scaling", "deadends"]
+    assert names == ["experiment", "table1", "ablation", "sweep", "scaling", "deadends", "rules"]
 
 
 def test_a_study_command_refuses_an_unknown_group_of_flags():

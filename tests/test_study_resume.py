@@ -54,6 +54,7 @@ STUDIES = {
     "scaling": ["scaling", "--runs", "2", "--ladder", "corridor,open-4x4-r1-s0", "--reading",
                 "spec"],
     "deadends": ["deadends", "--runs", "2", "--ladder", "open-4x4-r1-s0"],
+    "rules": ["rules", "--runs", "2", "--ladder", "open-4x4-r1-s0"],
 }  # fmt: skip
 #: The wall seconds a report prints (masked before the comparison).
 WALL_TEXTS = (
@@ -61,7 +62,7 @@ WALL_TEXTS = (
     # The tables' wall column: the last number of a row, or the one before a verdict.
     (re.compile(r"(\s)\d+(\s*(helps|hurts|no effect shown)?)$", re.MULTILINE), r"\1_\2"),
 )
-WALL_REPORTS = ("ablation.md", "scaling.md", "deadends.md")
+WALL_REPORTS = ("ablation.md", "scaling.md", "deadends.md", "rules.md")
 
 
 def argv(study: str, grid: Path, out: Path, *more: str) -> list[str]:

@@ -118,7 +118,7 @@ def test_deadends_runs_the_same_cells_once_with_a_note(tmp_path, capsys):
 def test_two_maps_under_one_name_are_one_line_and_exit_2(tmp_path, capsys):
     (tmp_path / "a").mkdir(), (tmp_path / "b").mkdir()
     first, second = saved(tmp_path / "a" / "m.txt", OPEN), saved(tmp_path / "b" / "m.txt", MAZE)
-    for command in ("deadends", "scaling"):
+    for command in ("deadends", "scaling", "rules"):
         out = tmp_path / command
         assert main([command, "--ladder", f"{first},{second}", "--out", str(out)]) == 2
         err = capsys.readouterr().err

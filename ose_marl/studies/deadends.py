@@ -33,7 +33,7 @@ scaling study's rule: 500 on the paper's 10 x 10, 2205 on 21 x 21). Two phases o
 so each is paired with its baseline. R and the ladder are flags (``--runs``, ``--ladder``); the
 default (:data:`LADDER`: every 21 x 21 world above, the paper's map and the one-robot 41 x 41
 mazes; :data:`RUNS` = 10) is the subset that finishes within 20 minutes on two shared cores;
-docs/deadends.md says which runs it reports.
+docs/rules.md says which runs it reports.
 
 *Measured* per world, phase, algorithm and configuration (:data:`DEADENDS_SCHEMA`): the paired
 excess difference against the baseline over episodes 1..50 and 1..100, absolute and relative to
@@ -55,13 +55,13 @@ for an algorithm when, on the selection seeds **and** on the confirmation seeds,
 It *hurts* when the lower bound of its relative Δ over 1..50 is above 0 on both phases; else the
 verdict is *no effect shown* (the two phases disagree, or an interval holds 0). Nothing is
 "best" except by this rule. ``ose-marl train``'s default (``rule = "ose"``, the paper's) stays;
-docs/deadends.md may *recommend* ``rule = "dead_end"`` on maps with dead ends only if
+docs/rules.md may *recommend* ``rule = "dead_end"`` on maps with dead ends only if
 ``dead_end-k3`` helps for both algorithms on every maze of the run with one robot, and hurts on
 no null world.
 
 *Added after the study ran, not part of the pre-registration: what the rule is applied to.*
 The rule was written for R = 10 runs per phase (:data:`RUNS`, the default of the runs reported
-in docs/deadends.md); below :data:`~ose_marl.studies.deadends_protocol.MIN_RUNS` = 10 the study
+in docs/rules.md); below :data:`~ose_marl.studies.deadends_protocol.MIN_RUNS` = 10 the study
 reports its figures and says "too few runs for a verdict", with no verdict and no
 recommendation. A world's family (maze by openings and robots, or null) comes from what made it
 (:mod:`ose_marl.studies.worlds`), never from its name: a generated maze is a maze, every other
