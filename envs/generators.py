@@ -5,13 +5,15 @@ its options with their defaults and ranges, the description of its layout). Ever
 derives from it: :data:`GENERATOR_KINDS`, :data:`GENERATOR_OPTIONS`, the names
 (:func:`generated_map_name`, :func:`parse_generated_name`), the flags of ``ose-marl maps
 generate`` and the kinds' table of ``docs/maps.md`` (:func:`kinds_table`). A new kind is one
-layout function and one entry.
+layout function, its entry in :data:`LAYOUTS` and its options and description in
+:data:`ose_marl.envs.generator_options.KINDS`.
 
 A generated map is named ``<kind>-<H>x<W>-r<N>-s<seed>`` followed by ``-<option><value>`` for
 every option that differs from its default (``maze-21x21-r1-s0-openings0``); the name gives the
 same map every time, and :func:`parse_generated_name` reads it back.
 
-This module imports ``envs/grid.py`` only; ``envs/maps.py`` imports it (and re-exports its
+This module imports ``envs/grid.py`` and the registry's light half, ``envs/generator_options.py``
+(each kind's options and description), only; ``envs/maps.py`` imports it (and re-exports its
 public names), so ``load_map`` accepts a generated name wherever a built-in one is.
 
 Examples
@@ -35,10 +37,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from ose_marl.envs.generator_options import KINDS, MAX_GENERATED_SIDE, GeneratorOption
 from ose_marl.envs.grid import GridMap, goal_distances
 
-#: The largest side of a generated map: larger grids are refused before anything is allocated.
-MAX_GENERATED_SIDE = 1000
 #: The largest seed of a generated map, the bound of a run's seed too (``ose_marl.config``).
 MAX_GENERATED_SEED = 2**62
 
@@ -52,40 +53,6 @@ _GENERATED_NAME = re.compile(
     r"(?P<options>(?:-[a-z]+[0-9.]+)*)"
 )
 _NAME_OPTION = re.compile(r"-([a-z]+)([0-9.]+)")
-
-
-@dataclass(frozen=True)
-class GeneratorOption:
-    """One option of a generator kind: its name (the name's suffix and the CLI's flag), its
-    default (an ``int`` default makes an integer option), and its range."""
-
-    name: str
-    default: float | int
-    low: float | int
-    high: float | int
-    high_included: bool
-    doc: str
-    """What the option does, one short phrase (the CLI's help)."""
-
-    @property
-    def interval(self) -> str:
-        """The range as the docs and the messages write it: ``[0, 1)``, ``1..1000``."""
-        if isinstance(self.default, int):
-            return f"{self.low}..{self.high if self.high_included else self.high - 1}"
-        return f"[{self.low:g}, {self.high:g}{']' if self.high_included else ')'}"
-
-    def check(self, value: object, name: str) -> float | int:
-        """``value`` as this option's type, or a ``ValueError`` naming the map ``name``."""
-        wanted_int = isinstance(self.default, int)
-        is_number = isinstance(value, int | float | np.integer | np.floating)
-        if not is_number or isinstance(value, bool) or (wanted_int and value != int(value)):
-            kind_of = "an integer" if wanted_int else "a number"
-            raise ValueError(f"map {name!r}: {self.name} must be {kind_of}, got {value!r}")
-        low, high = self.low, self.high
-        if not (low <= value <= high if self.high_included else low <= value < high):
-            interval = f"[{low}, {high}]" if self.high_included else f"[{low}, {high})"
-            raise ValueError(f"map {name!r}: {self.name}={value} is outside {interval}")
-        return int(value) if wanted_int else float(value)
 
 
 @dataclass(frozen=True)
@@ -269,46 +236,19 @@ def _open_layout(
     return obstacle, ~obstacle
 
 
-# kind -> layout(rng, height, width, **options) -> (obstacle, cells that may hold the goal).
+#: kind -> layout(rng, height, width, **options) -> (obstacle, cells that may hold the goal).
+LAYOUTS: dict[str, Callable[..., tuple[np.ndarray, np.ndarray]]] = {
+    "maze": _maze_layout,
+    "rooms": _rooms_layout,
+    "random": _random_layout,
+    "open": _open_layout,
+}
 
-
-#: The one registry of generator kinds (the order is the CLI's and the docs').
+#: The one registry of generator kinds: each kind's layout function joined to its options and
+#: description (:data:`~ose_marl.envs.generator_options.KINDS`, the order of the CLI and the docs).
 GENERATORS: dict[str, GeneratorKind] = {
-    "maze": GeneratorKind(
-        layout=_maze_layout,
-        options=(
-            GeneratorOption(
-                "openings", 0.1, 0.0, 1.0, True, "the fraction of the tree's walls opened"
-            ),
-        ),
-        doc="A perfect maze: a random spanning tree (Kruskal's algorithm) of the lattice of "
-        "cells with even row and column, passages one cell wide; then a fraction `openings` of "
-        "the walls the tree left between two lattice cells (rounded half up) is opened as well, "
-        "so the maze has loops where robots can pass each other. Cells with both coordinates "
-        "odd are always walls; an even side ends in a row or column of walls.",
-    ),
-    "rooms": GeneratorKind(
-        layout=_rooms_layout,
-        options=(
-            GeneratorOption("room", 7, 1, MAX_GENERATED_SIDE, True, "the side of a room in cells"),
-        ),
-        doc="Rooms of about `room` x `room` cells separated by walls one cell thick: "
-        "`(side + 1) // (room + 1)` rooms along each side (at least one), sized as evenly as "
-        "the side allows; every wall between two neighbouring rooms has one door, a single cell "
-        "at a random place along it.",
-    ),
-    "random": GeneratorKind(
-        layout=_random_layout,
-        options=(
-            GeneratorOption(
-                "density", 0.2, 0.0, 1.0, False, "the probability of a cell to be an obstacle"
-            ),
-        ),
-        doc="Every cell an obstacle with probability `density`, independently. Only the "
-        "largest 4-connected region of free cells (the first in reading order on a tie) holds "
-        "the goal and the starts; other regions stay free but unused.",
-    ),
-    "open": GeneratorKind(layout=_open_layout, options=(), doc="No obstacles."),
+    kind: GeneratorKind(layout=LAYOUTS[kind], options=kind_options.options, doc=kind_options.doc)
+    for kind, kind_options in KINDS.items()
 }
 
 #: The kinds of generated maps, the keys of :data:`GENERATORS`.

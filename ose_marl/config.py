@@ -16,15 +16,13 @@ from __future__ import annotations
 import difflib
 import math
 import os
+import sys
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from ose_marl.elimination_rules import RULE_CHOICES, rules_of
-from ose_marl.envs.maps import GridMap, load_map
 from ose_marl.settings import (
     SettingError,
     check_choice,
@@ -36,6 +34,9 @@ from ose_marl.settings import (
     reject_unknown,
     run_name,
 )
+
+if TYPE_CHECKING:
+    from ose_marl.envs.maps import GridMap
 
 #: Algorithm codes and their names in tables and figures (one home for both).
 ALGORITHMS: dict[str, str] = {"q_lambda": "Q(lambda)", "sarsa_lambda": "SARSA(lambda)"}
@@ -67,6 +68,13 @@ MAX_THRESHOLD_WARMUP = 100.0
 MAX_CLOSED_AFTER = MAX_CYCLES
 #: Largest count bonus beta: far beyond any reward scale (MAX_REWARD).
 MAX_EXPLORATION_BONUS = MAX_REWARD
+
+
+def _is_array(value: Any) -> bool:
+    """Whether ``value`` is a numpy array, without importing numpy: if numpy is not loaded, no
+    value is one."""
+    numpy = sys.modules.get("numpy")
+    return numpy is not None and isinstance(value, numpy.ndarray)
 
 
 def _field(text: str, *, paper: str | None = None, written: Any = None, **kwargs: Any) -> Any:
@@ -419,6 +427,10 @@ class TrainConfig:
     )
 
     def __post_init__(self) -> None:
+        # Imported here, not at the top: the command line reads the fields and their defaults
+        # (its --help) without loading the world's numpy and PettingZoo.
+        from ose_marl.envs.maps import GridMap, load_map
+
         owner = "training"
         for name, section in (("learner", LearnerConfig), ("elimination", EliminationConfig)):
             if not isinstance(getattr(self, name), section):
@@ -435,7 +447,7 @@ class TrainConfig:
                 out_of_range(owner, "map", self.map, f"a readable map file ({error.strerror})")
         rewards = self.rewards
         # A set (or a dict, a string) has no order of (move, goal, bump): refused, not shuffled.
-        if not isinstance(rewards, (list, tuple, np.ndarray)):
+        if not isinstance(rewards, (list, tuple)) and not _is_array(rewards):
             out_of_range(
                 owner, "rewards", rewards, "three numbers (move, goal, bump) in a list or tuple"
             )

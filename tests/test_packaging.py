@@ -78,6 +78,7 @@ def test_importing_the_world_loads_no_learning_code() -> None:
         "ose_marl.envs",
         "ose_marl.envs.arguments",
         "ose_marl.envs.core",
+        "ose_marl.envs.generator_options",
         "ose_marl.envs.generators",
         "ose_marl.envs.grid",
         "ose_marl.envs.grid_navigation_v0",

@@ -1,6 +1,11 @@
 """What the commands share: the parser class, the configuration flags generated from the
 dataclasses of :mod:`ose_marl.config`, argument types, and the flags of every command that runs
-an experiment (``--runs``, ``--workers``, ``--engine``, the statistics, ``--backend``)."""
+an experiment (``--runs``, ``--workers``, ``--engine``, the statistics, ``--backend``).
+
+Building the parsers imports no numpy, polars, numba or PettingZoo (``ose-marl --help`` starts at
+once): what they show comes from light modules (the configuration's dataclasses, the statistics'
+defaults, :mod:`ose_marl.running.choices`), and the heavy ones load when a command runs.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +14,8 @@ import re
 import sys
 import typing
 from collections.abc import Sequence
-from dataclasses import fields
-from typing import Any
+from dataclasses import MISSING, fields
+from typing import TYPE_CHECKING, Any
 
 from ose_marl.config import NESTED_SECTIONS, EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.evaluation.intervals import (
@@ -23,13 +28,15 @@ from ose_marl.evaluation.intervals import (
     WINDOW,
     Statistics,
 )
-from ose_marl.running.backends import BACKENDS, ENGINES, Backend, LocalBackend, make_backend
-from ose_marl.running.tasks import MAX_RUNS
+from ose_marl.running.choices import BACKENDS, ENGINES, MAX_RUNS
 from ose_marl.settings import SettingError
 from ose_marl.studies.command_line import (  # the argument types, one definition
     bounded_int,
     confidence_level,
 )
+
+if TYPE_CHECKING:
+    from ose_marl.running.backends import Backend
 
 PROG = "ose-marl"
 #: Exit status of a user mistake (argparse's own), of Ctrl-C (128 + SIGINT) and of a closed
@@ -109,13 +116,24 @@ class ArgumentParser(argparse.ArgumentParser):
 # -- configuration flags ----------------------------------------------------------------------
 
 
+#: The types of the configuration's fields by their annotations' text (:mod:`ose_marl.config`
+#: postpones annotations; resolving ``GridMap`` would load the world).
+_FIELD_TYPES = {"bool": bool, "int": int, "float": float, "str": str}
+
+
 def _config_fields(section: str, cls: type):
-    """The plain (non-section) fields of ``cls`` with their resolved types."""
-    hints = typing.get_type_hints(cls)
+    """The plain (non-section) fields of ``cls`` with their types: bool, int, float, str, a
+    nested section's dataclass, or the annotation's text (the map, the rewards)."""
     for item in fields(cls):
         if section == "training" and item.name in ("learner", "elimination"):
             continue
-        yield item, hints[item.name]
+        nested = NESTED_SECTIONS.get((section, item.name))
+        yield item, nested or _FIELD_TYPES.get(item.type, item.type)
+
+
+def _default(item) -> Any:
+    """A field's default, as declared (a map by its name: nothing is loaded)."""
+    return item.default_factory() if item.default is MISSING else item.default
 
 
 def _rewards(text: str) -> tuple[float, ...]:
@@ -154,10 +172,8 @@ def add_config_flags(
         help="load a whole configuration from a TOML file ([learner], [elimination] tables and "
         "the training settings at top level) or a run's .json; flags given explicitly override it",
     )
-    defaults = TrainConfig()
     for section, cls in SECTIONS:
         group = parser.add_argument_group(f"{section} settings")
-        instance = defaults if section == "training" else getattr(defaults, section)
         nested = []
         for item, kind in _config_fields(section, cls):
             if not per_config and (section, item.name) in PER_CONFIG_FIELDS:
@@ -167,7 +183,7 @@ def add_config_flags(
             if (section, item.name) in NESTED_SECTIONS:  # a rule's own: a group of its own
                 nested.append((item, kind))
                 continue
-            _add_flag(group, section, item, kind, getattr(instance, item.name))
+            _add_flag(group, section, item, kind, _default(item))
         for item, kind in nested:
             # elimination.path_bound.slack: --path-bound-slack, in "elimination.path_bound
             # settings", the section's help as the group's description.
@@ -175,12 +191,10 @@ def add_config_flags(
             subgroup = parser.add_argument_group(
                 f"{where} settings", item.metadata["help"].replace("%", "%%")
             )
-            hints = typing.get_type_hints(kind)
-            for sub in fields(kind):
+            for sub, sub_kind in _config_fields(where, kind):
                 if (where, sub.name) in study_sets:
                     continue
-                default = getattr(getattr(instance, item.name), sub.name)
-                _add_flag(subgroup, where, sub, hints[sub.name], default, prefix=item.name)
+                _add_flag(subgroup, where, sub, sub_kind, _default(sub), prefix=item.name)
 
 
 def _add_flag(group, section: str, item, kind: type, default: Any, *, prefix: str = "") -> None:
@@ -255,6 +269,13 @@ def progress_bar(total: int, unit: str):
     )
 
 
+def make_backend(name: str, *, workers: int | None = None, address: str | None = None) -> Backend:
+    """:func:`ose_marl.running.backends.make_backend`, whose module loads when a command runs."""
+    from ose_marl.running import backends
+
+    return backends.make_backend(name, workers=workers, address=address)
+
+
 def backend_from_args(args: argparse.Namespace) -> Backend:
     """The backend that :func:`add_backend_flags`' flags (and ``--workers``) choose."""
     return make_backend(args.backend, workers=args.workers, address=args.address)
@@ -271,6 +292,8 @@ def experiment_options(args: argparse.Namespace) -> dict[str, Any]:
                 f"--window {window} is more than --episodes {episodes}: the excess steps would "
                 f"average all {episodes} episodes, not {window}; use --window {episodes} or less"
             )
+    from ose_marl.running.backends import LocalBackend
+
     backend = backend_from_args(args)
     if isinstance(backend, LocalBackend) and args.workers and backend.workers < args.workers:
         print_notes(

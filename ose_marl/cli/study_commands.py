@@ -1,6 +1,7 @@
 """The commands that run experiments: ``experiment``, ``table1``, ``ablation``, ``sweep``,
 ``scaling`` and ``deadends``. Each builds its configurations, calls one library function and
-prints its report; their parsers are :mod:`ose_marl.cli.study_parsers`."""
+prints its report; their parsers are :mod:`ose_marl.cli.study_parsers`. Each handler imports the
+study it runs, so that building the parsers loads none of them."""
 
 from __future__ import annotations
 
@@ -18,14 +19,14 @@ from ose_marl.cli.options import (
 )
 from ose_marl.config import TrainConfig
 from ose_marl.evaluation.intervals import Statistics
-from ose_marl.evaluation.published import PAPER_STARTS, variant
-from ose_marl.evaluation.reports import configuration_baselines, summary_table
-from ose_marl.studies import run_study
-from ose_marl.studies.single import Configurations
-from ose_marl.studies.sweep import DEFAULT_RUNS, read_sweep, run_sweep
 
 
 def command_experiment(args: argparse.Namespace) -> int:
+    from ose_marl.evaluation.published import PAPER_STARTS, variant
+    from ose_marl.evaluation.reports import configuration_baselines, summary_table
+    from ose_marl.studies.runner import run_study
+    from ose_marl.studies.single import Configurations
+
     base = build_config(args)
     if args.elimination_starts != list(PAPER_STARTS):  # given: the paper's list is the default
         check_starts(args.elimination_starts, base.episodes, flag="--elimination-starts")
@@ -53,6 +54,7 @@ def command_experiment(args: argparse.Namespace) -> int:
 
 
 def command_table1(args: argparse.Namespace) -> int:
+    from ose_marl.studies.runner import run_study
     from ose_marl.studies.table1 import Table1
 
     result = run_study(
@@ -95,6 +97,9 @@ def command_ablation(args: argparse.Namespace) -> int:
 
 
 def command_sweep(args: argparse.Namespace) -> int:
+    from ose_marl.evaluation.reports import configuration_baselines, summary_table
+    from ose_marl.studies.sweep import DEFAULT_RUNS, read_sweep, run_sweep
+
     sweep = read_sweep(args.grid)
     runs = args.runs or sweep.runs or DEFAULT_RUNS
     out = args.out or f"results/sweep-{time.strftime('%Y%m%d-%H%M%S')}"

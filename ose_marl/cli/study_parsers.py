@@ -2,7 +2,16 @@
 its command line (``COMMAND``, a :class:`ose_marl.studies.command_line.StudyCommand`) over the
 shared flags of :mod:`ose_marl.cli.options`. A study's ``--help`` lists the files it writes from
 that declaration (its ``FILES``, which its record ``study.json`` lists too) and the
-experiment's (:data:`ose_marl.running.folders.EXPERIMENT_FILES`)."""
+experiment's (:data:`ose_marl.running.folders.EXPERIMENT_FILES`).
+
+A study declares its command in a module of its own, ``ose_marl/studies/<study>_command.py``,
+beside the study: ``COMMAND`` and the defaults and files it shows, which the study imports from
+there. That module imports only light modules (the configuration, the statistics' defaults,
+:mod:`ose_marl.running.choices`), so that ``ose-marl --help`` and every command's ``--help``
+load no numpy, polars, numba or PettingZoo (``tests/test_cli_startup.py``); the study itself is
+imported by its handler, when the command runs. A new study command is that declaration, a
+handler in :mod:`ose_marl.cli.study_commands` and one line of :data:`STUDIES`.
+"""
 
 from __future__ import annotations
 
@@ -21,19 +30,19 @@ from ose_marl.cli.options import (
     confidence_level,
 )
 from ose_marl.evaluation.intervals import CONFIDENCE
-from ose_marl.running.backends import ENGINES
+from ose_marl.running.choices import ENGINES
 from ose_marl.running.folders import EXPERIMENT_FILES, STUDY_FILE
 from ose_marl.studies.command_line import StudyCommand
 
 #: The study commands in the order of ``ose-marl --help``: (the module that declares the
 #: command, its handler).
 STUDIES = (
-    ("ose_marl.studies.single", handlers.command_experiment),
-    ("ose_marl.studies.table1", handlers.command_table1),
-    ("ose_marl.studies.ablation", handlers.command_ablation),
-    ("ose_marl.studies.sweep", handlers.command_sweep),
-    ("ose_marl.studies.scaling", handlers.command_scaling),
-    ("ose_marl.studies.deadends", handlers.command_deadends),
+    ("ose_marl.studies.single_command", handlers.command_experiment),
+    ("ose_marl.studies.table1_command", handlers.command_table1),
+    ("ose_marl.studies.ablation_command", handlers.command_ablation),
+    ("ose_marl.studies.sweep_command", handlers.command_sweep),
+    ("ose_marl.studies.scaling_command", handlers.command_scaling),
+    ("ose_marl.studies.deadends_command", handlers.command_deadends),
 )
 
 

@@ -1,4 +1,5 @@
-"""``ose-marl train``: one run, the main job."""
+"""``ose-marl train``: one run, the main job. The run's modules (the learners, the run's files,
+the reports) are imported when it runs, so that building the parser loads none of them."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import os
 import shlex
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ose_marl.cli.options import (
     PROG,
@@ -16,18 +18,10 @@ from ose_marl.cli.options import (
     print_notes,
     progress_bar,
 )
-from ose_marl.evaluation.reports import train_summary
-from ose_marl.learning import memory
-from ose_marl.learning.hooks import EpisodeCounter, FanOut
-from ose_marl.learning.training import TrainingInterrupted, train
 from ose_marl.pids import DeferredInterrupt
-from ose_marl.running.run_files import (
-    RunFiles,
-    check_run_files,
-    run_files,
-    run_lock,
-    save_run,
-)
+
+if TYPE_CHECKING:
+    from ose_marl.running.run_files import RunFiles
 
 #: ``--connect`` without a URL: rerun's default viewer address (resolved when recording).
 CONNECT_DEFAULT = "default"
@@ -113,6 +107,8 @@ def _remove_empty(folder: Path, top: Path) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from ose_marl.running.run_files import run_files, run_lock
+
     config = build_config(args)
     if "elimination.start" in vars(args) and config.elimination.enabled:
         check_starts([config.elimination.start], config.episodes)
@@ -129,6 +125,11 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _train_locked(args: argparse.Namespace, config, files: RunFiles) -> int:
+    from ose_marl.evaluation.reports import train_summary
+    from ose_marl.learning.hooks import EpisodeCounter, FanOut
+    from ose_marl.learning.training import TrainingInterrupted, train
+    from ose_marl.running.run_files import check_run_files, save_run
+
     print_notes(check_run_files(files, force=args.force, count_episodes=_salvaged_episodes))
     # The recording is written under a hidden name and published whole when the run is saved.
     partial = files.partial_recording()
@@ -199,6 +200,8 @@ def _train_locked(args: argparse.Namespace, config, files: RunFiles) -> int:
 def _keep(result, files: RunFiles, partial: Path, *, recorded: bool) -> str:
     """Save what a stopped run did, as a run of its own names (``RunFiles.interrupted``), each
     file atomically; return the one line that says what was kept."""
+    from ose_marl.running.run_files import save_run
+
     done, planned = result.episodes_done, result.config.episodes
     if done == 0:
         return "interrupted: training stopped before its first episode ended, nothing written"
@@ -225,6 +228,8 @@ def _salvaged_episodes(path: Path) -> int:
 
 def _check_memory(config, *, record: bool) -> None:
     """The run and its recording, estimated together before anything is allocated or written."""
+    from ose_marl.learning import memory
+
     world = config.map
     cells, robots = world.height * world.width, world.n_robots
     run = memory.run_bytes(config)

@@ -1,4 +1,5 @@
-"""``ose-marl maps``: list, print and generate maps."""
+"""``ose-marl maps``: list, print and generate maps. The parser reads the generators' options
+from their light half (:mod:`ose_marl.envs.generator_options`); the maps load when it runs."""
 
 from __future__ import annotations
 
@@ -7,16 +8,15 @@ from pathlib import Path
 
 from ose_marl.atomic import write_atomic_text
 from ose_marl.cli.options import PROG, bounded_int
-from ose_marl.envs.maps import GENERATOR_KINDS, GENERATORS, MAPS, generate_map, load_map
-from ose_marl.evaluation.reports import text_table
+from ose_marl.envs.generator_options import KINDS
 
 DEFAULT_SIZE, DEFAULT_ROBOTS = (20, 20), 3
 
 
 def _option_kinds() -> dict[str, list[str]]:
     kinds: dict[str, list[str]] = {}
-    for kind, generator in GENERATORS.items():
-        for option in generator.options:
+    for kind, kind_options in KINDS.items():
+        for option in kind_options.options:
             kinds.setdefault(option.name, []).append(kind)
     return kinds
 
@@ -33,6 +33,9 @@ GENERATOR_FLAGS = (
 
 
 def command_maps(args: argparse.Namespace) -> int:
+    from ose_marl.envs.maps import MAPS, load_map
+    from ose_marl.evaluation.reports import text_table
+
     if args.name == "generate":
         return _generate_map(args)
     if args.kind is not None:
@@ -62,8 +65,10 @@ def command_maps(args: argparse.Namespace) -> int:
 
 
 def _generate_map(args: argparse.Namespace) -> int:
+    from ose_marl.envs.maps import generate_map
+
     if args.kind is None:
-        raise ValueError(f"maps generate needs a KIND: one of {', '.join(GENERATOR_KINDS)}")
+        raise ValueError(f"maps generate needs a KIND: one of {', '.join(KINDS)}")
     height, width = args.size or DEFAULT_SIZE
     robots = DEFAULT_ROBOTS if args.robots is None else args.robots
     options = {}
@@ -73,8 +78,8 @@ def _generate_map(args: argparse.Namespace) -> int:
             continue
         if args.kind not in kinds:
             takes = (
-                f"options: {', '.join('--' + o.name for o in GENERATORS[args.kind].options)}"
-                if args.kind in GENERATORS and GENERATORS[args.kind].options
+                f"options: {', '.join('--' + o.name for o in KINDS[args.kind].options)}"
+                if args.kind in KINDS and KINDS[args.kind].options
                 else "no options"
             )
             raise ValueError(
@@ -137,9 +142,7 @@ def add_parser(commands) -> None:
     maps.add_argument(
         "name", nargs="?", metavar="NAME", help="a map name or file path, or 'generate'"
     )
-    maps.add_argument(
-        "kind", nargs="?", metavar="KIND", help=f"with generate: {', '.join(GENERATOR_KINDS)}"
-    )
+    maps.add_argument("kind", nargs="?", metavar="KIND", help=f"with generate: {', '.join(KINDS)}")
     generator = maps.add_argument_group("generate")
     # Defaults of None, resolved in _generate_map: a flag given to a map that is not generated
     # is refused, not ignored.
@@ -152,7 +155,7 @@ def add_parser(commands) -> None:
     )
     for name, kinds in GENERATOR_OPTION_KINDS.items():
         # The first kind that takes the option gives its type, range and help.
-        option = next(o for o in GENERATORS[kinds[0]].options if o.name == name)
+        option = next(o for o in KINDS[kinds[0]].options if o.name == name)
         generator.add_argument(
             f"--{name}",
             dest=f"option_{name}",

@@ -28,11 +28,11 @@ from dataclasses import replace
 from typing import Any, Protocol
 
 from ose_marl.pids import DeferredInterrupt
+from ose_marl.running.choices import BACKENDS, ENGINES
 
 # The tasks live in ose_marl.running.tasks (which imports no backend); their names are offered here
 # too.
 from ose_marl.running.tasks import (
-    ENGINES,
     MAX_FAST_CHUNK,
     TASKS_PER_WORKER,
     Task,
@@ -56,8 +56,6 @@ __all__ = [
     "plan_tasks",
     "run_task",
 ]
-
-BACKENDS = ("local", "ray")
 
 #: How often a worker checks that its parent still runs.
 ORPHAN_CHECK_SECONDS = 0.25

@@ -10,8 +10,8 @@ from typing import Any
 
 from ose_marl.config import TrainConfig
 from ose_marl.evaluation.intervals import Statistics
+from ose_marl.running.choices import ENGINES, MAX_RUNS
 from ose_marl.running.folders import check_label_file_name, label_slug
-from ose_marl.running.tasks import ENGINES, MAX_RUNS
 
 
 def check_options(*, statistics, labels, groups, **switches: Any) -> None:

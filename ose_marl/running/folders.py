@@ -39,9 +39,7 @@ import sys
 import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
-
-import polars as pl
+from typing import TYPE_CHECKING, Any
 
 from ose_marl.atomic import (
     ensure_folder,
@@ -52,7 +50,9 @@ from ose_marl.atomic import (
 from ose_marl.config import TrainConfig
 from ose_marl.pids import is_running, process_start_time
 from ose_marl.settings import flatten_settings
-from ose_marl.tables import EXPERIMENT_SCHEMA
+
+if TYPE_CHECKING:
+    import polars as pl
 
 EXPERIMENT_FILE = "experiment.json"
 EPISODES_FILE = "episodes.parquet"
@@ -325,6 +325,8 @@ class ExperimentFolder:
 
     def finished(self, runs: int) -> dict[int, pl.DataFrame]:
         """The configurations already on disk, by index; a corrupt file is noted and re-run."""
+        import polars as pl  # here: the command line reads this module's names without polars
+
         done = {}
         for index, (config, label) in enumerate(zip(self.configs, self.labels, strict=True)):
             path = self.config_path(index)
@@ -434,6 +436,8 @@ def _config_file_problem(
     frame: pl.DataFrame, config: TrainConfig, label: str, runs: int
 ) -> str | None:
     """What is wrong with a configuration's stored rows, or None if they are what it writes."""
+    from ose_marl.tables import EXPERIMENT_SCHEMA
+
     if dict(frame.schema) != EXPERIMENT_SCHEMA:
         return "not a configuration's table (other columns)"
     expected = runs * config.episodes * config.map.n_robots

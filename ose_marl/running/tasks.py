@@ -18,9 +18,6 @@ import polars as pl
 from ose_marl.config import TrainConfig
 from ose_marl.learning.hooks import NullRecorder
 
-ENGINES = ("fast", "pettingzoo")
-#: The most runs of one configuration (``--runs``, a sweep file's ``runs``): far beyond any use.
-MAX_RUNS = 1_000_000
 #: Tasks per worker the runs are split into, so that no worker idles while another finishes.
 TASKS_PER_WORKER = 4
 #: Largest chunk of runs in one fast-engine task (keeps the progress bar moving).

@@ -43,14 +43,44 @@ on any backend, and the same seeds give the same files. Derive configurations wi
 setting of the base configuration reaches every configuration the study runs.
 """
 
-from ose_marl.running.experiments import Plan
-from ose_marl.studies.runner import (
-    Phase,
-    PhasedStudy,
-    Study,
-    StudyContext,
-    StudyResult,
-    run_study,
-)
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from ose_marl.running.experiments import Plan
+    from ose_marl.studies.runner import (
+        Phase,
+        PhasedStudy,
+        Study,
+        StudyContext,
+        StudyResult,
+        run_study,
+    )
+
+#: The names below are imported on first use, so that the command line reads the studies'
+#: declarations (:mod:`ose_marl.studies.command_line`) without loading the runner.
+_LAZY = {
+    "Plan": "ose_marl.running.experiments",
+    "Phase": "ose_marl.studies.runner",
+    "PhasedStudy": "ose_marl.studies.runner",
+    "Study": "ose_marl.studies.runner",
+    "StudyContext": "ose_marl.studies.runner",
+    "StudyResult": "ose_marl.studies.runner",
+    "run_study": "ose_marl.studies.runner",
+}
 
 __all__ = ["Phase", "PhasedStudy", "Plan", "Study", "StudyContext", "StudyResult", "run_study"]
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module 'ose_marl.studies' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_LAZY[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])

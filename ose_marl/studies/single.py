@@ -7,10 +7,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from ose_marl.config import ALGORITHMS, TrainConfig
-from ose_marl.evaluation.published import PAPER_STARTS
+from ose_marl.config import TrainConfig
 from ose_marl.running.experiments import ExperimentResult
-from ose_marl.studies.command_line import Option, StudyCommand, comma_list, start_or_none
 from ose_marl.studies.runner import StudyContext
 
 
@@ -36,38 +34,3 @@ class Configurations:
 
     def report(self, result: ExperimentResult, context: StudyContext) -> None:
         return None
-
-
-#: The ``experiment`` command (:mod:`ose_marl.studies.command_line`).
-COMMAND = StudyCommand(
-    name="experiment",
-    help="many runs of several configurations, in parallel; writes Parquet tables",
-    description="Run every combination of --algorithms and --elimination-starts --runs "
-    "times and print the Table-1-shaped summary. The other flags set what they share.",
-    files=(),
-    parts=("own", "experiment", "backend", "record", "config"),
-    options=(
-        Option(
-            ("--algorithms",),
-            {
-                "type": comma_list(str),
-                "default": list(ALGORITHMS),
-                "metavar": "LIST",
-                "help": f"comma-separated (default: {','.join(ALGORITHMS)})",
-            },
-        ),
-        Option(
-            ("--elimination-starts",),
-            {
-                "type": comma_list(start_or_none),
-                "default": list(PAPER_STARTS),
-                "metavar": "LIST",
-                "help": "comma-separated elimination starts p, 'none' for the baseline (default: "
-                "none,1,3,5,7,9,11)",
-            },
-        ),
-    ),
-    runs=20,
-    out_help="output folder (default: a new folder results/experiment-<timestamp>)",
-    record="experiment.rrd",
-)

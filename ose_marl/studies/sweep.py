@@ -27,7 +27,7 @@ point's configuration is built, and so checked, before anything runs: an unknown
 value is refused with its grid point.
 
 A sweep has at most :data:`MAX_POINTS` grid points (checked before any is built), its ``runs``
-at most :data:`ose_marl.running.tasks.MAX_RUNS` (as ``--runs``), and every label must fit a file
+at most :data:`ose_marl.running.choices.MAX_RUNS` (as ``--runs``), and every label must fit a file
 name; a field is set either in ``[[points]]`` or in ``[grid]``, never in both.
 
 Baselines: a grid point with ``elimination.enabled = false`` is the baseline of the grid points
@@ -53,13 +53,13 @@ from pathlib import Path
 from typing import Any
 
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
+from ose_marl.running.choices import MAX_RUNS
 from ose_marl.running.experiments import Plan, run_experiment
 from ose_marl.running.folders import check_label_file_name
-from ose_marl.running.tasks import MAX_RUNS
 from ose_marl.settings import flatten_settings, read_settings_file
-from ose_marl.studies.command_line import Option, StudyCommand
 from ose_marl.studies.runner import run_study
 from ose_marl.studies.single import Configurations
+from ose_marl.studies.sweep_command import DEFAULT_RUNS
 
 #: The configuration sections a dotted name can start with.
 SECTIONS = {"learner": LearnerConfig, "elimination": EliminationConfig}
@@ -70,8 +70,6 @@ IN_CONFIG_LABEL = ("learner.algorithm", "elimination.enabled", "elimination.star
 #: Settings whose value is a table (a map as ``{name, text}``), kept whole in a grid.
 KEEP_WHOLE = ("map",)
 BASELINE_OVERRIDE = {"elimination.enabled": False}
-#: Runs per grid point when neither the sweep file nor the caller says.
-DEFAULT_RUNS = 20
 #: The most grid points one sweep may have (points x grid combinations, before baselines),
 #: checked before any is built: each is a configuration run ``runs`` times.
 MAX_POINTS = 10_000
@@ -346,21 +344,3 @@ def run_sweep(sweep: Sweep, runs: int | None = None, **options: Any):
         options.pop("out", None)
         return run_experiment(Plan(sweep.configs, sweep.labels, sweep.groups), runs, **options)
     return run_study(sweep.study(), runs, **options).experiment
-
-
-#: The ``sweep`` command (:mod:`ose_marl.studies.command_line`).
-COMMAND = StudyCommand(
-    name="sweep",
-    help="a base configuration and a grid of overrides from a file, run as one experiment",
-    description="Run every grid point of GRID.toml (a [base] configuration, a [grid] of "
-    "field = [values] and/or a list of [[points]]) --runs times and print one summary row "
-    "per grid point; each grid point's acceleration is relative to the baseline "
-    "(elimination.enabled = false) that shares its other settings. See docs/distributed.md "
-    "and ose_marl/studies/sweep.py for the file's format.",
-    files=(),
-    parts=("own", "experiment", "backend", "record"),
-    options=(Option(("grid",), {"metavar": "GRID.toml", "help": "the sweep file"}),),
-    runs_help=f"the sweep file's runs, else {DEFAULT_RUNS}",
-    out_help="output folder (default: a new folder results/sweep-<timestamp>)",
-    record="sweep.rrd",
-)

@@ -20,11 +20,9 @@ from ose_marl.evaluation.intervals import Statistics
 from ose_marl.evaluation.published import paper_protocol
 from ose_marl.running.experiments import ExperimentResult
 from ose_marl.running.folders import config_slug
-from ose_marl.studies.command_line import Option, StudyCommand, non_negative_float
 from ose_marl.studies.runner import StudyContext, run_study
+from ose_marl.studies.table1_command import FILES
 
-#: What the study writes beside the experiment's own files.
-FILES = ("table1.md", "figure6.png", "delta.png", "config.json")
 PROTOCOL = (
     "paper Table 1 (docs/semantics.md#metrics): q_lambda and sarsa_lambda, each as baseline and "
     "with OSE "
@@ -125,38 +123,3 @@ def run_table1(
     progress, record)."""
     result = run_study(Table1(base), runs, out=out, statistics=statistics, **options)
     return Table1Result(result.experiment, result.report)
-
-
-#: The ``table1`` command (:mod:`ose_marl.studies.command_line`).
-COMMAND = StudyCommand(
-    name="table1",
-    help="the paper's protocol: Table 1 and Figure 6 beside the paper's numbers",
-    description="Q(lambda) and SARSA(lambda), each as baseline and with OSE for p in "
-    "1,3,5,7,9,11 (14 configurations), --runs runs each.",
-    files=FILES,
-    parts=("experiment", "backend", "own", "record", "config"),
-    options=(
-        Option(
-            ("--rel-tol",),
-            {
-                "type": non_negative_float,
-                "default": 0.05,
-                "help": "relative band of the convergence episode (default: 0.05)",
-            },
-            group="convergence (docs/semantics.md#convergence)",
-        ),
-        Option(
-            ("--abs-tol",),
-            {
-                "type": non_negative_float,
-                "default": 1.0,
-                "help": "absolute band of the convergence episode, in steps (default: 1.0)",
-            },
-            group="convergence (docs/semantics.md#convergence)",
-        ),
-    ),
-    runs=400,
-    out="results/table1",
-    out_help="output folder (default: results/table1)",
-    record="table1.rrd",
-)
