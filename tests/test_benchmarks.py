@@ -111,3 +111,11 @@ def test_experiment_recording_benchmark_smoke(tmp_path):
     # 14 configurations x 4 runs x 100 episodes x 3 robots
     assert "input: 14 configurations x 4 runs x 100 episodes x 3 robots (16,800 rows)" in out
     assert "record_experiment: " in out and "recording size:" in out and "machine:" in out
+
+
+def test_startup_benchmark_smoke(tmp_path):
+    out = run_script("bench_startup.py", "--smoke", tmp_path=tmp_path)
+    assert "machine:" in out and "(a) python -c pass:" in out
+    assert "(b) ose-marl --help:" in out and "(c) ose-marl --version:" in out
+    assert "(d) ose-marl <command> --help:" in out and "deadends --help:" in out
+    assert out.count("(target < 0.3 s and 60 MB:") == 3

@@ -5,6 +5,7 @@ reads them without loading the runner."""
 from __future__ import annotations
 
 from ose_marl.evaluation.intervals import ABS_TOL, REL_TOL
+from ose_marl.evaluation.published import PAPER_RUNS
 from ose_marl.studies.command_line import Option, StudyCommand, non_negative_float
 
 #: What the study writes beside the experiment's own files.
@@ -38,7 +39,7 @@ COMMAND = StudyCommand(
             group="convergence (docs/semantics.md#convergence)",
         ),
     ),
-    runs=400,
+    runs=PAPER_RUNS,
     out="results/table1",
     out_help="output folder (default: results/table1)",
     record="table1.rrd",
