@@ -26,7 +26,10 @@ One module per group of commands, over the pieces they share:
   into one line and exit status 2.
 
 A new command is a module with its ``command_*`` handler and an ``add_parser(commands)`` that
-declares its flags, registered in :func:`ose_marl.cli.main.build_parser`.
+declares its flags, registered in :func:`ose_marl.cli.main.build_parser`. Building the parsers
+loads no numpy, polars, numba, scipy, matplotlib, rerun or PettingZoo (``ose-marl --help`` starts
+at once; ``tests/test_cli_startup.py``): a command module imports what its handler runs inside
+the handler.
 """
 
 from ose_marl.cli.main import build_parser, main

@@ -15,8 +15,11 @@ statistics and the recording. The studies, a module each:
 
 **Writing a new study** is one module here with one frozen dataclass and, if it is a command,
 its ``COMMAND`` (:class:`~ose_marl.studies.command_line.StudyCommand`: the command's name, help,
-the files it writes, its own options and the shared groups of flags it takes) and a handler in
-:mod:`ose_marl.cli.study_commands`, listed in :data:`ose_marl.cli.study_parsers.STUDIES`. The
+the files it writes, its own options and the shared groups of flags it takes) in a module of its
+own beside it, ``<study>_command.py``, with the defaults and files the help shows (the study
+imports them from there; that module imports nothing heavier than :mod:`ose_marl.config`, so
+that ``ose-marl --help`` starts at once), and a handler in :mod:`ose_marl.cli.study_commands`
+that imports the study, listed in :data:`ose_marl.cli.study_parsers.STUDIES`. The
 dataclass holds the study's settings and checks them in ``__post_init__`` (a bad one is a
 ``ValueError`` before anything runs), and has
 
