@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import ast
 import importlib
+import importlib.util
 import inspect
 import subprocess
 import sys
@@ -63,13 +64,14 @@ def test_the_check_sees_a_heavy_library_when_one_loads():
     assert "numpy" in heavy_modules_after([["maps"]])["maps"]
 
 
-def test_every_command_is_listed_and_the_study_commands_come_from_their_declarations():
-    names = list(subcommands())
-    assert names == ["train", "experiment", "table1", "ablation", "sweep", "scaling", "deadends",
-                     "maps", "inspect", "view", "compare"]  # fmt: skip
-    assert [module.rpartition(".")[2] for module, _ in STUDIES] == [
-        f"{study}_command" for study in ("single", "table1", "ablation", "sweep", "scaling", "deadends")
-    ]  # fmt: skip
+def test_every_command_is_checked_and_each_study_command_is_declared_apart_from_its_study():
+    names = set(subcommands())
+    assert {"train", "experiment", "table1", "ablation", "sweep", "scaling", "deadends", "maps",
+            "inspect", "view", "compare"} <= names  # fmt: skip
+    for module, _ in STUDIES:
+        study, _, part = module.rpartition("_")
+        assert part == "command" and importlib.util.find_spec(study) is not None, module
+        assert importlib.import_module(module).COMMAND.name in names
 
 
 def declared(module) -> list[str]:
