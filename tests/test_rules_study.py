@@ -219,3 +219,19 @@ def test_the_command_runs_the_study_and_names_its_files(tmp_path, capsys):
     )
     table = pl.read_parquet(out / "rules.parquet")
     assert set(table["configuration"]) == set(rules.CONFIGURATIONS)
+
+
+@pytest.mark.slow
+def test_the_deadends_preset_writes_what_the_deadends_command_writes(tmp_path, capsys):
+    words = ["--ladder", "open-4x4-r1-s0", "--runs", "1", "--workers", "1"]
+    assert main(["deadends", *words, "--out", str(tmp_path / "a")]) == 0
+    assert main(["rules", "--preset", "deadends", *words, "--out", str(tmp_path / "b")]) == 0
+    names = sorted(p.name for p in (tmp_path / "a").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "b").iterdir())
+    assert "deadends.md" in names and "rules.md" not in names
+    tables = [pl.read_parquet(tmp_path / f / "deadends.parquet").drop("wall_seconds")
+              for f in ("a", "b")]  # fmt: skip
+    assert tables[0].equals(tables[1])
+    assert (tmp_path / "a" / "episodes.parquet").read_bytes() == (
+        tmp_path / "b" / "episodes.parquet"
+    ).read_bytes()

@@ -235,6 +235,8 @@ OWN_FLAGS = {
         "--seed": (["--seed", "5"], "configs"),
     },
     "rules": {
+        # The dead-ends study's configurations, on the same ladder and runs.
+        "--preset": (["--preset", "deadends"], "configs"),
         "--ladder": (["--ladder", "open-4x4-r1-s0"], "configs"),
         "--runs": (["--runs", "3"], ("runs", "configs")),
         "--seed": (["--seed", "5"], "configs"),

@@ -15,8 +15,11 @@ statistics and the recording. The studies, a module each:
 
 **Writing a new study** is one module here with one frozen dataclass and, if it is a command,
 its ``COMMAND`` (:class:`~ose_marl.studies.command_line.StudyCommand`: the command's name, help,
-the files it writes, its own options and the shared groups of flags it takes) and a handler in
-:mod:`ose_marl.cli.study_commands`, listed in :data:`ose_marl.cli.study_parsers.STUDIES`. The
+the files it writes, its own options and the shared groups of flags it takes) in a module of its
+own beside it, ``<study>_command.py``, with the defaults and files the help shows (the study
+imports them from there; that module imports nothing heavier than :mod:`ose_marl.config`, so
+that ``ose-marl --help`` starts at once), and a handler in :mod:`ose_marl.cli.study_commands`
+that imports the study, listed in :data:`ose_marl.cli.study_parsers.STUDIES`. The
 dataclass holds the study's settings and checks them in ``__post_init__`` (a bad one is a
 ``ValueError`` before anything runs), and has
 
@@ -43,14 +46,44 @@ on any backend, and the same seeds give the same files. Derive configurations wi
 setting of the base configuration reaches every configuration the study runs.
 """
 
-from ose_marl.running.experiments import Plan
-from ose_marl.studies.runner import (
-    Phase,
-    PhasedStudy,
-    Study,
-    StudyContext,
-    StudyResult,
-    run_study,
-)
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from ose_marl.running.experiments import Plan
+    from ose_marl.studies.runner import (
+        Phase,
+        PhasedStudy,
+        Study,
+        StudyContext,
+        StudyResult,
+        run_study,
+    )
+
+#: The names below are imported on first use, so that the command line reads the studies'
+#: declarations (:mod:`ose_marl.studies.command_line`) without loading the runner.
+_LAZY = {
+    "Plan": "ose_marl.running.experiments",
+    "Phase": "ose_marl.studies.runner",
+    "PhasedStudy": "ose_marl.studies.runner",
+    "Study": "ose_marl.studies.runner",
+    "StudyContext": "ose_marl.studies.runner",
+    "StudyResult": "ose_marl.studies.runner",
+    "run_study": "ose_marl.studies.runner",
+}
 
 __all__ = ["Phase", "PhasedStudy", "Plan", "Study", "StudyContext", "StudyResult", "run_study"]
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module 'ose_marl.studies' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_LAZY[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])

@@ -86,10 +86,10 @@ from ose_marl.config import ALGORITHMS, TrainConfig
 from ose_marl.envs.maps import GridMap, load_map
 from ose_marl.evaluation.intervals import CONFIDENCE, Statistics
 from ose_marl.running.experiments import ExperimentResult
-from ose_marl.studies.command_line import Option, StudyCommand, bounded_int, comma_list
 from ose_marl.studies.deadends import Deadends, DeadendsResult
 from ose_marl.studies.deadends_protocol import BASELINE, EPISODES, too_few_runs
 from ose_marl.studies.deadends_report import deadends_table
+from ose_marl.studies.rules_command import FILES, LADDER, RUNS
 from ose_marl.studies.rules_report import (
     RULES_SCHEMA,
     Decision,
@@ -100,19 +100,6 @@ from ose_marl.studies.rules_report import (
 )
 from ose_marl.studies.runner import StudyContext, run_study
 
-#: The worlds of the pre-registration, the headline first.
-LADDER: tuple[str, ...] = (
-    "paper",
-    "maze-21x21-r1-s0",
-    "maze-21x21-r3-s0",
-    "maze-15x15-r8-s0",
-    "random-21x21-r3-s0",
-    "rooms-21x21-r3-s0",
-    "open-21x21-r3-s0",
-)
-#: Runs per configuration and phase by default, those docs/rules.md reports (the rule judges
-#: from :data:`~ose_marl.studies.deadends_protocol.MIN_RUNS` on).
-RUNS = 50
 #: name -> dotted overrides of TrainConfig fields, on the project defaults; the order breaks ties.
 CONFIGURATIONS: dict[str, dict[str, Any]] = {
     "baseline": {"elimination.enabled": False},
@@ -122,8 +109,6 @@ CONFIGURATIONS: dict[str, dict[str, Any]] = {
     "path_bound": {"elimination.rule": "path_bound"},
     "dead_end+path_bound": {"elimination.rule": "dead_end+path_bound"},
 }
-#: What the study writes into its folder beside the experiment's own files.
-FILES = ("rules.parquet", "rules.md", "rules.png")
 #: The pre-registered rule as rules.md repeats it: the numbered paragraphs of the docstring.
 RULE = (__doc__ or "").partition("(:func:`recommend`).")[2].partition("Nothing is")[0]
 
@@ -265,39 +250,3 @@ def run_rules(
     )
     result.report.notes = list(dict.fromkeys([*study.notes, *result.notes]))
     return result.report
-
-
-#: The ``rules`` command (:mod:`ose_marl.studies.command_line`).
-COMMAND = StudyCommand(
-    name="rules",
-    help="the pre-registered rules study: OSE, dead-end filling and path-bound elimination "
-    "against the baseline on the paper map, mazes with 1, 3 and 8 robots and null worlds, with "
-    "held-out confirmation",
-    description="On every map of --ladder, both algorithms as baseline, OSE, OSE with the best "
-    "walk protected, dead-end filling, path-bound elimination and dead-end + path-bound, --runs "
-    "runs on selection seeds and --runs more on held-out confirmation seeds; a rule per world "
-    "family chosen and confirmed by the rule in ose_marl/studies/rules.py (docs/rules.md).",
-    files=FILES,
-    parts=("own", "ladder", "backend"),
-    options=(
-        Option(
-            ("--ladder",),
-            {
-                "type": comma_list(str),
-                "default": list(LADDER),
-                "metavar": "LIST",
-                "help": f"comma-separated maps (default: {','.join(LADDER)})",
-            },
-        ),
-        Option(
-            ("--runs",),
-            {
-                "type": bounded_int(1, 1_000_000),
-                "default": RUNS,
-                "help": "runs per configuration and phase: selection seeds --seed..--seed+R-1, "
-                f"confirmation --seed+R..--seed+2R-1 (default: {RUNS})",
-            },
-        ),
-    ),
-    out="results/rules",
-)
