@@ -11,7 +11,10 @@ statistics and the recording. The studies, a module each:
 - :mod:`~ose_marl.studies.ablation`: OSE's readings, selection then confirmation phases;
 - :mod:`~ose_marl.studies.scaling`: a ladder of worlds, one timed phase per rung;
 - :mod:`~ose_marl.studies.deadends`: the dead-ends study, its configurations timed; its report
-  (the table, the verdicts' text, the figure) in :mod:`~ose_marl.studies.deadends_report`.
+  (the table, the verdicts' text, the figure) in :mod:`~ose_marl.studies.deadends_report`;
+- :mod:`~ose_marl.studies.rules`: the rules study, the dead-ends study's cells with every
+  elimination rule, the reachable share and a rule selected and confirmed per world family
+  (:mod:`~ose_marl.studies.rules_report`); ``deadends`` is its preset ``--preset deadends``.
 
 **Writing a new study** is one module here with one frozen dataclass and, if it is a command,
 its ``COMMAND`` (:class:`~ose_marl.studies.command_line.StudyCommand`: the command's name, help,
