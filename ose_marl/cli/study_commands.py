@@ -1,7 +1,7 @@
 """The commands that run experiments: ``experiment``, ``table1``, ``ablation``, ``sweep``,
-``scaling``, ``deadends`` and ``rules``. Each builds its configurations, calls one library function and
-prints its report; their parsers are :mod:`ose_marl.cli.study_parsers`. Each handler imports the
-study it runs, so that building the parsers loads none of them."""
+``scaling``, ``deadends`` and ``rules``. Each builds its configurations, calls one library
+function and prints its report; their parsers are :mod:`ose_marl.cli.study_parsers`. Each
+handler imports the study it runs, so that building the parsers loads none of them."""
 
 from __future__ import annotations
 
