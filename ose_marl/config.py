@@ -17,16 +17,17 @@ import difflib
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from dataclasses import MISSING, asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ose_marl.elimination_rules import RULE_CHOICES, rules_of
+from ose_marl.elimination_rules import RULE_CHOICES, rules_of, unread_remedy, unread_settings
 from ose_marl.envs.maps import GridMap, load_map
 from ose_marl.settings import (
     SettingError,
+    UnreadSetting,
     check_choice,
     check_number,
     check_type,
@@ -335,6 +336,28 @@ class EliminationConfig:
                 f"{type(self.path_bound).__name__}: must be a PathBoundConfig (in a file, a table "
                 "[elimination.path_bound])"
             )
+        if self.enabled:  # a baseline keeps its variant's settings: it runs no rule
+            self._refuse_unread()
+
+    def _refuse_unread(self) -> None:
+        """A setting other than its default that no rule of ``rule`` reads is refused, named
+        (a nested section's by its first field changed: ``path_bound.slack``): it would be
+        accepted and change nothing (the registry says who reads what)."""
+        changed: dict[str, Any] = {}
+        for item in fields(self):
+            value = getattr(self, item.name)
+            default = item.default_factory() if item.default is MISSING else item.default
+            if is_dataclass(value):
+                for sub in fields(value):
+                    if getattr(value, sub.name) != getattr(default, sub.name):
+                        changed.setdefault(item.name, (sub.name, getattr(value, sub.name)))
+            elif value != default:
+                changed[item.name] = (None, value)
+        unread = unread_settings(self.rule, tuple(changed))
+        if unread:
+            sub, value = changed[unread[0]]
+            name = unread[0] if sub is None else f"{unread[0]}.{sub}"
+            raise UnreadSetting(name, value, self.rule, *unread_remedy(unread[0], self.rule))
 
     @property
     def rules(self) -> tuple[str, ...]:

@@ -64,6 +64,10 @@ class Rule:
     """The same, short, for a heatmap's title."""
     cells_word: str
     """The word before its cells in ``inspect --details`` (``filled (1, 2), (1, 3)``)."""
+    parameters: tuple[str, ...] = ()
+    """The ``EliminationConfig`` fields it reads and no other rule does (its section, if it
+    has one): a value other than the default set while it does not run is refused
+    (:func:`unread_settings`). The fields every rule reads are :data:`SHARED_PARAMETERS`."""
 
 
 def _ose_run_name(elimination: Any) -> str:
@@ -110,6 +114,16 @@ RULES: tuple[Rule, ...] = (
         by="by OSE",
         title="by OSE",
         cells_word="free",
+        parameters=(
+            "start",
+            "insignificance_step",
+            "initial_threshold",
+            "threshold_warmup",
+            "counters",
+            "minimum",
+            "eliminated_neighbours",
+            "threshold_schedule",
+        ),
     ),
     Rule(
         name="dead_end",
@@ -129,6 +143,7 @@ RULES: tuple[Rule, ...] = (
         by="by dead-end filling",
         title="filled",
         cells_word="filled",
+        parameters=("closed_after", "timing", "visited_guard"),
     ),
     Rule(
         name="path_bound",
@@ -148,7 +163,18 @@ RULES: tuple[Rule, ...] = (
         by="by the path bound",
         title="bounded",
         cells_word="bounded",
+        parameters=("path_bound",),
     ),
+)
+
+#: The ``EliminationConfig`` fields read whatever rules run: the switch, the rules themselves, the
+#: neighbourhood (OSE's minimum test, the fills' enclosure test) and the protections.
+SHARED_PARAMETERS: tuple[str, ...] = (
+    "enabled",
+    "rule",
+    "connectivity",
+    "protect_starts",
+    "protect_best_walk",
 )
 
 #: The rules by name.
@@ -190,3 +216,27 @@ def reason_layers(rule: str) -> tuple[str, ...]:
         return ()
     others = tuple(r.layer for r in rules if r.name != "ose")
     return others + ((BY_NAME["ose"].layer,) if "ose" in rule.split("+") else ())
+
+
+def readers(parameter: str) -> tuple[Rule, ...]:
+    """The rules that read the ``EliminationConfig`` field ``parameter`` (every rule for one of
+    :data:`SHARED_PARAMETERS`)."""
+    if parameter in SHARED_PARAMETERS:
+        return RULES
+    return tuple(rule for rule in RULES if parameter in rule.parameters)
+
+
+def unread_settings(rule: str, changed: tuple[str, ...]) -> list[str]:
+    """The fields among ``changed`` (an ``EliminationConfig``'s fields set to other than their
+    defaults) that no rule of ``rule`` reads, in ``changed``'s order."""
+    running = set(rule.split("+"))
+    return [name for name in changed if not running & {r.name for r in readers(name)}]
+
+
+def unread_remedy(name: str, rule: str) -> tuple[str, str]:
+    """For the field ``name`` set under ``rule``, which does not read it: the rules that do
+    (``dead_end``) and the ``rule`` value that runs them too (``ose+dead_end``)."""
+    owners = readers(name)
+    running = rule.split("+")
+    with_it = "+".join(r.name for r in RULES if r in owners or r.name in running)
+    return " or ".join(r.name for r in owners), with_it

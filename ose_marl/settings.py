@@ -46,6 +46,20 @@ class SettingError(ValueError):
         return f"{where}{value} {self.problem}"
 
 
+class UnreadSetting(SettingError):
+    """A setting that no elimination rule that runs reads (``elimination.timing`` under
+    ``rule = "ose"``): ``owners``, the rules that read it, and ``remedy``, the ``rule`` value
+    that runs them too, so that the command line can name its own flags."""
+
+    def __init__(self, name: str, value: Any, rule: str, owners: str, remedy: str) -> None:
+        problem = (
+            f"is read only by the {owners} rule, which rule={rule!r} does not run, so it would "
+            f"change nothing: leave it at its default, or run that rule too (rule={remedy!r})"
+        )
+        super().__init__("elimination", name, value, problem)
+        self.rule, self.owners, self.remedy = rule, owners, remedy
+
+
 def out_of_range(owner: str, name: str, value: Any, allowed: str) -> None:
     raise SettingError(owner, name, value, f"is out of range: must be {allowed}")
 

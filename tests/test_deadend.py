@@ -325,9 +325,9 @@ def test_episode_filling_reaches_the_full_fixpoint_after_every_episode(rule, kin
     # After an episode the fill examines only the cells visited in it (every visited cell
     # after OSE eliminated some); a fill over every visited state then finds nothing more.
     world = generate_map(kind, 11, 11, 3, 4)
-    elimination = EliminationConfig(
-        rule=rule, timing=timing, start=2, initial_threshold=2.0, closed_after=2
-    )
+    # OSE's start and threshold only where OSE runs: dead_end alone reads neither (refused).
+    ose = {"start": 2, "initial_threshold": 2.0} if "ose" in rule.split("+") else {}
+    elimination = EliminationConfig(rule=rule, timing=timing, closed_after=2, **ose)
     config = TrainConfig(elimination=elimination, map=world, episodes=12, max_cycles=200)
     checked, filled = run_checking_fixpoint(config, after_steps=timing == "step")
     assert checked >= 3 * 12 and filled > 0  # not vacuous: states were filled

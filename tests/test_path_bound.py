@@ -437,7 +437,11 @@ AGGRESSIVE = {
 def protected_config(rule, kind, robots, seed, timing, protect=True):
     return TrainConfig(
         elimination=EliminationConfig(
-            rule=rule, timing=timing, protect_best_walk=protect, **AGGRESSIVE[rule]
+            # The fill's timing where dead-end filling runs: OSE alone does not read it.
+            rule=rule,
+            protect_best_walk=protect,
+            **({"timing": timing} if "dead_end" in rule else {}),
+            **AGGRESSIVE[rule],
         ),
         episodes=12,
         map=generate_map(kind, 9, 9, robots, seed),
@@ -605,9 +609,11 @@ def test_results_files_of_the_other_rules_stay_as_they_were():
     for rule in ("ose", "dead_end", "ose+dead_end"):
         assert list(EliminationConfig(rule=rule).to_dict()) == before
     assert list(EliminationConfig(rule="path_bound").to_dict()) == [*before, "path_bound"]
-    assert EliminationConfig(rule="ose", path_bound=PathBoundConfig(slack=1)).to_dict()[
-        "path_bound"
-    ] == {"closed_after": 3, "visited_guard": True, "slack": 1, "timing": "episode"}
+    # Written whenever it differs from its defaults (a baseline keeps its variant's settings).
+    baseline = EliminationConfig(enabled=False, rule="ose", path_bound=PathBoundConfig(slack=1))
+    assert baseline.to_dict()["path_bound"] == {
+        "closed_after": 3, "visited_guard": True, "slack": 1, "timing": "episode"
+    }  # fmt: skip
     assert EliminationConfig(protect_best_walk=True).to_dict()["protect_best_walk"] is True
 
 

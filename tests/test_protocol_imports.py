@@ -63,7 +63,7 @@ experiment.summarize = noting("before the summary", experiment.summarize)
 report.plot_figure6 = noting("before the figures", report.plot_figure6)
 report.plot_delta = noting("before the figures", report.plot_delta)
 from ose_marl.cli import main
-status = main(["table1", "--runs", "2", "--episodes", "3", "--workers", "1",
+status = main(["table1", "--runs", "2", "--episodes", "11", "--workers", "1",
                "--out", {str(out)!r}])
 seen["after"] = [m for m in {HEAVY!r} if m in sys.modules]
 seen["status"] = status

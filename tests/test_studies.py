@@ -166,7 +166,7 @@ def test_table1_records_with_the_commands_statistics(tmp_path, capsys):
     from ose_marl.viz.run_statistics import bootstrap_generator, mean_curve_interval
 
     out = tmp_path / "t1"
-    argv = ["table1", "--runs", "4", "--episodes", "3", "--map", "corridor", "--workers", "1",
+    argv = ["table1", "--runs", "4", "--episodes", "11", "--map", "corridor", "--workers", "1",
             "--out", out, "--record", "--confidence", "0.95"]  # fmt: skip
     assert main([str(arg) for arg in argv]) == 0
     assert f"wrote the experiment recording {out / 'table1.rrd'}" in capsys.readouterr().out

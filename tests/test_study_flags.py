@@ -13,7 +13,11 @@ from cli_run import run
 
 from ose_marl.cli import main
 from ose_marl.cli.main import build_parser
-from ose_marl.config import TrainConfig
+from ose_marl.config import EliminationConfig, TrainConfig
+from ose_marl.elimination_rules import RULE_CHOICES, unread_remedy, unread_settings
+
+#: The rule that runs every rule, under which every elimination setting is read.
+EVERY_RULE = RULE_CHOICES[-1]
 
 #: Values for fields whose neighbours of the default are not valid: (words, value).
 SPECIAL = {
@@ -62,17 +66,26 @@ def config_flags(command: str) -> list[tuple[str, str, argparse.Action]]:
 
 def other_value(field: str, action: argparse.Action) -> tuple[list[str], object]:
     """Command-line words that set ``field`` to a valid value other than its default, and the
-    value."""
-    default = TrainConfig()
+    value; a rule's own setting that the default rule (ose) does not read with the ``--rule``
+    that runs its rule too (alone it is refused: it would change nothing)."""
     if field in SPECIAL:
         return SPECIAL[field]
+    words, value = _other_value(field, action)
+    name = field.removeprefix("elimination.").partition(".")[0]
+    if field.startswith("elimination.") and unread_settings("ose", (name,)):
+        words = ["--rule", unread_remedy(name, "ose")[1], *words]
+    return words, value
+
+
+def _other_value(field: str, action: argparse.Action) -> tuple[list[str], object]:
+    default = TrainConfig(elimination=EliminationConfig(rule=EVERY_RULE))
     value = dotted(default, field)
     flag = action.option_strings[0]
     if isinstance(value, bool):
         return [flag.replace("--", "--no-", 1) if value else flag], not value
     if isinstance(value, str):
         try:
-            TrainConfig().override({field: "?"})
+            default.override({field: "?"})
         except ValueError as error:
             choices = str(error).rpartition("one of ")[2].split(", ")
         other = next(c for c in choices if c != value)
@@ -80,7 +93,7 @@ def other_value(field: str, action: argparse.Action) -> tuple[list[str], object]
     for candidate in (value + 1, value - 1, value / 2) if value else (1, 0.5):
         candidate = type(value)(candidate)
         try:
-            TrainConfig().override({field: candidate})
+            default.override({field: candidate})
         except ValueError:
             continue
         return [flag, str(candidate)], candidate
@@ -172,8 +185,9 @@ TINY = ["--episodes", "3", "--map", "corridor"]
 #: Each command's arguments that keep it small ("{grid}": a sweep file, "{other}": another).
 OWN_COMMANDS = {
     "experiment": [*COMMANDS["experiment"], *TINY],
-    "table1": [*COMMANDS["table1"], *TINY],
-    "ablation": [*COMMANDS["ablation"], *TINY],
+    # table1's p = 1..11 need 11 episodes, the ablation's start p = 5 five (fewer: refused).
+    "table1": [*COMMANDS["table1"], "--episodes", "11", "--map", "corridor"],
+    "ablation": [*COMMANDS["ablation"], "--episodes", "5", "--map", "corridor"],
     "sweep": ["{grid}"],
     "scaling": ["--ladder", "corridor", "--runs", "2", "--reading", "spec"],
     "deadends": ["--ladder", "corridor", "--runs", "2"],

@@ -47,9 +47,10 @@ TINY = ["--episodes", "4", "--map", "corridor"]
 STUDIES = {
     "experiment": ["experiment", "--runs", "2", *TINY, "--algorithms", "q_lambda",
                    "--elimination-starts", "none,1,2,3,4"],
-    "table1": ["table1", "--runs", "2", *TINY],
+    # Eleven episodes: table1's p = 1..11 each eliminate (fewer are refused).
+    "table1": ["table1", "--runs", "2", "--episodes", "11", "--map", "corridor"],
     "sweep": ["sweep", "{grid}"],
-    "ablation": ["ablation", "--runs", "2", *TINY, "--readings", "spec,visited",
+    "ablation": ["ablation", "--runs", "2", *TINY, "--start", "2", "--readings", "spec,visited",
                  "--initial-thresholds", "8", "--threshold-warmups", "0"],
     "scaling": ["scaling", "--runs", "2", "--ladder", "corridor,open-4x4-r1-s0", "--reading",
                 "spec"],

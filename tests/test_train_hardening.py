@@ -154,11 +154,13 @@ def test_values_that_differ_past_six_digits_get_different_names():
 
 
 def test_too_many_settings_are_named_by_a_stable_digest():
-    sections = {k: v for k, v in VARIANTS.items() if "." in k and k != "elimination.enabled"}
+    # Every setting the two rules read (the path bound's are refused: neither reads them).
+    skip = ("elimination.enabled", "elimination.rule", "elimination.path_bound.")
+    sections = {k: v for k, v in VARIANTS.items() if "." in k and not k.startswith(skip)}
     every = BOTH_RULES.override(sections)
     every = every.override({"episodes": 40, "max_cycles": 50, "rewards": (-1, 5, -3)})
     name = every.run_name
-    assert re.fullmatch(r"paper__sarsa_lambda__deadend-k2-step-noguard-bestwalk__bonus1__"
+    assert re.fullmatch(r"paper__sarsa_lambda__p3-deadend-k2-step-noguard-bestwalk__bonus1__"
                         r"settings-[0-9a-f]{12}__seed0", name), name  # fmt: skip
     assert name == TrainConfig.from_dict(every.to_dict()).run_name
     assert every.override({"episodes": 41}).run_name != name

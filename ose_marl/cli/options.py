@@ -22,10 +22,11 @@ from ose_marl.evaluation.intervals import (
     RESAMPLES,
     WINDOW,
     Statistics,
+    minimum_resamples,
 )
 from ose_marl.running.backends import BACKENDS, ENGINES, Backend, LocalBackend, make_backend
 from ose_marl.running.tasks import MAX_RUNS
-from ose_marl.settings import SettingError
+from ose_marl.settings import SettingError, UnreadSetting
 from ose_marl.studies.command_line import (  # the argument types, one definition
     bounded_int,
     confidence_level,
@@ -221,29 +222,35 @@ def build_config(args: argparse.Namespace) -> TrainConfig:
             setting = name if section == "training" else dest
             given[setting] = value
             flags[setting] = (section, name)
+    if given.get("elimination.enabled") is False:
+        others = [setting for setting in given if setting.startswith("elimination.")]
+        others.remove("elimination.enabled")
+        if others:
+            flag = _flag(*flags[others[0]])
+            raise ValueError(
+                f"--no-elimination runs no elimination rule, so {flag} "
+                f"{_show(given[others[0]])} would change nothing: drop {flag}, or drop "
+                "--no-elimination"
+            )
     try:
         return base.override(given)
     except SettingError as error:
         if error.setting not in flags:
             raise
-        section, name = flags[error.setting]
-        flag = FLAG_NAMES.get((section, name), ("--" + name.replace("_", "-"),))[0]
-        raise ValueError(error.named(flag, _show(given[error.setting]))) from None
+        flag, shown = _flag(*flags[error.setting]), _show(given[error.setting])
+        if isinstance(error, UnreadSetting):
+            raise ValueError(
+                f"{flag} {shown} is read only by the {error.owners} rule, which --rule "
+                f"{error.rule} does not run, so it would change nothing: drop {flag}, or use "
+                f"--rule {error.remedy}"
+            ) from None
+        raise ValueError(error.named(flag, shown)) from None
 
 
-def check_starts(
-    starts: list[int | None], episodes: int, *, flag: str = "--elimination-start"
-) -> None:
-    """Elimination starts given after the last episode would never eliminate, although the
-    label says ``p=...``: refused."""
-    late = [start for start in starts if start is not None and start > episodes]
-    if late:
-        baseline = "--no-elimination" if flag == "--elimination-start" else "none"
-        raise ValueError(
-            f"{flag} {','.join(map(str, late))} is after the last episode (--episodes "
-            f"{episodes}): the run would never eliminate, yet be labelled p={late[0]}; use a "
-            f"start of at most {episodes}, more --episodes, or {baseline} for the baseline"
-        )
+def _flag(section: str, name: str) -> str:
+    """The flag of a configuration field (``name`` dotted within its section, as a nested
+    section's ``path_bound.slack``: ``--path-bound-slack``)."""
+    return FLAG_NAMES.get((section, name), ("--" + name.replace("_", "-").replace(".", "-"),))[0]
 
 
 def progress_bar(total: int, unit: str):
@@ -292,6 +299,16 @@ def experiment_options(args: argparse.Namespace) -> dict[str, Any]:
 def statistics_from_args(args: argparse.Namespace) -> Statistics:
     """The one :class:`~ose_marl.evaluation.intervals.Statistics` of a command, from its statistics
     flags (a command without a flag, such as ``--rel-tol`` outside ``table1``, has its default)."""
+    resamples, confidence = (
+        getattr(args, "resamples", RESAMPLES),
+        getattr(args, "confidence", CONFIDENCE),
+    )
+    if resamples < minimum_resamples(confidence):
+        raise ValueError(
+            f"--resamples {resamples} is too few for intervals at --confidence {confidence:g}: "
+            f"use --resamples {minimum_resamples(confidence)} or more, so that every interval "
+            "has a resample beyond each bound (1 gives a zero-width interval)"
+        )
     return Statistics(
         # --window's default is None, so that a value given can be checked against --episodes.
         window=WINDOW if getattr(args, "window", None) is None else args.window,

@@ -12,22 +12,31 @@ from ose_marl.cli.options import (
     PROG,
     backend_from_args,
     build_config,
-    check_starts,
     experiment_options,
     print_notes,
 )
 from ose_marl.config import TrainConfig
+from ose_marl.elimination_rules import unread_settings
 from ose_marl.evaluation.intervals import Statistics
-from ose_marl.evaluation.published import PAPER_STARTS, variant
+from ose_marl.evaluation.published import PAPER_EPISODES, PAPER_STARTS, variant
 from ose_marl.evaluation.reports import configuration_baselines, summary_table
 from ose_marl.studies import run_study
+from ose_marl.studies.command_line import check_starts
 from ose_marl.studies.single import Configurations
 from ose_marl.studies.sweep import DEFAULT_RUNS, read_sweep, run_sweep
 
 
 def command_experiment(args: argparse.Namespace) -> int:
     base = build_config(args)
-    if args.elimination_starts != list(PAPER_STARTS):  # given: the paper's list is the default
+    rule = base.elimination.rule
+    starts = [start for start in args.elimination_starts if start is not None]
+    if unread_settings(rule, ("start",)) and len(set(starts)) > 1:
+        raise ValueError(
+            f"--rule {rule} has no elimination start (it eliminates from episode 1), so "
+            f"--elimination-starts {','.join(map(str, dict.fromkeys(starts)))} would run one "
+            "variant several times: give --elimination-starts none,1 (the baseline and the rule)"
+        )
+    if args.elimination_starts != list(PAPER_STARTS) and not unread_settings(rule, ("start",)):
         check_starts(args.elimination_starts, base.episodes, flag="--elimination-starts")
     configs = [
         variant(base, algorithm, start)
@@ -55,8 +64,16 @@ def command_experiment(args: argparse.Namespace) -> int:
 def command_table1(args: argparse.Namespace) -> int:
     from ose_marl.studies.table1 import Table1
 
+    base = build_config(args)
+    study = Table1(base)
+    # train's check, on the protocol's starts: a p after the last episode never eliminates.
+    last = max(start for start in PAPER_STARTS if start is not None)
+    check_starts(
+        list(PAPER_STARTS), base.episodes, flag="table1's elimination starts p =",
+        remedy=f"use --episodes {last} or more (the paper's: {PAPER_EPISODES})",
+    )  # fmt: skip
     result = run_study(
-        Table1(build_config(args)),
+        study,
         args.runs,
         out=args.out,
         force=args.force,
@@ -77,8 +94,12 @@ def command_ablation(args: argparse.Namespace) -> int:
     from ose_marl.studies.ablation import run_ablation, settings
 
     grid = settings(args.readings, args.initial_thresholds, args.threshold_warmups)
+    base = build_config(args)
+    # train's check: a start after the last episode never eliminates.
+    check_starts([args.start], base.episodes, flag="--start",
+                 remedy=f"use --start {base.episodes} or less, or more --episodes")  # fmt: skip
     result = run_ablation(
-        build_config(args),
+        base,
         out=args.out,
         runs=args.runs,
         grid=grid,
@@ -119,7 +140,12 @@ def command_scaling(args: argparse.Namespace) -> int:
     from ose_marl.studies import scaling
     from ose_marl.studies.scaling import READINGS, parse_reading, run_scaling
 
-    readings = dict(parse_reading(text) for text in args.reading) if args.reading else READINGS
+    given = [parse_reading(text) for text in args.reading or ()]
+    names = [name for name, _ in given]
+    twice = next((name for name in names if names.count(name) > 1), None)
+    if twice is not None:  # as every other list flag: a repeat is refused, never run twice
+        raise ValueError(f"--reading {twice} is given twice: give each reading once")
+    readings = dict(given) if given else READINGS
     result = run_scaling(
         args.ladder,
         args.runs,

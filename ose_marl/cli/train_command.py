@@ -12,7 +12,6 @@ from ose_marl.cli.options import (
     PROG,
     add_config_flags,
     build_config,
-    check_starts,
     print_notes,
     progress_bar,
 )
@@ -28,6 +27,7 @@ from ose_marl.running.run_files import (
     run_lock,
     save_run,
 )
+from ose_marl.studies.command_line import check_starts
 
 #: ``--connect`` without a URL: rerun's default viewer address (resolved when recording).
 CONNECT_DEFAULT = "default"

@@ -36,6 +36,15 @@ MAX_RESAMPLES = 1_000_000
 MAX_SEED = 2**63 - 1
 
 
+def minimum_resamples(confidence: float) -> int:
+    """The fewest resamples of a percentile bootstrap at ``confidence`` whose interval has a
+    resample beyond each of its bounds: R (1 - confidence) / 2 >= 1 (20 at 0.9, 40 at 0.95).
+    Fewer put a bound on the most extreme resample, and one resample gives a zero-width
+    interval."""
+    # A hair below, so that 2 / (1 - 0.9) = 20.000000000000004 gives 20.
+    return max(2, math.ceil(2 / (1 - confidence) - 1e-9))
+
+
 @dataclass(frozen=True)
 class Statistics:
     """The estimation settings of a study, validated once.
@@ -67,6 +76,15 @@ class Statistics:
         _integer("seed", self.seed, 0, MAX_SEED)
         if not _number(self.confidence) or not 0 < self.confidence < 1:
             _fail("confidence", self.confidence, "in (0, 1)")
+        least = minimum_resamples(self.confidence)
+        if self.resamples < least:
+            _fail(
+                "resamples",
+                self.resamples,
+                f"at least {least} at confidence {self.confidence:g}, so that every interval "
+                "has a resample beyond each bound (fewer give a bound on the extreme, and 1 a "
+                "zero-width interval)",
+            )
         for name in ("rel_tol", "abs_tol"):
             value = getattr(self, name)
             if not _number(value) or not 0 <= value < math.inf:

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ose_marl.config import ALGORITHMS, TrainConfig
+from ose_marl.elimination_rules import unread_settings
 
 #: The paper's elimination starts p (docs/semantics.md#metrics); None is the baseline without
 #: elimination.
@@ -16,9 +17,10 @@ PAPER_STARTS: tuple[int | None, ...] = (None, 1, 3, 5, 7, 9, 11)
 
 
 def variant(base: TrainConfig, algorithm: str, start: int | None) -> TrainConfig:
-    """``base`` with one algorithm and one elimination start (None: the baseline, no OSE)."""
+    """``base`` with one algorithm and one elimination start (None: the baseline, no OSE); a
+    rule without OSE's start (``dead_end``) keeps its own: it has none to set."""
     overrides = {"learner.algorithm": algorithm, "elimination.enabled": start is not None}
-    if start is not None:
+    if start is not None and not unread_settings(base.elimination.rule, ("start",)):
         overrides["elimination.start"] = start
     return base.override(overrides)
 

@@ -36,6 +36,7 @@ import polars as pl
 
 from ose_marl.atomic import write_atomic_text, write_parquet_atomic
 from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
+from ose_marl.elimination_rules import unread_remedy, unread_settings
 from ose_marl.evaluation.published import variant
 from ose_marl.running.experiments import ExperimentResult, Plan
 from ose_marl.studies.command_line import (
@@ -167,6 +168,12 @@ class Ablation:
             raise ValueError(
                 f"runs={runs!r} is out of range: the ablation's rule compares intervals, which "
                 "need an integer >= 2 runs per setting"
+            )
+        rule = self.base.elimination.rule
+        if unread_settings(rule, ("start",)):
+            raise ValueError(
+                f"the ablation compares readings of OSE, and --rule {rule} does not run OSE: "
+                f"its settings would change nothing; use --rule {unread_remedy('start', rule)[1]}"
             )
         if not self.labelled:  # every setting's configuration built, and so checked, now
             raise ValueError("the ablation has no algorithm to run: give at least one")

@@ -131,6 +131,31 @@ def non_negative_float(text: str) -> float:
     return value
 
 
+def check_starts(
+    starts: list[int | None],
+    episodes: int,
+    *,
+    flag: str = "--elimination-start",
+    remedy: str | None = None,
+) -> None:
+    """Elimination starts given after the last episode would never eliminate, although the
+    label says ``p=...``: refused (``train``'s and ``experiment``'s starts, ``table1``'s
+    protocol; ``flag`` names where the starts come from)."""
+    late = [start for start in starts if start is not None and start > episodes]
+    if late:
+        baseline = "--no-elimination" if flag == "--elimination-start" else "none"
+        if remedy is None:
+            remedy = (
+                f"use a start of at most {episodes}, more --episodes, or {baseline} for the "
+                "baseline"
+            )
+        raise ValueError(
+            f"{flag} {','.join(map(str, late))} {'is' if len(late) == 1 else 'are'} after the "
+            f"last episode (--episodes "
+            f"{episodes}): the run would never eliminate, yet be labelled p={late[0]}; {remedy}"
+        )
+
+
 def show_list(values) -> str:
     return ",".join(f"{value:g}" for value in values)
 

@@ -353,12 +353,15 @@ def _check_arguments(worlds: list[GridMap], runs: int, readings: dict) -> None:
         raise ValueError(f"runs={runs!r} is out of range: the intervals need an integer >= 2")
     if not readings:
         raise ValueError("no reading of OSE given: pass at least one (e.g. spec)")
-    settings = [
-        TrainConfig().override(elimination_overrides(overrides)).elimination
-        for overrides in readings.values()
-    ]
-    if len(set(settings)) < len(settings):
-        raise ValueError("two readings give the same OSE settings; give each one once")
+    seen: dict[Any, str] = {}
+    for name, overrides in readings.items():
+        settings = TrainConfig().override(elimination_overrides(overrides)).elimination
+        if settings in seen:
+            raise ValueError(
+                f"the readings {seen[settings]} and {name} give the same elimination settings: "
+                "give each one once"
+            )
+        seen[settings] = name
 
 
 def _eliminated_share(

@@ -16,6 +16,7 @@ from typing import Any
 
 from ose_marl.atomic import package_versions, write_atomic_text
 from ose_marl.config import TrainConfig
+from ose_marl.elimination_rules import unread_remedy, unread_settings
 from ose_marl.evaluation.intervals import Statistics
 from ose_marl.evaluation.published import paper_protocol
 from ose_marl.running.experiments import ExperimentResult
@@ -40,11 +41,13 @@ class Table1:
     files: tuple[str, ...] = FILES
 
     def __post_init__(self) -> None:
-        if self.base.elimination.rule == "dead_end":
+        rule = self.base.elimination.rule
+        if unread_settings(rule, ("start",)):
+            with_ose = unread_remedy("start", rule)[1]
             raise ValueError(
-                "table1 varies OSE's elimination start p over 1, 3, ..., 11, and --rule dead_end "
-                "has no start (it fills from episode 1): its six variants would be one; use "
-                "--rule ose+dead_end, or `ose-marl experiment --rule dead_end`"
+                f"table1 varies OSE's elimination start p over 1, 3, ..., 11, and --rule {rule} "
+                "has no start (it eliminates from episode 1): its six variants would be one; "
+                f"use --rule {with_ose}, or `ose-marl experiment --rule {rule}`"
             )
 
     def configurations(self) -> list[TrainConfig]:
