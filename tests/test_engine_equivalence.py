@@ -135,8 +135,12 @@ def every_switch():
             for guard in (True, False):
                 for bonus in (0.0, 1.0):
                     for algorithm in ("q_lambda", "sarsa_lambda"):
+                        # OSE alone reads none of the fill's switches (refused): run it once.
+                        if rule == "ose" and (timing, guard) != ("episode", True):
+                            continue
+                        fill = {"timing": timing, "visited_guard": guard, "closed_after": 1}
                         elimination = EliminationConfig(
-                            rule=rule, timing=timing, visited_guard=guard, closed_after=1,
+                            rule=rule, **(fill if rule != "ose" else {}),
                             **(aggressive if rule != "dead_end" else {}),
                         )  # fmt: skip
                         yield pytest.param(

@@ -105,7 +105,7 @@ def test_the_ablation_runs_the_flags_it_accepts(monkeypatch, tmp_path, capsys):
     monkeypatch.setattr("ose_marl.studies.runner.run_checked", capture)
     argv = ["ablation", "--mu", "2", "--connectivity", "8", "--minimum", "non-strict",
             "--readings", "spec,visited", "--initial-thresholds", "8", "--threshold-warmups",
-            "0", "--runs", "2", "--out", str(tmp_path / "a"), "--episodes", "4"]  # fmt: skip
+            "0", "--runs", "2", "--out", str(tmp_path / "a"), "--episodes", "5"]  # fmt: skip
     with pytest.raises(Stop):
         main(argv)
     ose = [config for config in seen if config.elimination.enabled]
@@ -115,7 +115,7 @@ def test_the_ablation_runs_the_flags_it_accepts(monkeypatch, tmp_path, capsys):
         assert config.elimination.connectivity == 8
         assert config.elimination.minimum == "non-strict"
         assert config.elimination.initial_threshold == 8.0
-        assert config.episodes == 4
+        assert config.episodes == 5
     assert {config.elimination.counters for config in ose} == {"all", "visited"}
 
 

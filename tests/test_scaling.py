@@ -183,7 +183,7 @@ def test_an_existing_study_is_not_overwritten_without_force(study):
         ({"ladder": []}, "the ladder is empty"),
         ({"runs": 1}, r"runs=1 is out of range: the intervals need an integer >= 2"),
         ({"readings": {}}, "no reading of OSE given"),
-        ({"readings": {"a": {}, "b": {"start": 5}}}, "two readings give the same OSE settings"),
+        ({"readings": {"a": {}, "b": {"start": 5}}}, "the readings a and b give the same"),
     ],
 )
 def test_bad_arguments_are_refused_before_anything_runs(tmp_path, arguments, message):

@@ -178,7 +178,7 @@ def test_table1_records_with_the_commands_statistics(tmp_path, capsys):
             "steps"
         ]
         .to_numpy()
-        .reshape(4, 3)
+        .reshape(4, 11)
     )
     _, low, _ = mean_curve_interval(
         per_run, bootstrap_generator(label), Statistics(confidence=0.95)

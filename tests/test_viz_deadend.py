@@ -330,8 +330,9 @@ def test_a_real_dead_end_experiment_records_the_fill_as_its_runs_did(tmp_path):
     from ose_marl.studies.runner import write_recording
 
     configs = [
-        TrainConfig(map=MAZE, episodes=8, elimination=EliminationConfig(rule=rule, **FAST_OSE))
-        for rule in ("dead_end", "ose+dead_end", "ose")
+        TrainConfig(map=MAZE, episodes=8, elimination=EliminationConfig(rule=rule, **ose))
+        # OSE's settings where OSE runs (dead_end alone reads none of them: refused).
+        for rule, ose in (("dead_end", {}), ("ose+dead_end", FAST_OSE), ("ose", FAST_OSE))
     ]
     result = run_experiment(
         configs, 4, engine="pettingzoo", keep_eliminations=True, progress=False, workers=1

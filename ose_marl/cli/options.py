@@ -293,6 +293,7 @@ def experiment_options(args: argparse.Namespace) -> dict[str, Any]:
         "engine": args.engine,
         "resume": args.resume,
         "statistics": statistics_from_args(args),
+        "yes": getattr(args, "yes", False),
     }
 
 

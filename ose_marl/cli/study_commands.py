@@ -21,7 +21,7 @@ from ose_marl.evaluation.intervals import Statistics
 from ose_marl.evaluation.published import PAPER_EPISODES, PAPER_STARTS, variant
 from ose_marl.evaluation.reports import configuration_baselines, summary_table
 from ose_marl.studies import run_study
-from ose_marl.studies.command_line import check_starts
+from ose_marl.studies.command_line import check_held_out_seed, check_starts
 from ose_marl.studies.single import Configurations
 from ose_marl.studies.sweep import DEFAULT_RUNS, read_sweep, run_sweep
 
@@ -95,6 +95,7 @@ def command_ablation(args: argparse.Namespace) -> int:
 
     grid = settings(args.readings, args.initial_thresholds, args.threshold_warmups)
     base = build_config(args)
+    check_held_out_seed(base.seed, args.runs, study="the ablation")
     # train's check: a start after the last episode never eliminates.
     check_starts([args.start], base.episodes, flag="--start",
                  remedy=f"use --start {base.episodes} or less, or more --episodes")  # fmt: skip
@@ -158,6 +159,7 @@ def command_scaling(args: argparse.Namespace) -> int:
         backend=backend_from_args(args),
         workers=args.workers,
         engine=args.engine,
+        yes=args.yes,
     )
     print_notes(result.notes)
     print(result.markdown)
@@ -168,6 +170,7 @@ def command_scaling(args: argparse.Namespace) -> int:
 def command_deadends(args: argparse.Namespace) -> int:
     from ose_marl.studies.deadends import FILES, run_deadends
 
+    check_held_out_seed(args.seed, args.runs, study="deadends")
     result = run_deadends(
         args.ladder,
         args.runs,
@@ -179,6 +182,7 @@ def command_deadends(args: argparse.Namespace) -> int:
         backend=backend_from_args(args),
         workers=args.workers,
         engine=args.engine,
+        yes=args.yes,
     )
     print_notes(result.notes)
     print(result.markdown)

@@ -24,6 +24,7 @@ from ose_marl.evaluation.intervals import CONFIDENCE
 from ose_marl.running.backends import ENGINES
 from ose_marl.running.folders import EXPERIMENT_FILES, STUDY_FILE
 from ose_marl.studies.command_line import StudyCommand
+from ose_marl.studies.estimates import TIME_LIMIT
 
 #: The study commands in the order of ``ose-marl --help``: (the module that declares the
 #: command, its handler).
@@ -70,6 +71,12 @@ def add_study_parser(commands, command: StudyCommand, handler) -> argparse.Argum
             add_record_flag(parser, command.record)
         elif part == "config":
             add_config_flags(parser, per_config=False, study_sets=command.study_sets)
+    parser.add_argument(
+        "--yes",
+        action="store_true",
+        help="run the study even if its estimate (printed before the runs, an upper bound) "
+        f"is more than {TIME_LIMIT / 3600:g} h; without it such a study is refused",
+    )
     defaults = {"handler": handler}
     if command.out is not None and "experiment" in command.parts:
         defaults["out"] = command.out  # --out's own default is None: the command names a folder

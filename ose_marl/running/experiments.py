@@ -37,6 +37,7 @@ from ose_marl.learning import memory
 from ose_marl.running.backends import Backend, LocalBackend
 from ose_marl.running.experiment_checks import check_arguments, check_configs, check_options
 from ose_marl.running.folders import ExperimentFolder
+from ose_marl.running.records import configs_record
 from ose_marl.running.tasks import TaskResult, plan_tasks
 from ose_marl.tables import EXPERIMENT_SCHEMA
 
@@ -299,8 +300,9 @@ def check_run(
 def _settings(configs, labels, runs, engine, statistics, groups) -> dict[str, Any]:
     """What the output folder records of the experiment (``experiment.json``; what resume
     compares)."""
+    record = configs_record(configs)  # each map by name and digest, its text once
     settings = {
-        "configs": [config.to_dict() for config in configs],
+        "configs": record["configs"],
         "labels": labels,
         "runs": runs,
         "engine": engine,
@@ -317,6 +319,7 @@ def _settings(configs, labels, runs, engine, statistics, groups) -> dict[str, An
             settings[f"bootstrap_{name}"] = getattr(statistics, name)
     if groups is not None:
         settings["groups"] = list(groups)
+    settings["maps"] = record["maps"]
     return settings
 
 
@@ -495,27 +498,34 @@ def check_memory_of(
     """Refuse an experiment whose runs or tables do not fit, before any run starts: ``workers``
     runs are in memory at once (threads or processes), and the whole table at the end. Only for
     a backend on this machine (a cluster's memory is on its nodes)."""
+    memory.check_memory(
+        memory_parts(configs, runs, workers, keep_eliminations),
+        "use fewer --workers (each holds one run) or fewer --runs or --episodes; or "
+        + memory.RUN_HINT.removeprefix("use "),
+    )
+
+
+def memory_parts(
+    configs: list[TrainConfig], runs: int, workers: int, keep_eliminations: bool
+) -> dict[str, float]:
+    """The estimates :func:`check_memory_of` checks: what is allocated -> bytes."""
     largest = max(configs, key=memory.run_bytes)
     at_once = min(workers, runs * len(configs))
     rows = sum(runs * config.episodes * config.map.n_robots for config in configs)
     states = sum(runs * c.map.n_robots * c.map.height * c.map.width for c in configs)
-    memory.check_memory(
-        {
-            f"{memory.describe_run(largest)}, for {at_once} run(s) at once": at_once
-            * memory.run_bytes(largest),
-            f"the experiment's table of {rows} rows": rows * memory.ROW_BYTES,
-            "the elimination episodes (--record)": keep_eliminations * states * 8,
-            "the experiment recording's heatmaps (--record)": keep_eliminations
-            * max(
-                memory.experiment_recording_bytes(
-                    c.episodes, c.map.n_robots, c.map.height * c.map.width
-                )
-                for c in configs
-            ),
-        },
-        "use fewer --workers (each holds one run) or fewer --runs or --episodes; or "
-        + memory.RUN_HINT.removeprefix("use "),
-    )
+    return {
+        f"{memory.describe_run(largest)}, for {at_once} run(s) at once": at_once
+        * memory.run_bytes(largest),
+        f"the experiment's table of {rows} rows": rows * memory.ROW_BYTES,
+        "the elimination episodes (--record)": keep_eliminations * states * 8,
+        "the experiment recording's heatmaps (--record)": keep_eliminations
+        * max(
+            memory.experiment_recording_bytes(
+                c.episodes, c.map.n_robots, c.map.height * c.map.width
+            )
+            for c in configs
+        ),
+    }
 
 
 def _config_frame(

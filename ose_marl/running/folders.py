@@ -51,6 +51,7 @@ from ose_marl.atomic import (
 )
 from ose_marl.config import TrainConfig
 from ose_marl.pids import is_running, process_start_time
+from ose_marl.running.records import current_form
 from ose_marl.settings import flatten_settings
 from ose_marl.tables import EXPERIMENT_SCHEMA
 
@@ -372,7 +373,8 @@ class ExperimentFolder:
         return stored
 
     def _check_same_experiment(self, settings: dict[str, Any]) -> None:
-        stored = self._stored_settings()
+        # A record written before maps were held once reads as today's (running.records).
+        stored = current_form(self._stored_settings())
         # The most telling difference first: runs, then which configurations, then their fields.
         keys = ["runs", "labels", "configs", *(k for k in settings if k not in ("runs", "labels"))]
         for key in dict.fromkeys(keys):

@@ -43,6 +43,7 @@ from ose_marl.studies.command_line import (
     Option,
     StudyCommand,
     bounded_int,
+    check_held_out_seed,
     comma_list,
     show_list,
 )
@@ -169,6 +170,7 @@ class Ablation:
                 f"runs={runs!r} is out of range: the ablation's rule compares intervals, which "
                 "need an integer >= 2 runs per setting"
             )
+        check_held_out_seed(self.base.seed, runs, flag="seed", study="the ablation")
         rule = self.base.elimination.rule
         if unread_settings(rule, ("start",)):
             raise ValueError(

@@ -26,7 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from ose_marl.config import MAX_EPISODES
+from ose_marl.config import MAX_EPISODES, MAX_SEED
 
 #: The shared option groups a study may take (module docstring).
 PARTS = ("experiment", "ladder", "backend", "record", "config", "own")
@@ -153,6 +153,20 @@ def check_starts(
             f"{flag} {','.join(map(str, late))} {'is' if len(late) == 1 else 'are'} after the "
             f"last episode (--episodes "
             f"{episodes}): the run would never eliminate, yet be labelled p={late[0]}; {remedy}"
+        )
+
+
+def check_held_out_seed(seed: int, runs: int, *, flag: str = "--seed", study: str) -> None:
+    """A study with held-out confirmation runs: its selection on seeds ``seed .. seed + R - 1``,
+    its confirmation on ``seed + R .. seed + 2R - 1``, whose configurations' seed ``seed + R``
+    must fit :data:`~ose_marl.config.MAX_SEED`: a larger ``seed`` is refused naming ``flag``
+    and its largest value for these runs, not a seed derived from it."""
+    if isinstance(seed, int) and isinstance(runs, int) and seed + runs > MAX_SEED >= seed:
+        given = f"--runs {runs}" if flag.startswith("--") else f"runs={runs}"
+        raise ValueError(
+            f"{flag} {seed} is too large for {study} with {given}: its confirmation runs "
+            f"use the seeds {flag} + {runs} .. {flag} + {2 * runs - 1}, and a configuration's "
+            f"seed may be at most {MAX_SEED} (2**62); use {flag} {MAX_SEED - runs} or less"
         )
 
 

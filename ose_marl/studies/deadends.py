@@ -85,7 +85,13 @@ from ose_marl.config import ALGORITHMS, TrainConfig
 from ose_marl.envs.maps import GridMap, load_map
 from ose_marl.evaluation.intervals import CONFIDENCE, Statistics
 from ose_marl.running.experiments import ExperimentResult, Plan
-from ose_marl.studies.command_line import Option, StudyCommand, bounded_int, comma_list
+from ose_marl.studies.command_line import (
+    Option,
+    StudyCommand,
+    bounded_int,
+    check_held_out_seed,
+    comma_list,
+)
 from ose_marl.studies.deadends_protocol import (
     BASELINE,
     CYCLES_PER_CELL,
@@ -240,6 +246,7 @@ class Deadends:
 
     def __post_init__(self) -> None:
         _check_arguments(list(self.ladder), self.runs, self.configurations)
+        check_held_out_seed(self.base.seed, self.runs, flag="seed", study="deadends")
         ladder, notes = distinct_worlds(self.ladder)
         object.__setattr__(self, "ladder", tuple(ladder))
         object.__setattr__(self, "notes", tuple(notes))

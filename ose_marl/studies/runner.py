@@ -17,13 +17,16 @@ runner:
    included; records the study in it (:data:`ose_marl.running.folders.STUDY_FILE`: its phases,
    report and recording); a study already there is refused unless ``resume`` (the same study) or
    ``force`` (removed whole first, nothing else: :func:`ose_marl.running.folders.remove_study`);
-3. runs each phase's experiment, checked once (:func:`ose_marl.running.experiments.check_run`,
+3. estimates the time and memory of the phases declared up front
+   (:mod:`ose_marl.studies.estimates`): a study over the time limit is refused, before the
+   folder, unless ``yes``; the estimate is printed (stderr) before the runs;
+4. runs each phase's experiment, checked once (:func:`ose_marl.running.experiments.check_run`,
    then :func:`~ose_marl.running.experiments.run_checked`), on one backend
    (made here unless given, and kept up over the whole study:
    :func:`ose_marl.running.backends.hold`), with resume / force and the one
    :class:`~ose_marl.evaluation.intervals.Statistics`;
-4. lets the study write its report, with the same statistics;
-5. with ``record``, writes the experiment recording, whose intervals have the same statistics
+5. lets the study write its report, with the same statistics;
+6. with ``record``, writes the experiment recording, whose intervals have the same statistics
    (a study of one experiment).
 """
 
@@ -58,6 +61,7 @@ from ose_marl.running.folders import (
     write_study,
 )
 from ose_marl.running.tasks import Task
+from ose_marl.studies.estimates import check_estimate, estimate
 
 
 @dataclass(frozen=True)
@@ -143,9 +147,12 @@ def run_study(
     force: bool = False,
     progress: bool = True,
     record: str | None = None,
+    yes: bool = False,
 ) -> StudyResult:
     """Run ``study`` (module docstring) into ``out``; ``record``: the name of the experiment
-    recording to write into ``out`` (``table1.rrd``), or None.
+    recording to write into ``out`` (``table1.rrd``), or None; ``yes``: run a study estimated to
+    take longer than :data:`ose_marl.studies.estimates.TIME_LIMIT` (refused otherwise, before
+    the folder; with ``progress`` the estimate is printed on stderr before the runs).
 
     Raises what :func:`ose_marl.running.experiments.run_experiment` raises, before any run for
     every mistake in the study's arguments and its phases declared up front.
@@ -176,6 +183,12 @@ def run_study(
     for phase in declared:
         checked[phase.folder] = _checked(phase, runs, backend, checks)
         backend = checked[phase.folder].backend
+    # The cost of what is declared up front, an upper bound, refused over the limit unless yes.
+    workers_hint = getattr(backend, "workers", None) or 1
+    cost = estimate(
+        [phase.plan.configs for phase in declared], runs, workers_hint, engine, record is not None
+    )
+    check_estimate(cost, yes=yes)
     out = Path(out)
     # What the backend runs once per worker before the first clock (imports, numba's kernel):
     # the first configuration's types, one run of one episode of one step, so that it costs
@@ -194,6 +207,8 @@ def run_study(
                 f"took over the lock of process {lock.stale['pid']} "
                 f"({lock.stale.get('command', '?')}), which has ended"
             )
+        if progress:  # every check of the folder passed: the runs start now
+            print(f"ose-marl: {cost.line()}", file=sys.stderr)
         results: dict[str, ExperimentResult] = {}
         written = False  # whether a phase may have written into the folder
         try:

@@ -21,6 +21,7 @@ from ose_marl.evaluation.intervals import Statistics
 from ose_marl.evaluation.published import paper_protocol
 from ose_marl.running.experiments import ExperimentResult
 from ose_marl.running.folders import config_slug
+from ose_marl.running.records import configs_record
 from ose_marl.studies.command_line import Option, StudyCommand, non_negative_float
 from ose_marl.studies.runner import StudyContext, run_study
 
@@ -80,6 +81,8 @@ class Table1:
         write_atomic_text(out / "table1.md", markdown)
         plot_figure6(result.table, out / "figure6.png", **tolerances)
         plot_delta(result.summary, out / "delta.png", confidence=statistics.confidence)
+        configs = self.configurations()
+        record = configs_record(configs)
         document: dict[str, Any] = {
             "protocol": PROTOCOL,
             "runs": context.runs,
@@ -94,10 +97,12 @@ class Table1:
                 {
                     "label": config.label,
                     "file": f"configs/{config_slug(config)}.parquet",
-                    "config": config.to_dict(),
+                    "config": data,
                 }
-                for config in self.configurations()
+                for config, data in zip(configs, record["configs"], strict=True)
             ],
+            # Each map's text once; a configuration names its map by name and digest.
+            "maps": record["maps"],
             "versions": package_versions(),
         }
         for name in ("resamples", "seed"):
