@@ -17,6 +17,7 @@ from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.envs.maps import GENERATORS, generated_map_name, load_map, parse_generated_name
 from ose_marl.evaluation.published import PAPER_TABLE1
 from ose_marl.learning.training import train
+from ose_marl.running.records import configs_from
 
 TINY = ["--episodes", "3", "--map", "corridor"]
 TINY_CONFIG = TrainConfig(episodes=3, map="corridor")
@@ -447,7 +448,7 @@ def test_table1_smoke_writes_the_five_files(tmp_path, capsys):
     assert len(document["configurations"]) == 14
     assert (document["runs"], document["episodes"], document["seed"]) == (2, 12, 0)
     assert (document["rel_tol"], document["abs_tol"]) == (0.05, 1.0)
-    configs = [TrainConfig.from_dict(item["config"]) for item in document["configurations"]]
+    configs = configs_from(document, [item["config"] for item in document["configurations"]])
     assert [c.label for c in configs] == pl.read_parquet(out / "summary.parquet")[
         "config"
     ].to_list()

@@ -13,6 +13,7 @@ from ose_marl.learning.training import train
 from ose_marl.running import backends
 from ose_marl.running.experiments import ExperimentInterrupted, run_experiment
 from ose_marl.running.folders import LOCK_FILE, config_slug
+from ose_marl.running.records import configs_from
 from ose_marl.tables import EXPERIMENT_SCHEMA, SUMMARY_SCHEMA
 
 BASE = TrainConfig(episodes=5, seed=10)
@@ -86,7 +87,7 @@ def test_output_folder_holds_every_table(tmp_path, reference):
         assert stored.equals(reference.table.filter(config=config.label))
     settings = json.loads((out / "experiment.json").read_text())
     assert settings["runs"] == RUNS and settings["engine"] == "fast"
-    assert [TrainConfig.from_dict(c) for c in settings["configs"]] == CONFIGS
+    assert configs_from(settings) == CONFIGS  # each map named by its digest, its text once
     assert set(settings["versions"]) >= {"python", "numpy", "numba", "polars", "rerun-sdk"}
     assert not list(out.rglob("*.tmp"))
 

@@ -518,6 +518,11 @@ def test_ctrl_c_of_an_in_process_experiment_says_what_is_saved(shape, tmp_path, 
     status, err = interrupt_when(process, (out / "experiment.json").exists, delay=0.5)
     saved = len(list((out / "configs").glob("*.parquet")))
     total = 1 if "--runs" in shape else 2
+    # A study of minutes says its estimate as its runs start (ose_marl/studies/estimates.py).
+    lines = err.splitlines(keepends=True)
+    told = [line for line in lines if line.startswith("ose-marl: estimate: at most ")]
+    assert len(told) <= 1 and lines[: len(told)] == told, err
+    err = "".join(lines[len(told) :])
     assert (status, err) == (
         130,
         f"ose-marl: interrupted: {saved} of {total} configurations saved in {out}; run the same "

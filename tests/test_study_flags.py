@@ -258,6 +258,8 @@ RUN_FLAGS = {
     "--force": (["--force"], "force"),
     "--backend": (["--backend", "ray"], "backend"),
     "--address": (["--address", "127.0.0.1:1"], "refused"),
+    # Lifts the time limit of a study estimated over it: these small studies run the same.
+    "--yes": (["--yes"], ()),
 }
 OWN_CASES = [(command, flag) for command in OWN_COMMANDS
              for flag in {**RUN_FLAGS, **OWN_FLAGS[command]}]  # fmt: skip

@@ -196,6 +196,9 @@ class CheckedExperiment:
     force: bool
     progress: bool
     keep_eliminations: bool
+    before_runs: Callable[[], None] | None = None
+    """Called once the output folder has passed every check, before the first run (a study's
+    runner prints its estimate there, so that a refused folder stays one line)."""
 
 
 def run_checked(checked: CheckedExperiment, out: str | os.PathLike[str] | None) -> ExperimentResult:
@@ -212,6 +215,8 @@ def run_checked(checked: CheckedExperiment, out: str | os.PathLike[str] | None) 
     folder = None if out is None else ExperimentFolder(out, configs, files, labels)
     with contextlib.nullcontext() if folder is None else folder.locked():
         done, measures = _prepared(folder, plan, settings, runs, labels, resume, force)
+        if checked.before_runs is not None:
+            checked.before_runs()
         pending = [index for index in range(len(configs)) if index not in done]
         workers_hint = getattr(backend, "workers", None) or 1
         tasks = plan_tasks(

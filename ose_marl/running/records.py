@@ -51,3 +51,19 @@ def current_form(stored: dict[str, Any]) -> dict[str, Any]:
         maps.setdefault(digest, world["text"])
         converted.append({**data, "map": {"name": world["name"], "digest": digest}})
     return {**stored, "configs": converted, "maps": maps}
+
+
+def configs_from(
+    record: dict[str, Any], configs: Sequence[dict[str, Any]] | None = None
+) -> list[TrainConfig]:
+    """The configurations of a record (its ``configs``, or ``configs`` given: ``table1``'s
+    ``config.json`` holds each under its entry's ``"config"``), their maps from the record's
+    ``maps``; a record of either form (module docstring)."""
+    maps = record.get("maps", {})
+    found = []
+    for data in record["configs"] if configs is None else configs:
+        world = data["map"]
+        if isinstance(world, dict) and "digest" in world:
+            world = {"name": world["name"], "text": maps[world["digest"]]}
+        found.append(TrainConfig.from_dict({**data, "map": world}))
+    return found

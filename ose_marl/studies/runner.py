@@ -36,7 +36,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -61,7 +61,10 @@ from ose_marl.running.folders import (
     write_study,
 )
 from ose_marl.running.tasks import Task
-from ose_marl.studies.estimates import check_estimate, estimate
+from ose_marl.studies.estimates import Estimate, check_estimate, estimate
+
+#: Off a terminal, the estimate is printed for runs that may take this long (seconds) or more.
+ANNOUNCED = 60.0
 
 
 @dataclass(frozen=True)
@@ -207,8 +210,9 @@ def run_study(
                 f"took over the lock of process {lock.stale['pid']} "
                 f"({lock.stale.get('command', '?')}), which has ended"
             )
-        if progress:  # every check of the folder passed: the runs start now
-            print(f"ose-marl: {cost.line()}", file=sys.stderr)
+        # Told once every check of the first phase's folder has passed, as its runs start.
+        first_phase = declared[0].folder
+        checked[first_phase] = replace(checked[first_phase], before_runs=_announcer(cost, progress))
         results: dict[str, ExperimentResult] = {}
         written = False  # whether a phase may have written into the folder
         try:
@@ -287,6 +291,15 @@ def _check_record(record: str, phased: bool, declared: list[Phase]) -> None:
             "--record draws one map, and these configurations run on several: record a study "
             "of one map"
         )
+
+
+def _announcer(cost: Estimate, progress: bool) -> Callable[[], None] | None:
+    """What prints the estimate on stderr before the runs: on a terminal always, in a log (not
+    a terminal) when the runs may take :data:`ANNOUNCED` seconds or more; never without
+    ``progress``."""
+    if not progress or (cost.seconds < ANNOUNCED and not sys.stderr.isatty()):
+        return None
+    return lambda: print(f"ose-marl: {cost.line()}", file=sys.stderr)
 
 
 def _status_line(progress: bool) -> Callable[[str], None] | None:
