@@ -13,30 +13,37 @@ than deep inside a compiled kernel.
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import MISSING, asdict, dataclass, field, fields, is_dataclass, replace
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from ose_marl.elimination_rules import RULE_CHOICES, rules_of, unread_remedy, unread_settings
+from ose_marl.elimination_rules import RULE_CHOICES, rules_of
 from ose_marl.envs.maps import GridMap, load_map
 from ose_marl.settings import (
     SettingError,
-    UnreadSetting,
+    changed_fields,
     check_choice,
     check_number,
+    check_rewards,
     check_type,
+    described_field,
+    dotted_names,
     map_from_dict,
+    nested_sections,
     out_of_range,
     read_settings_file,
+    refuse_unread,
     reject_unknown,
     run_name,
+    split_setting,
+    with_nested,
 )
+
+#: A field with its help text (and the paper's symbol, and when ``to_dict`` writes it).
+_field = described_field
 
 #: Algorithm codes and their names in tables and figures (one home for both).
 ALGORITHMS: dict[str, str] = {"q_lambda": "Q(lambda)", "sarsa_lambda": "SARSA(lambda)"}
@@ -68,19 +75,6 @@ MAX_THRESHOLD_WARMUP = 100.0
 MAX_CLOSED_AFTER = MAX_CYCLES
 #: Largest count bonus beta: far beyond any reward scale (MAX_REWARD).
 MAX_EXPLORATION_BONUS = MAX_REWARD
-
-
-def _field(text: str, *, paper: str | None = None, written: Any = None, **kwargs: Any) -> Any:
-    """A field with its help text; ``paper``: the paper's symbol for it; ``written``: for a
-    field added after results files held the others, a function of its section saying whether
-    ``to_dict`` writes it (when it matters), so that every file written before it existed is
-    written byte for byte as before (resumed experiments compare them)."""
-    metadata: dict[str, Any] = {"help": text}
-    if paper is not None:
-        metadata["paper"] = paper
-    if written is not None:
-        metadata["written"] = written
-    return field(metadata=metadata, **kwargs)
 
 
 @dataclass(frozen=True)
@@ -337,27 +331,7 @@ class EliminationConfig:
                 "[elimination.path_bound])"
             )
         if self.enabled:  # a baseline keeps its variant's settings: it runs no rule
-            self._refuse_unread()
-
-    def _refuse_unread(self) -> None:
-        """A setting other than its default that no rule of ``rule`` reads is refused, named
-        (a nested section's by its first field changed: ``path_bound.slack``): it would be
-        accepted and change nothing (the registry says who reads what)."""
-        changed: dict[str, Any] = {}
-        for item in fields(self):
-            value = getattr(self, item.name)
-            default = item.default_factory() if item.default is MISSING else item.default
-            if is_dataclass(value):
-                for sub in fields(value):
-                    if getattr(value, sub.name) != getattr(default, sub.name):
-                        changed.setdefault(item.name, (sub.name, getattr(value, sub.name)))
-            elif value != default:
-                changed[item.name] = (None, value)
-        unread = unread_settings(self.rule, tuple(changed))
-        if unread:
-            sub, value = changed[unread[0]]
-            name = unread[0] if sub is None else f"{unread[0]}.{sub}"
-            raise UnreadSetting(name, value, self.rule, *unread_remedy(unread[0], self.rule))
+            refuse_unread(self)
 
     @property
     def rules(self) -> tuple[str, ...]:
@@ -388,7 +362,7 @@ class EliminationConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data, a nested section as a table; a field with a ``written`` test in
-        its metadata only when it passes (see ``_field``)."""
+        its metadata only when it passes (see :func:`ose_marl.settings.described_field`)."""
         data: dict[str, Any] = {}
         for item in fields(self):
             written = item.metadata.get("written")
@@ -456,17 +430,7 @@ class TrainConfig:
                 object.__setattr__(self, "map", load_map(self.map))
             except OSError as error:  # a path the system refuses to look at (too long, say)
                 out_of_range(owner, "map", self.map, f"a readable map file ({error.strerror})")
-        rewards = self.rewards
-        # A set (or a dict, a string) has no order of (move, goal, bump): refused, not shuffled.
-        if not isinstance(rewards, (list, tuple, np.ndarray)):
-            out_of_range(
-                owner, "rewards", rewards, "three numbers (move, goal, bump) in a list or tuple"
-            )
-        if len(rewards) != 3:
-            out_of_range(owner, "rewards", rewards, "three numbers (move, goal, bump)")
-        for reward in rewards:
-            check_number(owner, "rewards", reward, low=-MAX_REWARD, high=MAX_REWARD)
-        object.__setattr__(self, "rewards", tuple(float(r) for r in rewards))
+        object.__setattr__(self, "rewards", check_rewards(owner, self.rewards, MAX_REWARD))
 
     @property
     def run_name(self) -> str:
@@ -491,14 +455,14 @@ class TrainConfig:
         does not wait for one), ``OSE+DeadEnd-Q(lambda) p=5``, ``PathBound-Q(lambda)
         [path_bound.slack=2]``."""
         name = ALGORITHMS[self.learner.algorithm]
-        changed = _changed(self.learner, LearnerConfig(), skip=("algorithm",))
+        changed = changed_fields(self.learner, LearnerConfig(), skip=("algorithm",))
         elimination = self.elimination
         if elimination.enabled:
             skip = ("enabled", "start", "rule")
             rules = rules_of(elimination.rule)
             suffix = "".join(rule.label_suffix(elimination) for rule in rules)
             name = f"{'+'.join(rule.label for rule in rules)}-{name}{suffix}"
-            changed += _changed(elimination, EliminationConfig(), skip=skip)
+            changed += changed_fields(elimination, EliminationConfig(), skip=skip)
         return f"{name} [{', '.join(changed)}]" if changed else name
 
     @property
@@ -543,7 +507,8 @@ class TrainConfig:
                 if not isinstance(section, dict):
                     raise ValueError(f"[{name}] must be a table of settings")
                 reject_unknown(section, section_cls, f"[{name}]")
-                kwargs[name] = section_cls(**_nested_sections(section, section_cls, name))
+                built = nested_sections(section, section_cls, name, NESTED_SECTIONS)
+                kwargs[name] = section_cls(**built)
             reject_unknown(data, cls, "", exclude=tuple(sections))
             if isinstance(data.get("map"), dict):
                 data["map"] = map_from_dict(data["map"])
@@ -572,15 +537,8 @@ class TrainConfig:
     def setting_names() -> list[str]:
         """Every field :meth:`override` takes, by its dotted name (``learner.alpha``, ...,
         ``episodes``, ``map``)."""
-        names = []
-        for name, cls in _SECTIONS.items():
-            for item in fields(cls):
-                nested = NESTED_SECTIONS.get((name, item.name))
-                if nested is None:
-                    names.append(f"{name}.{item.name}")
-                else:
-                    names += [f"{name}.{item.name}.{sub.name}" for sub in fields(nested)]
-        return names + [f.name for f in fields(TrainConfig) if f.name not in _SECTIONS]
+        training = [item.name for item in fields(TrainConfig) if item.name not in _SECTIONS]
+        return dotted_names(_SECTIONS, NESTED_SECTIONS, training)
 
     def override(self, overrides: Mapping[str, Any]) -> TrainConfig:
         """This configuration with each field of ``overrides`` set, by its dotted name
@@ -616,7 +574,7 @@ class TrainConfig:
             else:
                 given[section][field_name] = value
         sections = {
-            name: replace(getattr(self, name), **_with_nested(getattr(self, name), values))
+            name: replace(getattr(self, name), **with_nested(getattr(self, name), values))
             if values
             else getattr(self, name)
             for name, values in given.items()
@@ -633,79 +591,7 @@ _SECTIONS: dict[str, type] = {"learner": LearnerConfig, "elimination": Eliminati
 NESTED_SECTIONS: dict[tuple[str, str], type] = {("elimination", "path_bound"): PathBoundConfig}
 
 
-def _nested_sections(data: dict[str, Any], cls: type, where: str) -> dict[str, Any]:
-    """``data`` (a section's table) with each nested section's table built into its dataclass,
-    its unknown keys refused; any other value is left for the section's own check."""
-    data = dict(data)
-    for (section, name), nested in NESTED_SECTIONS.items():
-        if section == where and isinstance(data.get(name), dict):
-            reject_unknown(data[name], nested, f"[{where}.{name}]")
-            data[name] = nested(**data[name])
-    return data
-
-
-def _with_nested(current: Any, values: dict[str, Any]) -> dict[str, Any]:
-    """A section's overrides with the dotted ones of its nested sections (``path_bound.slack``)
-    applied to the nested section they name (as given whole in ``values``, else as it is)."""
-    plain = {name: value for name, value in values.items() if "." not in name}
-    for name, value in values.items():
-        if "." in name:
-            head, _, tail = name.partition(".")
-            base = plain.get(head, getattr(current, head))
-            if not is_dataclass(base):  # a wrong value given whole: its section refuses it
-                continue
-            plain[head] = replace(base, **{tail: value})
-    return plain
-
-
 def _split_setting(name: Any) -> tuple[str | None, str]:
-    """``"learner.alpha"`` -> ``("learner", "alpha")``, ``"episodes"`` -> ``(None, "episodes")``;
-    an unknown name is refused naming its section and listing that section's fields."""
-    if not isinstance(name, str):
-        raise ValueError(f"unknown field {name!r}: field names are strings such as learner.alpha")
-    section, dot, field_name = name.partition(".")
-    if dot:
-        cls = _SECTIONS.get(section)
-        known = [] if cls is None else [item.name for item in fields(cls)]
-        if field_name in known:
-            return section, field_name
-        head, _, tail = field_name.partition(".")
-        nested = NESTED_SECTIONS.get((section, head))
-        if nested is not None and tail in [item.name for item in fields(nested)]:
-            return section, field_name
-        if nested is not None:
-            section, known = f"{section}.{head}", [item.name for item in fields(nested)]
-        where = (
-            f"[{section}] has the fields {', '.join(known)}"
-            if cls is not None
-            else f"no section {section!r}; the sections are {', '.join(_SECTIONS)}"
-        )
-    else:
-        known = [item.name for item in fields(TrainConfig) if item.name not in _SECTIONS]
-        if name in known:
-            return None, name
-        if name in _SECTIONS:
-            raise ValueError(f"{name!r} is a section: set its fields one by one, as {name}.<field>")
-        where = (
-            f"the training fields are {', '.join(known)}; the others are "
-            f"{' or '.join(f'{s}.<field>' for s in _SECTIONS)}"
-        )
-    close = difflib.get_close_matches(name, TrainConfig.setting_names(), n=1)
-    hint = f" (did you mean {close[0]}?)" if close else ""
-    raise ValueError(f"unknown field {name!r}{hint}: {where}")
-
-
-def _changed(section: Any, defaults: Any, *, skip: tuple[str, ...]) -> list[str]:
-    """``symbol=value`` of every field of ``section`` that differs from ``defaults``."""
-    items = []
-    for item in fields(section):
-        value = getattr(section, item.name)
-        if item.name in skip or value == getattr(defaults, item.name):
-            continue
-        if is_dataclass(value):  # a nested section: its fields as path_bound.slack=2
-            nested = _changed(value, getattr(defaults, item.name), skip=())
-            items += [f"{item.name}.{change}" for change in nested]
-            continue
-        symbol = item.metadata.get("paper", item.name)
-        items.append(f"{symbol}={value:g}" if isinstance(value, float) else f"{symbol}={value}")
-    return items
+    """A dotted setting's (section, field) (:func:`ose_marl.settings.split_setting`)."""
+    training = [item.name for item in fields(TrainConfig) if item.name not in _SECTIONS]
+    return split_setting(name, _SECTIONS, NESTED_SECTIONS, training, TrainConfig.setting_names())

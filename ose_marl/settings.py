@@ -2,23 +2,26 @@
 
 The strict checks every field of :mod:`ose_marl.config` runs (a type, bounds, a choice: one line
 naming the field), the reading of TOML and JSON settings files, nested tables turned into the
-dotted names of :meth:`~ose_marl.config.TrainConfig.override`, and the refusal of unknown keys.
-Kept apart from the dataclasses so that the config module holds what a configuration is.
+dotted names of :meth:`~ose_marl.config.TrainConfig.override` (and those names split, applied to
+nested sections, and listed), the refusal of unknown keys and of settings no elimination rule
+that runs reads, and a run's name. Kept apart from the dataclasses so that the config module
+holds what a configuration is.
 """
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 import math
 import os
 import tomllib
 from collections.abc import Mapping
-from dataclasses import fields
+from dataclasses import MISSING, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ose_marl.elimination_rules import rules_of
+from ose_marl.elimination_rules import rules_of, unread_remedy, unread_settings
 
 if TYPE_CHECKING:
     from ose_marl.envs.maps import GridMap
@@ -277,3 +280,164 @@ def name_part(value: Any) -> str:
     if isinstance(value, tuple):
         return ",".join(name_part(item) for item in value)
     return str(value)
+
+
+# -- the configuration's fields: help, dotted names, nested sections, unread settings ----------
+
+
+def described_field(
+    text: str, *, paper: str | None = None, written: Any = None, **kwargs: Any
+) -> Any:
+    """A configuration field with its help text (the command line's flags and ``--help``
+    come from it); ``paper``: the paper's symbol for it; ``written``: for a
+    field added after results files held the others, a function of its section saying whether
+    ``to_dict`` writes it (when it matters), so that every file written before it existed is
+    written byte for byte as before (resumed experiments compare them)."""
+    metadata: dict[str, Any] = {"help": text}
+    if paper is not None:
+        metadata["paper"] = paper
+    if written is not None:
+        metadata["written"] = written
+    return field(metadata=metadata, **kwargs)
+
+
+def refuse_unread(section: Any) -> None:
+    """An ``EliminationConfig``'s setting other than its default that no rule of its ``rule``
+    reads is refused, named (a nested section's by its first field changed:
+    ``path_bound.slack``): it would be accepted and change nothing (the registry,
+    :mod:`ose_marl.elimination_rules`, says which rule reads what)."""
+    changed: dict[str, Any] = {}
+    for item in fields(section):
+        value = getattr(section, item.name)
+        default = item.default_factory() if item.default is MISSING else item.default
+        if is_dataclass(value):
+            for sub in fields(value):
+                if getattr(value, sub.name) != getattr(default, sub.name):
+                    changed.setdefault(item.name, (sub.name, getattr(value, sub.name)))
+        elif value != default:
+            changed[item.name] = (None, value)
+    unread = unread_settings(section.rule, tuple(changed))
+    if unread:
+        sub, value = changed[unread[0]]
+        name = unread[0] if sub is None else f"{unread[0]}.{sub}"
+        raise UnreadSetting(name, value, section.rule, *unread_remedy(unread[0], section.rule))
+
+
+def nested_sections(
+    data: dict[str, Any], cls: type, where: str, nested_sections: dict[tuple[str, str], type]
+) -> dict[str, Any]:
+    """``data`` (a section's table) with each nested section's table built into its dataclass,
+    its unknown keys refused; any other value is left for the section's own check."""
+    data = dict(data)
+    for (section, name), nested in nested_sections.items():
+        if section == where and isinstance(data.get(name), dict):
+            reject_unknown(data[name], nested, f"[{where}.{name}]")
+            data[name] = nested(**data[name])
+    return data
+
+
+def with_nested(current: Any, values: dict[str, Any]) -> dict[str, Any]:
+    """A section's overrides with the dotted ones of its nested sections (``path_bound.slack``)
+    applied to the nested section they name (as given whole in ``values``, else as it is)."""
+    plain = {name: value for name, value in values.items() if "." not in name}
+    for name, value in values.items():
+        if "." in name:
+            head, _, tail = name.partition(".")
+            base = plain.get(head, getattr(current, head))
+            if not is_dataclass(base):  # a wrong value given whole: its section refuses it
+                continue
+            plain[head] = replace(base, **{tail: value})
+    return plain
+
+
+def split_setting(
+    name: Any,
+    sections: dict[str, type],
+    nested_sections: dict[tuple[str, str], type],
+    training: list[str],
+    every: list[str],
+) -> tuple[str | None, str]:
+    """``"learner.alpha"`` -> ``("learner", "alpha")``, ``"episodes"`` -> ``(None, "episodes")``,
+    given the configuration's ``sections`` (by name), the sections nested in them, its
+    ``training`` fields and ``every`` dotted name; an unknown name is refused naming its
+    section and listing that section's fields (and the closest name, if one is close)."""
+    if not isinstance(name, str):
+        raise ValueError(f"unknown field {name!r}: field names are strings such as learner.alpha")
+    section, dot, field_name = name.partition(".")
+    if dot:
+        cls = sections.get(section)
+        known = [] if cls is None else [item.name for item in fields(cls)]
+        if field_name in known:
+            return section, field_name
+        head, _, tail = field_name.partition(".")
+        nested = nested_sections.get((section, head))
+        if nested is not None and tail in [item.name for item in fields(nested)]:
+            return section, field_name
+        if nested is not None:
+            section, known = f"{section}.{head}", [item.name for item in fields(nested)]
+        where = (
+            f"[{section}] has the fields {', '.join(known)}"
+            if cls is not None
+            else f"no section {section!r}; the sections are {', '.join(sections)}"
+        )
+    else:
+        known = training
+        if name in known:
+            return None, name
+        if name in sections:
+            raise ValueError(f"{name!r} is a section: set its fields one by one, as {name}.<field>")
+        where = (
+            f"the training fields are {', '.join(known)}; the others are "
+            f"{' or '.join(f'{s}.<field>' for s in sections)}"
+        )
+    close = difflib.get_close_matches(name, every, n=1)
+    hint = f" (did you mean {close[0]}?)" if close else ""
+    raise ValueError(f"unknown field {name!r}{hint}: {where}")
+
+
+def changed_fields(section: Any, defaults: Any, *, skip: tuple[str, ...]) -> list[str]:
+    """``symbol=value`` of every field of ``section`` that differs from ``defaults``."""
+    items = []
+    for item in fields(section):
+        value = getattr(section, item.name)
+        if item.name in skip or value == getattr(defaults, item.name):
+            continue
+        if is_dataclass(value):  # a nested section: its fields as path_bound.slack=2
+            nested = changed_fields(value, getattr(defaults, item.name), skip=())
+            items += [f"{item.name}.{change}" for change in nested]
+            continue
+        symbol = item.metadata.get("paper", item.name)
+        items.append(f"{symbol}={value:g}" if isinstance(value, float) else f"{symbol}={value}")
+    return items
+
+
+def dotted_names(
+    sections: dict[str, type], nested_sections: dict[tuple[str, str], type], training: list[str]
+) -> list[str]:
+    """Every dotted setting name of a configuration of ``sections`` (``learner.alpha``, a
+    nested section's ``elimination.path_bound.slack``), then its ``training`` fields."""
+    names = []
+    for name, cls in sections.items():
+        for item in fields(cls):
+            nested = nested_sections.get((name, item.name))
+            if nested is None:
+                names.append(f"{name}.{item.name}")
+            else:
+                names += [f"{name}.{item.name}.{sub.name}" for sub in fields(nested)]
+    return names + training
+
+
+def check_rewards(owner: str, rewards: Any, bound: float) -> tuple[float, ...]:
+    """The rewards (move, goal, bump) as three floats in [-bound, bound], or refused."""
+    import numpy as np
+
+    # A set (or a dict, a string) has no order of (move, goal, bump): refused, not shuffled.
+    if not isinstance(rewards, (list, tuple, np.ndarray)):
+        out_of_range(
+            owner, "rewards", rewards, "three numbers (move, goal, bump) in a list or tuple"
+        )
+    if len(rewards) != 3:
+        out_of_range(owner, "rewards", rewards, "three numbers (move, goal, bump)")
+    for reward in rewards:
+        check_number(owner, "rewards", reward, low=-bound, high=bound)
+    return tuple(float(r) for r in rewards)
