@@ -3,8 +3,9 @@ and forced.
 
 ::
 
-    out/experiment.json          what is being run: configurations (maps as content), runs,
-                                 engine, the files the experiment writes, versions
+    out/experiment.json          what is being run: configurations (each map by name and
+                                 digest, its text once in "maps"), runs, engine, the files
+                                 the experiment writes, versions
     out/configs/<slug>.parquet   one configuration's rows, written as soon as it is complete
     out/episodes.parquet         every configuration's rows (tables.EXPERIMENT_SCHEMA)
     out/summary.parquet          one row per configuration (tables.SUMMARY_SCHEMA)
