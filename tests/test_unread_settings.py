@@ -315,3 +315,26 @@ def test_the_library_names_the_seed_of_a_study_too(tmp_path):
                        r"with runs=2: .* use seed 4611686018427387902 or less$"):  # fmt: skip
         run_deadends(["corridor"], 2, out=tmp_path / "d", base=TrainConfig(seed=MAX_SEED - 1))
     assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize(
+    ("base", "grid", "point", "named", "reader"),
+    [
+        ("", 'elimination.timing = ["episode", "step"]', "2 (elimination.timing=step)",
+         "elimination.timing='step'", "dead_end"),
+        ('elimination.rule = "dead_end"\n', "elimination.start = [1, 2]",
+         "1 (elimination.start=1)", "elimination.start=1", "ose"),
+    ],
+)  # fmt: skip
+def test_a_sweep_point_no_rule_reads_is_refused_naming_it(
+    base, grid, point, named, reader, tmp_path, capsys
+):
+    path = tmp_path / "g.toml"
+    path.write_text(f'runs = 2\n[base]\nepisodes = 3\nmap = "corridor"\n{base}[grid]\n{grid}\n')
+    status, _, err = run(["sweep", path, "--out", tmp_path / "s"], capsys)
+    assert status == 2
+    assert one_line(err).startswith(
+        f"ose-marl: error: sweep file {path}: grid point {point}: {named} is read only by the "
+        f"{reader} rule"
+    )
+    assert not (tmp_path / "s").exists()
