@@ -40,7 +40,7 @@ def test_the_estimate_sums_the_phases_over_the_workers_that_can_be_busy():
     assert found.memory > 0
     # One run of one configuration keeps one worker busy, whatever there are.
     alone = estimate([[SMALL]], runs=1, workers=8, engine="pettingzoo")
-    assert alone.workers == 1 and alone.seconds == pytest.approx(360 / 50_000)
+    assert alone.workers == 1 and alone.seconds == pytest.approx(360 / 25_000)
 
 
 def test_over_the_limit_is_refused_unless_yes():

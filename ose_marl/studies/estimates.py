@@ -24,9 +24,10 @@ from ose_marl.running.experiments import memory_parts
 
 #: Units of work (a robot's step, or one cell of a robot's end-of-episode pass) per second on
 #: one worker, per engine: a fifth of the fast engine's 4.2 M robot-steps/s on one thread and
-#: three quarters of the PettingZoo loop's 66,500 (docs/performance.md), so that the time is
-#: an upper bound on a loaded machine and on large worlds, whose steps cost more.
-RATES = {"fast": 800_000.0, "pettingzoo": 50_000.0}
+#: under half the PettingZoo loop's 66,500 (docs/performance.md; on a loaded 2-core machine the
+#: loop made 35,000 on the paper map and 13,000 on a 200 x 200 world of 16 robots, whose cell
+#: passes the units count), so that the time is an upper bound.
+RATES = {"fast": 800_000.0, "pettingzoo": 25_000.0}
 #: A study estimated to take longer than this (seconds) is refused unless ``yes``.
 TIME_LIMIT = 24 * 3600.0
 
