@@ -12,7 +12,7 @@ import pytest
 from cli_run import run
 
 from ose_marl.config import MAX_SEED, EliminationConfig, PathBoundConfig, TrainConfig
-from ose_marl.elimination_rules import RULE_CHOICES
+from ose_marl.elimination_rules import RULE_CHOICES, RULES, SHARED_PARAMETERS
 from ose_marl.evaluation.intervals import Statistics, minimum_resamples
 
 #: Which rules read which elimination field, written out by hand from the kernels
@@ -59,6 +59,15 @@ def one_line(err: str) -> str:
 
 def test_every_field_has_a_value_here():
     assert set(OTHER) == {item.name for item in fields(EliminationConfig)} - {"enabled", "rule"}
+
+
+def test_the_registry_gives_every_field_one_owner_or_every_rule():
+    owned = [name for rule in RULES for name in rule.parameters]
+    assert len(owned) == len(set(owned))  # no field is two rules' own
+    assert {*owned, *SHARED_PARAMETERS} == {item.name for item in fields(EliminationConfig)}
+    assert {name: {rule.name for rule in RULES if name in rule.parameters} for name in owned} == (
+        READ_BY
+    )
 
 
 @pytest.mark.parametrize("rule", RULE_CHOICES)
