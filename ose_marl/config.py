@@ -13,10 +13,8 @@ than deep inside a compiled kernel.
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
-import sys
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
@@ -25,18 +23,29 @@ from typing import TYPE_CHECKING, Any
 from ose_marl.elimination_rules import RULE_CHOICES, rules_of
 from ose_marl.settings import (
     SettingError,
+    changed_fields,
     check_choice,
     check_number,
+    check_rewards,
     check_type,
+    described_field,
+    dotted_names,
     map_from_dict,
+    nested_sections,
     out_of_range,
     read_settings_file,
+    refuse_unread,
     reject_unknown,
     run_name,
+    split_setting,
+    with_nested,
 )
 
 if TYPE_CHECKING:
     from ose_marl.envs.maps import GridMap
+
+#: A field with its help text (and the paper's symbol, and when ``to_dict`` writes it).
+_field = described_field
 
 #: Algorithm codes and their names in tables and figures (one home for both).
 ALGORITHMS: dict[str, str] = {"q_lambda": "Q(lambda)", "sarsa_lambda": "SARSA(lambda)"}
@@ -48,10 +57,8 @@ COUNTER_RULES = ("all", "visited")
 MINIMUM_RULES = ("strict", "non-strict")
 ELIMINATED_NEIGHBOUR_RULES = ("keep", "exclude")
 THRESHOLD_SCHEDULES = ("eq17", "figure3")
-#: Elimination rules (docs/semantics.md#elimination-rules): each rule of the registry
-#: (:mod:`ose_marl.elimination_rules`: the paper's OSE, ose-marl's dead-end filling) or several
-#: joined by ``+`` in its order.
-ELIMINATION_RULES = RULE_CHOICES
+#: Elimination rules (docs/semantics.md#elimination-rules): of :mod:`ose_marl.elimination_rules`.
+ELIMINATION_RULES = RULE_CHOICES  # or several joined by + in the registry's order
 #: When dead-end filling runs (docs/semantics.md#filling).
 FILL_TIMINGS = ("episode", "step")
 
@@ -66,28 +73,7 @@ MAX_THRESHOLD = 1e9
 MAX_THRESHOLD_WARMUP = 100.0
 #: Largest closed_after k: a move is tried at most once per step; far beyond any use.
 MAX_CLOSED_AFTER = MAX_CYCLES
-#: Largest count bonus beta: far beyond any reward scale (MAX_REWARD).
-MAX_EXPLORATION_BONUS = MAX_REWARD
-
-
-def _is_array(value: Any) -> bool:
-    """Whether ``value`` is a numpy array, without importing numpy: if numpy is not loaded, no
-    value is one."""
-    numpy = sys.modules.get("numpy")
-    return numpy is not None and isinstance(value, numpy.ndarray)
-
-
-def _field(text: str, *, paper: str | None = None, written: Any = None, **kwargs: Any) -> Any:
-    """A field with its help text; ``paper``: the paper's symbol for it; ``written``: for a
-    field added after results files held the others, a function of its section saying whether
-    ``to_dict`` writes it (when it matters), so that every file written before it existed is
-    written byte for byte as before (resumed experiments compare them)."""
-    metadata: dict[str, Any] = {"help": text}
-    if paper is not None:
-        metadata["paper"] = paper
-    if written is not None:
-        metadata["written"] = written
-    return field(metadata=metadata, **kwargs)
+MAX_EXPLORATION_BONUS = MAX_REWARD  # the largest count bonus beta: beyond any reward scale
 
 
 @dataclass(frozen=True)
@@ -343,6 +329,8 @@ class EliminationConfig:
                 f"{type(self.path_bound).__name__}: must be a PathBoundConfig (in a file, a table "
                 "[elimination.path_bound])"
             )
+        if self.enabled:  # a baseline keeps its variant's settings: it runs no rule
+            refuse_unread(self)
 
     @property
     def rules(self) -> tuple[str, ...]:
@@ -373,7 +361,7 @@ class EliminationConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data, a nested section as a table; a field with a ``written`` test in
-        its metadata only when it passes (see ``_field``)."""
+        its metadata only when it passes (see :func:`ose_marl.settings.described_field`)."""
         data: dict[str, Any] = {}
         for item in fields(self):
             written = item.metadata.get("written")
@@ -445,17 +433,7 @@ class TrainConfig:
                 object.__setattr__(self, "map", load_map(self.map))
             except OSError as error:  # a path the system refuses to look at (too long, say)
                 out_of_range(owner, "map", self.map, f"a readable map file ({error.strerror})")
-        rewards = self.rewards
-        # A set (or a dict, a string) has no order of (move, goal, bump): refused, not shuffled.
-        if not isinstance(rewards, (list, tuple)) and not _is_array(rewards):
-            out_of_range(
-                owner, "rewards", rewards, "three numbers (move, goal, bump) in a list or tuple"
-            )
-        if len(rewards) != 3:
-            out_of_range(owner, "rewards", rewards, "three numbers (move, goal, bump)")
-        for reward in rewards:
-            check_number(owner, "rewards", reward, low=-MAX_REWARD, high=MAX_REWARD)
-        object.__setattr__(self, "rewards", tuple(float(r) for r in rewards))
+        object.__setattr__(self, "rewards", check_rewards(owner, self.rewards, MAX_REWARD))
 
     @property
     def run_name(self) -> str:
@@ -480,14 +458,14 @@ class TrainConfig:
         does not wait for one), ``OSE+DeadEnd-Q(lambda) p=5``, ``PathBound-Q(lambda)
         [path_bound.slack=2]``."""
         name = ALGORITHMS[self.learner.algorithm]
-        changed = _changed(self.learner, LearnerConfig(), skip=("algorithm",))
+        changed = changed_fields(self.learner, LearnerConfig(), skip=("algorithm",))
         elimination = self.elimination
         if elimination.enabled:
             skip = ("enabled", "start", "rule")
             rules = rules_of(elimination.rule)
             suffix = "".join(rule.label_suffix(elimination) for rule in rules)
             name = f"{'+'.join(rule.label for rule in rules)}-{name}{suffix}"
-            changed += _changed(elimination, EliminationConfig(), skip=skip)
+            changed += changed_fields(elimination, EliminationConfig(), skip=skip)
         return f"{name} [{', '.join(changed)}]" if changed else name
 
     @property
@@ -532,7 +510,8 @@ class TrainConfig:
                 if not isinstance(section, dict):
                     raise ValueError(f"[{name}] must be a table of settings")
                 reject_unknown(section, section_cls, f"[{name}]")
-                kwargs[name] = section_cls(**_nested_sections(section, section_cls, name))
+                built = nested_sections(section, section_cls, name, NESTED_SECTIONS)
+                kwargs[name] = section_cls(**built)
             reject_unknown(data, cls, "", exclude=tuple(sections))
             if isinstance(data.get("map"), dict):
                 data["map"] = map_from_dict(data["map"])
@@ -561,15 +540,8 @@ class TrainConfig:
     def setting_names() -> list[str]:
         """Every field :meth:`override` takes, by its dotted name (``learner.alpha``, ...,
         ``episodes``, ``map``)."""
-        names = []
-        for name, cls in _SECTIONS.items():
-            for item in fields(cls):
-                nested = NESTED_SECTIONS.get((name, item.name))
-                if nested is None:
-                    names.append(f"{name}.{item.name}")
-                else:
-                    names += [f"{name}.{item.name}.{sub.name}" for sub in fields(nested)]
-        return names + [f.name for f in fields(TrainConfig) if f.name not in _SECTIONS]
+        training = [item.name for item in fields(TrainConfig) if item.name not in _SECTIONS]
+        return dotted_names(_SECTIONS, NESTED_SECTIONS, training)
 
     def override(self, overrides: Mapping[str, Any]) -> TrainConfig:
         """This configuration with each field of ``overrides`` set, by its dotted name
@@ -605,7 +577,7 @@ class TrainConfig:
             else:
                 given[section][field_name] = value
         sections = {
-            name: replace(getattr(self, name), **_with_nested(getattr(self, name), values))
+            name: replace(getattr(self, name), **with_nested(getattr(self, name), values))
             if values
             else getattr(self, name)
             for name, values in given.items()
@@ -622,79 +594,7 @@ _SECTIONS: dict[str, type] = {"learner": LearnerConfig, "elimination": Eliminati
 NESTED_SECTIONS: dict[tuple[str, str], type] = {("elimination", "path_bound"): PathBoundConfig}
 
 
-def _nested_sections(data: dict[str, Any], cls: type, where: str) -> dict[str, Any]:
-    """``data`` (a section's table) with each nested section's table built into its dataclass,
-    its unknown keys refused; any other value is left for the section's own check."""
-    data = dict(data)
-    for (section, name), nested in NESTED_SECTIONS.items():
-        if section == where and isinstance(data.get(name), dict):
-            reject_unknown(data[name], nested, f"[{where}.{name}]")
-            data[name] = nested(**data[name])
-    return data
-
-
-def _with_nested(current: Any, values: dict[str, Any]) -> dict[str, Any]:
-    """A section's overrides with the dotted ones of its nested sections (``path_bound.slack``)
-    applied to the nested section they name (as given whole in ``values``, else as it is)."""
-    plain = {name: value for name, value in values.items() if "." not in name}
-    for name, value in values.items():
-        if "." in name:
-            head, _, tail = name.partition(".")
-            base = plain.get(head, getattr(current, head))
-            if not is_dataclass(base):  # a wrong value given whole: its section refuses it
-                continue
-            plain[head] = replace(base, **{tail: value})
-    return plain
-
-
 def _split_setting(name: Any) -> tuple[str | None, str]:
-    """``"learner.alpha"`` -> ``("learner", "alpha")``, ``"episodes"`` -> ``(None, "episodes")``;
-    an unknown name is refused naming its section and listing that section's fields."""
-    if not isinstance(name, str):
-        raise ValueError(f"unknown field {name!r}: field names are strings such as learner.alpha")
-    section, dot, field_name = name.partition(".")
-    if dot:
-        cls = _SECTIONS.get(section)
-        known = [] if cls is None else [item.name for item in fields(cls)]
-        if field_name in known:
-            return section, field_name
-        head, _, tail = field_name.partition(".")
-        nested = NESTED_SECTIONS.get((section, head))
-        if nested is not None and tail in [item.name for item in fields(nested)]:
-            return section, field_name
-        if nested is not None:
-            section, known = f"{section}.{head}", [item.name for item in fields(nested)]
-        where = (
-            f"[{section}] has the fields {', '.join(known)}"
-            if cls is not None
-            else f"no section {section!r}; the sections are {', '.join(_SECTIONS)}"
-        )
-    else:
-        known = [item.name for item in fields(TrainConfig) if item.name not in _SECTIONS]
-        if name in known:
-            return None, name
-        if name in _SECTIONS:
-            raise ValueError(f"{name!r} is a section: set its fields one by one, as {name}.<field>")
-        where = (
-            f"the training fields are {', '.join(known)}; the others are "
-            f"{' or '.join(f'{s}.<field>' for s in _SECTIONS)}"
-        )
-    close = difflib.get_close_matches(name, TrainConfig.setting_names(), n=1)
-    hint = f" (did you mean {close[0]}?)" if close else ""
-    raise ValueError(f"unknown field {name!r}{hint}: {where}")
-
-
-def _changed(section: Any, defaults: Any, *, skip: tuple[str, ...]) -> list[str]:
-    """``symbol=value`` of every field of ``section`` that differs from ``defaults``."""
-    items = []
-    for item in fields(section):
-        value = getattr(section, item.name)
-        if item.name in skip or value == getattr(defaults, item.name):
-            continue
-        if is_dataclass(value):  # a nested section: its fields as path_bound.slack=2
-            nested = _changed(value, getattr(defaults, item.name), skip=())
-            items += [f"{item.name}.{change}" for change in nested]
-            continue
-        symbol = item.metadata.get("paper", item.name)
-        items.append(f"{symbol}={value:g}" if isinstance(value, float) else f"{symbol}={value}")
-    return items
+    """A dotted setting's (section, field) (:func:`ose_marl.settings.split_setting`)."""
+    training = [item.name for item in fields(TrainConfig) if item.name not in _SECTIONS]
+    return split_setting(name, _SECTIONS, NESTED_SECTIONS, training, TrainConfig.setting_names())

@@ -13,22 +13,32 @@ from ose_marl.cli.options import (
     PROG,
     backend_from_args,
     build_config,
-    check_starts,
     experiment_options,
     print_notes,
 )
 from ose_marl.config import TrainConfig
+from ose_marl.elimination_rules import unread_settings
 from ose_marl.evaluation.intervals import Statistics
+from ose_marl.evaluation.published import PAPER_EPISODES, PAPER_STARTS
+from ose_marl.studies.command_line import check_held_out_seed, check_starts
 
 
 def command_experiment(args: argparse.Namespace) -> int:
-    from ose_marl.evaluation.published import PAPER_STARTS, variant
+    from ose_marl.evaluation.published import variant
     from ose_marl.evaluation.reports import configuration_baselines, summary_table
     from ose_marl.studies.runner import run_study
     from ose_marl.studies.single import Configurations
 
     base = build_config(args)
-    if args.elimination_starts != list(PAPER_STARTS):  # given: the paper's list is the default
+    rule = base.elimination.rule
+    starts = [start for start in args.elimination_starts if start is not None]
+    if unread_settings(rule, ("start",)) and len(set(starts)) > 1:
+        raise ValueError(
+            f"--rule {rule} has no elimination start (it eliminates from episode 1), so "
+            f"--elimination-starts {','.join(map(str, dict.fromkeys(starts)))} would run one "
+            "variant several times: give --elimination-starts none,1 (the baseline and the rule)"
+        )
+    if args.elimination_starts != list(PAPER_STARTS) and not unread_settings(rule, ("start",)):
         check_starts(args.elimination_starts, base.episodes, flag="--elimination-starts")
     configs = [
         variant(base, algorithm, start)
@@ -57,8 +67,16 @@ def command_table1(args: argparse.Namespace) -> int:
     from ose_marl.studies.runner import run_study
     from ose_marl.studies.table1 import Table1
 
+    base = build_config(args)
+    study = Table1(base)
+    # train's check, on the protocol's starts: a p after the last episode never eliminates.
+    last = max(start for start in PAPER_STARTS if start is not None)
+    check_starts(
+        list(PAPER_STARTS), base.episodes, flag="table1's elimination starts p =",
+        remedy=f"use --episodes {last} or more (the paper's: {PAPER_EPISODES})",
+    )  # fmt: skip
     result = run_study(
-        Table1(build_config(args)),
+        study,
         args.runs,
         out=args.out,
         force=args.force,
@@ -79,8 +97,13 @@ def command_ablation(args: argparse.Namespace) -> int:
     from ose_marl.studies.ablation import run_ablation, settings
 
     grid = settings(args.readings, args.initial_thresholds, args.threshold_warmups)
+    base = build_config(args)
+    check_held_out_seed(base.seed, args.runs, study="the ablation")
+    # train's check: a start after the last episode never eliminates.
+    check_starts([args.start], base.episodes, flag="--start",
+                 remedy=f"use --start {base.episodes} or less, or more --episodes")  # fmt: skip
     result = run_ablation(
-        build_config(args),
+        base,
         out=args.out,
         runs=args.runs,
         grid=grid,
@@ -124,7 +147,12 @@ def command_scaling(args: argparse.Namespace) -> int:
     from ose_marl.studies import scaling
     from ose_marl.studies.scaling import READINGS, parse_reading, run_scaling
 
-    readings = dict(parse_reading(text) for text in args.reading) if args.reading else READINGS
+    given = [parse_reading(text) for text in args.reading or ()]
+    names = [name for name, _ in given]
+    twice = next((name for name in names if names.count(name) > 1), None)
+    if twice is not None:  # as every other list flag: a repeat is refused, never run twice
+        raise ValueError(f"--reading {twice} is given twice: give each reading once")
+    readings = dict(given) if given else READINGS
     result = run_scaling(
         args.ladder,
         args.runs,
@@ -137,6 +165,7 @@ def command_scaling(args: argparse.Namespace) -> int:
         backend=backend_from_args(args),
         workers=args.workers,
         engine=args.engine,
+        yes=args.yes,
     )
     print_notes(result.notes)
     print(result.markdown)
@@ -147,6 +176,7 @@ def command_scaling(args: argparse.Namespace) -> int:
 def command_deadends(args: argparse.Namespace) -> int:
     from ose_marl.studies.deadends import FILES, run_deadends
 
+    check_held_out_seed(args.seed, args.runs, study="deadends")
     result = run_deadends(
         args.ladder,
         args.runs,
@@ -158,6 +188,7 @@ def command_deadends(args: argparse.Namespace) -> int:
         backend=backend_from_args(args),
         workers=args.workers,
         engine=args.engine,
+        yes=args.yes,
     )
     print_notes(result.notes)
     print(result.markdown)
@@ -176,6 +207,8 @@ def command_rules(args: argparse.Namespace) -> int:
     if args.preset == "deadends":
         return command_deadends(args)
     from ose_marl.studies.rules import run_rules
+
+    check_held_out_seed(args.seed, args.runs, study="the rules study")
 
     result = run_rules(
         args.ladder,

@@ -14,11 +14,11 @@ from ose_marl.cli.options import (
     PROG,
     add_config_flags,
     build_config,
-    check_starts,
     print_notes,
     progress_bar,
 )
 from ose_marl.pids import DeferredInterrupt
+from ose_marl.studies.command_line import check_starts
 
 if TYPE_CHECKING:
     from ose_marl.running.run_files import RunFiles

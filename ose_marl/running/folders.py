@@ -3,8 +3,9 @@ and forced.
 
 ::
 
-    out/experiment.json          what is being run: configurations (maps as content), runs,
-                                 engine, the files the experiment writes, versions
+    out/experiment.json          what is being run: configurations (each map by name and
+                                 digest, its text once in "maps"), runs, engine, the files
+                                 the experiment writes, versions
     out/configs/<slug>.parquet   one configuration's rows, written as soon as it is complete
     out/episodes.parquet         every configuration's rows (tables.EXPERIMENT_SCHEMA)
     out/summary.parquet          one row per configuration (tables.SUMMARY_SCHEMA)
@@ -49,6 +50,7 @@ from ose_marl.atomic import (
 )
 from ose_marl.config import TrainConfig
 from ose_marl.pids import is_running, process_start_time
+from ose_marl.running.records import current_form
 from ose_marl.settings import flatten_settings
 
 if TYPE_CHECKING:
@@ -374,7 +376,8 @@ class ExperimentFolder:
         return stored
 
     def _check_same_experiment(self, settings: dict[str, Any]) -> None:
-        stored = self._stored_settings()
+        # A record written before maps were held once reads as today's (running.records).
+        stored = current_form(self._stored_settings())
         # The most telling difference first: runs, then which configurations, then their fields.
         keys = ["runs", "labels", "configs", *(k for k in settings if k not in ("runs", "labels"))]
         for key in dict.fromkeys(keys):

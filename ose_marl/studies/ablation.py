@@ -36,6 +36,7 @@ import polars as pl
 
 from ose_marl.atomic import write_atomic_text, write_parquet_atomic
 from ose_marl.config import ALGORITHMS, EliminationConfig, TrainConfig
+from ose_marl.elimination_rules import unread_remedy, unread_settings
 from ose_marl.evaluation.published import variant
 from ose_marl.running.experiments import ExperimentResult, Plan
 from ose_marl.studies.ablation_command import (
@@ -46,6 +47,7 @@ from ose_marl.studies.ablation_command import (
     RUNS,
     THRESHOLD_WARMUPS,
 )
+from ose_marl.studies.command_line import check_held_out_seed
 from ose_marl.studies.runner import Phase, StudyContext, run_study
 
 #: The runs the rule was written for (:data:`RUNS`): fewer give figures and no verdict.
@@ -145,6 +147,13 @@ class Ablation:
             raise ValueError(
                 f"runs={runs!r} is out of range: the ablation's rule compares intervals, which "
                 "need an integer >= 2 runs per setting"
+            )
+        check_held_out_seed(self.base.seed, runs, flag="seed", study="the ablation")
+        rule = self.base.elimination.rule
+        if unread_settings(rule, ("start",)):
+            raise ValueError(
+                f"the ablation compares readings of OSE, and --rule {rule} does not run OSE: "
+                f"its settings would change nothing; use --rule {unread_remedy('start', rule)[1]}"
             )
         if not self.labelled:  # every setting's configuration built, and so checked, now
             raise ValueError("the ablation has no algorithm to run: give at least one")

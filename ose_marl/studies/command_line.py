@@ -26,7 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from ose_marl.config import MAX_EPISODES
+from ose_marl.config import MAX_EPISODES, MAX_SEED
 
 #: The shared option groups a study may take (module docstring).
 PARTS = ("experiment", "ladder", "backend", "record", "config", "own")
@@ -129,6 +129,45 @@ def non_negative_float(text: str) -> float:
     if not 0 <= value < float("inf"):
         raise argparse.ArgumentTypeError(f"{text!r} is not a number >= 0")
     return value
+
+
+def check_starts(
+    starts: list[int | None],
+    episodes: int,
+    *,
+    flag: str = "--elimination-start",
+    remedy: str | None = None,
+) -> None:
+    """Elimination starts given after the last episode would never eliminate, although the
+    label says ``p=...``: refused (``train``'s and ``experiment``'s starts, ``table1``'s
+    protocol; ``flag`` names where the starts come from)."""
+    late = [start for start in starts if start is not None and start > episodes]
+    if late:
+        baseline = "--no-elimination" if flag == "--elimination-start" else "none"
+        if remedy is None:
+            remedy = (
+                f"use a start of at most {episodes}, more --episodes, or {baseline} for the "
+                "baseline"
+            )
+        raise ValueError(
+            f"{flag} {','.join(map(str, late))} {'is' if len(late) == 1 else 'are'} after the "
+            f"last episode (--episodes "
+            f"{episodes}): the run would never eliminate, yet be labelled p={late[0]}; {remedy}"
+        )
+
+
+def check_held_out_seed(seed: int, runs: int, *, flag: str = "--seed", study: str) -> None:
+    """A study with held-out confirmation runs: its selection on seeds ``seed .. seed + R - 1``,
+    its confirmation on ``seed + R .. seed + 2R - 1``, whose configurations' seed ``seed + R``
+    must fit :data:`~ose_marl.config.MAX_SEED`: a larger ``seed`` is refused naming ``flag``
+    and its largest value for these runs, not a seed derived from it."""
+    if isinstance(seed, int) and isinstance(runs, int) and seed + runs > MAX_SEED >= seed:
+        given = f"--runs {runs}" if flag.startswith("--") else f"runs={runs}"
+        raise ValueError(
+            f"{flag} {seed} is too large for {study} with {given}: its confirmation runs "
+            f"use the seeds {flag} + {runs} .. {flag} + {2 * runs - 1}, and a configuration's "
+            f"seed may be at most {MAX_SEED} (2**62); use {flag} {MAX_SEED - runs} or less"
+        )
 
 
 def show_list(values) -> str:

@@ -76,7 +76,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import polars as pl
 
@@ -85,6 +85,7 @@ from ose_marl.config import ALGORITHMS, TrainConfig
 from ose_marl.envs.maps import GridMap, load_map
 from ose_marl.evaluation.intervals import CONFIDENCE, Statistics
 from ose_marl.running.experiments import ExperimentResult, Plan
+from ose_marl.studies.command_line import check_held_out_seed
 from ose_marl.studies.deadends_command import FILES, LADDER, RUNS
 from ose_marl.studies.deadends_command import FULL_LADDER as FULL_LADDER  # the study's worlds
 from ose_marl.studies.deadends_command import maze_name as maze_name
@@ -201,8 +202,12 @@ class Deadends:
     """What the user is told of the ladder: each duplicate map (the same cells as another)
     left out (:func:`ose_marl.studies.worlds.distinct_worlds`); set by ``__post_init__``."""
 
+    #: How messages name the study.
+    study_name: ClassVar[str] = "deadends"
+
     def __post_init__(self) -> None:
         _check_arguments(list(self.ladder), self.runs, self.configurations)
+        check_held_out_seed(self.base.seed, self.runs, flag="seed", study=self.study_name)
         ladder, notes = distinct_worlds(self.ladder)
         object.__setattr__(self, "ladder", tuple(ladder))
         object.__setattr__(self, "notes", tuple(notes))

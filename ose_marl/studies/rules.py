@@ -77,7 +77,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import polars as pl
 
@@ -119,6 +119,7 @@ class Rules(Deadends):
     world, phase, algorithm and configuration, in the study's folder), with the rules' report."""
 
     files: tuple[str, ...] = FILES
+    study_name: ClassVar[str] = "the rules study"
 
     def report(self, results: Mapping[str, ExperimentResult], context: StudyContext):
         """``rules.parquet``, ``rules.png`` and ``rules.md``; the study's result."""

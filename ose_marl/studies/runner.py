@@ -17,13 +17,16 @@ runner:
    included; records the study in it (:data:`ose_marl.running.folders.STUDY_FILE`: its phases,
    report and recording); a study already there is refused unless ``resume`` (the same study) or
    ``force`` (removed whole first, nothing else: :func:`ose_marl.running.folders.remove_study`);
-3. runs each phase's experiment, checked once (:func:`ose_marl.running.experiments.check_run`,
+3. estimates the time and memory of the phases declared up front
+   (:mod:`ose_marl.studies.estimates`): a study over the time limit is refused, before the
+   folder, unless ``yes``; the estimate is printed (stderr) before the runs;
+4. runs each phase's experiment, checked once (:func:`ose_marl.running.experiments.check_run`,
    then :func:`~ose_marl.running.experiments.run_checked`), on one backend
    (made here unless given, and kept up over the whole study:
    :func:`ose_marl.running.backends.hold`), with resume / force and the one
    :class:`~ose_marl.evaluation.intervals.Statistics`;
-4. lets the study write its report, with the same statistics;
-5. with ``record``, writes the experiment recording, whose intervals have the same statistics
+5. lets the study write its report, with the same statistics;
+6. with ``record``, writes the experiment recording, whose intervals have the same statistics
    (a study of one experiment).
 """
 
@@ -33,7 +36,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -58,6 +61,10 @@ from ose_marl.running.folders import (
     write_study,
 )
 from ose_marl.running.tasks import Task
+from ose_marl.studies.estimates import Estimate, check_estimate, estimate
+
+#: Off a terminal, the estimate is printed for runs that may take this long (seconds) or more.
+ANNOUNCED = 60.0
 
 
 @dataclass(frozen=True)
@@ -143,9 +150,12 @@ def run_study(
     force: bool = False,
     progress: bool = True,
     record: str | None = None,
+    yes: bool = False,
 ) -> StudyResult:
     """Run ``study`` (module docstring) into ``out``; ``record``: the name of the experiment
-    recording to write into ``out`` (``table1.rrd``), or None.
+    recording to write into ``out`` (``table1.rrd``), or None; ``yes``: run a study estimated to
+    take longer than :data:`ose_marl.studies.estimates.TIME_LIMIT` (refused otherwise, before
+    the folder; with ``progress`` the estimate is printed on stderr before the runs).
 
     Raises what :func:`ose_marl.running.experiments.run_experiment` raises, before any run for
     every mistake in the study's arguments and its phases declared up front.
@@ -176,6 +186,12 @@ def run_study(
     for phase in declared:
         checked[phase.folder] = _checked(phase, runs, backend, checks)
         backend = checked[phase.folder].backend
+    # The cost of what is declared up front, an upper bound, refused over the limit unless yes.
+    workers_hint = getattr(backend, "workers", None) or 1
+    cost = estimate(
+        [phase.plan.configs for phase in declared], runs, workers_hint, engine, record is not None
+    )
+    check_estimate(cost, yes=yes)
     out = Path(out)
     # What the backend runs once per worker before the first clock (imports, numba's kernel):
     # the first configuration's types, one run of one episode of one step, so that it costs
@@ -194,6 +210,9 @@ def run_study(
                 f"took over the lock of process {lock.stale['pid']} "
                 f"({lock.stale.get('command', '?')}), which has ended"
             )
+        # Told once every check of the first phase's folder has passed, as its runs start.
+        first_phase = declared[0].folder
+        checked[first_phase] = replace(checked[first_phase], before_runs=_announcer(cost, progress))
         results: dict[str, ExperimentResult] = {}
         written = False  # whether a phase may have written into the folder
         try:
@@ -272,6 +291,15 @@ def _check_record(record: str, phased: bool, declared: list[Phase]) -> None:
             "--record draws one map, and these configurations run on several: record a study "
             "of one map"
         )
+
+
+def _announcer(cost: Estimate, progress: bool) -> Callable[[], None] | None:
+    """What prints the estimate on stderr before the runs: on a terminal always, in a log (not
+    a terminal) when the runs may take :data:`ANNOUNCED` seconds or more; never without
+    ``progress``."""
+    if not progress or (cost.seconds < ANNOUNCED and not sys.stderr.isatty()):
+        return None
+    return lambda: print(f"ose-marl: {cost.line()}", file=sys.stderr)
 
 
 def _status_line(progress: bool) -> Callable[[str], None] | None:

@@ -16,10 +16,12 @@ from typing import Any
 
 from ose_marl.atomic import package_versions, write_atomic_text
 from ose_marl.config import TrainConfig
+from ose_marl.elimination_rules import unread_remedy, unread_settings
 from ose_marl.evaluation.intervals import Statistics
 from ose_marl.evaluation.published import paper_protocol
 from ose_marl.running.experiments import ExperimentResult
 from ose_marl.running.folders import config_slug
+from ose_marl.running.records import configs_record
 from ose_marl.studies.runner import StudyContext, run_study
 from ose_marl.studies.table1_command import FILES
 
@@ -38,11 +40,13 @@ class Table1:
     files: tuple[str, ...] = FILES
 
     def __post_init__(self) -> None:
-        if self.base.elimination.rule == "dead_end":
+        rule = self.base.elimination.rule
+        if unread_settings(rule, ("start",)):
+            with_ose = unread_remedy("start", rule)[1]
             raise ValueError(
-                "table1 varies OSE's elimination start p over 1, 3, ..., 11, and --rule dead_end "
-                "has no start (it fills from episode 1): its six variants would be one; use "
-                "--rule ose+dead_end, or `ose-marl experiment --rule dead_end`"
+                f"table1 varies OSE's elimination start p over 1, 3, ..., 11, and --rule {rule} "
+                "has no start (it eliminates from episode 1): its six variants would be one; "
+                f"use --rule {with_ose}, or `ose-marl experiment --rule {rule}`"
             )
 
     def configurations(self) -> list[TrainConfig]:
@@ -75,6 +79,8 @@ class Table1:
         write_atomic_text(out / "table1.md", markdown)
         plot_figure6(result.table, out / "figure6.png", **tolerances)
         plot_delta(result.summary, out / "delta.png", confidence=statistics.confidence)
+        configs = self.configurations()
+        record = configs_record(configs)
         document: dict[str, Any] = {
             "protocol": PROTOCOL,
             "runs": context.runs,
@@ -89,10 +95,12 @@ class Table1:
                 {
                     "label": config.label,
                     "file": f"configs/{config_slug(config)}.parquet",
-                    "config": config.to_dict(),
+                    "config": data,
                 }
-                for config in self.configurations()
+                for config, data in zip(configs, record["configs"], strict=True)
             ],
+            # Each map's text once; a configuration names its map by name and digest.
+            "maps": record["maps"],
             "versions": package_versions(),
         }
         for name in ("resamples", "seed"):
