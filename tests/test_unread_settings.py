@@ -190,6 +190,23 @@ def test_experiment_refuses_several_starts_of_a_rule_without_one(starts, tmp_pat
     )
 
 
+@pytest.mark.parametrize("rule", ["dead_end", "path_bound", "dead_end+path_bound"])
+def test_experiment_without_starts_runs_the_baseline_and_a_rule_without_a_start(
+    rule, tmp_path, capsys
+):
+    out = tmp_path / "e"
+    argv = ["experiment", "--rule", rule, "--runs", "2", "--episodes", "3", "--map", "corridor",
+            "--workers", "1", "--out", out]  # fmt: skip
+    status, _, err = run(argv, capsys)
+    assert status == 0, err
+    label = {"dead_end": "DeadEnd", "path_bound": "PathBound",
+             "dead_end+path_bound": "DeadEnd+PathBound"}[rule]  # fmt: skip
+    import polars as pl
+
+    configs = pl.read_parquet(out / "summary.parquet")["config"].to_list()
+    assert configs == ["Q(lambda)", f"{label}-Q(lambda)", "SARSA(lambda)", f"{label}-SARSA(lambda)"]
+
+
 def _stop_before_runs(monkeypatch):
     class Stop(Exception):
         pass

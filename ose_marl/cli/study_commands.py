@@ -31,6 +31,9 @@ def command_experiment(args: argparse.Namespace) -> int:
 
     base = build_config(args)
     rule = base.elimination.rule
+    given = args.elimination_starts != list(PAPER_STARTS)  # the paper's list is the default
+    if not given and unread_settings(rule, ("start",)):
+        args.elimination_starts = [None, 1]  # a rule without a start: the baseline and the rule
     starts = [start for start in args.elimination_starts if start is not None]
     if unread_settings(rule, ("start",)) and len(set(starts)) > 1:
         raise ValueError(
@@ -38,7 +41,7 @@ def command_experiment(args: argparse.Namespace) -> int:
             f"--elimination-starts {','.join(map(str, dict.fromkeys(starts)))} would run one "
             "variant several times: give --elimination-starts none,1 (the baseline and the rule)"
         )
-    if args.elimination_starts != list(PAPER_STARTS) and not unread_settings(rule, ("start",)):
+    if given and not unread_settings(rule, ("start",)):
         check_starts(args.elimination_starts, base.episodes, flag="--elimination-starts")
     configs = [
         variant(base, algorithm, start)

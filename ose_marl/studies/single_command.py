@@ -33,7 +33,9 @@ COMMAND = StudyCommand(
                 "default": list(PAPER_STARTS),
                 "metavar": "LIST",
                 "help": "comma-separated elimination starts p, 'none' for the baseline (default: "
-                f"{','.join('none' if start is None else str(start) for start in PAPER_STARTS)})",
+                f"{','.join('none' if start is None else str(start) for start in PAPER_STARTS)}; "
+                "with a --rule that has no start, such as dead_end or path_bound: none,1, the "
+                "baseline and the rule)",
             },
         ),
     ),
