@@ -11,6 +11,7 @@ import polars as pl
 import pytest
 from rerun.chunk import RrdReader
 from test_viz_deadend import annotation_classes
+from test_viz_recorder import blueprint_entities, tab_bars
 
 from ose_marl.config import EliminationConfig, PathBoundConfig, TrainConfig
 from ose_marl.elimination_rules import BY_NAME
@@ -99,6 +100,32 @@ def test_a_path_bound_run_draws_the_best_walk_and_logs_l(bound_run):
     assert logged["walks"] == len(logged["L"])
     steps = result.table.filter(pl.col("reached_goal"))["steps"].to_list()
     assert learner.best_length == min(steps)
+
+
+def test_a_path_bound_runs_layout_plots_l_after_the_steps(bound_run, tmp_path):
+    from ose_marl.viz.blueprint import BEST_LENGTH_TITLE
+
+    path, _ = bound_run
+    curves = ["return", "eliminated states", "threshold I(k)", "epsilon"]
+    bars = tab_bars(path)
+    assert (["steps per episode", BEST_LENGTH_TITLE, *curves], None) in bars
+    entities = blueprint_entities(path)
+    queries = [
+        entities[f"{view}/ViewContents"]["ViewContents:query"]
+        for view, columns in entities.items()
+        if columns.get("ViewBlueprint:display_name") == [BEST_LENGTH_TITLE]
+    ]
+    assert queries == [["/metrics/robot_0/best_length"]]
+    # A run that does not keep the best walk has no such tab.
+    ose = tmp_path / "ose.rrd"
+    train(replace_rule(bound_run[1].config, "ose"), recorder=RunRecorder(ose, record_steps=False))
+    assert (["steps per episode", *curves], None) in tab_bars(ose)
+
+
+def replace_rule(config: TrainConfig, rule: str) -> TrainConfig:
+    from dataclasses import replace
+
+    return replace(config, elimination=replace(config.elimination, rule=rule))
 
 
 def test_an_experiment_shows_how_often_the_bound_cut_each_cell(tmp_path):

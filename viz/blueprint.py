@@ -8,7 +8,9 @@ A run (:func:`run_blueprint`), robots top to bottom on the left, shared panels o
     | robot_2: ...                               | steps | return | ...     |
     +--------------------------------------------+--------------------------+
 
-Without elimination a robot's row is its V(s) alone (the other two would stay empty).
+Without elimination a robot's row is its V(s) alone (the other two would stay empty). A run that
+keeps the best walk (path-bound elimination, ``protect_best_walk``) has one more curve, L per robot,
+in the tab after the steps.
 
 A run with more than :data:`MANY_ROBOTS` robots (:func:`scale_blueprint`) has no room for a row per
 robot: the left side becomes tabs, a tab bar that selects the robot::
@@ -48,6 +50,9 @@ PLOTTED_METRICS = (
     ("return", "return", "RightBottom"),
     ("eliminated", "eliminated states", "LeftTop"),
 )
+#: The title of the plot of L, the best walk's length, in runs that keep the best walk (its legend
+#: top right: L only falls).
+BEST_LENGTH_TITLE = "best walk length L"
 #: The aggregate curves of a run at scale (``aggregate/metrics/<metric>``), as above.
 SPREAD_PLOTS = (
     ("steps", "steps per episode: mean, min, max over robots", "RightTop"),
@@ -195,10 +200,21 @@ def robot_row(
     )
 
 
-def metrics_panel(
-    robots: Sequence[str], *, elimination: bool, ranges: dict[str, Range] | None = None
-) -> rrb.Tabs:
-    """Per-robot curves, then the threshold I(k) and epsilon, each on its own axis."""
+def best_length_plot(robots: Sequence[str]) -> rrb.TimeSeriesView:
+    """L of each of ``robots``, logged when it drops (runs that keep the best walk)."""
+    contents = [paths.query(paths.metric_entity(robot, paths.BEST_LENGTH)) for robot in robots]
+    return plot(contents, BEST_LENGTH_TITLE, "RightTop")
+
+
+def robot_curves(
+    robots: Sequence[str],
+    *,
+    elimination: bool,
+    walks: bool = False,
+    ranges: dict[str, Range] | None = None,
+) -> list[rrb.TimeSeriesView]:
+    """The per-robot curves of :data:`PLOTTED_METRICS` (eliminated states only with elimination),
+    with ``walks`` L after the steps."""
     ranges = ranges or {}
     views = [
         plot(
@@ -210,6 +226,21 @@ def metrics_panel(
         for metric, title, corner in PLOTTED_METRICS
         if elimination or metric != "eliminated"
     ]
+    if walks:
+        views.insert(1, best_length_plot(robots))
+    return views
+
+
+def metrics_panel(
+    robots: Sequence[str],
+    *,
+    elimination: bool,
+    walks: bool = False,
+    ranges: dict[str, Range] | None = None,
+) -> rrb.Tabs:
+    """Per-robot curves (with ``walks`` L), then the threshold I(k) and epsilon, each on its own
+    axis."""
+    views = robot_curves(robots, elimination=elimination, walks=walks, ranges=ranges)
     return rrb.Tabs(*views, *shared_plots(elimination=elimination))
 
 
@@ -262,16 +293,12 @@ def robot_tab(
     shape: tuple[int, int],
     *,
     elimination: bool,
+    walks: bool = False,
     ranges: dict[str, Range] | None = None,
 ) -> rrb.Vertical:
     """One robot's row of maps (the map's obstacles drawn over V(s) and iota(s): a large map's
-    walls are unreadable from the values alone) above its own curves."""
-    ranges = ranges or {}
-    curves = [
-        plot([paths.query(paths.metric_entity(robot, metric))], title, corner, ranges.get(metric))
-        for metric, title, corner in PLOTTED_METRICS
-        if elimination or metric != "eliminated"
-    ]
+    walls are unreadable from the values alone) above its own curves (with ``walks`` L)."""
+    curves = robot_curves([robot], elimination=elimination, walks=walks, ranges=ranges)
     return rrb.Vertical(
         robot_row(robot, shape, elimination=elimination, overlay=True),
         rrb.Horizontal(*curves),
@@ -303,13 +330,17 @@ def scale_blueprint(
     shape: tuple[int, int],
     *,
     elimination: bool,
+    walks: bool = False,
     episodes: int | None = None,
     ranges: dict[str, Range] | None = None,
 ) -> rrb.Blueprint:
     """The dashboard of a run with many robots: the aggregates, then a tab per robot, on the
     left; the map and the aggregate curves on the right. Arguments as :func:`run_blueprint`."""
     tabs = [all_robots_tab(shape, elimination=elimination)]
-    tabs += [robot_tab(robot, shape, elimination=elimination, ranges=ranges) for robot in robots]
+    tabs += [
+        robot_tab(robot, shape, elimination=elimination, walks=walks, ranges=ranges)
+        for robot in robots
+    ]
     return dashboard(
         rrb.Horizontal(
             rrb.Tabs(*tabs, active_tab=0),
@@ -325,20 +356,22 @@ def run_blueprint(
     shape: tuple[int, int],
     *,
     elimination: bool,
+    walks: bool = False,
     episodes: int | None = None,
     ranges: dict[str, Range] | None = None,
 ) -> rrb.Blueprint:
     """The dashboard of one run: live (``episodes=None``) or finished after ``episodes``; with
-    more than :data:`MANY_ROBOTS` robots, :func:`scale_blueprint`'s.
+    more than :data:`MANY_ROBOTS` robots, :func:`scale_blueprint`'s. ``walks``: the run keeps
+    each robot's best walk, and a plot shows L.
 
     ``ranges`` fixes a plot's y range (metric -> (low, high)), e.g. from the finished run's data.
     """
     if at_scale(len(robots)):
         return scale_blueprint(
-            robots, shape, elimination=elimination, episodes=episodes, ranges=ranges
+            robots, shape, elimination=elimination, walks=walks, episodes=episodes, ranges=ranges
         )
     rows = [robot_row(robot, shape, elimination=elimination) for robot in robots]
-    metrics = metrics_panel(robots, elimination=elimination, ranges=ranges)
+    metrics = metrics_panel(robots, elimination=elimination, walks=walks, ranges=ranges)
     return dashboard(
         rrb.Horizontal(
             rrb.Vertical(*rows),

@@ -229,7 +229,9 @@ class RunRecorder:
         live_stream = None if url is None else new_stream(recording_id, rr.GrpcSink(url))
         stream = RunStreams(file_stream, live_stream, url, self.notify)
         stream.send_blueprint(
-            run_blueprint(info.agents, info.grid.shape, elimination=self._elimination)
+            run_blueprint(
+                info.agents, info.grid.shape, elimination=self._elimination, walks=self._walks
+            )
         )
         stream.send_recording_name(info.run_name)
         stream.send_property(
@@ -550,6 +552,7 @@ class RunRecorder:
                 info.agents,
                 info.grid.shape,
                 elimination=self._elimination,
+                walks=self._walks,
                 episodes=episodes,
                 ranges=finished_ranges(self._rows),
             ),
