@@ -157,3 +157,35 @@ def test_an_experiment_shows_how_often_the_bound_cut_each_cell(tmp_path):
     frequency = read_experiment(path).frequency["bounded"][label]["robot_0"]
     assert frequency[:, 0, 1].tolist() == [0.0, 0.5, 0.5]
     assert "0.5 cut by the path bound" in inspect_recording(path)
+
+
+def test_a_real_path_bound_experiment_records_the_bounds_cuts_as_its_runs_made_them(tmp_path):
+    from ose_marl.evaluation.intervals import Statistics
+    from ose_marl.running.experiments import run_experiment
+    from ose_marl.studies.runner import write_recording
+    from ose_marl.viz import read_elimination_frequency
+    from ose_marl.viz.run_statistics import elimination_frequency
+
+    bound = EliminationConfig(rule="path_bound", path_bound=PathBoundConfig(slack=0))
+    base = TrainConfig(map=TWO_WAYS, episodes=15, max_cycles=100)
+    configs = [replace_config(base, EliminationConfig(enabled=False)), replace_config(base, bound)]
+    result = run_experiment(
+        configs, 3, engine="pettingzoo", keep_eliminations=True, progress=False, workers=1
+    )
+    path = tmp_path / "experiment.rrd"
+    write_recording(result, configs, path, Statistics())  # what every study's --record calls
+    label = configs[1].label
+    bounded = read_elimination_frequency(path, "bounded")
+    assert set(bounded) == {label}
+    at, codes = result.eliminated_at[label], result.eliminated_by[label]
+    cut = np.where(codes == BY_PATH_BOUND, at, 0)
+    assert cut.any()  # not vacuous: the bound cut cells in these runs
+    expected = elimination_frequency(cut, 15)[0].reshape(15, 5, 5)
+    np.testing.assert_allclose(bounded[label]["robot_0"], expected, atol=1e-6)
+    assert "cut by the path bound" in inspect_recording(path)
+
+
+def replace_config(config: TrainConfig, elimination: EliminationConfig) -> TrainConfig:
+    from dataclasses import replace
+
+    return replace(config, elimination=elimination)

@@ -119,7 +119,7 @@ def _check_reasons(
     missing = [label for label in needed if label not in (eliminated_by or {})]
     if missing:
         raise ValueError(
-            f"record_experiment: eliminated_by lacks {missing}, whose rule fills dead ends; pass "
+            f"record_experiment: eliminated_by lacks {missing}, whose rule has reason layers; pass "
             "the experiment's eliminated_by (run it with keep_eliminations)"
         )
     return {label: rules.get(label, "ose") for label in labels}

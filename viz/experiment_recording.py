@@ -209,12 +209,14 @@ def record_experiment(
         its confidence level, resamples and seed, as the summary's.
     eliminated_by
         configuration label -> ``(n_runs, n_robots, H*W)`` int8: why the state is in E
-        (``ose_marl.learning.rules.dead_end``: 0 not, 1 OSE, 2 dead-end filling), needed for the
-        configurations whose rule fills dead ends (``ExperimentResult.eliminated_by``).
+        (0 not, else the rule's ``eliminated_by`` code in ``ose_marl.elimination_rules``: 1 OSE,
+        2 dead-end filling, 3 the path bound), needed for the configurations whose rule is not
+        OSE alone (``ExperimentResult.eliminated_by``).
     rules
         configuration label -> ``EliminationConfig.rule`` (``ose`` for the labels left out). A
-        configuration with ``dead_end`` gets the heatmaps of the cells filled by dead-end filling
-        by episode k; with ``ose+dead_end`` those and the ones eliminated by OSE.
+        configuration whose rule is not OSE alone gets per reason the heatmaps of the cells
+        eliminated for it by episode k: with ``dead_end`` those filled by dead-end filling, with
+        ``path_bound`` those cut by the bound, and beside another rule those eliminated by OSE.
     """
     statistics = Statistics() if statistics is None else statistics
     path = Path(path)

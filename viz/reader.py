@@ -424,8 +424,8 @@ def read_elimination_frequency(
     """configuration -> robot -> ``(K, H, W)``: how often the cell was eliminated by episode k.
 
     ``runs``: over ``all`` runs, the ``failed`` ones, or the ``successful`` ones; or over all
-    runs, the cells ``filled`` by dead-end filling or eliminated by ``ose``, for the
-    configurations that have those layers (rules ``dead_end``, ``ose+dead_end``).
+    runs, the cells ``filled`` by dead-end filling, ``bounded`` by the path bound or eliminated
+    by ``ose``, for the configurations that have those layers (``paths.RULE_REASON_LAYERS``).
     """
     layers = (*paths.FREQUENCY_LAYERS, *paths.REASON_LAYERS)
     if runs not in layers:

@@ -39,6 +39,7 @@ from typing import Any, Protocol
 
 from ose_marl.atomic import remove_stale_temporaries, write_atomic_bytes
 from ose_marl.config import TrainConfig
+from ose_marl.elimination_rules import reason_layers
 from ose_marl.evaluation.intervals import Statistics
 from ose_marl.running.backends import Backend, hold
 from ose_marl.running.experiments import (
@@ -409,8 +410,13 @@ def write_recording(
     from ose_marl import viz
 
     world = configs[0].map
-    # Configurations that fill dead ends get heatmaps of the fill (and of OSE's cuts with both).
-    rules = {c.label: c.elimination.rule for c in configs if c.elimination.fills_dead_ends}
+    # Configurations whose rule is not OSE alone get a heatmap per reason (the fill's, the
+    # bound's, and OSE's cuts beside another rule).
+    rules = {
+        c.label: c.elimination.rule
+        for c in configs
+        if c.elimination.enabled and reason_layers(c.elimination.rule)
+    }
     return viz.record_experiment(
         path=path,
         grid=world.cell_grid(),
