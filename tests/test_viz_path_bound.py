@@ -95,9 +95,14 @@ def test_a_path_bound_run_draws_the_best_walk_and_logs_l(bound_run):
                     logged["L"] = [row[0] for row in batch.column(name).to_pylist() if row]
         if chunk.entity_path == "/" + paths.best_walk_entity("robot_0") and not chunk.is_static:
             logged["walks"] = logged.get("walks", 0) + chunk.num_rows
+        elif chunk.entity_path == "/" + paths.best_walk_entity("robot_0"):
+            batch = chunk.to_record_batch()
+            logged["order"] = batch.column("LineStrips2D:draw_order").to_pylist()[-1]
     assert logged["L"][-1] == learner.best_length
     assert logged["L"] == sorted(logged["L"], reverse=True)  # logged when it drops
     assert logged["walks"] == len(logged["L"])
+    # Over the mask and the map (rerun draws segmentation images at 0), under the path (20).
+    assert logged["order"] == [10.0]
     steps = result.table.filter(pl.col("reached_goal"))["steps"].to_list()
     assert learner.best_length == min(steps)
 

@@ -322,11 +322,14 @@ class RunRecorder:
                     static=True,
                 )
             if self._walks:
-                # Wider than the episode's path and drawn under it: the way the bound keeps.
+                # Wider than the episode's path and drawn under it, over the maps: the way the
+                # bound keeps.
                 stream.log(
                     paths.best_walk_entity(robot),
                     rr.LineStrips2D.from_fields(
-                        colors=[(*color, 110)], radii=[2.5 * path_radius], draw_order=-1.0
+                        colors=[(*color, 110)],
+                        radii=[2.5 * path_radius],
+                        draw_order=style.BEST_WALK_DRAW_ORDER,
                     ),
                     static=True,
                 )

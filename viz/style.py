@@ -88,6 +88,10 @@ SPREAD_COLOURS = ((31, 119, 180), (158, 202, 225), (158, 202, 225))
 #: reads a negative radius) on a large map, where a fraction of a cell is under a pixel.
 ROBOT_RADIUS, PATH_RADIUS = 0.3, 0.08
 LARGE_MAP_ROBOT_RADIUS, LARGE_MAP_PATH_RADIUS = -3.0, -1.0
+#: The best walk's 2D draw order: above every image (rerun draws depth images at -20, the masks and
+#: the map at 0, the map over the aggregates at 1), under the episode's path (lines: 20) and the
+#: robots (points: 30). Below 0 the mask and the map would hide it.
+BEST_WALK_DRAW_ORDER = 10.0
 #: The obstacles over the count of robots that eliminated a cell: lighter than the map's, so they
 #: stand out from Inferno's black (no robot).
 ELIMINATED_BY_OBSTACLE_COLOUR = (128, 128, 128)
