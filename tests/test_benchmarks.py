@@ -111,3 +111,13 @@ def test_experiment_recording_benchmark_smoke(tmp_path):
     # 14 configurations x 4 runs x 100 episodes x 3 robots
     assert "input: 14 configurations x 4 runs x 100 episodes x 3 robots (16,800 rows)" in out
     assert "record_experiment: " in out and "recording size:" in out and "machine:" in out
+
+
+def test_path_bound_dashboard_script_records_and_inspects_without_a_browser(tmp_path):
+    args = ("--no-browser", "--map", "paper", "--episodes", "8", "--runs", "2")
+    out = run_script("dashboard_path_bound.py", *args, tmp_path=tmp_path)
+    assert "experiment of 2 x 2 runs" in out
+    # the run's inspect counts the bound's cells, the experiment's names the reason
+    assert "by the path bound); bounded (" in out
+    assert "PathBound-Q(lambda): 2 runs, 0 failed" in out and " cut by the path bound" in out
+    assert not list(tmp_path.glob("*.png"))  # no browser, no picture
