@@ -23,7 +23,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 
-from test_viz_browser import CHROMIUM, Page, time_panel, web_view  # noqa: E402
+from test_viz_browser import CHROMIUM, CHROMIUM_ARGS, Page, time_panel, web_view  # noqa: E402
 
 from ose_marl.config import EliminationConfig, TrainConfig  # noqa: E402
 from ose_marl.evaluation.intervals import Statistics  # noqa: E402
@@ -61,7 +61,8 @@ def picture(playwright, path: Path, out: Path, folder: Path) -> None:
     """Open ``path`` in the web viewer, wait until it is paused on the last episode, save it."""
     start = time.monotonic()
     with web_view([path]) as url:
-        page = Page(playwright, CHROMIUM, url, folder)
+        browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        page = Page(browser, url, folder)
         image = page.paused_at_the_end(OPEN_SECONDS)
         cursor, end, playing = time_panel(image)
         print(
@@ -69,7 +70,7 @@ def picture(playwright, path: Path, out: Path, folder: Path) -> None:
             f"time cursor at x={cursor}, last episode at x={end}, playing: {playing}"
         )
         page.save(out)
-        page.browser.close()
+        browser.close()
     print(f"saved {out}")
 
 

@@ -25,6 +25,7 @@ sys.path.insert(0, str(REPO / "tests"))
 from machine import describe_machine  # noqa: E402
 from test_viz_browser import (  # noqa: E402
     CHROMIUM,
+    CHROMIUM_ARGS,
     ROBOT_0_TAB,
     Page,
     blank_fraction,
@@ -73,7 +74,8 @@ def main() -> None:
         print(f"recording: {path.stat().st_size / 1e6:.2f} MB (target < 50 MB)")
         start = time.monotonic()
         with web_view([path]) as url, sync_playwright() as playwright:
-            page = Page(playwright, CHROMIUM, url, Path(folder))
+            browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+            page = Page(browser, url, Path(folder))
             deadline = time.monotonic() + OPEN_SECONDS
             while time.monotonic() < deadline:
                 time.sleep(POLL_SECONDS)
@@ -88,7 +90,7 @@ def main() -> None:
             page.page.mouse.click(*ROBOT_0_TAB)
             page.settled()
             page.save(out / "dashboard-scale-robot.png")
-            page.browser.close()
+            browser.close()
     print(f"saved {out / 'dashboard-scale.png'} and {out / 'dashboard-scale-robot.png'}")
     print(f"machine: {describe_machine()}")
 
