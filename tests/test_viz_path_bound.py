@@ -11,6 +11,7 @@ import polars as pl
 import pytest
 from rerun.chunk import RrdReader
 from test_viz_deadend import annotation_classes
+from test_viz_recorder import blueprint_entities, tab_bars
 
 from ose_marl.config import EliminationConfig, PathBoundConfig, TrainConfig
 from ose_marl.elimination_rules import BY_NAME
@@ -94,11 +95,42 @@ def test_a_path_bound_run_draws_the_best_walk_and_logs_l(bound_run):
                     logged["L"] = [row[0] for row in batch.column(name).to_pylist() if row]
         if chunk.entity_path == "/" + paths.best_walk_entity("robot_0") and not chunk.is_static:
             logged["walks"] = logged.get("walks", 0) + chunk.num_rows
+        elif chunk.entity_path == "/" + paths.best_walk_entity("robot_0"):
+            batch = chunk.to_record_batch()
+            logged["order"] = batch.column("LineStrips2D:draw_order").to_pylist()[-1]
     assert logged["L"][-1] == learner.best_length
     assert logged["L"] == sorted(logged["L"], reverse=True)  # logged when it drops
     assert logged["walks"] == len(logged["L"])
+    # Over the mask and the map (rerun draws segmentation images at 0), under the path (20).
+    assert logged["order"] == [10.0]
     steps = result.table.filter(pl.col("reached_goal"))["steps"].to_list()
     assert learner.best_length == min(steps)
+
+
+def test_a_path_bound_runs_layout_plots_l_after_the_steps(bound_run, tmp_path):
+    from ose_marl.viz.blueprint import BEST_LENGTH_TITLE
+
+    path, _ = bound_run
+    curves = ["return", "eliminated states", "threshold I(k)", "epsilon"]
+    bars = tab_bars(path)
+    assert (["steps per episode", BEST_LENGTH_TITLE, *curves], None) in bars
+    entities = blueprint_entities(path)
+    queries = [
+        entities[f"{view}/ViewContents"]["ViewContents:query"]
+        for view, columns in entities.items()
+        if columns.get("ViewBlueprint:display_name") == [BEST_LENGTH_TITLE]
+    ]
+    assert queries == [["/metrics/robot_0/best_length"]]
+    # A run that does not keep the best walk has no such tab.
+    ose = tmp_path / "ose.rrd"
+    train(replace_rule(bound_run[1].config, "ose"), recorder=RunRecorder(ose, record_steps=False))
+    assert (["steps per episode", *curves], None) in tab_bars(ose)
+
+
+def replace_rule(config: TrainConfig, rule: str) -> TrainConfig:
+    from dataclasses import replace
+
+    return replace(config, elimination=replace(config.elimination, rule=rule))
 
 
 def test_an_experiment_shows_how_often_the_bound_cut_each_cell(tmp_path):
@@ -130,3 +162,35 @@ def test_an_experiment_shows_how_often_the_bound_cut_each_cell(tmp_path):
     frequency = read_experiment(path).frequency["bounded"][label]["robot_0"]
     assert frequency[:, 0, 1].tolist() == [0.0, 0.5, 0.5]
     assert "0.5 cut by the path bound" in inspect_recording(path)
+
+
+def test_a_real_path_bound_experiment_records_the_bounds_cuts_as_its_runs_made_them(tmp_path):
+    from ose_marl.evaluation.intervals import Statistics
+    from ose_marl.running.experiments import run_experiment
+    from ose_marl.studies.runner import write_recording
+    from ose_marl.viz import read_elimination_frequency
+    from ose_marl.viz.run_statistics import elimination_frequency
+
+    bound = EliminationConfig(rule="path_bound", path_bound=PathBoundConfig(slack=0))
+    base = TrainConfig(map=TWO_WAYS, episodes=15, max_cycles=100)
+    configs = [replace_config(base, EliminationConfig(enabled=False)), replace_config(base, bound)]
+    result = run_experiment(
+        configs, 3, engine="pettingzoo", keep_eliminations=True, progress=False, workers=1
+    )
+    path = tmp_path / "experiment.rrd"
+    write_recording(result, configs, path, Statistics())  # what every study's --record calls
+    label = configs[1].label
+    bounded = read_elimination_frequency(path, "bounded")
+    assert set(bounded) == {label}
+    at, codes = result.eliminated_at[label], result.eliminated_by[label]
+    cut = np.where(codes == BY_PATH_BOUND, at, 0)
+    assert cut.any()  # not vacuous: the bound cut cells in these runs
+    expected = elimination_frequency(cut, 15)[0].reshape(15, 5, 5)
+    np.testing.assert_allclose(bounded[label]["robot_0"], expected, atol=1e-6)
+    assert "cut by the path bound" in inspect_recording(path)
+
+
+def replace_config(config: TrainConfig, elimination: EliminationConfig) -> TrainConfig:
+    from dataclasses import replace
+
+    return replace(config, elimination=elimination)

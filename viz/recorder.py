@@ -229,7 +229,9 @@ class RunRecorder:
         live_stream = None if url is None else new_stream(recording_id, rr.GrpcSink(url))
         stream = RunStreams(file_stream, live_stream, url, self.notify)
         stream.send_blueprint(
-            run_blueprint(info.agents, info.grid.shape, elimination=self._elimination)
+            run_blueprint(
+                info.agents, info.grid.shape, elimination=self._elimination, walks=self._walks
+            )
         )
         stream.send_recording_name(info.run_name)
         stream.send_property(
@@ -320,11 +322,14 @@ class RunRecorder:
                     static=True,
                 )
             if self._walks:
-                # Wider than the episode's path and drawn under it: the way the bound keeps.
+                # Wider than the episode's path and drawn under it, over the maps: the way the
+                # bound keeps.
                 stream.log(
                     paths.best_walk_entity(robot),
                     rr.LineStrips2D.from_fields(
-                        colors=[(*color, 110)], radii=[2.5 * path_radius], draw_order=-1.0
+                        colors=[(*color, 110)],
+                        radii=[2.5 * path_radius],
+                        draw_order=style.BEST_WALK_DRAW_ORDER,
                     ),
                     static=True,
                 )
@@ -550,6 +555,7 @@ class RunRecorder:
                 info.agents,
                 info.grid.shape,
                 elimination=self._elimination,
+                walks=self._walks,
                 episodes=episodes,
                 ranges=finished_ranges(self._rows),
             ),
