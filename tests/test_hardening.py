@@ -540,11 +540,14 @@ def test_kill_int_stops_a_background_train_whose_shell_ignored_ctrl_c(tmp_path, 
     )
     status, err = interrupt_when(process, out.is_dir, delay=2.0)
     # What it kept: the episodes done (tests/test_train_hardening.py, 5).
-    found = re.fullmatch(r"ose-marl: interrupted after (\d+) of 1000000 episodes: kept the \d+ "
-                         r"finished episodes? in (.*)\.parquet and \.json\n", err)  # fmt: skip
+    found = re.fullmatch(r"ose-marl: interrupted after (\d+) of 1000000 episodes: kept the "
+                         r"(\d+ finished episodes|finished episode) in (.*)\.parquet and "
+                         r"\.json\n", err)  # fmt: skip
     assert status == 130 and found, err
+    # One episode is "the finished episode", more "the N finished episodes".
+    assert (found.group(1) == "1") == (found.group(2) == "finished episode"), err
     assert sorted(path.name for path in out.iterdir()) == [
-        f"{Path(found.group(2)).name}{suffix}" for suffix in (".json", ".parquet")
+        f"{Path(found.group(3)).name}{suffix}" for suffix in (".json", ".parquet")
     ]
 
 
