@@ -186,7 +186,6 @@ def _frozen_array(values: object, dtype: type, field: str) -> np.ndarray:
     return array
 
 
-@numba.njit(cache=True)
 def goal_distances(obstacle, goal):
     """Steps from every cell to the nearest goal through non-obstacle cells.
 
@@ -201,6 +200,20 @@ def goal_distances(obstacle, goal):
     (height, width) int64
         0 on a goal, -1 where no goal can be reached (obstacles included).
     """
+    # Read-only views of C-contiguous bool arrays, whatever the caller passes: one compiled
+    # signature for the maps' (read-only) arrays and the ones computed from them.
+    return _goal_distances(_read_only(obstacle), _read_only(goal))
+
+
+def _read_only(array) -> np.ndarray:
+    view = np.ascontiguousarray(array, dtype=np.bool_).view()
+    view.flags.writeable = False
+    return view
+
+
+@numba.njit(cache=True)
+def _goal_distances(obstacle, goal):
+    """:func:`goal_distances`, compiled."""
     height, width = obstacle.shape
     distance = np.full((height, width), -1, dtype=np.int64)
     queue = np.empty(height * width, dtype=np.int64)
@@ -225,7 +238,7 @@ def goal_distances(obstacle, goal):
 
 def reachable_from_goal(obstacle: np.ndarray, goal: np.ndarray) -> np.ndarray:
     """Cells from which a goal can be reached through non-obstacle cells: ``(H, W)`` bool."""
-    return goal_distances(np.asarray(obstacle, dtype=np.bool_), np.asarray(goal, np.bool_)) >= 0
+    return goal_distances(obstacle, goal) >= 0
 
 
 def shortest_paths(world: GridMap) -> np.ndarray:

@@ -28,7 +28,6 @@ for name in names:
     for attribute, value in vars(module).items():
         if isinstance(value, numba.core.registry.CPUDispatcher) and value._cache is not None:
             found[f"{name}.{attribute}"] = value
-found["ose_marl.learning.kernel._run_one"] = ose_marl.learning.kernel._run_one
 keys = {}
 for name, dispatcher in sorted(found.items()):
     closure = dispatcher.py_func.__closure__ or ()
@@ -47,10 +46,20 @@ def _cache_keys() -> dict[str, str]:
 
 def test_every_cached_kernel_has_the_same_cache_key_in_every_process():
     first, second = _cache_keys(), _cache_keys()
-    assert (
-        "ose_marl.learning.engine._run_batch" in first
-        and "ose_marl.learning.kernel._run_one" in first
-    )
+    assert "ose_marl.learning.engine._run_range" in first
     assert len(first) >= 10  # the episode protocol's, the TD, OSE and dead-end kernels too
     differing = sorted(name for name in first if first[name] != second.get(name))
     assert differing == [], f"these kernels would compile afresh in every process: {differing}"
+
+
+def test_the_protocol_is_cached_under_a_key_that_follows_the_files_it_inlines(tmp_path):
+    """The episode protocol's functions are compiled on their own and linked into the engine's
+    kernel: a cached one that missed an edit of td.py (say) would put stale code into both
+    engines. Their key carries the fingerprint of every file they inline."""
+    from ose_marl.learning import episode
+    from ose_marl.learning.kernel_cache import FingerprintedCache, kernel_fingerprint
+
+    for function in (episode.begin_episode, episode.transition, episode.end_episode):
+        assert isinstance(function._cache, FingerprintedCache)
+        key = function._cache._index_key((), function.targetctx.codegen())
+        assert key[-1][-1] == kernel_fingerprint()

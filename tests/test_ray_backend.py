@@ -275,7 +275,7 @@ def test_a_held_backend_with_a_sample_loads_the_kernel_in_every_worker_first():
 
         time.sleep(1.0)  # the probes run at once, one per worker process
         engine = sys.modules.get("ose_marl.learning.engine")
-        loaded = engine is not None and bool(engine._run_batch.signatures)
+        loaded = engine is not None and bool(engine._run_range.signatures)
         return os.getpid(), loaded
 
     def probe_workers(backend):

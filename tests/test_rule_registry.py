@@ -7,6 +7,7 @@ from __future__ import annotations
 import importlib
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -74,11 +75,13 @@ def test_reason_layers_keep_the_old_ones_and_oses_comes_last():
 
 
 def test_the_kernel_cache_hashes_every_rules_module():
-    from ose_marl.learning.kernel_cache import INLINED_MODULES
+    import importlib
 
-    names = [module.__name__ for module in INLINED_MODULES]
+    from ose_marl.learning.kernel_cache import INLINED_FILES
+
     for rule in RULES:
-        assert rule.module in names
+        source = Path(importlib.import_module(rule.module).__file__).resolve()
+        assert source in [path.resolve() for path in INLINED_FILES]
 
 
 def test_the_registry_imports_nothing_of_the_package():

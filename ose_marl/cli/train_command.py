@@ -6,6 +6,7 @@ import argparse
 import os
 import shlex
 import shutil
+import sys
 from pathlib import Path
 
 from ose_marl.cli.options import (
@@ -18,6 +19,7 @@ from ose_marl.cli.options import (
 )
 from ose_marl.evaluation.reports import train_summary
 from ose_marl.learning import memory
+from ose_marl.learning.compiling import announce_compiling
 from ose_marl.learning.hooks import EpisodeCounter, FanOut
 from ose_marl.learning.training import TrainingInterrupted, train
 from ose_marl.pids import DeferredInterrupt
@@ -157,8 +159,17 @@ def _train_locked(args: argparse.Namespace, config, files: RunFiles) -> int:
         # Ctrl-C takes effect at the end of an episode, never inside compiled code, and keeps
         # the episodes done; one during the last episode is dropped: the run is saved whole.
         with DeferredInterrupt() as interrupt, progress_bar(config.episodes, "episode") as bar:
+            # A cold numba cache: one line says so, and the bar says "compiling" until the
+            # first episode is done.
+            compiling = announce_compiling(
+                ["protocol"], write=lambda line: bar.write(line, file=sys.stderr)
+            )
+            if compiling:
+                bar.set_description("compiling")
 
             def episode_done(episode: int) -> None:
+                if compiling and episode == 1:
+                    bar.set_description("episodes")
                 bar.update(1)
                 if episode < config.episodes:
                     interrupt.check()

@@ -33,7 +33,7 @@ from ose_marl.learning.episode import (
     STEPS,
     TALLY_SIZE,
 )
-from ose_marl.learning.kernel import Keep, Schedules, World, compile_kernel
+from ose_marl.learning.kernel import Keep, Schedules, World, compile_kernel, run_runs
 from ose_marl.learning.kernel_cache import kernel_fingerprint
 from ose_marl.learning.memory import check_batch_memory
 from ose_marl.learning.rng import robot_states
@@ -113,7 +113,8 @@ class BatchResult:
         return frame.cast({"run": pl.Int64, "seed": pl.Int64, **RUN_SCHEMA})
 
 
-_run_batch = compile_kernel(kernel_fingerprint())
+#: The engine's compiled kernel (:func:`ose_marl.learning.kernel.compile_kernel`).
+_run_range = compile_kernel(kernel_fingerprint())
 
 
 #: Largest seed of a run: its generators' seed is a signed 64-bit integer.
@@ -199,21 +200,19 @@ def run_batch(
     td = td_params(config.learner, config.elimination)
     keep_eliminations = keep_eliminations or keep_tables
     check_batch_memory(config, len(seeds), threads, keep_tables, keep_eliminations)
-    previous_threads = numba.get_num_threads()
-    if threads is not None:
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    try:
-        tally, q, eliminated_at, eliminated_by = _run_batch(
-            world,
-            Schedules(epsilons, active, thresholds),
-            td,
-            *rule_params(elimination),
-            rng_states,
-            trace_capacity(*world.action_targets.shape, td),
-            Keep(keep_tables, keep_eliminations),
-        )
-    finally:
-        numba.set_num_threads(previous_threads)
+    # numba's thread count (all cores unless set_num_threads said otherwise) by default.
+    n_threads = numba.get_num_threads() if threads is None else threads
+    tally, q, eliminated_at, eliminated_by = run_runs(
+        _run_range,
+        world,
+        Schedules(epsilons, active, thresholds),
+        td,
+        rule_params(elimination),
+        rng_states,
+        trace_capacity(*world.action_targets.shape, td),
+        Keep(keep_tables, keep_eliminations),
+        min(n_threads, numba.config.NUMBA_NUM_THREADS),
+    )
     agents = tuple(f"robot_{i}" for i in range(n_robots))
     return BatchResult(
         config,

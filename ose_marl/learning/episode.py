@@ -37,6 +37,7 @@ import math
 
 import numba
 
+from ose_marl.learning.kernel_cache import cached_with_fingerprint
 from ose_marl.learning.rules.dead_end import (
     BY_OSE,
     NOT_ELIMINATED,
@@ -56,7 +57,7 @@ from ose_marl.learning.rules.path_bound import (
     closes_a_move,
     record_success,
 )
-from ose_marl.learning.td import clear_traces, select_action, td_step, td_update
+from ose_marl.learning.td import clear_traces, select_action, td_update
 
 #: Positions in a robot's tally. STEPS..REACHED count the current episode (reset at its start);
 #: ELIMINATED is the size of the eliminated set and INSIGNIFICANT the number of states with a
@@ -66,8 +67,15 @@ TALLY_SIZE = 6
 #: What :func:`transition` returns when the robot's episode is over.
 DONE = -1
 
+# The three are compiled on their own (``forceinline``: LLVM inlines them where compiled code
+# calls them), not inlined into the engine's loop by numba (``inline="always"``): the engine and
+# the Learner pass the same argument types, so both use one compilation of each, which numba's
+# cache keeps under a key that follows every file they inline
+# (docs/performance.md#compiling-the-kernels).
 
-@numba.njit(cache=True, inline="always")
+
+@cached_with_fingerprint
+@numba.njit(forceinline=True)
 def begin_episode(
     q, trace_len, allowed, protected, started, last_visit, tally, cell, episode, epsilon, rng,
     walks, rules,
@@ -92,7 +100,8 @@ def begin_episode(
     return select_action(q[cell], allowed[cell], epsilon, rng)
 
 
-@numba.njit(cache=True, inline="always")
+@cached_with_fingerprint
+@numba.njit(forceinline=True)
 def transition(
     q, e, trace, trace_len, allowed, protected, last_visit, tally, cell, action,
     reward, next_cell, bumped, terminated, truncated, episode, epsilon, rng, td,
@@ -157,17 +166,23 @@ def transition(
             bound[CUT] = 1
     if td.exploration_bonus > 0.0:
         reward = reward + td.exploration_bonus / math.sqrt(counts[cell, action])
+    # td_step's choice and update, written out so that the update is compiled once: a' is
+    # chosen unless the step terminated (no draw then), and the update does not bootstrap then.
+    next_action = 0
+    if not terminated:
+        next_action = select_action(q[next_cell], allowed[next_cell], epsilon, rng, td.masked)
+    td_update(
+        q, e, trace, trace_len, cell, action, reward, next_cell, next_action, terminated,
+        allowed, td,
+    )  # fmt: skip
     if terminated:
-        td_update(q, e, trace, trace_len, cell, action, reward, next_cell, 0, True, allowed, td)
         tally[REACHED] = 1.0
         return DONE
-    next_action = td_step(
-        q, e, trace, trace_len, cell, action, reward, next_cell, allowed, epsilon, rng, td
-    )
     return DONE if truncated else next_action
 
 
-@numba.njit(cache=True, inline="always")
+@cached_with_fingerprint
+@numba.njit(forceinline=True)
 def end_episode(
     q, insignificance, eliminated, protected, allowed, last_visit, neighbours, action_targets,
     episode, active, threshold, rules, tally, counts, left, started, eliminated_by, walks,

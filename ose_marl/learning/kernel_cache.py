@@ -1,43 +1,68 @@
-"""The key that makes numba's on-disk cache of the engine's kernel follow every file it inlines.
+"""The key that makes numba's on-disk cache of the compiled kernels follow every file they inline.
 
-numba tracks only the file that defines a cached function (:mod:`ose_marl.learning.kernel`);
-the kernel inlines compiled functions of the modules below, so their sources' hash is part of
-the kernel's cache key and an edit in any of them recompiles it instead of reusing stale code.
+numba tracks only the file that defines a cached function; the engine's kernel
+(:mod:`ose_marl.learning.kernel`) and the episode protocol (:mod:`ose_marl.learning.episode`)
+inline compiled functions of the modules below, so their sources' hash is part of those
+functions' cache keys, and an edit in any of them recompiles instead of reusing stale code.
+
+The modules are read as files, not imported, so that the protocol's module can use this one.
 The elimination rules' modules come from their registry (:mod:`ose_marl.elimination_rules`), so
 a rule added there is hashed here too.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
-import importlib
 from pathlib import Path
 
-import ose_marl.envs.core
-import ose_marl.learning.episode
-import ose_marl.learning.intrinsics
-import ose_marl.learning.rng
-import ose_marl.learning.rules
-import ose_marl.learning.td
+from numba.core.caching import FunctionCache
+
 from ose_marl.elimination_rules import RULES
 
-#: The modules whose compiled functions the engine's loop inlines: the world's rule, the
-#: generators, the TD kernels, every elimination rule's module (in the registry's order) and
-#: their common parameters, the episode protocol, the intrinsics.
-INLINED_MODULES = (
-    ose_marl.envs.core,
-    ose_marl.learning.rng,
-    ose_marl.learning.td,
-    *(importlib.import_module(rule.module) for rule in RULES),
-    ose_marl.learning.rules,
-    ose_marl.learning.episode,
-    ose_marl.learning.intrinsics,
+_LEARNING = Path(__file__).resolve().parent
+_PACKAGE = _LEARNING.parent
+
+
+
+def _source(module: str) -> Path:
+    """The source file of ``module``, a module of this package, found without importing it."""
+    return _PACKAGE.parent.joinpath(*module.split(".")).with_suffix(".py")
+
+
+#: The source files whose compiled functions the engine's loop and the protocol inline: the
+#: world's rule, the generators, the TD kernels, every elimination rule's module (in the
+#: registry's order) and their common parameters, the episode protocol, the intrinsics.
+INLINED_FILES = (
+    _PACKAGE / "envs" / "core.py",
+    _LEARNING / "rng.py",
+    _LEARNING / "td.py",
+    *(_source(rule.module) for rule in RULES),
+    _LEARNING / "rules" / "__init__.py",
+    _LEARNING / "episode.py",
+    _LEARNING / "intrinsics.py",
 )
 
 
+@functools.cache
 def kernel_fingerprint() -> str:
     """A hash of the source files whose compiled functions the engine's loop inlines."""
     digest = hashlib.sha256()
-    for module in INLINED_MODULES:
-        digest.update(Path(module.__file__).read_bytes())
+    for path in INLINED_FILES:
+        digest.update(path.read_bytes())
     return digest.hexdigest()
+
+
+class FingerprintedCache(FunctionCache):
+    """numba's on-disk cache of one function, its key extended by :func:`kernel_fingerprint`."""
+
+    def _index_key(self, sig, codegen):
+        key = super()._index_key(sig, codegen)
+        return (*key[:-1], (*key[-1], kernel_fingerprint()))
+
+
+def cached_with_fingerprint(dispatcher):
+    """``dispatcher`` (``numba.njit`` without ``cache``), cached on disk under a key that
+    changes with any of :data:`INLINED_FILES`; returns it."""
+    dispatcher._cache = FingerprintedCache(dispatcher.py_func)
+    return dispatcher

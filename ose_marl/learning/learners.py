@@ -112,6 +112,10 @@ class Learner:
         capacity = 1024 if max_cycles is None else int(max_cycles) + 1
         self.walks: Walks = walk_arrays(n_states, capacity, self._rules.shared.tracks_walk)
         self._start = -1
+        # The sweep's working arrays, kept as the engine keeps them: the same argument types,
+        # so that both call the one compiled end_episode.
+        self._sweep_values = np.zeros(n_states)
+        self._sweep_newly = np.zeros(n_states, dtype=np.int64)
         self._cell = -1
         self._action = -1
 
@@ -221,7 +225,7 @@ class Learner:
                 self._last_visit, self.neighbours, self.action_targets, k,
                 self.elimination.active(k), self.elimination.threshold(k), self._rules,
                 self._tally, self.counts, self.left, self.started, self.eliminated_by,
-                self.walks,
+                self.walks, (self._sweep_values, self._sweep_newly),
             )
         )  # fmt: skip
 

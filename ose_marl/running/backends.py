@@ -20,6 +20,7 @@ import importlib.util
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -113,6 +114,15 @@ class LocalBackend:
             # load the kernel once, where each worker process would pay for both again.
             tasks = [replace(task, threads=self.workers) for task in tasks]
             in_process = True
+        on_result, compiling = _compiling_first(tasks, on_result, on_status)
+        if compiling and not in_process:
+            # The first task here, compiling once into numba's cache: the workers then load
+            # the kernels from it, where each would compile them at the same time.
+            with DeferredInterrupt() as interrupt:
+                on_result(run_task(tasks[0]))
+                interrupt.check()
+            tasks = tasks[1:]
+            in_process = len(tasks) <= 1
         if in_process:
             with DeferredInterrupt() as interrupt:
                 for task in tasks:
@@ -140,6 +150,36 @@ class LocalBackend:
             raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _compiling_first(
+    tasks: Sequence[Task],
+    on_result: Callable[[TaskResult], None],
+    on_status: Callable[[str], None],
+) -> tuple[Callable[[TaskResult], None], bool]:
+    """When the kernels that ``tasks`` run are not compiled yet (a cold numba cache), say so in
+    one line on stderr, and ``compiling`` to ``on_status`` (the progress bar's description)
+    until the first result is in: returns ``on_result`` wrapped to say ``runs`` then, and
+    whether anything compiles."""
+    from tqdm import tqdm
+
+    from ose_marl.learning.compiling import announce_compiling, kernel_sets_of
+
+    sets = kernel_sets_of(task.engine for task in tasks)
+    # tqdm.write: the line above a progress bar, not through it.
+    if not tasks or not announce_compiling(sets, write=lambda line: tqdm.write(line, sys.stderr)):
+        return on_result, False
+    on_status("compiling")
+    waiting = True
+
+    def first_result_ends_compiling(result: TaskResult) -> None:
+        nonlocal waiting
+        if waiting:
+            waiting = False
+            on_status("runs")
+        on_result(result)
+
+    return first_result_ends_compiling, True
 
 
 def hold(
