@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 
 import numba
+import numpy as np
 
 from ose_marl.learning.kernel_cache import cached_with_fingerprint
 from ose_marl.learning.rules.dead_end import (
@@ -223,12 +224,13 @@ def end_episode(
         # The cells visited in this episode, or every visited cell after OSE (or the path bound,
         # after a step) eliminated some, or the best walk's old cells lost their protection
         # (fill_dead_ends: the same fixpoint, examined where something changed).
+        # (int64, not literals: the signature of the call after a step, one compilation.)
         since = episode
         if newly > 0 or unshielded or (rules.path_bound.on and bound[CUT] != 0):
             since = 1
         newly += fill_dead_ends(
             eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
-            action_targets, neighbours, OFF_GRID, -1, since, rules.dead_end,
+            action_targets, neighbours, np.int64(OFF_GRID), np.int64(-1), since, rules.dead_end,
         )  # fmt: skip
     if rules.path_bound.on:
         if newly > 0:
@@ -271,7 +273,8 @@ def bound_and_fill(
             return newly
         filled = fill_dead_ends(
             eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
-            action_targets, neighbours, OFF_GRID, -1, 1, rules.dead_end,
+            action_targets, neighbours, np.int64(OFF_GRID), np.int64(-1), np.int64(1),
+            rules.dead_end,
         )  # fmt: skip
         newly += filled
         if filled == 0:

@@ -27,6 +27,7 @@ from ose_marl.elimination_rules import BY_NAME
 from ose_marl.elimination_rules import NOT_ELIMINATED as NOT_ELIMINATED
 from ose_marl.envs.core import STAY
 from ose_marl.learning.intrinsics import keep_alive, unowned
+from ose_marl.learning.kernel_cache import cached_with_fingerprint
 from ose_marl.learning.rules.ose import forbid_entering
 
 #: ``eliminated_by`` codes: why a state is in E (docs/semantics.md#elimination-rules: the recording
@@ -117,7 +118,11 @@ def fillable(cell, current, eliminated, protected, started, last_visit):
     )
 
 
-@numba.njit(cache=True, inline="always")
+# Compiled on its own and inlined by LLVM (forceinline), not by numba: the protocol calls it
+# after a step and after an episode, and numba's inlining would compile it twice. Its cache key
+# follows the files it inlines (ose_marl.learning.kernel_cache).
+@cached_with_fingerprint
+@numba.njit(forceinline=True)
 def fill_dead_ends(
     eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
     action_targets, neighbours, current, first_seed, second_seed, params,
