@@ -8,9 +8,9 @@ with a cold and a warm numba cache.
     (warm: the kernels load from it; the better of the two). The ratio cold / warm is printed
     beside its target, 4x.
 
-Every command runs in its own process, as a user would run it (``python -m ose_marl``), with
-``NUMBA_CACHE_DIR`` pointing at a temporary folder: the user's own cache is neither read nor
-written.
+Every command runs in its own process, as a user would run it (``python -m ose_marl``, this
+checkout's), with ``NUMBA_CACHE_DIR`` pointing at a temporary folder: the user's own cache is
+neither read nor written.
 
     python benchmarks/bench_startup.py            # the full measurement
     python benchmarks/bench_startup.py --smoke    # table1 --runs 2 --episodes 5, one of each
@@ -29,6 +29,7 @@ from pathlib import Path
 
 from machine import describe_machine
 
+ROOT = Path(__file__).resolve().parent.parent
 #: The cold start's target, as a multiple of the warm one.
 TARGET_RATIO = 4.0
 #: The line a cold cache prints on stderr (ose_marl.learning.compiling).
@@ -66,7 +67,9 @@ def main() -> None:
     cli = [sys.executable, "-m", "ose_marl"]
     with tempfile.TemporaryDirectory(prefix="bench-startup-") as folder:
         work = Path(folder)
-        env = {**os.environ, "NUMBA_CACHE_DIR": str(work / "numba-cache")}
+        # This checkout's ose_marl first, whatever else is installed.
+        path = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
+        env = {**os.environ, "NUMBA_CACHE_DIR": str(work / "numba-cache"), "PYTHONPATH": path}
         bare, _ = best(repeats, [sys.executable, "-c", "pass"], env, work)
         help_wall, help_memory = best(repeats, [*cli, "--help"], env, work)
 

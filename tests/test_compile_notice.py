@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import numba
@@ -17,8 +18,13 @@ from ose_marl.running import backends
 NOTICE = "ose-marl: compiling"
 
 
+ROOT = Path(__file__).resolve().parent.parent
+
+
 def _train(tmp_path, cache):
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    # This checkout's ose_marl, whatever else is installed.
+    path = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": path}
     command = [sys.executable, "-m", "ose_marl", "train", "--episodes", "1", "--no-record"]
     return subprocess.run(
         [*command, "--out", str(tmp_path / "out"), "--force"],
