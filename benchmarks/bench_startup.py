@@ -1,12 +1,9 @@
-"""How long the CLI takes to start: a bare interpreter, ``ose-marl --help``, and ``ose-marl table1``
-with a cold and a warm numba cache.
+"""How long the CLI takes to start: ``ose-marl table1`` with a cold and a warm numba cache.
 
-(a) ``python -c pass``: the interpreter alone (best of 5);
-(b) ``ose-marl --help``: wall time and peak resident memory (best of 5);
-(c) ``ose-marl table1 --runs 10`` into a fresh folder, first with a fresh numba cache (cold:
-    every kernel compiles, the notice on stderr says so) and then twice with the same cache
-    (warm: the kernels load from it; the better of the two). The ratio cold / warm is printed
-    beside its target, 4x.
+``ose-marl table1 --runs 10`` runs into a fresh folder, first with a fresh numba cache (cold:
+every kernel compiles, the notice on stderr says so) and then twice with the same cache (warm:
+the kernels load from it; the better of the two). The ratio cold / warm is printed beside its
+target, 4x, with the notice the cold run printed and the number the warm runs printed (none).
 
 Every command runs in its own process, as a user would run it (``python -m ose_marl``, this
 checkout's), with ``NUMBA_CACHE_DIR`` pointing at a temporary folder: the user's own cache is
@@ -31,9 +28,16 @@ from machine import describe_machine
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The cold start's target, as a multiple of the warm one.
-TARGET_RATIO = 4.0
+COMPILE_TARGET_RATIO = 4.0
 #: The line a cold cache prints on stderr (ose_marl.learning.compiling).
 NOTICE = "ose-marl: compiling"
+
+
+def checkout_env(cache: Path) -> dict[str, str]:
+    """The environment of a command of this checkout's ose_marl (its root first on PYTHONPATH,
+    whatever else is installed), its numba cache in ``cache``."""
+    path = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
+    return {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": path}
 
 
 def timed(command: list[str], env: dict[str, str], cwd: Path) -> tuple[float, float, str]:
@@ -52,50 +56,51 @@ def timed(command: list[str], env: dict[str, str], cwd: Path) -> tuple[float, fl
     return wall, usage.ru_maxrss / 1024, stderr
 
 
-def best(repeats: int, command: list[str], env: dict[str, str], cwd: Path) -> tuple[float, float]:
-    """The shortest wall time of ``repeats`` runs of ``command`` and the peak memory of that run."""
-    runs = [timed(command, env, cwd)[:2] for _ in range(repeats)]
-    return min(runs)
+def measure_compile(table1_flags: list[str], warm_repeats: int) -> dict[str, object]:
+    """``ose-marl table1 *table1_flags`` with a fresh numba cache (cold), then ``warm_repeats``
+    times with the cache it filled (warm, the best kept): wall seconds, peak MB and stderr of
+    each."""
+    cli = [sys.executable, "-m", "ose_marl"]
+    with tempfile.TemporaryDirectory(prefix="bench-startup-") as folder:
+        work = Path(folder)
+        env = checkout_env(work / "numba-cache")
+
+        def table1(name: str) -> tuple[float, float, str]:
+            return timed([*cli, "table1", *table1_flags, "--out", str(work / name)], env, work)
+
+        cold = table1("cold")
+        warm = min(table1(f"warm-{k}") for k in range(warm_repeats))
+    return {"command": "ose-marl table1 " + " ".join(table1_flags), "cold": cold, "warm": warm}
+
+
+def measure_compile_report(result: dict[str, object]) -> list[str]:
+    """The lines that report :func:`measure_compile`'s ``result``."""
+    command = result["command"]
+    cold, cold_memory, cold_stderr = result["cold"]
+    warm, warm_memory, warm_stderr = result["warm"]
+    ratio = cold / warm
+    verdict = "met" if ratio <= COMPILE_TARGET_RATIO else "not met"
+    notices = [line for line in cold_stderr.splitlines() if line.startswith(NOTICE)]
+    warm_notices = [line for line in warm_stderr.splitlines() if line.startswith(NOTICE)]
+    return [
+        f"{command}, cold cache: {cold:6.2f} s, peak memory {cold_memory:.0f} MB",
+        f"{command}, warm cache: {warm:6.2f} s, peak memory {warm_memory:.0f} MB",
+        f"cold / warm: {ratio:.1f}x (target <= {COMPILE_TARGET_RATIO:.0f}x: {verdict})",
+        f"cold stderr: {notices[0] if notices else '(no notice)'}",
+        f"warm stderr: {len(warm_notices)} notice(s)",
+    ]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--smoke", action="store_true", help="a tiny table1, one of each (CI)")
     args = parser.parse_args()
-    repeats = 1 if args.smoke else 5
     table1_flags = ["--runs", "2", "--episodes", "5"] if args.smoke else ["--runs", "10"]
-    cli = [sys.executable, "-m", "ose_marl"]
-    with tempfile.TemporaryDirectory(prefix="bench-startup-") as folder:
-        work = Path(folder)
-        # This checkout's ose_marl first, whatever else is installed.
-        path = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
-        env = {**os.environ, "NUMBA_CACHE_DIR": str(work / "numba-cache"), "PYTHONPATH": path}
-        bare, _ = best(repeats, [sys.executable, "-c", "pass"], env, work)
-        help_wall, help_memory = best(repeats, [*cli, "--help"], env, work)
-
-        def table1(name: str) -> tuple[float, float, str]:
-            return timed([*cli, "table1", *table1_flags, "--out", str(work / name)], env, work)
-
-        cold, cold_memory, cold_stderr = table1("cold")
-        warm_runs = [table1(f"warm-{k}") for k in range(1 if args.smoke else 2)]
-        warm, warm_memory, warm_stderr = min(warm_runs)
-    ratio = cold / warm
+    result = measure_compile(table1_flags, warm_repeats=1 if args.smoke else 2)
     print(f"machine: {describe_machine()}")
     print(f"ose-marl {version('ose-marl')}, numba {version('numba')}")
-    print(f"(a) python -c pass:         {bare:6.2f} s")
-    print(f"(b) ose-marl --help:        {help_wall:6.2f} s, peak memory {help_memory:.0f} MB")
-    command = "ose-marl table1 " + " ".join(table1_flags)
-    print(f"(c) {command}, cold cache: {cold:6.2f} s, peak memory {cold_memory:.0f} MB")
-    print(f"    {command}, warm cache: {warm:6.2f} s, peak memory {warm_memory:.0f} MB")
-    verdict = "met" if ratio <= TARGET_RATIO else "not met"
-    print(
-        f"    cold / warm: {ratio:.1f}x (target <= {TARGET_RATIO:.0f}x: {verdict}); "
-        f"the bare interpreter: {bare:.2f} s"
-    )
-    notices = [line for line in cold_stderr.splitlines() if line.startswith(NOTICE)]
-    warm_notices = [line for line in warm_stderr.splitlines() if line.startswith(NOTICE)]
-    print(f"    cold stderr: {notices[0] if notices else '(no notice)'}")
-    print(f"    warm stderr: {len(warm_notices)} notice(s)")
+    for line in measure_compile_report(result):
+        print(line)
 
 
 if __name__ == "__main__":

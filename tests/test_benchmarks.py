@@ -116,7 +116,6 @@ def test_experiment_recording_benchmark_smoke(tmp_path):
 def test_startup_benchmark_smoke(tmp_path):
     out = run_script("bench_startup.py", "--smoke", tmp_path=tmp_path)
     assert "machine:" in out and "ose-marl 0.1.0" in out
-    assert "(a) python -c pass:" in out and "(b) ose-marl --help:" in out
     assert "cold cache:" in out and "warm cache:" in out and "peak memory" in out
     assert "cold / warm: " in out and "(target <= 4x: " in out
     assert "cold stderr: ose-marl: compiling the engine's kernels (first run only" in out
