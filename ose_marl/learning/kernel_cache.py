@@ -24,7 +24,6 @@ _LEARNING = Path(__file__).resolve().parent
 _PACKAGE = _LEARNING.parent
 
 
-
 def _source(module: str) -> Path:
     """The source file of ``module``, a module of this package, found without importing it."""
     return _PACKAGE.parent.joinpath(*module.split(".")).with_suffix(".py")
