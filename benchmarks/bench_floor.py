@@ -21,6 +21,10 @@ constant, so a part switched off leaves no code behind):
   move records, and the end-of-episode sweep (:func:`ose_marl.learning.rules.ose.eliminate_step`)
   from episode 5.
 
+The engine's rows follow: each algorithm, OSE, dead-end filling and path-bound elimination
+(docs/semantics.md#path-bound) on the paper map, and both algorithms and path-bound elimination
+on the large world, with the rate of path-bound elimination's Q(lambda) over Q(lambda)'s.
+
 Rates are robot-steps per CPU second of this process (``time.process_time``), one thread, best
 of ``--repeats``; every row of one run is measured alternately in the same process, so the rows
 compare with each other even on a busy machine, and the ratio to the floor is the figure to quote.
@@ -315,6 +319,8 @@ def rate(job, repeats: int) -> float:
 
 #: The large world of the scaling target (at least 0.8x the paper map's rate).
 LARGE = "random-100x100-r32-s1"
+#: Path-bound elimination's Q(lambda) against Q(lambda)'s rate: on the paper map, on LARGE.
+PATH_BOUND_TARGETS = (0.85, 0.7)
 
 
 def rows(runs: int, episodes: int, large: str) -> list[tuple[str, object]]:
@@ -329,6 +335,7 @@ def rows(runs: int, episodes: int, large: str) -> list[tuple[str, object]]:
     sarsa = base.override({"learner.algorithm": "sarsa_lambda"})
     sarsa_ose = ose.override({"learner.algorithm": "sarsa_lambda"})
     dead_end = base.override({"elimination.enabled": True, "elimination.rule": "dead_end"})
+    path_bound = {"elimination.enabled": True, "elimination.rule": "path_bound"}
 
     def floor_job(config, **parts):
         kernel = make_floor(**parts)
@@ -355,11 +362,13 @@ def rows(runs: int, episodes: int, large: str) -> list[tuple[str, object]]:
         ("engine OSE-Q(lambda) p=5", engine_job(ose)),
         ("engine OSE-SARSA(lambda) p=5", engine_job(sarsa_ose)),
         ("engine DeadEnd-Q(lambda)", engine_job(dead_end)),
+        ("engine PathBound-Q(lambda)", engine_job(base.override(path_bound))),
         ("engine Q(lambda), large world", engine_job(world, [0])),
         (
             "engine SARSA(lambda), large world",
             engine_job(world.override({"learner.algorithm": "sarsa_lambda"}), [0]),
         ),
+        ("engine PathBound-Q, large world", engine_job(world.override(path_bound), [0])),
     ]
     return table
 
@@ -394,6 +403,13 @@ def main() -> None:
     for algorithm in ("Q(lambda)", "SARSA(lambda)"):
         ratio = rates[f"engine {algorithm}, large world"] / rates[f"engine {algorithm}"]
         print(f"{algorithm}: large world / paper map = {ratio:.2f} (target >= 0.8)")
+    for world, q_row, target in (
+        ("paper map", "engine Q(lambda)", PATH_BOUND_TARGETS[0]),
+        ("large world", "engine Q(lambda), large world", PATH_BOUND_TARGETS[1]),
+    ):
+        suffix = "(lambda)" if world == "paper map" else ", large world"
+        ratio = rates[f"engine PathBound-Q{suffix}"] / rates[q_row]
+        print(f"PathBound-Q / Q(lambda), {world} = {ratio:.2f} (target >= {target})")
 
 
 if __name__ == "__main__":

@@ -16,8 +16,9 @@ configurations, built by each version's own config code.
     python benchmarks/bench_kernel_ab.py --smoke            # HEAD, 2 runs x 5 episodes (CI)
 
 Rows: the paper map, 100 runs x 100 episodes, one thread (Q, SARSA, OSE-Q, OSE-SARSA, DeadEnd-Q,
-DeadEnd-SARSA), and one run of the 100 x 100 world with 32 robots (Q large, SARSA large), as in
-``bench_floor.py``. Rates are robot-steps per CPU second of this process.
+DeadEnd-SARSA, PathBound-Q, PathBound-SARSA), and one run of the 100 x 100 world with 32 robots
+(Q large, SARSA large, PathBound-Q large), as in ``bench_floor.py``; the path-bound rows only
+where both versions have the rule. Rates are robot-steps per CPU second of this process.
 """
 
 from __future__ import annotations
@@ -87,7 +88,7 @@ def rows(package: str, runs: int, episodes: int) -> dict[str, tuple[object, int]
     ose = base.override({"elimination.enabled": True, "elimination.start": 5})
     dead_end = base.override({"elimination.enabled": True, "elimination.rule": "dead_end"})
     large = scaling.rung_config(maps.load_map(LARGE), base).override({"episodes": episodes})
-    return {
+    table = {
         "Q": (base, runs),
         "SARSA": (base.override(sarsa), runs),
         "OSE-Q": (ose, runs),
@@ -97,6 +98,14 @@ def rows(package: str, runs: int, episodes: int) -> dict[str, tuple[object, int]
         "Q large": (large, 1),
         "SARSA large": (large.override(sarsa), 1),
     }
+    path_bound = {"elimination.enabled": True, "elimination.rule": "path_bound"}
+    try:
+        table["PathBound-Q"] = (base.override(path_bound), runs)
+    except ValueError:  # a revision without path-bound elimination: its rows are left out
+        return table
+    table["PathBound-SARSA"] = (base.override({**path_bound, **sarsa}), runs)
+    table["PathBound-Q large"] = (large.override(path_bound), 1)
+    return table
 
 
 def rate(engine, config, runs: int) -> float:
@@ -128,7 +137,7 @@ def main() -> None:
         if unknown:
             parser.error(f"unknown row(s) {unknown}: choose from {sorted(new_rows)}")
         if args.smoke:  # one world of each kind is enough to keep the script working
-            base_rows = {name: base_rows[name] for name in ("Q", "OSE-SARSA")}
+            base_rows = {name: base_rows[name] for name in ("Q", "OSE-SARSA", "PathBound-Q")}
         print(f"machine: {describe_machine()}")
         print(
             f"{base_revision} (base) against the working tree (new), paper map {runs} runs x "
@@ -136,7 +145,7 @@ def main() -> None:
         )
         print(f"{'row':15s} {'base':>7s} {'new':>7s}  new/base, median of pairs [range]")
         for name, (base_config, base_runs) in base_rows.items():
-            if args.rows and name not in args.rows:
+            if (args.rows and name not in args.rows) or name not in new_rows:
                 continue
             new_config, new_runs = new_rows[name]
             rate(base_engine, base_config, base_runs)  # compile or load both first

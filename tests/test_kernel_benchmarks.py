@@ -166,11 +166,26 @@ def test_floor_benchmark_smoke_prints_every_row(tmp_path):
         "engine DeadEnd-Q(lambda)",
         "engine Q(lambda), large world",
         "engine SARSA(lambda), large world",
+        "engine PathBound-Q(lambda)",
+        "engine PathBound-Q, large world",
     }
     assert expected <= set(rows), out
     assert rows["floor, lambda = 0.5"][1] == 1.0  # the reference row of the ratios
     assert all(rate > 0 for rate, _ in rows.values())
     assert "Q(lambda): large world / paper map = " in out
+    # Path-bound elimination's rate over Q(lambda)'s, the quotient of the two rows' rates.
+    for world, row, q_row in (
+        ("paper map", "engine PathBound-Q(lambda)", "engine Q(lambda)"),
+        ("large world", "engine PathBound-Q, large world", "engine Q(lambda), large world"),
+    ):
+        line = next(
+            x for x in out.splitlines() if x.startswith(f"PathBound-Q / Q(lambda), {world}")
+        )
+        ratio = float(line.split("= ")[1].split()[0])
+        # Within the rounding of the printed rates (2 decimals) and of the ratio itself.
+        rate, q_rate = rows[row][0], rows[q_row][0]
+        low, high = (rate - 0.005) / (q_rate + 0.005), (rate + 0.005) / max(q_rate - 0.005, 1e-9)
+        assert low - 0.005 <= ratio <= high + 0.005, line
 
 
 @pytest.mark.slow
@@ -185,7 +200,7 @@ def test_kernel_ab_benchmark_smoke_times_both_versions_in_one_process(tmp_path):
         parts = figures.split()
         if len(parts) >= 3 and parts[0].replace(".", "", 1).isdigit():
             rows[name.strip()] = [float(p.strip("[],")) for p in parts]
-    assert set(rows) == {"Q", "OSE-SARSA"}, out
+    assert set(rows) == {"Q", "OSE-SARSA", "PathBound-Q"}, out
     for base, new, ratio, low, high in rows.values():
         assert base > 0 and new > 0
         # One pair: the median, the low and the high are the one ratio, new / base (rounded).

@@ -29,6 +29,7 @@ KERNEL_SETS = {
             "ose_marl.learning.episode:transition",
             "ose_marl.learning.episode:end_episode",
             "ose_marl.learning.rules.dead_end:fill_dead_ends",
+            "ose_marl.learning.rules.path_bound:bound_states",
         ),
     ),
     "protocol": (
@@ -38,6 +39,7 @@ KERNEL_SETS = {
             "ose_marl.learning.episode:transition",
             "ose_marl.learning.episode:end_episode",
             "ose_marl.learning.rules.dead_end:fill_dead_ends",
+            "ose_marl.learning.rules.path_bound:bound_states",
             "ose_marl.envs.core:resolve_moves",
             "ose_marl.envs.core:step_rewards",
         ),

@@ -264,8 +264,8 @@ def bound_and_fill(
     while True:
         cut = bound_states(
             eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
-            walks.goals, walks.bound, action_targets, neighbours, walks.walk[0], NO_SHIELD,
-            rules.path_bound,
+            walks.goals, walks.bound, action_targets, neighbours, walks.walk[0],
+            np.int64(NO_SHIELD), rules.path_bound,
         )  # fmt: skip
         walks.bound[DIRTY] = 0
         newly += cut

@@ -27,6 +27,7 @@ import numpy as np
 from ose_marl.elimination_rules import BY_NAME
 from ose_marl.envs.core import ACTION_DELTAS, STAY
 from ose_marl.learning.intrinsics import keep_alive, unowned
+from ose_marl.learning.kernel_cache import cached_with_fingerprint
 from ose_marl.learning.rules.dead_end import MOVES, known_closed
 from ose_marl.learning.rules.ose import forbid_entering
 
@@ -213,7 +214,11 @@ def distances_to_goals(distance, queue, goals, eliminated, counts, left, last_vi
             tail += 1
 
 
-@numba.njit(cache=True, inline="always")
+# Compiled on its own and inlined by LLVM (forceinline), not by numba: the protocol calls it
+# after a step and after an episode, and numba's inlining would compile it twice. Its cache key
+# follows the files it inlines (ose_marl.learning.kernel_cache).
+@cached_with_fingerprint
+@numba.njit(forceinline=True)
 def bound_states(
     eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit, goals,
     bound, action_targets, neighbours, start, shielded_episode, params,
