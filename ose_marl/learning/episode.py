@@ -68,15 +68,17 @@ TALLY_SIZE = 6
 #: What :func:`transition` returns when the robot's episode is over.
 DONE = -1
 
-# The three are compiled on their own (``forceinline``: LLVM inlines them where compiled code
-# calls them), not inlined into the engine's loop by numba (``inline="always"``): the engine and
-# the Learner pass the same argument types, so both use one compilation of each, which numba's
-# cache keeps under a key that follows every file they inline
-# (docs/performance.md#compiling-the-kernels).
+# The three are compiled on their own, not inlined into the engine's loop by numba
+# (``inline="always"``, which would compile a copy into each caller): the engine and the Learner
+# pass the same argument types, so both use one compilation of each, which numba's cache keeps
+# under a key that follows every file they inline (docs/performance.md#compiling-the-kernels).
+# The step's is inlined by LLVM where it is called (``forceinline``: it runs at every step); the
+# episode's two are called, once per robot and episode, where inlining them cost about 3 s of
+# CPU more in a cold start (docs/performance.md#compiling-the-kernels).
 
 
 @cached_with_fingerprint
-@numba.njit(forceinline=True)
+@numba.njit
 def begin_episode(
     q, trace_len, allowed, protected, started, last_visit, tally, cell, episode, epsilon, rng,
     walks, rules,
@@ -183,7 +185,7 @@ def transition(
 
 
 @cached_with_fingerprint
-@numba.njit(forceinline=True)
+@numba.njit
 def end_episode(
     q, insignificance, eliminated, protected, allowed, last_visit, neighbours, action_targets,
     episode, active, threshold, rules, tally, counts, left, started, eliminated_by, walks,

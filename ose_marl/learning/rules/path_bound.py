@@ -214,11 +214,12 @@ def distances_to_goals(distance, queue, goals, eliminated, counts, left, last_vi
             tail += 1
 
 
-# Compiled on its own and inlined by LLVM (forceinline), not by numba: the protocol calls it
-# after a step and after an episode, and numba's inlining would compile it twice. Its cache key
-# follows the files it inlines (ose_marl.learning.kernel_cache).
+# Compiled on its own and called, not inlined by numba: the protocol calls it after a step and
+# after an episode, and numba's inlining would compile it twice (LLVM's inlining cost compile
+# time too, for a function that runs rarely and long). Its cache key follows the files it inlines
+# (ose_marl.learning.kernel_cache).
 @cached_with_fingerprint
-@numba.njit(forceinline=True)
+@numba.njit
 def bound_states(
     eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit, goals,
     bound, action_targets, neighbours, start, shielded_episode, params,
