@@ -72,13 +72,12 @@ DONE = -1
 # (``inline="always"``, which would compile a copy into each caller): the engine and the Learner
 # pass the same argument types, so both use one compilation of each, which numba's cache keeps
 # under a key that follows every file they inline (docs/performance.md#compiling-the-kernels).
-# The step's is inlined by LLVM where it is called (``forceinline``: it runs at every step); the
-# episode's two are called, once per robot and episode, where inlining them cost about 3 s of
-# CPU more in a cold start (docs/performance.md#compiling-the-kernels).
+# LLVM inlines them where compiled code calls them (``forceinline``): the episode's two as well
+# as the step's, for an end_episode called would make the sweeps 15-20% slower.
 
 
 @cached_with_fingerprint
-@numba.njit
+@numba.njit(forceinline=True)
 def begin_episode(
     q, trace_len, allowed, protected, started, last_visit, tally, cell, episode, epsilon, rng,
     walks, rules,
@@ -185,7 +184,7 @@ def transition(
 
 
 @cached_with_fingerprint
-@numba.njit
+@numba.njit(forceinline=True)
 def end_episode(
     q, insignificance, eliminated, protected, allowed, last_visit, neighbours, action_targets,
     episode, active, threshold, rules, tally, counts, left, started, eliminated_by, walks,
