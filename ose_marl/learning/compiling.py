@@ -48,14 +48,16 @@ KERNEL_SETS = {
 
 #: Seconds each kernel takes to compile on its own (one core of a 2-core AMD EPYC server under
 #: load, numba 0.68; ``benchmarks/bench_startup.py`` measures a whole cold start): the engine's
-#: kernel without the protocol's functions, which it compiles only when they are not cached,
-#: and transition without fill_dead_ends.
+#: kernel without the protocol's functions, which it compiles only when they are not cached
+#: (8.1 CPU s after ``train`` had compiled them), and transition without fill_dead_ends and
+#: bound_states.
 COMPILE_SECONDS = {
-    "ose_marl.learning.engine:_run_range": 7.0,
+    "ose_marl.learning.engine:_run_range": 8.0,
     "ose_marl.learning.episode:begin_episode": 0.7,
     "ose_marl.learning.episode:transition": 1.9,
     "ose_marl.learning.episode:end_episode": 1.8,
     "ose_marl.learning.rules.dead_end:fill_dead_ends": 1.7,
+    "ose_marl.learning.rules.path_bound:bound_states": 1.0,
     "ose_marl.envs.core:resolve_moves": 1.3,
     "ose_marl.envs.core:step_rewards": 0.3,
 }
