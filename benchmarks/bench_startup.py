@@ -33,14 +33,16 @@ COMPILE_TARGET_RATIO = 4.0
 NOTICE = "ose-marl: compiling"
 
 
-def checkout_env(cache: Path) -> dict[str, str]:
+def measure_compile_env(cache: Path) -> dict[str, str]:
     """The environment of a command of this checkout's ose_marl (its root first on PYTHONPATH,
     whatever else is installed), its numba cache in ``cache``."""
     path = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
     return {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": path}
 
 
-def timed(command: list[str], env: dict[str, str], cwd: Path) -> tuple[float, float, str]:
+def measure_compile_timed(
+    command: list[str], env: dict[str, str], cwd: Path
+) -> tuple[float, float, str]:
     """Wall seconds and peak resident MB of ``command`` (its process alone), and its stderr."""
     started = time.perf_counter()
     process = subprocess.Popen(
@@ -63,10 +65,12 @@ def measure_compile(table1_flags: list[str], warm_repeats: int) -> dict[str, obj
     cli = [sys.executable, "-m", "ose_marl"]
     with tempfile.TemporaryDirectory(prefix="bench-startup-") as folder:
         work = Path(folder)
-        env = checkout_env(work / "numba-cache")
+        env = measure_compile_env(work / "numba-cache")
 
         def table1(name: str) -> tuple[float, float, str]:
-            return timed([*cli, "table1", *table1_flags, "--out", str(work / name)], env, work)
+            return measure_compile_timed(
+                [*cli, "table1", *table1_flags, "--out", str(work / name)], env, work
+            )
 
         cold = table1("cold")
         warm = min(table1(f"warm-{k}") for k in range(warm_repeats))
