@@ -119,6 +119,11 @@ def test_startup_benchmark_smoke(tmp_path):
     assert "(b) ose-marl --help:" in out and "(c) ose-marl --version:" in out
     assert "(d) ose-marl <command> --help:" in out and "deadends --help:" in out
     assert out.count("(target < 0.3 s and 60 MB:") == 3
+    assert "ose-marl 0.1.0" in out
+    assert "cold cache:" in out and "warm cache:" in out and "peak memory" in out
+    assert "cold / warm: " in out and "(target <= 4x: " in out
+    assert "cold stderr: ose-marl: compiling the engine's kernels (first run only" in out
+    assert "warm stderr: 0 notice(s)" in out
 
 
 def test_path_bound_dashboard_script_records_and_inspects_without_a_browser(tmp_path):

@@ -122,7 +122,7 @@ def test_every_study_commands_help_shows_the_defaults_the_study_runs_with():
     plain = defaults("experiment")
     assert plain.algorithms == ["q_lambda", "sarsa_lambda"] == list(ALGORITHMS)
     assert plain.elimination_starts == [None, 1, 3, 5, 7, 9, 11] == list(PAPER_STARTS)
-    assert "(default:none,1,3,5,7,9,11)" in help_text("experiment")
+    assert "(default:none,1,3,5,7,9,11;witha--rulethathasnostart" in help_text("experiment")
 
     table1 = defaults("table1")
     assert (table1.runs, table1.rel_tol, table1.abs_tol) == (400, 0.05, 1.0)
@@ -156,3 +156,17 @@ def test_every_study_commands_help_shows_the_defaults_the_study_runs_with():
 
     assert defaults("sweep").runs is None  # the file's runs, else DEFAULT_RUNS
     assert sweep.DEFAULT_RUNS == 20 and "thesweepfile'sruns,else20)" in help_text("sweep")
+
+    from ose_marl.studies import rules
+    from ose_marl.studies.rules_command import PRESETS
+
+    run = inspect.signature(rules.run_rules).parameters
+    study = defaults("rules")
+    # --ladder, --runs and --out are the preset's (the handler fills them in): none is set here.
+    assert (study.preset, study.ladder, study.runs, study.out) == ("rules", None, None, None)
+    assert PRESETS["rules"] == (rules.LADDER, 50, rules.FILES, "results/rules")
+    ladder, runs, _, out = PRESETS["rules"]
+    assert (run["ladder"].default, run["runs"].default, run["out"].default) == (ladder, runs, out)
+    assert PRESETS["deadends"][:2] == (deadends.LADDER, 10)
+    assert f"(default:{','.join(rules.LADDER)};with--presetdeadends" in help_text("rules")
+    assert "(default:50;with--presetdeadends10)" in help_text("rules")

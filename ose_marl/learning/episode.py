@@ -36,7 +36,9 @@ from __future__ import annotations
 import math
 
 import numba
+import numpy as np
 
+from ose_marl.learning.kernel_cache import cached_with_fingerprint
 from ose_marl.learning.rules.dead_end import (
     BY_OSE,
     NOT_ELIMINATED,
@@ -56,7 +58,7 @@ from ose_marl.learning.rules.path_bound import (
     closes_a_move,
     record_success,
 )
-from ose_marl.learning.td import clear_traces, select_action, td_step, td_update
+from ose_marl.learning.td import clear_traces, select_action, td_update
 
 #: Positions in a robot's tally. STEPS..REACHED count the current episode (reset at its start);
 #: ELIMINATED is the size of the eliminated set and INSIGNIFICANT the number of states with a
@@ -66,8 +68,16 @@ TALLY_SIZE = 6
 #: What :func:`transition` returns when the robot's episode is over.
 DONE = -1
 
+# The three are compiled on their own, not inlined into the engine's loop by numba
+# (``inline="always"``, which would compile a copy into each caller): the engine and the Learner
+# pass the same argument types, so both use one compilation of each, which numba's cache keeps
+# under a key that follows every file they inline (docs/performance.md#compiling-the-kernels).
+# LLVM inlines them where compiled code calls them (``forceinline``): the episode's two as well
+# as the step's, for an end_episode called would make the sweeps 15-20% slower.
 
-@numba.njit(cache=True, inline="always")
+
+@cached_with_fingerprint
+@numba.njit(forceinline=True)
 def begin_episode(
     q, trace_len, allowed, protected, started, last_visit, tally, cell, episode, epsilon, rng,
     walks, rules,
@@ -92,7 +102,8 @@ def begin_episode(
     return select_action(q[cell], allowed[cell], epsilon, rng)
 
 
-@numba.njit(cache=True, inline="always")
+@cached_with_fingerprint
+@numba.njit(forceinline=True)
 def transition(
     q, e, trace, trace_len, allowed, protected, last_visit, tally, cell, action,
     reward, next_cell, bumped, terminated, truncated, episode, epsilon, rng, td,
@@ -157,17 +168,23 @@ def transition(
             bound[CUT] = 1
     if td.exploration_bonus > 0.0:
         reward = reward + td.exploration_bonus / math.sqrt(counts[cell, action])
+    # td_step's choice and update, written out so that the update is compiled once: a' is
+    # chosen unless the step terminated (no draw then), and the update does not bootstrap then.
+    next_action = 0
+    if not terminated:
+        next_action = select_action(q[next_cell], allowed[next_cell], epsilon, rng, td.masked)
+    td_update(
+        q, e, trace, trace_len, cell, action, reward, next_cell, next_action, terminated,
+        allowed, td,
+    )  # fmt: skip
     if terminated:
-        td_update(q, e, trace, trace_len, cell, action, reward, next_cell, 0, True, allowed, td)
         tally[REACHED] = 1.0
         return DONE
-    next_action = td_step(
-        q, e, trace, trace_len, cell, action, reward, next_cell, allowed, epsilon, rng, td
-    )
     return DONE if truncated else next_action
 
 
-@numba.njit(cache=True, inline="always")
+@cached_with_fingerprint
+@numba.njit(forceinline=True)
 def end_episode(
     q, insignificance, eliminated, protected, allowed, last_visit, neighbours, action_targets,
     episode, active, threshold, rules, tally, counts, left, started, eliminated_by, walks,
@@ -208,12 +225,13 @@ def end_episode(
         # The cells visited in this episode, or every visited cell after OSE (or the path bound,
         # after a step) eliminated some, or the best walk's old cells lost their protection
         # (fill_dead_ends: the same fixpoint, examined where something changed).
+        # (int64, not literals: the signature of the call after a step, one compilation.)
         since = episode
         if newly > 0 or unshielded or (rules.path_bound.on and bound[CUT] != 0):
             since = 1
         newly += fill_dead_ends(
             eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
-            action_targets, neighbours, OFF_GRID, -1, since, rules.dead_end,
+            action_targets, neighbours, np.int64(OFF_GRID), np.int64(-1), since, rules.dead_end,
         )  # fmt: skip
     if rules.path_bound.on:
         if newly > 0:
@@ -247,8 +265,8 @@ def bound_and_fill(
     while True:
         cut = bound_states(
             eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
-            walks.goals, walks.bound, action_targets, neighbours, walks.walk[0], NO_SHIELD,
-            rules.path_bound,
+            walks.goals, walks.bound, action_targets, neighbours, walks.walk[0],
+            np.int64(NO_SHIELD), rules.path_bound,
         )  # fmt: skip
         walks.bound[DIRTY] = 0
         newly += cut
@@ -256,7 +274,8 @@ def bound_and_fill(
             return newly
         filled = fill_dead_ends(
             eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
-            action_targets, neighbours, OFF_GRID, -1, 1, rules.dead_end,
+            action_targets, neighbours, np.int64(OFF_GRID), np.int64(-1), np.int64(1),
+            rules.dead_end,
         )  # fmt: skip
         newly += filled
         if filled == 0:
