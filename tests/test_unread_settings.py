@@ -141,12 +141,36 @@ def test_a_flag_the_rule_does_not_read_is_refused_in_one_line(
     argv = [command, "--rule", rule, *words, "--episodes", "2", "--out", out]
     status, stdout, err = run(argv, capsys)
     assert status == 2 and stdout == ""
+    # Path-bound elimination has a timing, a k and a guard of its own: named beside the remedy.
+    own = (
+        {"--timing": "--path-bound-timing"}.get(named.split()[0]) if "path_bound" in rule else None
+    )
+    also = f", or {own} for the path_bound rule's own" if own else ""
     assert one_line(err) == (
         f"ose-marl: error: {named} is read only by the {reader} rule, which --rule {rule} does "
         f"not run, so it would change nothing: drop {named.split()[0]}, or use --rule "
-        f"{remedy}\n"
+        f"{remedy}{also}\n"
     )
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("rule", "words", "own"),
+    [
+        ("path_bound", ["--closed-after", "1"], "--path-bound-closed-after"),
+        ("path_bound", ["--no-visited-guard"], "--path-bound-visited-guard"),
+        ("ose+path_bound", ["--timing", "step"], "--path-bound-timing"),
+    ],
+)
+def test_a_dead_end_setting_under_path_bound_names_path_bounds_own_flag(
+    rule, words, own, tmp_path, capsys
+):
+    status, _, err = run(["train", "--rule", rule, *words, "--out", tmp_path / "o"], capsys)
+    assert status == 2
+    assert one_line(err).endswith(f", or {own} for the path_bound rule's own\n"), err
+    # Under a rule without path-bound elimination, no such flag is named.
+    status, _, err = run(["train", "--rule", "ose", *words, "--out", tmp_path / "o"], capsys)
+    assert status == 2 and "--path-bound" not in err
 
 
 def test_the_same_flags_run_under_a_rule_that_reads_them(tmp_path, capsys):

@@ -253,10 +253,19 @@ def build_config(args: argparse.Namespace) -> TrainConfig:
             raise
         flag, shown = _flag(*flags[error.setting]), _show(given[error.setting])
         if isinstance(error, UnreadSetting):
+            # A rule that runs may have a setting of that name of its own (path-bound
+            # elimination's closed_after, visited_guard, timing): name its flag too.
+            own = [
+                f", or {_flag('elimination', f'{nested}.{error.name}')} for the {nested} rule's own"
+                for (owner, nested), kind in NESTED_SECTIONS.items()
+                if owner == error.owner and nested in error.rule.split("+")
+                and error.name in {item.name for item in fields(kind)}
+            ]  # fmt: skip
+            also = own[0] if own else ""
             raise ValueError(
                 f"{flag} {shown} is read only by the {error.owners} rule, which --rule "
                 f"{error.rule} does not run, so it would change nothing: drop {flag}, or use "
-                f"--rule {error.remedy}"
+                f"--rule {error.remedy}{also}"
             ) from None
         raise ValueError(error.named(flag, shown)) from None
 
