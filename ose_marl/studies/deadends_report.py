@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -196,38 +196,20 @@ def deadends_markdown(
     """The report: the pre-registered rule (``rule``, its text), the worlds actually run (each
     with its kind, from what made it, and ``notes``: the duplicates left out), one table per
     algorithm and phase, and the verdicts (none below :data:`MIN_RUNS` runs per phase)."""
-    from ose_marl.evaluation.reports import greek, text_table
-
-    worlds = table.select(
-        "map", "origin", "kind", "openings", "side", "robots", "free_cells", "max_cycles"
-    ).unique(maintain_order=True)
-    described = ", ".join(
-        f"{r['map']} ({_family(r)}, {r['free_cells']} free cells, max_cycles {r['max_cycles']})"
-        for r in worlds.iter_rows(named=True)
-    )
-    files = worlds.filter(pl.col("origin") == FILE)["map"].to_list()
-    if files:
-        described += (
-            f". {', '.join(files)}: neither generated (ose_marl/envs/generators.py) nor built "
-            "in (the cells are not those the name would give), so the kind is unknown: "
-            "reported, and kept out of every family and of the bar"
-        )
-    if notes:
-        described += ". " + "; ".join(f"{note[0].upper()}{note[1:]}" for note in notes)
-    shown = "; ".join(
-        f"{name}: {', '.join(f'{k}={v}' for k, v in overrides.items()) or 'the project defaults'}"
-        for name, overrides in configurations.items()
-    )
     lines = [
         "# Dead-ends study: where elimination accelerates learning",
         "",
-        f"Worlds run: {described}. Configurations (dotted overrides of the project defaults, "
-        f"each for both algorithms): {shown}. {runs} runs per configuration and phase: "
-        f"selection on seeds {seed}..{seed + runs - 1}, confirmation on "
-        f"{seed + runs}..{seed + 2 * runs - 1}; K = {episodes} episodes, max_cycles = "
-        f"max({MIN_CYCLES}, {CYCLES_PER_CELL} x H x W); {confidence:.0%} intervals (Wilson for "
-        f"Sp and walled-off runs, percentile bootstrap for the rest). {seconds:.0f} s of runs "
-        "(the configurations' wall times, summed).",
+        runs_paragraph(
+            table,
+            runs=runs,
+            seed=seed,
+            confidence=confidence,
+            seconds=seconds,
+            configurations=configurations,
+            episodes=episodes,
+            notes=notes,
+            explain_files=True,
+        ),
         "",
         f"**The pre-registered rule** (ose_marl/studies/deadends.py). {' '.join(rule.split())}",
         "",
@@ -243,31 +225,12 @@ def deadends_markdown(
     ]
     headers = ["map", "configuration", "Sp", "walled", "excess50", "abs Δ50", "Δ50", "Δ100"]
     headers += ["E", "final/L", "wall s", "verdict"]
-    for algorithm, name in ALGORITHMS.items():
-        for phase in PHASES:
-            part = table.filter((pl.col("algorithm") == algorithm) & (pl.col("phase") == phase))
-            if part.is_empty():
-                continue
-            body = [
-                [
-                    r["map"],
-                    r["configuration"],
-                    _interval(r["success_rate"], r["success_low"], r["success_high"], ".0%"),
-                    _walled(r),
-                    _interval(*_columns(r, "excess_50"), ".1f"),
-                    _interval(*_columns(r, "delta_50"), "+.1f"),
-                    _interval(*_columns(r, "relative_50"), "+.1%"),
-                    _interval(*_columns(r, "relative_100"), "+.1%"),
-                    "—" if r["eliminated_fraction"] is None else f"{r['eliminated_fraction']:.1%}",
-                    f"{r['final_over_shortest']:.2f}",
-                    f"{r['wall_seconds']:.0f}",
-                    r["verdict"] or "",
-                ]
-                for r in part.iter_rows(named=True)
-            ]
-            seeds = part["first_seed"][0]
-            lines += [f"## {greek(name)}, {phase} (seeds {seeds}..{seeds + runs - 1})", "",
-                      "```", text_table(headers, body), "```", ""]  # fmt: skip
+    lines += phase_tables(table, headers, lambda r: (
+        _interval(*_columns(r, "excess_50"), ".1f"),
+        _interval(*_columns(r, "delta_50"), "+.1f"),
+        _interval(*_columns(r, "relative_50"), "+.1%"),
+        _interval(*_columns(r, "relative_100"), "+.1%"),
+    ), runs=runs)  # fmt: skip
     lines += ["## Verdicts by the rule", ""]
     refused = too_few_runs(runs)
     if refused is not None:
@@ -280,6 +243,101 @@ def deadends_markdown(
             "",
         ]
         return "\n".join(lines)
+    lines += verdict_lines(table, kept_out="; of no family: kept out of the bar")
+    lines += ["", recommendation(table), ""]
+    return "\n".join(lines)
+
+
+def runs_paragraph(
+    table: pl.DataFrame,
+    *,
+    runs: int,
+    seed: int,
+    confidence: float,
+    seconds: float,
+    configurations: Mapping[str, Mapping[str, Any]],
+    episodes: int,
+    notes: Sequence[str] = (),
+    explain_files: bool = False,
+) -> str:
+    """A ladder study's paragraph on what ran: the worlds (each with its family and size, the
+    file maps explained with ``explain_files``, and ``notes``), the configurations, the seeds of
+    both phases, the protocol, the intervals and the runs' wall time."""
+    worlds = table.select(
+        "map", "origin", "kind", "openings", "side", "robots", "free_cells", "max_cycles"
+    ).unique(maintain_order=True)
+    described = ", ".join(
+        f"{r['map']} ({_family(r)}, {r['free_cells']} free cells, max_cycles {r['max_cycles']})"
+        for r in worlds.iter_rows(named=True)
+    )
+    files = worlds.filter(pl.col("origin") == FILE)["map"].to_list()
+    if files and explain_files:
+        described += (
+            f". {', '.join(files)}: neither generated (ose_marl/envs/generators.py) nor built "
+            "in (the cells are not those the name would give), so the kind is unknown: "
+            "reported, and kept out of every family and of the bar"
+        )
+    if notes:
+        described += ". " + "; ".join(f"{note[0].upper()}{note[1:]}" for note in notes)
+    shown = "; ".join(
+        f"{name}: {', '.join(f'{k}={v}' for k, v in overrides.items()) or 'the project defaults'}"
+        for name, overrides in configurations.items()
+    )
+    return (
+        f"Worlds run: {described}. Configurations (dotted overrides of the project defaults, "
+        f"each for both algorithms): {shown}. {runs} runs per configuration and phase: "
+        f"selection on seeds {seed}..{seed + runs - 1}, confirmation on "
+        f"{seed + runs}..{seed + 2 * runs - 1}; K = {episodes} episodes, max_cycles = "
+        f"max({MIN_CYCLES}, {CYCLES_PER_CELL} x H x W); {confidence:.0%} intervals (Wilson for "
+        f"Sp and walled-off runs, percentile bootstrap for the rest). {seconds:.0f} s of runs "
+        "(the configurations' wall times, summed)."
+    )
+
+
+def phase_tables(
+    table: pl.DataFrame,
+    headers: Sequence[str],
+    figures: Callable[[Mapping[str, Any]], Sequence[str]],
+    *,
+    runs: int,
+) -> list[str]:
+    """One text table per algorithm and phase: each row the map, the configuration, Sp, the
+    walled-off runs, the study's own ``figures`` of the row, E, final/L, the wall time and the
+    verdict (``headers`` name them)."""
+    from ose_marl.evaluation.reports import greek, text_table
+
+    lines: list[str] = []
+    for algorithm, name in ALGORITHMS.items():
+        for phase in PHASES:
+            part = table.filter((pl.col("algorithm") == algorithm) & (pl.col("phase") == phase))
+            if part.is_empty():
+                continue
+            body = [
+                [
+                    r["map"],
+                    r["configuration"],
+                    _interval(r["success_rate"], r["success_low"], r["success_high"], ".0%"),
+                    _walled(r),
+                    *figures(r),
+                    "—" if r["eliminated_fraction"] is None else f"{r['eliminated_fraction']:.1%}",
+                    f"{r['final_over_shortest']:.2f}",
+                    f"{r['wall_seconds']:.0f}",
+                    r["verdict"] or "",
+                ]
+                for r in part.iter_rows(named=True)
+            ]
+            seeds = part["first_seed"][0]
+            lines += [f"## {greek(name)}, {phase} (seeds {seeds}..{seeds + runs - 1})", "",
+                      "```", text_table(list(headers), body), "```", ""]  # fmt: skip
+    return lines
+
+
+def verdict_lines(table: pl.DataFrame, *, kept_out: str) -> list[str]:
+    """A line per judged world: its family (``kept_out`` after a file map's) and every
+    configuration's verdict for each algorithm."""
+    from ose_marl.evaluation.reports import greek
+
+    lines = []
     verdicts = table.filter(pl.col("verdict").is_not_null())
     for row in (
         verdicts.select("map", "origin", "kind", "openings", "robots")
@@ -291,10 +349,10 @@ def deadends_markdown(
             f"{r['configuration']} ({greek(ALGORITHMS[r['algorithm']])}): {r['verdict']}"
             for r in mine.iter_rows(named=True)
         )
-        kept_out = "; of no family: kept out of the bar" if row["origin"] == FILE else ""
-        lines.append(f"- {row['map']} ({_family(row)}{kept_out}): {said}.")
-    lines += ["", recommendation(table), ""]
-    return "\n".join(lines)
+        lines.append(
+            f"- {row['map']} ({_family(row)}{kept_out if row['origin'] == FILE else ''}): {said}."
+        )
+    return lines
 
 
 def _walled(row: Mapping[str, Any]) -> str:

@@ -19,17 +19,13 @@ from ose_marl.evaluation.intervals import CONFIDENCE, bootstrap_interval
 from ose_marl.studies import deadends_protocol
 from ose_marl.studies.deadends_protocol import (
     BASELINE,
-    CYCLES_PER_CELL,
     DEADENDS_SCHEMA,
-    MIN_CYCLES,
-    PHASES,
     WINDOWS,
     Cell,
     too_few_runs,
 )
-from ose_marl.studies.deadends_report import _family, _walled
+from ose_marl.studies.deadends_report import _family, phase_tables, runs_paragraph, verdict_lines
 from ose_marl.studies.scaling_report import _columns, _interval
-from ose_marl.studies.worlds import FILE
 
 #: rules.parquet: the dead-ends study's columns, then per window the reachable share with its
 #: interval and the mean number of leading episodes in which the paired runs were identical.
@@ -199,31 +195,21 @@ def rules_markdown(
     world, the recommendation per family (``decisions``) and what it means for ``ose-marl
     train``'s default (``new_default``: the rule the pre-registration names for the paper map, or
     None)."""
-    from ose_marl.evaluation.reports import greek, text_table
+    from ose_marl.evaluation.reports import greek
 
-    worlds = table.select(
-        "map", "origin", "kind", "openings", "side", "robots", "free_cells", "max_cycles"
-    ).unique(maintain_order=True)
-    described = ", ".join(
-        f"{r['map']} ({family(r)}, {r['free_cells']} free cells, max_cycles {r['max_cycles']})"
-        for r in worlds.iter_rows(named=True)
-    )
-    if notes:
-        described += ". " + "; ".join(f"{note[0].upper()}{note[1:]}" for note in notes)
-    shown = "; ".join(
-        f"{name}: {', '.join(f'{k}={v}' for k, v in overrides.items()) or 'the project defaults'}"
-        for name, overrides in configurations.items()
-    )
     lines = [
         "# Rules study: which elimination rule wastes fewer steps",
         "",
-        f"Worlds run: {described}. Configurations (dotted overrides of the project defaults, "
-        f"each for both algorithms): {shown}. {runs} runs per configuration and phase: "
-        f"selection on seeds {seed}..{seed + runs - 1}, confirmation on "
-        f"{seed + runs}..{seed + 2 * runs - 1}; K = {episodes} episodes, max_cycles = "
-        f"max({MIN_CYCLES}, {CYCLES_PER_CELL} x H x W); {confidence:.0%} intervals (Wilson for "
-        f"Sp and walled-off runs, percentile bootstrap for the rest). {seconds:.0f} s of runs "
-        "(the configurations' wall times, summed).",
+        runs_paragraph(
+            table,
+            runs=runs,
+            seed=seed,
+            confidence=confidence,
+            seconds=seconds,
+            configurations=configurations,
+            episodes=episodes,
+            notes=notes,
+        ),
         "",
         f"**The pre-registered rule** (ose_marl/studies/rules.py). {' '.join(rule.split())}",
         "",
@@ -242,31 +228,12 @@ def rules_markdown(
     ]
     headers = ["map", "configuration", "Sp", "walled", "abs Δ50", "Δ50", "Δ100", "Reach50"]
     headers += ["E", "final/L", "wall s", "verdict"]
-    for algorithm, name in ALGORITHMS.items():
-        for phase in PHASES:
-            part = table.filter((pl.col("algorithm") == algorithm) & (pl.col("phase") == phase))
-            if part.is_empty():
-                continue
-            body = [
-                [
-                    r["map"],
-                    r["configuration"],
-                    _interval(r["success_rate"], r["success_low"], r["success_high"], ".0%"),
-                    _walled(r),
-                    _interval(*_columns(r, "delta_50"), "+.1f"),
-                    _interval(*_columns(r, "relative_50"), "+.1%"),
-                    _interval(*_columns(r, "relative_100"), "+.1%"),
-                    _interval(*_columns(r, "reachable_50"), ".0%"),
-                    "—" if r["eliminated_fraction"] is None else f"{r['eliminated_fraction']:.1%}",
-                    f"{r['final_over_shortest']:.2f}",
-                    f"{r['wall_seconds']:.0f}",
-                    r["verdict"] or "",
-                ]
-                for r in part.iter_rows(named=True)
-            ]
-            seeds = part["first_seed"][0]
-            lines += [f"## {greek(name)}, {phase} (seeds {seeds}..{seeds + runs - 1})", "",
-                      "```", text_table(headers, body), "```", ""]  # fmt: skip
+    lines += phase_tables(table, headers, lambda r: (
+        _interval(*_columns(r, "delta_50"), "+.1f"),
+        _interval(*_columns(r, "relative_50"), "+.1%"),
+        _interval(*_columns(r, "relative_100"), "+.1%"),
+        _interval(*_columns(r, "reachable_50"), ".0%"),
+    ), runs=runs)  # fmt: skip
     lines += ["## Verdicts by the rule", ""]
     refused = too_few_runs(runs)
     if refused is not None:
@@ -278,17 +245,7 @@ def rules_markdown(
             "",
         ]
         return "\n".join(lines)
-    verdicts = table.filter(pl.col("verdict").is_not_null())
-    for row in verdicts.select("map", "origin", "kind", "openings", "robots").unique(
-        maintain_order=True
-    ).iter_rows(named=True):  # fmt: skip
-        mine = verdicts.filter(pl.col("map") == row["map"])
-        said = "; ".join(
-            f"{r['configuration']} ({greek(ALGORITHMS[r['algorithm']])}): {r['verdict']}"
-            for r in mine.iter_rows(named=True)
-        )
-        kept_out = "; of no family" if row["origin"] == FILE else ""
-        lines.append(f"- {row['map']} ({family(row)}{kept_out}): {said}.")
+    lines += verdict_lines(table, kept_out="; of no family")
     lines += ["", "## Recommendation per family", ""]
     for decision in decisions:
         said = greek(ALGORITHMS[decision.algorithm])
