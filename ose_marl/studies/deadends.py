@@ -204,6 +204,8 @@ class Deadends:
 
     #: How messages name the study.
     study_name: ClassVar[str] = "deadends"
+    #: The configurations :meth:`run` runs unless told others.
+    default_configurations: ClassVar[Mapping[str, Mapping[str, Any]]] = CONFIGURATIONS
 
     def __post_init__(self) -> None:
         _check_arguments(list(self.ladder), self.runs, self.configurations)
@@ -211,6 +213,32 @@ class Deadends:
         ladder, notes = distinct_worlds(self.ladder)
         object.__setattr__(self, "ladder", tuple(ladder))
         object.__setattr__(self, "notes", tuple(notes))
+
+    @classmethod
+    def run(
+        cls,
+        ladder: Sequence[str | GridMap],
+        runs: int,
+        *,
+        out: str | os.PathLike[str],
+        base: TrainConfig | None = None,
+        confidence: float = CONFIDENCE,
+        configurations: Mapping[str, Mapping[str, Any]] | None = None,
+        episodes: int = EPISODES,
+        **options: Any,
+    ) -> DeadendsResult:
+        """The study on ``ladder`` (names or maps) through the runner, its notes (duplicate maps
+        left out, the runner's) on its result (:func:`run_deadends` says the rest)."""
+        chosen = cls.default_configurations if configurations is None else configurations
+        study = cls(
+            tuple(load_map(world) for world in ladder), runs,
+            TrainConfig() if base is None else base, dict(chosen), episodes,
+        )  # fmt: skip
+        result = run_study(
+            study, runs, out=out, statistics=Statistics(confidence=confidence), **options
+        )
+        result.report.notes = list(dict.fromkeys([*study.notes, *result.notes]))
+        return result.report
 
     def cells(self) -> list[Cell]:
         return study_cells(self.ladder, self.runs, self.base, self.configurations, self.episodes)
@@ -265,16 +293,10 @@ def run_deadends(
     end; a resumed study writes the same bytes (wall times apart). ``episodes`` other than
     :data:`EPISODES` is for tests only (the report then says so).
     """
-    study = Deadends(
-        tuple(load_map(world) for world in ladder), runs,
-        TrainConfig() if base is None else base,
-        dict(CONFIGURATIONS if configurations is None else configurations), episodes,
+    return Deadends.run(
+        ladder, runs, out=out, base=base, confidence=confidence, configurations=configurations,
+        episodes=episodes, **options,
     )  # fmt: skip
-    result = run_study(
-        study, runs, out=out, statistics=Statistics(confidence=confidence), **options
-    )
-    result.report.notes = list(dict.fromkeys([*study.notes, *result.notes]))
-    return result.report
 
 
 def _check_arguments(worlds, runs, configurations) -> None:

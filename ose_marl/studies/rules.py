@@ -83,8 +83,8 @@ import polars as pl
 
 from ose_marl.atomic import write_atomic_text, write_parquet_atomic
 from ose_marl.config import ALGORITHMS, TrainConfig
-from ose_marl.envs.maps import GridMap, load_map
-from ose_marl.evaluation.intervals import CONFIDENCE, Statistics
+from ose_marl.envs.maps import GridMap
+from ose_marl.evaluation.intervals import CONFIDENCE
 from ose_marl.running.experiments import ExperimentResult
 from ose_marl.studies.deadends import Deadends, DeadendsResult
 from ose_marl.studies.deadends_protocol import BASELINE, EPISODES, too_few_runs
@@ -98,7 +98,7 @@ from ose_marl.studies.rules_report import (
     reachable_columns,
     rules_markdown,
 )
-from ose_marl.studies.runner import StudyContext, run_study
+from ose_marl.studies.runner import StudyContext
 
 #: name -> dotted overrides of TrainConfig fields, on the project defaults; the order breaks ties.
 CONFIGURATIONS: dict[str, dict[str, Any]] = {
@@ -120,6 +120,7 @@ class Rules(Deadends):
 
     files: tuple[str, ...] = FILES
     study_name: ClassVar[str] = "the rules study"
+    default_configurations: ClassVar[Mapping[str, Mapping[str, Any]]] = CONFIGURATIONS
 
     def report(self, results: Mapping[str, ExperimentResult], context: StudyContext):
         """``rules.parquet``, ``rules.png`` and ``rules.md``; the study's result."""
@@ -241,13 +242,7 @@ def run_rules(
     ``options`` go to :func:`ose_marl.studies.runner.run_study` (``backend``, ``workers``,
     ``engine``, ``progress``, ``resume``, ``force``). ``episodes`` other than
     :data:`~ose_marl.studies.deadends_protocol.EPISODES` is for tests only."""
-    study = Rules(
-        tuple(load_map(world) for world in ladder), runs,
-        TrainConfig() if base is None else base,
-        dict(CONFIGURATIONS if configurations is None else configurations), episodes,
+    return Rules.run(
+        ladder, runs, out=out, base=base, confidence=confidence, configurations=configurations,
+        episodes=episodes, **options,
     )  # fmt: skip
-    result = run_study(
-        study, runs, out=out, statistics=Statistics(confidence=confidence), **options
-    )
-    result.report.notes = list(dict.fromkeys([*study.notes, *result.notes]))
-    return result.report
