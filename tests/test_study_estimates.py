@@ -64,6 +64,7 @@ HUGE = {
                    "--algorithms", "q_lambda", "--elimination-starts", "none,1"],
     "table1": ["table1", "--runs", "2", "--episodes", "1000", "--max-cycles", "10000000"],
     "deadends": ["deadends", "--ladder", "maze-1000x1000-r64-s0", "--runs", "1"],
+    "rules": ["rules", "--ladder", "maze-1000x1000-r64-s0", "--runs", "1"],
     "scaling": ["scaling", "--ladder", "open-1000x1000-r64-s1", "--runs", "2", "--reading",
                 "spec"],
 }  # fmt: skip
@@ -97,6 +98,21 @@ def test_with_yes_the_huge_study_passes_the_check(command, shown, tmp_path, caps
     # Without --yes, the same estimate refused.
     status, _, err = run([*HUGE[command], "--workers", "1", "--out", tmp_path / "p"], capsys)
     assert status == 2 and err.startswith(f"ose-marl: error: this study may take up to {shown},")
+
+
+@pytest.mark.parametrize("command", ["deadends", "rules"])
+def test_yes_reaches_the_ladder_studies(command, tmp_path, capsys, monkeypatch):
+    class Stop(Exception):
+        pass
+
+    def capture(checked, out):
+        raise Stop  # the runs would begin here: nothing is run
+
+    monkeypatch.setattr("ose_marl.studies.runner.run_checked", capture)
+    monkeypatch.setattr("ose_marl.studies.runner.hold", lambda *a, **k: contextlib.nullcontext())
+    with pytest.raises(Stop):  # past the check: --yes lifted the limit
+        run([*HUGE[command], "--workers", "1", "--out", tmp_path / "o", "--yes"], capsys)
+    assert "error" not in capsys.readouterr().err
 
 
 def test_the_estimate_is_printed_once_before_the_runs_of_a_long_study(tmp_path, capsys):

@@ -177,10 +177,30 @@ def command_scaling(args: argparse.Namespace) -> int:
 
 
 def command_deadends(args: argparse.Namespace) -> int:
-    from ose_marl.studies.deadends import FILES, run_deadends
+    from ose_marl.studies.deadends import Deadends
 
-    check_held_out_seed(args.seed, args.runs, study="deadends")
-    result = run_deadends(
+    return _ladder_study(args, Deadends)
+
+
+def command_rules(args: argparse.Namespace) -> int:
+    from ose_marl.studies.rules_command import PRESETS
+
+    ladder, runs, _, out = PRESETS[args.preset]
+    args.ladder = list(ladder) if args.ladder is None else args.ladder
+    args.runs = runs if args.runs is None else args.runs
+    args.out = out if args.out is None else args.out
+    if args.preset == "deadends":
+        return command_deadends(args)
+    from ose_marl.studies.rules import Rules
+
+    return _ladder_study(args, Rules)
+
+
+def _ladder_study(args: argparse.Namespace, declaration) -> int:
+    """A study over the dead-ends study's ladder machinery (``declaration``:
+    :class:`~ose_marl.studies.deadends.Deadends` or a subclass), run and reported."""
+    check_held_out_seed(args.seed, args.runs, study=declaration.study_name)
+    result = declaration.run(
         args.ladder,
         args.runs,
         out=args.out,
@@ -195,39 +215,8 @@ def command_deadends(args: argparse.Namespace) -> int:
     )
     print_notes(result.notes)
     print(result.markdown)
-    print(f"wrote {args.out}/: {', '.join(FILES)} (and experiment.json, configs/, "
-          f"episodes.parquet, summary.parquet; {result.seconds:.0f} s of runs)")  # fmt: skip
-    return 0
-
-
-def command_rules(args: argparse.Namespace) -> int:
-    from ose_marl.studies.rules_command import PRESETS
-
-    ladder, runs, files, out = PRESETS[args.preset]
-    args.ladder = list(ladder) if args.ladder is None else args.ladder
-    args.runs = runs if args.runs is None else args.runs
-    args.out = out if args.out is None else args.out
-    if args.preset == "deadends":
-        return command_deadends(args)
-    from ose_marl.studies.rules import run_rules
-
-    check_held_out_seed(args.seed, args.runs, study="the rules study")
-
-    result = run_rules(
-        args.ladder,
-        args.runs,
-        out=args.out,
-        base=TrainConfig(seed=args.seed),
-        force=args.force,
-        resume=args.resume,
-        confidence=args.confidence,
-        backend=backend_from_args(args),
-        workers=args.workers,
-        engine=args.engine,
-    )
-    print_notes(result.notes)
-    print(result.markdown)
-    print(f"wrote {args.out}/: {', '.join(files)} (and experiment.json, configs/, "
+    files = ", ".join(declaration.files)
+    print(f"wrote {args.out}/: {files} (and experiment.json, configs/, "
           f"episodes.parquet, summary.parquet; {result.seconds:.0f} s of runs)")  # fmt: skip
     return 0
 
