@@ -47,17 +47,8 @@ NOTICE = "ose-marl: compiling"
 
 def timed(command: list[str], env: dict[str, str], cwd: Path) -> tuple[float, float]:
     """Wall seconds and peak resident MB of ``command`` (its process alone)."""
-    started = time.perf_counter()
-    process = subprocess.Popen(
-        command, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
-    )
-    with process.stderr:
-        stderr = process.stderr.read()
-    _, status, usage = os.wait4(process.pid, 0)
-    wall = time.perf_counter() - started
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"{' '.join(command)} failed:\n{stderr}")
-    return wall, usage.ru_maxrss / 1024
+    wall, memory, _ = measure_compile_timed(command, env, cwd)
+    return wall, memory
 
 
 def best(repeats: int, command: list[str], env: dict[str, str], cwd: Path) -> tuple[float, float]:
