@@ -12,6 +12,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 # In a fresh interpreter: every compiled function with a cache among the modules of ose_marl
 # (module attributes and the kernel), and the hash of what numba puts in its cache key.
 SCRIPT = """
@@ -63,3 +65,38 @@ def test_the_protocol_is_cached_under_a_key_that_follows_the_files_it_inlines(tm
         assert isinstance(function._cache, FingerprintedCache)
         key = function._cache._index_key((), function.targetctx.codegen())
         assert key[-1][-1] == kernel_fingerprint()
+
+
+def test_an_index_naming_a_class_this_version_lacks_reads_as_empty(tmp_path, monkeypatch):
+    """An index written by another version of ose-marl (an upgrade, another branch) may pickle a
+    rule-settings class this one does not have: numba's own reading raises, ours reads nothing
+    and the kernels compile afresh."""
+    import pickle
+    import types
+
+    import numba
+    from numba.core.caching import IndexDataCacheFile
+
+    from ose_marl.learning.kernel_cache import FingerprintedCache, _LenientIndex
+
+    module = types.ModuleType("ose_marl_gone")
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    gone = type("SettingsGone", (tuple,), {"__module__": module.__name__})
+    module.SettingsGone = gone
+    stamp = (1.0, 2)
+    data = pickle.dumps((stamp, {((gone(),), "magic", ("a", "b")): "kernel-1.nbc"}))
+    del module.SettingsGone
+    index = tmp_path / "kernel.nbi"
+    with open(index, "wb") as file:
+        pickle.dump(numba.__version__, file, protocol=-1)
+        file.write(data)
+    with pytest.raises(AttributeError, match="SettingsGone"):
+        IndexDataCacheFile(str(tmp_path), "kernel", stamp)._load_index()
+    assert _LenientIndex(str(tmp_path), "kernel", stamp)._load_index() == {}
+    # The protocol's caches and the engine's kernel read their index so.
+    from ose_marl.learning import episode
+    from ose_marl.learning.engine import _run_range
+
+    assert isinstance(episode.transition._cache, FingerprintedCache)
+    for dispatcher in (episode.transition, _run_range):
+        assert type(dispatcher._cache._cache_file) is _LenientIndex

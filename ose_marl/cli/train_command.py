@@ -163,7 +163,9 @@ def _train_locked(args: argparse.Namespace, config, files: RunFiles) -> int:
             # A cold numba cache: one line says so, and the bar says "compiling" until the
             # first episode is done.
             compiling = announce_compiling(
-                ["protocol"], write=lambda line: bar.write(line, file=sys.stderr)
+                ["protocol"],
+                write=lambda line: bar.write(line, file=sys.stderr),
+                eliminations=[config.elimination],
             )
             if compiling:
                 bar.set_description("compiling")

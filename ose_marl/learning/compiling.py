@@ -4,7 +4,9 @@ that says so before they compile.
 A first run (a cold cache: a new install, a new numba, an edited kernel source) compiles for
 a while before its first result; later runs load the compiled code from the cache at once. What
 a command needs is a set of kernels (:data:`KERNEL_SETS`): the fast engine's, or the episode
-protocol and the environment's that ``train`` and the PettingZoo engine run. The check reads
+protocol and the environment's that ``train`` and the PettingZoo engine run, each compiled for the
+rules its configurations name (:mod:`ose_marl.learning.rules.named`: the paper's OSE, which
+``train``, ``table1`` and the baselines share, path-bound elimination, ...). The check reads
 numba's small cache index files, compiles nothing and imports only the modules of the kernels
 it checks. :func:`announce_compiling` prints one line on stderr when something has to compile
 and nothing otherwise.
@@ -46,24 +48,38 @@ KERNEL_SETS = {
     ),
 }
 
-#: Seconds each kernel takes to compile on its own (one core of a 2-core AMD EPYC server under
-#: load, numba 0.68; ``benchmarks/bench_startup.py`` measures a whole cold start): the engine's
-#: kernel without the protocol's functions, which it compiles only when they are not cached
-#: (8.1 CPU s after ``train`` had compiled them), and transition without fill_dead_ends and
-#: bound_states.
+#: The kernels compiled for every set of rules, with the rules among their arguments: one
+#: compilation per set of named rules. The others have one signature each.
+PER_RULES = (
+    "ose_marl.learning.engine:_run_range",
+    "ose_marl.learning.episode:begin_episode",
+    "ose_marl.learning.episode:transition",
+    "ose_marl.learning.episode:end_episode",
+)
+#: A rule's kernels: compiled only for configurations that name the rule.
+RULE_KERNELS = {
+    "ose_marl.learning.rules.dead_end:fill_dead_ends": "dead_end",
+    "ose_marl.learning.rules.path_bound:bound_states": "path_bound",
+}
+
+#: Seconds each kernel takes to compile on its own (one core of a 2-core AMD EPYC server,
+#: numba 0.68, for the paper's OSE; ``benchmarks/bench_startup.py`` measures a whole cold
+#: start): the engine's kernel without the protocol's functions, which it compiles only when
+#: they are not cached, and transition without fill_dead_ends and bound_states.
 COMPILE_SECONDS = {
-    "ose_marl.learning.engine:_run_range": 8.0,
-    "ose_marl.learning.episode:begin_episode": 0.7,
-    "ose_marl.learning.episode:transition": 1.9,
-    "ose_marl.learning.episode:end_episode": 1.8,
-    "ose_marl.learning.rules.dead_end:fill_dead_ends": 1.7,
-    "ose_marl.learning.rules.path_bound:bound_states": 1.0,
+    "ose_marl.learning.engine:_run_range": 6.5,
+    "ose_marl.learning.episode:begin_episode": 0.9,
+    "ose_marl.learning.episode:transition": 2.2,
+    "ose_marl.learning.episode:end_episode": 1.9,
+    "ose_marl.learning.rules.dead_end:fill_dead_ends": 1.6,
+    "ose_marl.learning.rules.path_bound:bound_states": 2.3,
     "ose_marl.envs.core:resolve_moves": 1.3,
     "ose_marl.envs.core:step_rewards": 0.3,
 }
 
-#: The kernel sets this process has announced (or found cached): each is announced once.
-_announced: set[str] = set()
+#: The kernel sets this process has announced (or found cached), with the rules they were
+#: for: each is announced once.
+_announced: set[tuple[str, object]] = set()
 
 
 def _dispatcher(name: str):
@@ -71,11 +87,12 @@ def _dispatcher(name: str):
     return getattr(importlib.import_module(module), attribute)
 
 
-def is_cached(dispatcher) -> bool | None:
+def is_cached(dispatcher, argument=None) -> bool | None:
     """Whether ``dispatcher`` needs no compiling: compiled in this process already, or in numba's
-    cache for its source as it is now (any signature: each kernel has one). None when that
-    cannot be told (caching off, or numba's cache laid out otherwise than this reads)."""
-    if dispatcher.overloads:
+    cache for its source as it is now; with ``argument`` (a numba type), for a signature that
+    has an argument of that type (the rules' settings), else for any. None when that cannot be
+    told (caching off, or numba's cache laid out otherwise than this reads)."""
+    if any(argument is None or argument in signature for signature in dispatcher.overloads):
         return True
     cache = getattr(dispatcher, "_cache", None)
     try:
@@ -87,22 +104,54 @@ def is_cached(dispatcher) -> bool | None:
     except Exception:  # NullCache (no caching), or another numba's internals
         return None
     return any(
-        tuple(key[1:]) == wanted and os.path.exists(os.path.join(path, data))
+        tuple(key[1:]) == wanted
+        and (argument is None or argument in tuple(getattr(key[0], "args", key[0])))
+        and os.path.exists(os.path.join(path, data))
         for key, data in index.items()
     )
 
 
-def to_compile(sets: Iterable[str]) -> list[str]:
-    """The dispatchers of the kernel sets ``sets`` that will compile (``module:attribute``)."""
+def _rules_types(eliminations) -> list[object]:
+    """The numba types of the compiled rule settings of ``eliminations``
+    (:class:`ose_marl.config.EliminationConfig`; none given: the default one), each once."""
+    import numba
+
+    from ose_marl.config import EliminationConfig
+    from ose_marl.learning.rules import rule_params
+
+    eliminations = list(eliminations) or [EliminationConfig()]
+    return list(dict.fromkeys(numba.typeof(rule_params(item)) for item in eliminations))
+
+
+def _named(rules_type, rule: str) -> bool:
+    """Whether the compiled rule settings of type ``rules_type`` name ``rule``."""
+    from ose_marl.learning.rules.named import ABSENT
+
+    position = rules_type.instance_class._fields.index(rule)
+    return not getattr(rules_type.types[position].instance_class, ABSENT, False)
+
+
+def to_compile(sets: Iterable[str], eliminations: Iterable[object] = ()) -> list[str]:
+    """The dispatchers of the kernel sets ``sets`` that will compile (``module:attribute``, once
+    each) for configurations of these ``eliminations`` (:class:`ose_marl.config.EliminationConfig`;
+    none: the default one)."""
+    return _cold(sets, _rules_types(eliminations))
+
+
+def _cold(sets: Iterable[str], kinds: list[object]) -> list[str]:
+    """:func:`to_compile` for the compiled rule settings' types ``kinds``."""
     cold: list[str] = []
     for name in sets:
         _, dispatchers = KERNEL_SETS[name]
-        first = dispatchers[0]
-        if name == "engine" and is_cached(_dispatcher(first)) is not False:
-            continue  # the kernel links its callees in: cached, it needs none of them
-        for entry in dispatchers:
-            if entry not in cold and is_cached(_dispatcher(entry)) is False:
-                cold.append(entry)
+        for rules_type in kinds:
+            if name == "engine" and is_cached(_dispatcher(dispatchers[0]), rules_type) is not False:
+                continue  # the kernel links its callees in: cached, it needs none of them
+            for entry in dispatchers:
+                if entry in RULE_KERNELS and not _named(rules_type, RULE_KERNELS[entry]):
+                    continue  # not called for these rules
+                argument = rules_type if entry in PER_RULES else None
+                if entry not in cold and is_cached(_dispatcher(entry), argument) is False:
+                    cold.append(entry)
     return cold
 
 
@@ -115,10 +164,14 @@ def about(seconds: float) -> str:
     return f"about {max(1, round(seconds / 60))} min"
 
 
-def compile_notice(sets: Iterable[str]) -> str | None:
+def compile_notice(sets: Iterable[str], eliminations: Iterable[object] = ()) -> str | None:
     """The line that says what compiles and for about how long, or None if nothing does."""
-    sets = list(sets)
-    cold = to_compile(sets)
+    return _notice(list(sets), _rules_types(eliminations))
+
+
+def _notice(sets: list[str], kinds: list[object]) -> str | None:
+    """:func:`compile_notice` for the compiled rule settings' types ``kinds``."""
+    cold = _cold(sets, kinds)
     if not cold:
         return None
     what = KERNEL_SETS[sets[0]][0] if len(sets) == 1 else "the kernels"
@@ -128,15 +181,23 @@ def compile_notice(sets: Iterable[str]) -> str | None:
     )
 
 
-def announce_compiling(sets: Iterable[str], write=None) -> bool:
-    """Print :func:`compile_notice` of the kernel sets not announced yet in this process, on
-    stderr (or through ``write``, e.g. ``tqdm.write`` beside a progress bar); returns whether
-    anything will compile."""
-    sets = [name for name in dict.fromkeys(sets) if name not in _announced]
-    if not sets:
+def announce_compiling(
+    sets: Iterable[str], write=None, eliminations: Iterable[object] = ()
+) -> bool:
+    """Print :func:`compile_notice` of the kernel sets not announced yet in this process for
+    these ``eliminations`` (:class:`ose_marl.config.EliminationConfig` of the configurations to
+    run; none: the default one), on stderr (or through ``write``, e.g. ``tqdm.write`` beside a
+    progress bar); returns whether anything will compile."""
+    kinds = _rules_types(eliminations)
+    fresh = [(name, kind) for name in dict.fromkeys(sets) for kind in kinds]
+    fresh = [item for item in fresh if item not in _announced]
+    if not fresh:
         return False
-    notice = compile_notice(sets)
-    _announced.update(sets)
+    _announced.update(fresh)
+    notice = _notice(
+        list(dict.fromkeys(name for name, _ in fresh)),
+        list(dict.fromkeys(kind for _, kind in fresh)),
+    )
     if notice is None:
         return False
     if write is None:

@@ -34,7 +34,7 @@ from ose_marl.learning.episode import (
     TALLY_SIZE,
 )
 from ose_marl.learning.kernel import Keep, Schedules, World, compile_kernel, run_runs
-from ose_marl.learning.kernel_cache import kernel_fingerprint
+from ose_marl.learning.kernel_cache import kernel_fingerprint, tolerate_stale_index
 from ose_marl.learning.memory import check_batch_memory
 from ose_marl.learning.rng import robot_states
 from ose_marl.learning.rules import rule_params
@@ -114,7 +114,7 @@ class BatchResult:
 
 
 #: The engine's compiled kernel (:func:`ose_marl.learning.kernel.compile_kernel`).
-_run_range = compile_kernel(kernel_fingerprint())
+_run_range = tolerate_stale_index(compile_kernel(kernel_fingerprint()))
 
 
 #: Largest seed of a run: its generators' seed is a signed 64-bit integer.

@@ -46,6 +46,7 @@ from ose_marl.learning.rules.dead_end import (
     fill_dead_ends,
     record_move,
 )
+from ose_marl.learning.rules.named import if_named
 from ose_marl.learning.rules.ose import eliminate_step
 from ose_marl.learning.rules.path_bound import (
     CUT,
@@ -143,9 +144,10 @@ def transition(
     if terminated:
         protected[next_cell] = True
     if rules.dead_end.on and rules.dead_end.fill_after_step and not rules.shared.protect_best_walk:
-        filled = fill_dead_ends(
-            eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
-            action_targets, neighbours, next_cell, cell, next_cell, rules.dead_end,
+        filled = if_named(
+            fill_dead_ends, rules.dead_end,
+            (eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
+             action_targets, neighbours, next_cell, cell, next_cell, rules.dead_end),
         )  # fmt: skip
         tally[ELIMINATED] += filled
         if rules.path_bound.on and filled > 0:
@@ -156,10 +158,11 @@ def transition(
         and bound[LENGTH] != NO_BOUND
         and bound[DIRTY] != 0
     ):
-        cut = bound_states(
-            eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
-            walks.goals, bound, action_targets, neighbours, walks.walk[0], episode,
-            rules.path_bound,
+        cut = if_named(
+            bound_states, rules.path_bound,
+            (eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
+             walks.goals, bound, action_targets, neighbours, walks.walk[0], episode,
+             rules.path_bound),
         )  # fmt: skip
         tally[ELIMINATED] += cut
         bound[DIRTY] = 0
@@ -229,17 +232,19 @@ def end_episode(
         since = episode
         if newly > 0 or unshielded or (rules.path_bound.on and bound[CUT] != 0):
             since = 1
-        newly += fill_dead_ends(
-            eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
-            action_targets, neighbours, np.int64(OFF_GRID), np.int64(-1), since, rules.dead_end,
+        newly += if_named(
+            fill_dead_ends, rules.dead_end,
+            (eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
+             action_targets, neighbours, np.int64(OFF_GRID), np.int64(-1), since, rules.dead_end),
         )  # fmt: skip
     if rules.path_bound.on:
         if newly > 0:
             bound[DIRTY] = 1
         if bound[LENGTH] != NO_BOUND and (bound[DIRTY] != 0 or bound[SHIELDED] != 0):
-            newly += bound_and_fill(
-                eliminated, eliminated_by, protected, started, allowed, counts, left,
-                last_visit, action_targets, neighbours, walks, rules,
+            newly += if_named(
+                bound_and_fill, rules.path_bound,
+                (eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
+                 action_targets, neighbours, walks, rules),
             )  # fmt: skip
         bound[SHIELDED] = 0
         bound[CUT] = 0
@@ -272,10 +277,11 @@ def bound_and_fill(
         newly += cut
         if cut == 0 or not rules.dead_end.on:
             return newly
-        filled = fill_dead_ends(
-            eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
-            action_targets, neighbours, np.int64(OFF_GRID), np.int64(-1), np.int64(1),
-            rules.dead_end,
+        filled = if_named(
+            fill_dead_ends, rules.dead_end,
+            (eliminated, eliminated_by, protected, started, allowed, counts, left, last_visit,
+             action_targets, neighbours, np.int64(OFF_GRID), np.int64(-1), np.int64(1),
+             rules.dead_end),
         )  # fmt: skip
         newly += filled
         if filled == 0:

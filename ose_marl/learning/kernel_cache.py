@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import pickle
 from pathlib import Path
 
-from numba.core.caching import FunctionCache
+from numba.core.caching import FunctionCache, IndexDataCacheFile
 
 from ose_marl.elimination_rules import RULES
 
@@ -38,6 +39,7 @@ INLINED_FILES = (
     _LEARNING / "td.py",
     *(_source(rule.module) for rule in RULES),
     _LEARNING / "rules" / "__init__.py",
+    _LEARNING / "rules" / "named.py",
     _LEARNING / "episode.py",
     _LEARNING / "intrinsics.py",
 )
@@ -52,8 +54,39 @@ def kernel_fingerprint() -> str:
     return digest.hexdigest()
 
 
+class _LenientIndex(IndexDataCacheFile):
+    """numba's index of a function's cache entries, read as empty when it cannot be read.
+
+    The index pickles each entry's signature, the classes of the rules' settings among them; an
+    index written by another version of ose-marl (an upgrade, another branch of a checkout) may
+    name a class this one does not have, and numba's own reading then raises. Its entries are
+    stale anyway (numba discards an index whose source stamp differs): read as empty, the
+    kernels compile and the index is written afresh.
+    """
+
+    def _load_index(self):
+        try:
+            return super()._load_index()
+        except (AttributeError, ImportError, EOFError, pickle.UnpicklingError):
+            return {}
+
+
+def tolerate_stale_index(dispatcher):
+    """``dispatcher`` (``numba.njit(cache=True)``) with its cache index read by
+    :class:`_LenientIndex`; returns it."""
+    cache_file = getattr(dispatcher._cache, "_cache_file", None)
+    if type(cache_file) is IndexDataCacheFile:
+        cache_file.__class__ = _LenientIndex
+    return dispatcher
+
+
 class FingerprintedCache(FunctionCache):
-    """numba's on-disk cache of one function, its key extended by :func:`kernel_fingerprint`."""
+    """numba's on-disk cache of one function, its key extended by :func:`kernel_fingerprint`,
+    its index read by :class:`_LenientIndex`."""
+
+    def __init__(self, py_func):
+        super().__init__(py_func)
+        self._cache_file.__class__ = _LenientIndex
 
     def _index_key(self, sig, codegen):
         key = super()._index_key(sig, codegen)

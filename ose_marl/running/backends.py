@@ -164,8 +164,12 @@ def _compiling_first(
     from ose_marl.learning.compiling import announce_compiling, kernel_sets_of
 
     sets = kernel_sets_of(task.engine for task in tasks)
-    # tqdm.write: the line above a progress bar, not through it.
-    if not tasks or not announce_compiling(sets, write=lambda line: tqdm.write(line, sys.stderr)):
+    eliminations = [task.config.elimination for task in tasks]
+
+    def write(line: str) -> None:
+        tqdm.write(line, sys.stderr)  # the line above a progress bar, not through it
+
+    if not tasks or not announce_compiling(sets, write, eliminations):
         return on_result, False
     on_status("compiling")
     waiting = True

@@ -6,16 +6,21 @@ builds them from an :class:`ose_marl.config.EliminationConfig`. :class:`RulePara
 rule's settings and what the rules share (which records the protocol keeps, what is protected)
 into the one argument the episode protocol (:mod:`ose_marl.learning.episode`) takes.
 
-Compiled code specialises on the types of these tuples, not on their values: a rule that is off
-costs a branch that is never taken, its records are not kept, and its arrays are empty.
+Compiled code specialises on the types of these tuples, not on their values. A rule that
+``rule`` does not name has settings of a type of their own (:mod:`ose_marl.learning.rules.named`):
+the kernels compiled for the rules a configuration names hold no call of the others' kernels. A
+rule that is named but off (elimination disabled: a baseline) costs a branch that is never taken,
+its records are not kept, and its arrays are empty.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
+from ose_marl.elimination_rules import rules_of
 from ose_marl.learning.rules import dead_end, ose, path_bound
 from ose_marl.learning.rules.dead_end import DeadEndParams
+from ose_marl.learning.rules.named import absent
 from ose_marl.learning.rules.ose import OSEParams
 from ose_marl.learning.rules.path_bound import PathBoundParams
 
@@ -50,9 +55,17 @@ class RuleParams(NamedTuple):
 
 
 def rule_params(config) -> RuleParams:
-    """The :class:`RuleParams` of a :class:`ose_marl.config.EliminationConfig`."""
-    ose_settings, dead_end_settings = ose.params(config), dead_end.params(config)
-    path_bound_settings = path_bound.params(config)
+    """The :class:`RuleParams` of a :class:`ose_marl.config.EliminationConfig`: the settings of
+    a rule its ``rule`` does not name are :func:`~ose_marl.learning.rules.named.absent`, whether
+    elimination is enabled or not (a baseline compiles with the rules of its variant)."""
+    named = {rule.name for rule in rules_of(config.rule)}
+
+    def settings(module, name):
+        built = module.params(config)
+        return built if name in named else absent(built)
+
+    ose_settings, dead_end_settings = settings(ose, "ose"), settings(dead_end, "dead_end")
+    path_bound_settings = settings(path_bound, "path_bound")
     shared = SharedParams(
         bool(config.protect_starts),
         bool(config.enabled and config.protect_best_walk),

@@ -28,6 +28,7 @@ from ose_marl.elimination_rules import NOT_ELIMINATED as NOT_ELIMINATED
 from ose_marl.envs.core import STAY
 from ose_marl.learning.intrinsics import keep_alive, unowned
 from ose_marl.learning.kernel_cache import cached_with_fingerprint
+from ose_marl.learning.rules.named import absent_of
 from ose_marl.learning.rules.ose import forbid_entering
 
 #: ``eliminated_by`` codes: why a state is in E (docs/semantics.md#elimination-rules: the recording
@@ -51,6 +52,14 @@ class DeadEndParams(NamedTuple):
     """k: failed tries after which a move is known closed (docs/semantics.md#known-closed)."""
     visited_guard: bool
     """A move into a cell the robot has stood on is never known closed by failed tries."""
+
+
+@absent_of(DeadEndParams)
+class DeadEndParamsAbsent(DeadEndParams):
+    """The settings of a configuration whose ``rule`` does not name dead-end filling: its
+    kernels are left out of what compiles for it (:mod:`ose_marl.learning.rules.named`)."""
+
+    __slots__ = ()
 
 
 def params(config) -> DeadEndParams:

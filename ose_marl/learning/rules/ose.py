@@ -18,6 +18,7 @@ import numpy as np
 
 from ose_marl.envs.core import STAY
 from ose_marl.learning.intrinsics import keep_alive, unowned
+from ose_marl.learning.rules.named import absent_of
 
 
 class OSEParams(NamedTuple):
@@ -35,6 +36,14 @@ class OSEParams(NamedTuple):
     on: bool = True
     """The rule runs (``rule`` names ``ose`` and elimination is enabled); when it sweeps is the
     schedule's ``active`` (k >= p)."""
+
+
+@absent_of(OSEParams)
+class OSEParamsAbsent(OSEParams):
+    """The settings of a configuration whose ``rule`` does not name OSE: its
+    kernels are left out of what compiles for it (:mod:`ose_marl.learning.rules.named`)."""
+
+    __slots__ = ()
 
 
 def params(config) -> OSEParams:

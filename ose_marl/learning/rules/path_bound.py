@@ -29,6 +29,7 @@ from ose_marl.envs.core import ACTION_DELTAS, STAY
 from ose_marl.learning.intrinsics import keep_alive, unowned
 from ose_marl.learning.kernel_cache import cached_with_fingerprint
 from ose_marl.learning.rules.dead_end import MOVES, known_closed
+from ose_marl.learning.rules.named import absent_of
 from ose_marl.learning.rules.ose import forbid_entering
 
 #: ``eliminated_by`` of a state path-bound elimination put in E.
@@ -96,6 +97,14 @@ class PathBoundParams(NamedTuple):
     """Steps beyond L a way may take."""
     after_step: bool
     """``timing = "step"``: the bound is applied after every step as well."""
+
+
+@absent_of(PathBoundParams)
+class PathBoundParamsAbsent(PathBoundParams):
+    """The settings of a configuration whose ``rule`` does not name path-bound elimination: its
+    kernels are left out of what compiles for it (:mod:`ose_marl.learning.rules.named`)."""
+
+    __slots__ = ()
 
 
 def params(config) -> PathBoundParams:
