@@ -91,10 +91,20 @@ def known_closed(cell, move, action_targets, eliminated, counts, left, last_visi
     target = action_targets[cell, move]
     if target == cell or eliminated[target]:
         return True
-    if left[cell, move] or counts[cell, move] < params.closed_after:
+    return closed_by_tries(left[cell, move], counts[cell, move], last_visit[target] > 0, params)
+
+
+@numba.njit(cache=True, inline="always")
+def closed_by_tries(has_left, tries, target_visited, params):
+    """The rest of :func:`known_closed`, for a move whose target is on the grid and not in E, on
+    the values it reads: ``tries`` of ``closed_after`` or more without ever leaving
+    (``has_left``), and with the visited guard a target never stood on. It takes values, not the
+    arrays: numba binds every array an inlined function takes at each call, and a search that
+    tests every edge (path-bound elimination's) ran 2.5 times slower for that binding alone."""
+    if has_left or tries < params.closed_after:
         return False
     # A cell the robot has stood on is free: a failed move into it met a robot, not a wall.
-    return not (params.visited_guard and last_visit[target] > 0)
+    return not (params.visited_guard and target_visited)
 
 
 @numba.njit(cache=True, inline="always")

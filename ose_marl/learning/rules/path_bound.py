@@ -28,7 +28,7 @@ from ose_marl.elimination_rules import BY_NAME
 from ose_marl.envs.core import ACTION_DELTAS, STAY
 from ose_marl.learning.intrinsics import keep_alive, unowned
 from ose_marl.learning.kernel_cache import cached_with_fingerprint
-from ose_marl.learning.rules.dead_end import MOVES, known_closed
+from ose_marl.learning.rules.dead_end import MOVES, closed_by_tries
 from ose_marl.learning.rules.named import absent_of
 from ose_marl.learning.rules.ose import forbid_entering
 
@@ -181,15 +181,17 @@ def distances_from(start, distance, queue, goals, eliminated, counts, left, last
         if goals[cell]:
             continue
         for move in range(MOVES):
-            if known_closed(
-                cell, move, action_targets, eliminated, counts, left, last_visit, params
+            # Reached already, or known closed (known_closed, on the values it reads).
+            target = action_targets[cell, move]
+            if target == cell or distance[target] >= 0 or eliminated[target]:
+                continue
+            if closed_by_tries(
+                left[cell, move], counts[cell, move], last_visit[target] > 0, params
             ):
                 continue
-            target = action_targets[cell, move]
-            if distance[target] < 0:
-                distance[target] = distance[cell] + 1
-                queue[tail] = target
-                tail += 1
+            distance[target] = distance[cell] + 1
+            queue[tail] = target
+            tail += 1
 
 
 @numba.njit(cache=True, inline="always")
@@ -208,15 +210,18 @@ def distances_to_goals(distance, queue, goals, eliminated, counts, left, last_vi
     while head < tail:
         cell = queue[head]
         head += 1
+        # Every move into a cell in E is known closed (a way never runs through E).
+        if eliminated[cell]:
+            continue
+        visited = last_visit[cell] > 0
         for move in range(MOVES):
             source = action_targets[cell, move]  # the neighbour beyond ``move``
             if source == cell or distance[source] >= 0:
                 continue
-            # Its move back into ``cell`` is the opposite one: an edge unless known closed (into
-            # E, too: a way never runs through E).
-            if known_closed(
-                source, move ^ 1, action_targets, eliminated, counts, left, last_visit, params
-            ):
+            # Its move back into ``cell`` is the opposite one: an edge unless known closed
+            # (known_closed, on the values it reads).
+            back = move ^ 1
+            if closed_by_tries(left[source, back], counts[source, back], visited, params):
                 continue
             distance[source] = distance[cell] + 1
             queue[tail] = source
