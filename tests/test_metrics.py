@@ -486,3 +486,19 @@ def test_summary_does_not_depend_on_the_order_of_the_rows() -> None:
     summary = summarize(table)
     assert summary["excess_steps"].null_count() == 0  # the excess columns were computed
     assert summarize(shuffled).equals(summary)
+
+
+def test_a_curve_no_longer_than_the_convergence_window_has_pi_exactly_zero():
+    """y_c is then the mean of every episode, so PI = sum(y_i - y_c) = 0; the sum in floats left
+    a rounding error of either sign (about 1e-13 here, and 2.8e-17 for the second curve), which
+    Sr / PI x 100 made 10^14 or left undefined, depending on its sign."""
+    from ose_marl.evaluation.metrics import performance_index, sr_per_pi_x100
+
+    for values in ([360.4, 352.67, 368.13], [0.1, 0.2, 0.7]):
+        curve = pl.DataFrame({"episode": list(range(1, len(values) + 1)), "mean_steps": values})
+        assert performance_index(curve, last=10) == 0.0
+        assert performance_index(curve, last=len(values)) == 0.0
+        assert sr_per_pi_x100(2, performance_index(curve, last=10)) is None
+    # One episode more than the window: y_c = (8 + 6) / 2 = 7, PI = 3 + 1 - 1 = 3.
+    curve = pl.DataFrame({"episode": [1, 2, 3], "mean_steps": [10.0, 8.0, 6.0]})
+    assert performance_index(curve, last=2) == 3.0

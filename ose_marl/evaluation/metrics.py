@@ -221,9 +221,19 @@ def performance_index(curve: pl.DataFrame, *, last: int = 10) -> float:
     >>> curve = pl.DataFrame({"episode": [1, 2, 3, 4], "mean_steps": [10.0, 8.0, 6.0, 4.0]})
     >>> performance_index(curve, last=2)  # y_c = 5: 5 + 3 + 1 - 1
     8.0
+    >>> performance_index(curve.head(3), last=4)  # y_c is the mean of every episode: PI = 0
+    0.0
     """
-    values = _curve_episodes_values(curve)[1]
+    return values_performance_index(_curve_episodes_values(curve)[1], last=last)
+
+
+def values_performance_index(values: list[float], *, last: int = 10) -> float:
+    """:func:`performance_index` of a curve's values, episode by episode."""
     target = tail_mean(values, last=last)
+    if len(values) <= last:
+        # y_c is then the mean of the whole curve, and PI exactly 0, where the sum below leaves a
+        # rounding error of either sign (which Sr / PI x 100 would turn into 10^14).
+        return 0.0
     return math.fsum(value - target for value in values)
 
 

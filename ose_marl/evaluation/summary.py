@@ -3,7 +3,6 @@ intervals), from one aggregation of each configuration's rows per (run, episode)
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -28,6 +27,7 @@ from ose_marl.evaluation.metrics import (
     settled_from,
     sr_per_pi_x100,
     tail_mean,
+    values_performance_index,
 )
 from ose_marl.tables import SUMMARY_SCHEMA
 
@@ -308,7 +308,7 @@ def _summarize_config(
     runs, robots = sums.steps.shape[0], sums.robots
     episode_numbers, curve = sums.episodes.tolist(), sums.curve().tolist()
     successful = int(sums.success[:, -1].sum())
-    performance = math.fsum(value - tail_mean(curve, last=last) for value in curve)
+    performance = values_performance_index(curve, last=last)
     success_low, success_high = wilson_interval(successful, runs, confidence=confidence)
     convergence_low, convergence_high = convergence_episode_interval(
         sums.steps, robots, rel_tol=rel_tol, abs_tol=abs_tol, last=last, **options
