@@ -7,6 +7,7 @@ function to them.
 
 from __future__ import annotations
 
+import math
 import numbers
 from dataclasses import dataclass
 
@@ -38,7 +39,9 @@ class GeneratorOption:
         """``value`` as this option's type, or a ``ValueError`` naming the map ``name``."""
         wanted_int = isinstance(self.default, int)
         is_number = isinstance(value, numbers.Real)  # numpy's integers and floats too
-        if not is_number or isinstance(value, bool) or (wanted_int and value != int(value)):
+        # An integer option refuses a float that is not a whole number, infinite or NaN too.
+        whole = is_number and math.isfinite(value) and value == int(value)
+        if not is_number or isinstance(value, bool) or (wanted_int and not whole):
             kind_of = "an integer" if wanted_int else "a number"
             raise ValueError(f"map {name!r}: {self.name} must be {kind_of}, got {value!r}")
         low, high = self.low, self.high

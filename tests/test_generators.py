@@ -316,6 +316,9 @@ def test_a_bare_kind_is_an_unknown_map_that_shows_the_name_form() -> None:
         ),
         (("maze", 5, 5, 1, 0), {"openings": "many"}, "openings must be a number, got 'many'"),
         (("rooms", 5, 5, 1, 0), {"room": 2.5}, "room must be an integer, got 2.5"),
+        (("rooms", 7, 7, 2, 0), {"room": float("nan")}, "room must be an integer, got nan"),
+        (("rooms", 7, 7, 2, 0), {"room": float("inf")}, "room must be an integer, got inf"),
+        (("maze", 5, 5, 1, 0), {"openings": float("nan")}, "openings=nan is outside [0.0, 1.0]"),
         (("random", 1, 2, 1, 0), {"density": 0.999999}, "every cell is an obstacle"),
     ],
 )
