@@ -111,7 +111,8 @@ def test_the_compiled_parameters_have_a_field_per_rule_in_the_registrys_order():
 
 def test_the_rules_a_configuration_does_not_name_have_settings_of_a_type_of_their_own():
     """So that compiled code leaves their kernels out (ose_marl.learning.rules.named); a rule that
-    is named but off (a baseline) keeps its type: the baseline shares its variant's kernels."""
+    is named but off (a baseline) keeps its type: the baseline shares its variant's kernels. A
+    combination keeps every rule's settings: all combinations share one compilation."""
     import numba
 
     from ose_marl.learning.rules import rule_params
@@ -120,12 +121,19 @@ def test_the_rules_a_configuration_does_not_name_have_settings_of_a_type_of_thei
     for choice in RULE_CHOICES:
         for enabled in (True, False):
             built = rule_params(EliminationConfig(rule=choice, enabled=enabled))
+            single = "+" not in choice
             assert [is_absent(getattr(built, rule.name)) for rule in RULES] == [
-                rule.name not in choice.split("+") for rule in RULES
+                single and rule.name != choice for rule in RULES
             ]
     paper, baseline = (rule_params(EliminationConfig(enabled=on)) for on in (True, False))
     bounded = rule_params(EliminationConfig(rule="path_bound"))
     assert numba.typeof(paper) == numba.typeof(baseline) != numba.typeof(bounded)
+    combinations = {
+        numba.typeof(rule_params(EliminationConfig(rule=choice)))
+        for choice in RULE_CHOICES
+        if "+" in choice
+    }
+    assert len(combinations) == 1
     assert type(paper.dead_end).__name__ == "DeadEndParamsAbsent"
     assert paper.dead_end == rule_params(EliminationConfig(rule="dead_end")).dead_end._replace(
         on=False

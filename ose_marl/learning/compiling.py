@@ -48,8 +48,8 @@ KERNEL_SETS = {
     ),
 }
 
-#: The kernels compiled for every set of rules, with the rules among their arguments: one
-#: compilation per set of named rules. The others have one signature each.
+#: The kernels with the rules among their arguments: one compilation per rule named alone, and
+#: one for the combinations (ose_marl.learning.rules.named). The others have one signature each.
 PER_RULES = (
     "ose_marl.learning.engine:_run_range",
     "ose_marl.learning.episode:begin_episode",

@@ -6,18 +6,19 @@ builds them from an :class:`ose_marl.config.EliminationConfig`. :class:`RulePara
 rule's settings and what the rules share (which records the protocol keeps, what is protected)
 into the one argument the episode protocol (:mod:`ose_marl.learning.episode`) takes.
 
-Compiled code specialises on the types of these tuples, not on their values. A rule that
-``rule`` does not name has settings of a type of their own (:mod:`ose_marl.learning.rules.named`):
-the kernels compiled for the rules a configuration names hold no call of the others' kernels. A
-rule that is named but off (elimination disabled: a baseline) costs a branch that is never taken,
-its records are not kept, and its arrays are empty.
+Compiled code specialises on the types of these tuples, not on their values. When ``rule``
+names one rule, the others have settings of a type of their own
+(:mod:`ose_marl.learning.rules.named`): the kernels compiled for that rule hold no call of the
+others' kernels; every combination of rules shares the kernels with all of them. A rule that is
+present but off (elimination disabled: a baseline) costs a branch that is never taken, its
+records are not kept, and its arrays are empty.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
-from ose_marl.elimination_rules import rules_of
+from ose_marl.elimination_rules import RULES, rules_of
 from ose_marl.learning.rules import dead_end, ose, path_bound
 from ose_marl.learning.rules.dead_end import DeadEndParams
 from ose_marl.learning.rules.named import absent
@@ -55,10 +56,14 @@ class RuleParams(NamedTuple):
 
 
 def rule_params(config) -> RuleParams:
-    """The :class:`RuleParams` of a :class:`ose_marl.config.EliminationConfig`: the settings of
-    a rule its ``rule`` does not name are :func:`~ose_marl.learning.rules.named.absent`, whether
-    elimination is enabled or not (a baseline compiles with the rules of its variant)."""
+    """The :class:`RuleParams` of a :class:`ose_marl.config.EliminationConfig`: when its
+    ``rule`` names one rule, the others' settings are
+    :func:`~ose_marl.learning.rules.named.absent`, whether elimination is enabled or not (a
+    baseline compiles with the rules of its variant). A combination of rules keeps every rule's:
+    the combinations share one compilation with every rule in it, instead of one each."""
     named = {rule.name for rule in rules_of(config.rule)}
+    if len(named) > 1:
+        named = {rule.name for rule in RULES}
 
     def settings(module, name):
         built = module.params(config)

@@ -2,13 +2,14 @@
 rule's settings, so that the kernels compiled for a configuration hold only the rules it names.
 
 Each rule's ``params(elimination)`` returns its settings' ``NamedTuple``; for a configuration
-whose ``rule`` does not name the rule, :func:`ose_marl.learning.rules.rule_params` passes them on
-as :func:`absent` makes them, an instance of a subclass of their own. numba compiles a function
-for each type of its arguments, so the episode protocol and the engine's kernel are compiled once
-per set of named rules (``ose``, the paper's, for ``train``, ``table1`` and the baselines alike;
-``path_bound``; ...), and :func:`if_named` calls a rule's kernel there only when the rule is
-named: for the others no call is typed, and the kernel is neither compiled nor linked in. A rule
-that is named but off (elimination disabled) is a branch never taken.
+whose ``rule`` names another rule alone, :func:`ose_marl.learning.rules.rule_params` passes them
+on as :func:`absent` makes them, an instance of a subclass of their own (a combination of rules
+keeps every rule's). numba compiles a function for each type of its arguments, so the episode
+protocol and the engine's kernel are compiled once per rule named alone (``ose``, the paper's,
+for ``train``, ``table1`` and the baselines alike; ``path_bound``; ``dead_end``) and once for the
+combinations, and :func:`if_named` calls a rule's kernel there only when the rule is present: for
+the others no call is typed, and the kernel is neither compiled nor linked in. A rule that is
+present but off (elimination disabled) is a branch never taken.
 """
 
 from __future__ import annotations
