@@ -111,24 +111,27 @@ def is_cached(dispatcher, argument=None) -> bool | None:
     )
 
 
-def _rules_types(eliminations) -> list[object]:
+def _rules_types(eliminations) -> dict[object, object]:
     """The numba types of the compiled rule settings of ``eliminations``
-    (:class:`ose_marl.config.EliminationConfig`; none given: the default one), each once."""
+    (:class:`ose_marl.config.EliminationConfig`; none given: the default one), each once, with
+    settings of that type."""
     import numba
 
     from ose_marl.config import EliminationConfig
     from ose_marl.learning.rules import rule_params
 
-    eliminations = list(eliminations) or [EliminationConfig()]
-    return list(dict.fromkeys(numba.typeof(rule_params(item)) for item in eliminations))
+    kinds: dict[object, object] = {}
+    for item in list(eliminations) or [EliminationConfig()]:
+        settings = rule_params(item)
+        kinds.setdefault(numba.typeof(settings), settings)
+    return kinds
 
 
-def _named(rules_type, rule: str) -> bool:
-    """Whether the compiled rule settings of type ``rules_type`` name ``rule``."""
-    from ose_marl.learning.rules.named import ABSENT
+def _named(settings, rule: str) -> bool:
+    """Whether the compiled rule settings ``settings`` have ``rule``'s kernels."""
+    from ose_marl.learning.rules.named import is_absent
 
-    position = rules_type.instance_class._fields.index(rule)
-    return not getattr(rules_type.types[position].instance_class, ABSENT, False)
+    return not is_absent(getattr(settings, rule))
 
 
 def to_compile(sets: Iterable[str], eliminations: Iterable[object] = ()) -> list[str]:
@@ -138,16 +141,16 @@ def to_compile(sets: Iterable[str], eliminations: Iterable[object] = ()) -> list
     return _cold(sets, _rules_types(eliminations))
 
 
-def _cold(sets: Iterable[str], kinds: list[object]) -> list[str]:
-    """:func:`to_compile` for the compiled rule settings' types ``kinds``."""
+def _cold(sets: Iterable[str], kinds: dict[object, object]) -> list[str]:
+    """:func:`to_compile` for the compiled rule settings' types ``kinds`` (type -> settings)."""
     cold: list[str] = []
     for name in sets:
         _, dispatchers = KERNEL_SETS[name]
-        for rules_type in kinds:
+        for rules_type, settings in kinds.items():
             if name == "engine" and is_cached(_dispatcher(dispatchers[0]), rules_type) is not False:
                 continue  # the kernel links its callees in: cached, it needs none of them
             for entry in dispatchers:
-                if entry in RULE_KERNELS and not _named(rules_type, RULE_KERNELS[entry]):
+                if entry in RULE_KERNELS and not _named(settings, RULE_KERNELS[entry]):
                     continue  # not called for these rules
                 argument = rules_type if entry in PER_RULES else None
                 if entry not in cold and is_cached(_dispatcher(entry), argument) is False:
@@ -169,8 +172,8 @@ def compile_notice(sets: Iterable[str], eliminations: Iterable[object] = ()) -> 
     return _notice(list(sets), _rules_types(eliminations))
 
 
-def _notice(sets: list[str], kinds: list[object]) -> str | None:
-    """:func:`compile_notice` for the compiled rule settings' types ``kinds``."""
+def _notice(sets: list[str], kinds: dict[object, object]) -> str | None:
+    """:func:`compile_notice` for the compiled rule settings' types ``kinds`` (type -> settings)."""
     cold = _cold(sets, kinds)
     if not cold:
         return None
@@ -196,7 +199,7 @@ def announce_compiling(
     _announced.update(fresh)
     notice = _notice(
         list(dict.fromkeys(name for name, _ in fresh)),
-        list(dict.fromkeys(kind for _, kind in fresh)),
+        {kind: kinds[kind] for _, kind in fresh},
     )
     if notice is None:
         return False

@@ -48,7 +48,12 @@ def absent(params):
 
 def is_absent(params) -> bool:
     """Whether ``params`` are the settings of a rule the configuration does not name."""
-    return getattr(type(params), ABSENT, False)
+    return _marks_absent(type(params))
+
+
+def _marks_absent(params_class: type) -> bool:
+    """Whether ``params_class`` is a class that :func:`absent_of` declared."""
+    return getattr(params_class, ABSENT, False)
 
 
 def if_named(kernel, params, arguments):
@@ -65,6 +70,6 @@ def if_named(kernel, params, arguments):
 
 @overload(if_named)
 def _if_named(kernel, params, arguments):
-    if isinstance(params, types.BaseNamedTuple) and getattr(params.instance_class, ABSENT, False):
+    if isinstance(params, types.BaseNamedTuple) and _marks_absent(params.instance_class):
         return lambda kernel, params, arguments: 0
     return lambda kernel, params, arguments: kernel(*arguments)
