@@ -9,6 +9,7 @@ import pytest
 
 from ose_marl.config import EliminationConfig, LearnerConfig, TrainConfig
 from ose_marl.learning.engine import run_batch
+from ose_marl.learning.kernel import PREFETCH_ABOVE
 from ose_marl.learning.training import train
 
 SEEDS = (0, 1, 7)
@@ -291,3 +292,35 @@ def test_path_bound_equivalence_is_not_vacuous(robots):
         assert (codes == 3).sum() > 0, name
     assert (run_batch(params[f"r{robots}-with-dead-end-step"], SEEDS).eliminated_by == 2).any()
     assert (run_batch(params[f"r{robots}-with-ose"], SEEDS).eliminated_by == 1).any()
+
+
+#: A world whose Q tables (8 robots x 3,600 cells x 5 actions x 8 bytes) outgrow
+#: ``kernel.PREFETCH_ABOVE``: the engine then prefetches the next step's rows and records.
+PREFETCHED_WORLD = "random-60x60-r8-s1"
+
+
+@pytest.mark.parametrize("rule", ["path_bound", "dead_end"])
+def test_fast_engine_equals_the_pettingzoo_loop_where_it_prefetches(rule):
+    timing = {"path_bound": "elimination.path_bound.timing", "dead_end": "elimination.timing"}
+    config = TrainConfig().override(
+        {
+            "map": PREFETCHED_WORLD,
+            "episodes": 4,
+            "max_cycles": 2000,
+            "elimination.rule": rule,
+            timing[rule]: "step",
+        }
+    )
+    world = config.map
+    assert world.n_robots * world.height * world.width * 5 * 8 > PREFETCH_ABOVE
+    seeds = (0, 7)
+    batch = run_batch(config, seeds)
+    code = 3 if rule == "path_bound" else 2
+    assert (batch.eliminated_by == code).sum() > 0  # the rule eliminated: not vacuous
+    frame = batch.table()
+    for run, seed in enumerate(seeds):
+        reference = train(config.with_seed(seed))
+        assert frame.filter(run=run).drop("run", "seed").equals(reference.table)
+        for i, learner in enumerate(reference.learners.values()):
+            np.testing.assert_array_equal(batch.q[run, i], learner.q)
+            np.testing.assert_array_equal(batch.eliminated_by[run, i], learner.eliminated_by)

@@ -11,7 +11,7 @@ import numba
 import numpy as np
 import pytest
 
-from ose_marl.learning.intrinsics import flat, keep_alive, prefetch, unowned
+from ose_marl.learning.intrinsics import flat, keep_alive, prefetch, prefetch_entry, unowned
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 
@@ -123,6 +123,37 @@ def test_prefetch_refuses_what_is_not_a_row_of_a_c_contiguous_table():
     for bad in (column, vector):
         with pytest.raises(numba.core.errors.TypingError):
             bad(np.zeros((3, 4)))
+
+
+@numba.njit
+def _prefetched_write(values, index):
+    prefetch_entry(values, index)
+    values[index] += 1
+
+
+def test_prefetch_entry_hints_one_address_for_a_write_and_changes_nothing():
+    values = np.arange(6)
+    _prefetched_write(values, 4)
+    assert values.tolist() == [0, 1, 2, 3, 5, 5]  # only the write of the function itself
+    # One address, for a write (1), kept in every cache level (3), of data (1).
+    code = "\n".join(_prefetched_write.inspect_llvm().values())
+    hints = [line for line in code.splitlines() if "call void @llvm.prefetch" in line]
+    assert len(hints) == 1
+    assert hints[0].rstrip().endswith("i32 1, i32 3, i32 1)")
+
+
+def test_prefetch_entry_refuses_what_is_not_an_entry_of_a_c_contiguous_vector():
+    @numba.njit
+    def table(x):
+        prefetch_entry(x, 0)
+
+    @numba.njit
+    def strided(x):
+        prefetch_entry(x[::2], 0)
+
+    for bad, argument in ((table, np.zeros((3, 4))), (strided, np.zeros(6))):
+        with pytest.raises(numba.core.errors.TypingError):
+            bad(argument)
 
 
 def smoke_run(script: str, tmp_path: Path) -> str:

@@ -136,3 +136,37 @@ def prefetch(typingctx, array, row):
         return context.get_dummy_value()
 
     return types.none(array, row), codegen
+
+
+@intrinsic
+def prefetch_entry(typingctx, array, index):
+    """A hint to the processor that ``array[index]`` (an entry of a C-contiguous 1-D array) will
+    be written soon: ``llvm.prefetch`` of its address for a write. Like :func:`prefetch` it reads
+    and changes nothing, and cannot fault: ``index`` is not checked."""
+    if not (isinstance(array, types.Array) and array.ndim == 1 and array.layout == "C"):
+        return None
+    if not isinstance(index, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        array_value, index_value = args
+        ary = context.make_array(array)(context, builder, value=array_value)
+        index_value = context.cast(builder, index_value, signature.args[1], types.intp)
+        int32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [cgutils.voidptr_t, int32, int32, int32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        pointer = cgutils.get_item_pointer2(
+            context,
+            builder,
+            ary.data,
+            cgutils.unpack_tuple(builder, ary.shape),
+            cgutils.unpack_tuple(builder, ary.strides),
+            array.layout,
+            [index_value],
+        )
+        # write (1), keep in every cache level (3), data not instructions (1)
+        hint = [builder.bitcast(pointer, cgutils.voidptr_t), int32(1), int32(3), int32(1)]
+        builder.call(fn, hint)
+        return context.get_dummy_value()
+
+    return types.none(array, index), codegen

@@ -16,7 +16,7 @@ import numpy as np
 
 from ose_marl.envs.core import NO_ROBOT, resolve_moves_into, step_reward
 from ose_marl.learning.episode import DONE, TALLY_SIZE, begin_episode, end_episode, transition
-from ose_marl.learning.intrinsics import flat, prefetch, unowned
+from ose_marl.learning.intrinsics import flat, prefetch, prefetch_entry, unowned
 from ose_marl.learning.rules.path_bound import BOUND_SIZE, LENGTH, NO_BOUND, Walks
 
 
@@ -208,6 +208,8 @@ def compile_kernel(fingerprint: str):
         move_reward, goal_reward, bump_reward = rewards[0], rewards[1], rewards[2]
         out_tally = out.tally
         prefetching = work[0].nbytes > PREFETCH_ABOVE
+        # A rule that keeps n(s, a) and left(s, a) keeps the visits and reads the mask too.
+        records = rules.shared.records_moves
         # From here on every name is a view of its array without a reference count: numba's
         # atomic counts would otherwise take most of a step's time (docs/performance.md).
         (
@@ -268,6 +270,17 @@ def compile_kernel(fingerprint: str):
                             actions[kept] = action
                             kept += 1
                     n_live = kept
+                    if prefetching and records:
+                        # The records the robots' next steps write and the masks they read, in
+                        # a loop of its own: written in the step's loop, the hints' code slowed
+                        # the small worlds, where none is issued (docs/performance.md).
+                        for j in range(n_live):
+                            i = on_grid[j]
+                            aim = action_targets[cells[j], actions[j]]
+                            prefetch(counts[i], cells[j])
+                            prefetch(left[i], cells[j])
+                            prefetch(allowed[i], aim)
+                            prefetch_entry(last_visit[i], aim)
                 for i in range(n_robots):
                     end_episode(
                         q[i], insignificance[i], eliminated[i], protected[i], allowed[i],
