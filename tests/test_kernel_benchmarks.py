@@ -220,6 +220,20 @@ def test_floor_benchmark_smoke_prints_every_row(tmp_path):
 
 
 @pytest.mark.slow
+def test_path_bound_benchmark_smoke_prints_both_worlds_ratios(tmp_path):
+    # The script exits non-zero unless the bookkeeping-alone rule walked exactly as Q(lambda).
+    out = smoke_run("bench_path_bound.py", tmp_path)
+    assert "machine:" in out
+    lines = {line.split(":")[0]: line for line in out.splitlines()}
+    for world, target in (("paper", "0.85"), ("large", "0.7")):
+        line = lines[world]
+        assert f"(target >= {target})" in line, out
+        rule = float(line.split("path-bound / Q(lambda) ")[1].split()[0])
+        bookkeeping = float(line.split("bookkeeping alone / Q(lambda) ")[1].split()[0])
+        assert 0.0 < rule < 10.0 and 0.0 < bookkeeping < 10.0, line
+
+
+@pytest.mark.slow
 def test_kernel_ab_benchmark_smoke_times_both_versions_in_one_process(tmp_path):
     # The base version is HEAD extracted with git archive and renamed ose_marl_base; both
     # engines give every row a rate, and the ratio column is their quotient's median.

@@ -676,3 +676,33 @@ def test_scripted_blockers_fool_the_records_but_wall_no_robot_off():
             assert not learner.eliminated[best[best != world.starts[0]]].any()
             bounded += int((learner.eliminated_by == BY_PATH_BOUND).sum())
     assert false_walls > 0 and bounded > 0  # the blockers did fool it, and it did eliminate
+
+
+def test_the_rule_that_never_eliminates_learns_exactly_what_q_lambda_learns():
+    # With k and the slack at their largest no move is known closed and no walk is too long:
+    # the records, walks, masked choices and searches change nothing, so the robots' values
+    # and episodes are Q(lambda)'s, draw for draw (what bench_path_bound.py's bookkeeping row
+    # relies on). A record or a mask read that changed a choice would show here.
+    from ose_marl.config import MAX_CLOSED_AFTER, MAX_CYCLES
+    from ose_marl.learning.engine import run_batch
+
+    plain = TrainConfig().override(
+        {"episodes": 40, "learner.algorithm": "q_lambda", "elimination.enabled": False}
+    )
+    never = plain.override(
+        {
+            "elimination.enabled": True,
+            "elimination.rule": "path_bound",
+            "elimination.path_bound.closed_after": MAX_CLOSED_AFTER,
+            "elimination.path_bound.slack": MAX_CYCLES,
+        }
+    )
+    seeds = (0, 1, 2)
+    a, b = run_batch(plain, seeds), run_batch(never, seeds)
+    assert (b.eliminated_by == 0).all()
+    assert b.reached.any()  # L exists, so the bound was searched
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.tally[..., :4], b.tally[..., :4])
+    # With the rule's own k the same runs do eliminate: the comparison is not vacuous.
+    cutting = never.override({"elimination.path_bound.slack": 0})
+    assert (run_batch(cutting, seeds).eliminated_by == 3).any()
