@@ -101,6 +101,30 @@ def flat(typingctx, array):
     return result(array), codegen
 
 
+#: ``llvm.prefetch``'s first argument after the address: a read (0) or a write (1).
+READ, WRITE = 0, 1
+
+
+def _hint(context, builder, array, ary, indices, access):
+    """Emit ``llvm.prefetch`` of the address of ``ary[indices]`` (``ary``: the array structure of
+    numba type ``array``) for ``access``, kept in every cache level (3), of data (1)."""
+    int32 = ir.IntType(32)
+    fnty = ir.FunctionType(ir.VoidType(), [cgutils.voidptr_t, int32, int32, int32])
+    fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+    pointer = cgutils.get_item_pointer2(
+        context,
+        builder,
+        ary.data,
+        cgutils.unpack_tuple(builder, ary.shape),
+        cgutils.unpack_tuple(builder, ary.strides),
+        array.layout,
+        indices,
+    )
+    builder.call(
+        fn, [builder.bitcast(pointer, cgutils.voidptr_t), int32(access), int32(3), int32(1)]
+    )
+
+
 @intrinsic
 def prefetch(typingctx, array, row):
     """A hint to the processor that ``array[row]`` (a row of a C-contiguous 2-D array) will be
@@ -117,22 +141,8 @@ def prefetch(typingctx, array, row):
         ary = context.make_array(array)(context, builder, value=array_value)
         row_value = context.cast(builder, row_value, signature.args[1], types.intp)
         last = builder.sub(cgutils.unpack_tuple(builder, ary.shape)[1], cgutils.intp_t(1))
-        int32 = ir.IntType(32)
-        fnty = ir.FunctionType(ir.VoidType(), [cgutils.voidptr_t, int32, int32, int32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
         for column in (cgutils.intp_t(0), last):
-            pointer = cgutils.get_item_pointer2(
-                context,
-                builder,
-                ary.data,
-                cgutils.unpack_tuple(builder, ary.shape),
-                cgutils.unpack_tuple(builder, ary.strides),
-                array.layout,
-                [row_value, column],
-            )
-            # read (0), keep in every cache level (3), data not instructions (1)
-            hint = [builder.bitcast(pointer, cgutils.voidptr_t), int32(0), int32(3), int32(1)]
-            builder.call(fn, hint)
+            _hint(context, builder, array, ary, [row_value, column], READ)
         return context.get_dummy_value()
 
     return types.none(array, row), codegen
@@ -152,21 +162,7 @@ def prefetch_entry(typingctx, array, index):
         array_value, index_value = args
         ary = context.make_array(array)(context, builder, value=array_value)
         index_value = context.cast(builder, index_value, signature.args[1], types.intp)
-        int32 = ir.IntType(32)
-        fnty = ir.FunctionType(ir.VoidType(), [cgutils.voidptr_t, int32, int32, int32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        pointer = cgutils.get_item_pointer2(
-            context,
-            builder,
-            ary.data,
-            cgutils.unpack_tuple(builder, ary.shape),
-            cgutils.unpack_tuple(builder, ary.strides),
-            array.layout,
-            [index_value],
-        )
-        # write (1), keep in every cache level (3), data not instructions (1)
-        hint = [builder.bitcast(pointer, cgutils.voidptr_t), int32(1), int32(3), int32(1)]
-        builder.call(fn, hint)
+        _hint(context, builder, array, ary, [index_value], WRITE)
         return context.get_dummy_value()
 
     return types.none(array, index), codegen
