@@ -14,10 +14,18 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ose_marl.config import EliminationConfig, LearnerConfig, PathBoundConfig, TrainConfig
+from ose_marl.config import (
+    MAX_CLOSED_AFTER,
+    MAX_CYCLES,
+    EliminationConfig,
+    LearnerConfig,
+    PathBoundConfig,
+    TrainConfig,
+)
 from ose_marl.envs.core import action_targets, neighbours
 from ose_marl.envs.maps import GridMap, generate_map, goal_distances, parse_map
 from ose_marl.evaluation.walled_off import walled_off
+from ose_marl.learning.engine import run_batch
 from ose_marl.learning.hooks import NullRecorder
 from ose_marl.learning.learners import Learner
 from ose_marl.learning.rng import robot_states
@@ -683,9 +691,6 @@ def test_the_rule_that_never_eliminates_learns_exactly_what_q_lambda_learns():
     # the records, walks, masked choices and searches change nothing, so the robots' values
     # and episodes are Q(lambda)'s, draw for draw (what bench_path_bound.py's bookkeeping row
     # relies on). A record or a mask read that changed a choice would show here.
-    from ose_marl.config import MAX_CLOSED_AFTER, MAX_CYCLES
-    from ose_marl.learning.engine import run_batch
-
     plain = TrainConfig().override(
         {"episodes": 40, "learner.algorithm": "q_lambda", "elimination.enabled": False}
     )
