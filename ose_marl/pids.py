@@ -7,7 +7,9 @@ process that left something behind still runs.
 
 :class:`DeferredInterrupt` holds Ctrl-C while compiled code runs: numba's compiled functions
 cannot be interrupted, and a KeyboardInterrupt raised while numba's dispatcher is calling back
-into Python surfaces as a ``SystemError`` (or a broken compilation) instead.
+into Python surfaces as a ``SystemError`` (or a broken compilation) instead. Where Ctrl-C cannot
+be deferred, a library may still turn it into another exception: :func:`interrupt_behind` finds
+the KeyboardInterrupt such an exception was raised from.
 """
 
 from __future__ import annotations
@@ -18,6 +20,21 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
+
+
+def interrupt_behind(error: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt that ``error`` was raised from (its ``__cause__`` or ``__context__``,
+    at any depth), or None. Ctrl-C while a pybind11 extension initialises (``scipy.fft``'s, when
+    ``scipy.stats`` is first imported for the summary's intervals) comes out of the import as
+    ``ImportError: initialization failed``, raised from the KeyboardInterrupt: still Ctrl-C."""
+    seen: set[int] = set()
+    link: BaseException | None = error
+    while link is not None and id(link) not in seen:
+        if isinstance(link, KeyboardInterrupt):
+            return link
+        seen.add(id(link))
+        link = link.__cause__ or link.__context__
+    return None
 
 
 @dataclass(frozen=True)

@@ -427,6 +427,63 @@ def test_interrupt_prints_how_to_resume(tmp_path, capsys, monkeypatch):
     )
 
 
+def ctrl_c_inside_an_import():
+    """What a pybind11 extension raises when Ctrl-C comes while it initialises."""
+    try:
+        raise KeyboardInterrupt
+    except KeyboardInterrupt as interrupt:
+        raise ImportError("initialization failed") from interrupt
+
+
+def test_interrupt_behind_finds_the_ctrl_c_an_error_was_raised_from():
+    from ose_marl.pids import interrupt_behind
+
+    with pytest.raises(ImportError) as caught:
+        ctrl_c_inside_an_import()
+    assert isinstance(interrupt_behind(caught.value), KeyboardInterrupt)
+    assert interrupt_behind(KeyboardInterrupt()) is not None
+    try:  # an error while handling another error: no Ctrl-C in the chain
+        try:
+            raise TypeError("first")
+        except TypeError:
+            raise ValueError("second") from None
+    except ValueError as error:
+        assert interrupt_behind(error) is None
+    # A chain that loops ends.
+    first, second = ValueError("a"), ValueError("b")
+    first.__context__, second.__context__ = second, first
+    assert interrupt_behind(first) is None
+
+
+def test_ctrl_c_turned_into_an_import_error_stops_an_experiment_as_ctrl_c(
+    tmp_path, capsys, monkeypatch
+):
+    # As when Ctrl-C met scipy.fft's initialisation while the summary first imported
+    # scipy.stats: the same line and status as any Ctrl-C, not a traceback.
+    from ose_marl.running import backends
+
+    monkeypatch.setattr(backends, "run_task", lambda task: ctrl_c_inside_an_import())
+    status, _, err = run(
+        ["experiment", "--runs", "1", "--episodes", "2", "--workers", "1", "--out", tmp_path],
+        capsys,
+    )
+    assert status == 130
+    assert err == (
+        f"ose-marl: interrupted: 0 of 14 configurations saved in {tmp_path}; "
+        "run the same command again with --resume to finish the rest\n"
+    )
+
+
+def test_ctrl_c_turned_into_an_import_error_stops_train_as_ctrl_c(tmp_path, capsys, monkeypatch):
+    from ose_marl.learning import hooks as recording
+
+    monkeypatch.setattr(
+        recording.EpisodeCounter, "on_step", lambda self, step, cells: ctrl_c_inside_an_import()
+    )
+    status, out, err = run(["train", *TINY, "--out", tmp_path], capsys)
+    assert (status, out, err) == (130, "", "ose-marl: interrupted\n")
+
+
 def test_table1_smoke_writes_the_five_files(tmp_path, capsys):
     out = tmp_path / "t1"
     status, stdout, err = run(

@@ -17,6 +17,7 @@ from ose_marl.cli.options import (
     ArgumentParser,
     attach_dashed_values,
 )
+from ose_marl.pids import interrupt_behind
 
 
 def _version() -> str:
@@ -50,6 +51,13 @@ def _one_line(error: BaseException) -> str:
     return " ".join(str(error).split("\n")) or type(error).__name__
 
 
+def _interrupted(interrupt: KeyboardInterrupt) -> int:
+    """Say that Ctrl-C stopped the command (with what it saved, if it says); the exit status."""
+    message = _one_line(interrupt) if str(interrupt) else "interrupted"
+    print(f"{PROG}: {message}", file=sys.stderr)
+    return INTERRUPTED
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``ose-marl``; returns the exit status (2 for a user mistake, 130 for Ctrl-C)."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -63,13 +71,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout.flush()  # here, so that a closed pipe is met below, not at exit
         return status
     except KeyboardInterrupt as interrupt:
-        message = _one_line(interrupt) if str(interrupt) else "interrupted"
-        print(f"{PROG}: {message}", file=sys.stderr)
-        return INTERRUPTED
+        return _interrupted(interrupt)
     except BrokenPipeError:
         # The reader went away (`| head`): stop quietly, and let nothing flush into the pipe.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return BROKEN_PIPE
-    except (ValueError, OSError) as error:  # user mistakes: bad values, files, folders
+    except Exception as error:
+        interrupt = interrupt_behind(error)
+        if interrupt is not None:  # Ctrl-C that a library turned into an error (an import's)
+            return _interrupted(interrupt)
+        if not isinstance(error, (ValueError, OSError)):
+            raise
+        # User mistakes: bad values, files, folders.
         print(f"{PROG}: error: {_one_line(error)}", file=sys.stderr)
         return USAGE_ERROR

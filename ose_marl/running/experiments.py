@@ -34,6 +34,7 @@ from ose_marl.envs.maps import shortest_paths
 from ose_marl.evaluation.intervals import Statistics
 from ose_marl.evaluation.summary import summarize
 from ose_marl.learning import memory
+from ose_marl.pids import interrupt_behind
 from ose_marl.running.backends import Backend, LocalBackend
 from ose_marl.running.experiment_checks import check_arguments, check_configs, check_options
 from ose_marl.running.folders import ExperimentFolder
@@ -346,14 +347,17 @@ def _prepared(folder, plan, settings, runs, labels, resume, force):
 
 @contextlib.contextmanager
 def _failures_named(collect: _Collector, folder: ExperimentFolder | None) -> Iterator[None]:
-    """Ctrl-C as :class:`ExperimentInterrupted`, and a file the folder could not take as an
+    """Ctrl-C as :class:`ExperimentInterrupted` (also when a library turned it into another
+    error, :func:`ose_marl.pids.interrupt_behind`), and a file the folder could not take as an
     ``OSError``, each saying what is saved and how to finish the rest."""
     try:
         yield
     except KeyboardInterrupt:
         raise ExperimentInterrupted(_interrupted(collect, folder)) from None
-    except OSError as error:
-        if folder is None or error.errno is None:
+    except Exception as error:
+        if interrupt_behind(error) is not None:  # Ctrl-C that a library turned into an error
+            raise ExperimentInterrupted(_interrupted(collect, folder)) from None
+        if not isinstance(error, OSError) or folder is None or error.errno is None:
             raise
         # A file the folder could not take (a full disk, say): what is saved stays usable.
         raise OSError(
